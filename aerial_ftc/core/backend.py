@@ -1,0 +1,148 @@
+"""The two number types the core computes with: one run of Python floats, or a batch of arrays.
+
+All math in the core (plant, mixer, observers, controllers) is written once, component by
+component as the paper writes its equations, against a backend ``xp``:
+
+* :data:`SCALAR` -- a single run. Components are Python floats and a vector is a list of
+  floats. Plain float arithmetic is some 20x faster than numpy on one-element arrays, which
+  is what lets one run go at tens of thousands of steps per second.
+* :data:`ARRAY` -- a batch of N runs. Components are ``(N,)`` arrays and a vector is a
+  ``(k, N)`` array, so every operation is vectorized over the runs.
+
+Both give bit-identical results for the same inputs: the scalar functions are numpy's own
+where ``math`` differs from numpy in the last bit (exp, pow, atan2, asin), and ``math`` where
+they agree (sin, cos, sqrt), so a batch of N identical scenarios equals the single run exactly.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+class _Scalar:
+    name = "scalar"
+    sin = staticmethod(math.sin)
+    cos = staticmethod(math.cos)
+    sqrt = staticmethod(math.sqrt)
+    abs = staticmethod(abs)
+    minimum = staticmethod(min)
+    maximum = staticmethod(max)
+
+    @staticmethod
+    def exp(x):
+        return float(np.exp(x))
+
+    @staticmethod
+    def power(x, y):
+        return float(np.power(x, y))
+
+    @staticmethod
+    def arctan2(y, x):
+        return float(np.arctan2(y, x))
+
+    @staticmethod
+    def arcsin(x):
+        return float(np.arcsin(x))
+
+    @staticmethod
+    def tanh(x):
+        return float(np.tanh(x))
+
+    @staticmethod
+    def sign(x):
+        return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0 * x)
+
+    @staticmethod
+    def clip(x, lo, hi):
+        return lo if x < lo else (hi if x > hi else x)
+
+    @staticmethod
+    def where(cond, a, b):
+        return a if cond else b
+
+    @staticmethod
+    def vector(rows):
+        """Components -> a vector (here a list of floats)."""
+        return list(rows)
+
+    @staticmethod
+    def rows(vec):
+        """A vector (or an array row of a recorded block) -> its components."""
+        return vec.tolist() if isinstance(vec, np.ndarray) else vec
+
+    @staticmethod
+    def axpy(x, a, y):
+        """x + a*y, component-wise."""
+        return [xi + a * yi for xi, yi in zip(x, y)]
+
+    @staticmethod
+    def rk4_sum(x, h, k1, k2, k3, k4):
+        """x + h*(k1 + 2 k2 + 2 k3 + k4), component-wise."""
+        return [xi + h * (a + d + 2.0 * (b + c)) for xi, a, b, c, d in zip(x, k1, k2, k3, k4)]
+
+    @staticmethod
+    def isfinite_all(vec):
+        return all(math.isfinite(v) for v in vec)
+
+    @staticmethod
+    def param(values):
+        """Per-run parameter values (a sequence over runs) -> the backend's form."""
+        (v,) = values
+        return np.asarray(v, float).tolist()
+
+
+class _Array:
+    name = "array"
+    sin = staticmethod(np.sin)
+    cos = staticmethod(np.cos)
+    sqrt = staticmethod(np.sqrt)
+    abs = staticmethod(np.abs)
+    minimum = staticmethod(np.minimum)
+    maximum = staticmethod(np.maximum)
+    exp = staticmethod(np.exp)
+    power = staticmethod(np.power)
+    arctan2 = staticmethod(np.arctan2)
+    arcsin = staticmethod(np.arcsin)
+    tanh = staticmethod(np.tanh)
+    sign = staticmethod(np.sign)
+    where = staticmethod(np.where)
+
+    @staticmethod
+    def clip(x, lo, hi):
+        return np.minimum(np.maximum(x, lo), hi)
+
+    @staticmethod
+    def vector(rows):
+        return np.stack(np.broadcast_arrays(*rows))
+
+    @staticmethod
+    def rows(vec):
+        return vec
+
+    @staticmethod
+    def axpy(x, a, y):
+        return x + a * y
+
+    @staticmethod
+    def rk4_sum(x, h, k1, k2, k3, k4):
+        return x + h * (k1 + k4 + 2.0 * (k2 + k3))
+
+    @staticmethod
+    def isfinite_all(vec):
+        return np.isfinite(vec).all(axis=0)
+
+    @staticmethod
+    def param(values):
+        a = np.asarray(values, float)
+        return np.moveaxis(a, 0, -1).copy()
+
+
+SCALAR = _Scalar()
+ARRAY = _Array()
+
+
+def backend_for(n_runs: int | None):
+    """The scalar backend for a single run (``None``), the array backend for a batch."""
+    return SCALAR if n_runs is None else ARRAY

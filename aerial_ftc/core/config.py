@@ -1,0 +1,109 @@
+"""Checked reading of configuration mappings (scenario files, gains).
+
+Every reader takes the dotted path of the field it reads, so an error names the field,
+says what is wrong and what is accepted, e.g.
+``plant.mass: must be > 0 (kg), got -1.0``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, of the wrong type, non-finite or out of range.
+
+    ``field`` is the dotted path of the offending field (``faults[1].schedule``).
+    """
+
+    def __init__(self, field: str, message: str):
+        self.field = field
+        super().__init__(f"{field}: {message}" if field else message)
+
+
+def join(path: str, key: str | int) -> str:
+    """Dotted path of ``key`` inside ``path`` (``a.b``, ``a[2]``)."""
+    if isinstance(key, int):
+        return f"{path}[{key}]"
+    return f"{path}.{key}" if path else str(key)
+
+
+def mapping(value: Any, path: str, allowed: Iterable[str] | None = None,
+            required: Iterable[str] = ()) -> Mapping[str, Any]:
+    """``value`` as a mapping; unknown keys (outside ``allowed``) and missing required keys are errors."""
+    if value is None:
+        value = {}
+    if not isinstance(value, Mapping):
+        raise ConfigError(path, f"must be a mapping, got {type(value).__name__}")
+    if allowed is not None:
+        allowed = list(allowed)
+        unknown = sorted(str(k) for k in value if k not in allowed)
+        if unknown:
+            raise ConfigError(join(path, unknown[0]),
+                              f"unknown key; expected one of: {', '.join(allowed)}")
+    for key in required:
+        if key not in value:
+            raise ConfigError(join(path, key), "is required")
+    return value
+
+
+def number(value: Any, path: str, *, low: float | None = None, high: float | None = None,
+           low_open: bool = False, high_open: bool = False, unit: str = "") -> float:
+    """A finite real number, optionally inside a range (closed unless ``*_open``)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ConfigError(path, f"must be a number, got {type(value).__name__} {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ConfigError(path, f"must be finite, got {value}")
+    suffix = f" ({unit})" if unit else ""
+    if low is not None and (value <= low if low_open else value < low):
+        raise ConfigError(path, f"must be {'>' if low_open else '>='} {low:g}{suffix}, got {value:g}")
+    if high is not None and (value >= high if high_open else value > high):
+        raise ConfigError(path, f"must be {'<' if high_open else '<='} {high:g}{suffix}, got {value:g}")
+    return value
+
+
+def integer(value: Any, path: str, *, low: int | None = None, high: int | None = None) -> int:
+    """An integer (bool is refused), optionally inside a closed range."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ConfigError(path, f"must be an integer, got {type(value).__name__} {value!r}")
+    value = int(value)
+    if low is not None and value < low:
+        raise ConfigError(path, f"must be >= {low}, got {value}")
+    if high is not None and value > high:
+        raise ConfigError(path, f"must be <= {high}, got {value}")
+    return value
+
+
+def vector(value: Any, path: str, length: int, **limits: Any) -> np.ndarray:
+    """A list of ``length`` numbers, each checked as by :func:`number`. A scalar is refused."""
+    if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, (Sequence, np.ndarray)):
+        raise ConfigError(path, f"must be a list of {length} numbers, got {type(value).__name__} {value!r}")
+    if len(value) != length:
+        raise ConfigError(path, f"must have {length} elements, got {len(value)}")
+    return np.array([number(v, join(path, i), **limits) for i, v in enumerate(value)])
+
+
+def choice(value: Any, path: str, options: Sequence[str]) -> str:
+    """One of ``options`` (a string)."""
+    if not isinstance(value, str) or value not in options:
+        raise ConfigError(path, f"must be one of {', '.join(options)}; got {value!r}")
+    return value
+
+
+def boolean(value: Any, path: str) -> bool:
+    if not isinstance(value, bool):
+        raise ConfigError(path, f"must be true or false, got {value!r}")
+    return value
+
+
+def sequence(value: Any, path: str) -> list:
+    """A list (``None`` reads as empty)."""
+    if value is None:
+        return []
+    if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, Sequence):
+        raise ConfigError(path, f"must be a list, got {type(value).__name__}")
+    return list(value)

@@ -1,0 +1,242 @@
+"""Scenario files: the schema, its validation, and the reference trajectory.
+
+The schema is documented in ``docs/scenarios.md``. Every error is a :class:`ConfigError` that
+names the field (``plant.mass: must be > 0 (kg), got -1``).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from . import config as cfg
+from .config import ConfigError
+from .model import TABLE1
+
+PLANT_MODELS = ("quadrotor", "decoupled")
+CONTROLLERS = ("pid",)
+OBSERVERS = ("none",)
+
+TOP_KEYS = ("name", "description", "duration", "dt", "seed", "plant", "initial_state",
+            "reference", "faults", "arm", "disturbance", "noise", "controller", "observer")
+
+
+@dataclass
+class Reference:
+    """Position and yaw setpoints: one setpoint, or timed waypoints held (``step``) or
+    joined by straight lines (``linear``)."""
+
+    times: np.ndarray          # (W,) s, first is 0
+    positions: np.ndarray      # (W, 3) m
+    yaws: np.ndarray           # (W,) rad
+    interpolation: str = "step"
+    #: optional excitation added on top: amplitude (4,) of x y z (m) and yaw (rad), frequency (4,) Hz
+    oscillation_amplitude: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    oscillation_frequency: np.ndarray = field(default_factory=lambda: np.zeros(4))
+
+    def block(self, t: np.ndarray) -> dict[str, np.ndarray]:
+        """Reference at times ``t``: 'position' (T, 3), 'yaw' (T,), 'velocity' (T, 3),
+        'yaw_rate' (T,)."""
+        t = np.asarray(t, float)
+        if self.interpolation == "linear" and len(self.times) > 1:
+            pos = np.stack([np.interp(t, self.times, self.positions[:, i]) for i in range(3)], -1)
+            yaw = np.interp(t, self.times, self.yaws)
+            seg = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.times) - 2)
+            span = self.times[seg + 1] - self.times[seg]
+            inside = (t < self.times[-1])[:, None]
+            vel = np.where(inside, (self.positions[seg + 1] - self.positions[seg]) / span[:, None], 0.0)
+            yaw_rate = np.where(inside[:, 0], (self.yaws[seg + 1] - self.yaws[seg]) / span, 0.0)
+        else:
+            idx = np.searchsorted(self.times, t, side="right") - 1
+            pos, yaw = self.positions[idx], self.yaws[idx]
+            vel, yaw_rate = np.zeros_like(pos), np.zeros_like(yaw)
+        if self.oscillation_amplitude.any():
+            w = 2.0 * np.pi * self.oscillation_frequency
+            phase = np.outer(t, w)
+            wave, dwave = self.oscillation_amplitude * np.sin(phase), self.oscillation_amplitude * w * np.cos(phase)
+            pos, vel = pos + wave[:, :3], vel + dwave[:, :3]
+            yaw, yaw_rate = yaw + wave[:, 3], yaw_rate + dwave[:, 3]
+        return {"position": pos, "yaw": yaw, "velocity": vel, "yaw_rate": yaw_rate}
+
+    def events(self) -> list[tuple[float, str]]:
+        """Each waypoint after the first is an event (a new transient)."""
+        return [(float(t), f"waypoint {i}") for i, t in enumerate(self.times) if i > 0]
+
+
+@dataclass
+class Scenario:
+    """A validated scenario. ``raw`` is the mapping it was read from (kept for provenance)."""
+
+    name: str
+    description: str
+    duration: float
+    dt: float
+    seed: int
+    plant: dict
+    initial_state: np.ndarray   # (12,) paper convention
+    reference: Reference
+    faults: list
+    arm: Any
+    disturbance: list
+    noise: Any
+    controller: dict
+    observer: dict
+    raw: dict = field(repr=False, default_factory=dict)
+
+    @property
+    def steps(self) -> int:
+        return int(round(self.duration / self.dt))
+
+    def with_overrides(self, **changes) -> "Scenario":
+        """A re-validated copy with top-level fields replaced, e.g. ``seed=3`` or
+        ``controller={"type": "pid"}``."""
+        raw = copy.deepcopy(self.raw)
+        raw.update({k: v for k, v in changes.items() if v is not None})
+        return parse_scenario(raw)
+
+
+def load_scenario(path: str | Path, **overrides) -> Scenario:
+    """Read and validate a scenario YAML file; ``overrides`` replace top-level fields."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError("", f"scenario file {path} does not exist")
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError("", f"{path} is not valid YAML: {exc}") from None
+    if not isinstance(raw, dict):
+        raise ConfigError("", f"{path} must hold a mapping of scenario fields")
+    raw.update({k: v for k, v in overrides.items() if v is not None})
+    return parse_scenario(raw)
+
+
+def parse_scenario(raw: dict) -> Scenario:
+    """Validate a scenario mapping (see docs/scenarios.md)."""
+    raw = copy.deepcopy(raw)
+    cfg.mapping(raw, "", TOP_KEYS, required=("duration",))
+    duration = cfg.number(raw["duration"], "duration", low=0.0, low_open=True, unit="s")
+    dt = cfg.number(raw.get("dt", 0.001), "dt", low=0.0, high=0.1, low_open=True, unit="s")
+    steps = duration / dt
+    if abs(steps - round(steps)) > 1e-6 * steps:
+        raise ConfigError("duration", f"must be a whole number of steps dt={dt:g} s, got {duration:g} s")
+    plant = _plant(raw.get("plant"))
+    scenario = Scenario(
+        name=str(raw.get("name", "scenario")),
+        description=str(raw.get("description", "")),
+        duration=duration, dt=dt,
+        seed=cfg.integer(raw.get("seed", 0), "seed", low=0),
+        plant=plant,
+        initial_state=_initial_state(raw.get("initial_state")),
+        reference=_reference(raw.get("reference"), duration),
+        faults=cfg.sequence(raw.get("faults"), "faults"),
+        arm=raw.get("arm"),
+        disturbance=cfg.sequence(raw.get("disturbance"), "disturbance"),
+        noise=raw.get("noise"),
+        controller=_choice_section(raw.get("controller"), "controller", CONTROLLERS, "pid"),
+        observer=_choice_section(raw.get("observer"), "observer", OBSERVERS, "none"),
+        raw=raw,
+    )
+    if plant["model"] == "decoupled" and any(
+            isinstance(f, dict) and str(f.get("channel", "")).startswith("rotor") for f in scenario.faults):
+        raise ConfigError("faults", "rotor faults need plant.model quadrotor "
+                          "(the decoupled plant of eq. 5 has no rotors)")
+    exogenous(scenario)  # validates faults, arm, disturbance and noise now, not mid-run
+    from .control import parse_controller
+    scenario.controller = parse_controller(scenario.controller, "controller", plant["model"])
+    return scenario
+
+
+def exogenous(scenario: Scenario):
+    """The fault, arm, disturbance and noise profiles of a scenario."""
+    from .faults import Exogenous
+
+    p = scenario.plant
+    return Exogenous.from_config(scenario.faults, scenario.arm, scenario.disturbance,
+                                 scenario.noise, seed=scenario.seed, duration=scenario.duration,
+                                 mass=p["mass"], inertia=np.asarray(p["inertia"]),
+                                 gravity=p["gravity"], lift_max=p["lift_max"])
+
+
+def _plant(value) -> dict:
+    v = cfg.mapping(value, "plant", ("model", *TABLE1))
+    plant = {"model": cfg.choice(v.get("model", "quadrotor"), "plant.model", PLANT_MODELS)}
+    units = {"mass": "kg", "arm_length": "m", "gravity": "m/s^2", "yaw_coefficient": "m",
+             "lift_max": "N"}
+    for key, default in TABLE1.items():
+        path = cfg.join("plant", key)
+        if key == "inertia":
+            plant[key] = cfg.vector(v.get(key, default), path, 3, low=0.0, low_open=True,
+                                    unit="kg m^2").tolist()
+        elif key == "gravity":
+            plant[key] = cfg.number(v.get(key, default), path, low=0.0, unit=units[key])
+        else:
+            plant[key] = cfg.number(v.get(key, default), path, low=0.0, low_open=True, unit=units[key])
+    if plant["model"] == "quadrotor" and 4.0 * plant["lift_max"] <= plant["mass"] * plant["gravity"]:
+        raise ConfigError("plant.lift_max", f"4 x {plant['lift_max']:g} N cannot lift "
+                          f"{plant['mass']:g} kg at g = {plant['gravity']:g}; raise lift_max")
+    return plant
+
+
+def _initial_state(value) -> np.ndarray:
+    v = cfg.mapping(value, "initial_state", ("position", "attitude", "velocity", "attitude_rate"))
+    zeros = [0.0, 0.0, 0.0]
+    att = cfg.vector(v.get("attitude", zeros), "initial_state.attitude", 3, unit="rad")
+    if abs(att[1]) >= 0.5 * math.pi - 1e-3:
+        raise ConfigError("initial_state.attitude[1]", "pitch must be inside (-pi/2, pi/2): "
+                          "the ZYX Euler angles are singular at +-90 deg")
+    return np.concatenate([
+        cfg.vector(v.get("position", zeros), "initial_state.position", 3, unit="m"), att,
+        cfg.vector(v.get("velocity", zeros), "initial_state.velocity", 3, unit="m/s"),
+        cfg.vector(v.get("attitude_rate", zeros), "initial_state.attitude_rate", 3, unit="rad/s")])
+
+
+def _reference(value, duration: float) -> Reference:
+    v = cfg.mapping(value, "reference", ("position", "yaw", "waypoints", "interpolation", "oscillation"))
+    interpolation = cfg.choice(v.get("interpolation", "step"), "reference.interpolation",
+                               ("step", "linear"))
+    if "waypoints" in v:
+        if "position" in v or "yaw" in v:
+            raise ConfigError("reference", "give either position/yaw or waypoints, not both")
+        items = cfg.sequence(v["waypoints"], "reference.waypoints")
+        if not items:
+            raise ConfigError("reference.waypoints", "must hold at least one waypoint")
+        times, positions, yaws = [], [], []
+        for i, item in enumerate(items):
+            path = cfg.join("reference.waypoints", i)
+            w = cfg.mapping(item, path, ("t", "position", "yaw"), required=("t", "position"))
+            t = cfg.number(w["t"], cfg.join(path, "t"), low=0.0, high=duration, unit="s")
+            if i == 0 and t != 0.0:
+                raise ConfigError(cfg.join(path, "t"), "the first waypoint must be at t = 0")
+            if times and t <= times[-1]:
+                raise ConfigError(cfg.join(path, "t"), f"must be after the previous waypoint ({times[-1]:g} s)")
+            times.append(t)
+            positions.append(cfg.vector(w["position"], cfg.join(path, "position"), 3, unit="m"))
+            yaws.append(cfg.number(w.get("yaw", yaws[-1] if yaws else 0.0), cfg.join(path, "yaw"), unit="rad"))
+    else:
+        if "position" not in v:
+            raise ConfigError("reference.position", "is required (or give reference.waypoints)")
+        times = [0.0]
+        positions = [cfg.vector(v["position"], "reference.position", 3, unit="m")]
+        yaws = [cfg.number(v.get("yaw", 0.0), "reference.yaw", unit="rad")]
+    osc = cfg.mapping(v.get("oscillation"), "reference.oscillation", ("amplitude", "frequency_hz"))
+    amplitude = cfg.vector(osc.get("amplitude", [0.0] * 4), "reference.oscillation.amplitude", 4)
+    frequency = cfg.vector(osc.get("frequency_hz", [0.0] * 4), "reference.oscillation.frequency_hz",
+                           4, low=0.0, unit="Hz")
+    return Reference(np.array(times), np.array(positions), np.array(yaws), interpolation,
+                     amplitude, frequency)
+
+
+def _choice_section(value, path: str, options, default: str) -> dict:
+    if value is None:
+        value = {"type": default}
+    if isinstance(value, str):
+        value = {"type": value}
+    v = dict(cfg.mapping(value, path))
+    v["type"] = cfg.choice(v.get("type", default), cfg.join(path, "type"), options)
+    return v

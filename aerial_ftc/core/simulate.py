@@ -1,0 +1,213 @@
+"""Closed-loop simulation: one run, or a batch of runs vectorized along the run axis.
+
+One loop serves both: a single run computes with Python floats (:data:`SCALAR`), a batch
+with ``(N,)`` arrays (:data:`ARRAY`), through the same plant, mixer and controller code.
+Time-only signals (faults, arm, disturbance, noise, reference) are evaluated a chunk of
+steps at a time; metrics are accumulated chunk by chunk, so a batch never holds its whole
+time series. Sample k is at t = k dt: the state x_k is measured (plus noise), the
+controller answers, and its command is held over [t_k, t_k+1) while RK4 integrates.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Callable
+
+import numpy as np
+
+from .backend import ARRAY, SCALAR
+from .config import ConfigError
+from .control import make_controller
+from .metrics import MetricsAccumulator
+from .model import PLANTS, PlantParams, wrap_angle
+from .scenario import Scenario, exogenous
+
+#: Limits past which a run counts as diverged (the Euler angles are singular at 90 deg pitch).
+DIVERGED_PITCH = 1.5        # rad
+DIVERGED_DISTANCE = 100.0   # m from the reference
+DIVERGED_SPEED = 100.0      # m/s
+
+
+class Status(str, Enum):
+    """Why a run ended."""
+
+    OK = "ok"
+    DIVERGED = "diverged"
+    FAILSAFE = "failsafe"
+    TIMEOUT = "timeout"
+
+
+@dataclass
+class RunResult:
+    """One simulated run: its time series (``series[name]`` is ``(T, k)`` or ``(T,)``),
+    events, plot windows and metrics (the dict written as ``metrics.json``)."""
+
+    scenario: Scenario
+    status: Status
+    t: np.ndarray
+    series: dict[str, np.ndarray]
+    events: list[tuple[float, str]]
+    windows: list[tuple[float, float, str, str]]
+    metrics: dict = field(default_factory=dict)
+
+
+def simulate(scenario: Scenario, *, chunk: int = 1000,
+             progress: Callable[[float], None] | None = None) -> RunResult:
+    """Run one scenario and keep its whole time series."""
+    return _run([scenario], SCALAR, record=True, chunk=chunk, progress=progress)[0]
+
+
+def simulate_batch(scenarios: list[Scenario], *, chunk: int = 1000) -> list[dict]:
+    """Run N scenarios at once along the run axis; returns each run's metrics.
+
+    The runs must share ``dt``, ``duration``, plant model and controller type (the code path);
+    every parameter, profile, seed and gain may differ.
+    """
+    if not scenarios:
+        return []
+    return [r.metrics for r in _run(list(scenarios), ARRAY, record=False, chunk=chunk)]
+
+
+def _check_batch(scenarios: list[Scenario]):
+    first = scenarios[0]
+    for i, s in enumerate(scenarios[1:], 1):
+        for name, a, b in (("dt", s.dt, first.dt), ("duration", s.duration, first.duration),
+                           ("plant.model", s.plant["model"], first.plant["model"]),
+                           ("controller.type", s.controller["type"], first.controller["type"]),
+                           ("observer.type", s.observer["type"], first.observer["type"])):
+            if a != b:
+                raise ConfigError(name, f"scenario {i} has {a!r} but scenario 0 has {b!r}; "
+                                  "a batch runs one code path with one time grid")
+
+
+def _run(scenarios: list[Scenario], xp, *, record: bool, chunk: int, progress=None) -> list[RunResult]:
+    _check_batch(scenarios)
+    first = scenarios[0]
+    n_runs, dt, steps, model = len(scenarios), first.dt, first.steps, first.plant["model"]
+    scalar = xp is SCALAR
+    params = PlantParams.from_runs([s.plant for s in scenarios], xp)
+    plant = PLANTS[model](params, dt, xp)
+    controller = make_controller([s.controller for s in scenarios], params, dt, xp, model)
+    exos = [exogenous(s) for s in scenarios]
+    rotor_faults = any(e.has_rotor_faults for e in exos)
+    events = [merge_events(e.events() + s.reference.events()) for e, s in zip(exos, scenarios)]
+    acc = MetricsAccumulator(dt, events)
+    y0 = np.stack([s.initial_state for s in scenarios], -1)
+    x = plant.from_output(y0[:, 0] if scalar else y0)
+
+    n_in = plant.n_inputs
+    shapes = {"state": (12,), "measured": (12,), "command": (n_in,), "u": (6,),
+              "thrust": (), "saturated": ()}
+    kept: dict[str, list] = {k: [] for k in shapes}
+    exo_kept: dict[str, list] = {}
+    valid_until = np.full(n_runs, steps)      # first invalid sample of each run
+    wall0 = time.perf_counter()
+    one = (lambda a: a[..., 0]) if scalar else (lambda a: a)   # a single run drops the run axis
+    with np.errstate(all="ignore"):
+        for c0 in range(0, steps, chunk):
+            n = min(chunk, steps - c0)
+            t = (c0 + np.arange(n)) * dt
+            blocks = [e.block(t) for e in exos]
+            exo = {k: np.stack([b[k] for b in blocks], -1) for k in blocks[0]}
+            refs = [s.reference.block(t) for s in scenarios]
+            ref = np.stack([np.column_stack([r["position"], r["yaw"], r["velocity"], r["yaw_rate"]])
+                            for r in refs], -1)                              # (n, 8, N)
+            noise = np.stack([e.noise.sample(n) for e in exos], -1)         # (n, 12, N)
+            dist = exo["arm"] + exo["external"]
+            buf = {k: np.empty((n, *shp, n_runs), bool if k == "saturated" else float)
+                   for k, shp in shapes.items()}
+            b = {k: one(v) for k, v in buf.items()}
+            rho_v, dist_v, noise_v, ref_v = one(exo["rho"]), one(dist), one(noise), one(ref)
+            gain_v, stuck_v = one(exo["rotor_gain"]), one(exo["rotor_stuck"])
+            rows = xp.rows
+            done = n
+            for i in range(n):
+                try:
+                    xt = plant.output(x)
+                    ym = xp.axpy(xt, 1.0, rows(noise_v[i]))
+                    cmd = controller.update(t[i], ym, rows(ref_v[i]))
+                    if rotor_faults:
+                        held = plant.held_inputs(cmd, rows(rho_v[i]), rows(dist_v[i]),
+                                                 rows(gain_v[i]), rows(stuck_v[i]))
+                    else:
+                        held = plant.held_inputs(cmd, rows(rho_v[i]), rows(dist_v[i]))
+                    b["state"][i] = xt
+                    b["measured"][i] = ym
+                    b["command"][i] = cmd
+                    b["u"][i] = controller.u
+                    b["thrust"][i] = controller.thrust
+                    b["saturated"][i] = controller.saturated
+                    x = plant.step(x, held)
+                except (ValueError, OverflowError, ZeroDivisionError):
+                    done = i   # float math ran out of range: the run diverged here
+                    break
+            buf = {k: v[:done] for k, v in buf.items()}
+            healthy = _healthy(buf["state"], ref[:done])
+            bad = np.where(healthy.all(axis=0), done, healthy.argmin(axis=0))
+            if done < n:
+                bad = np.minimum(bad, done)
+            valid_until = np.minimum(valid_until, np.where(bad < done, c0 + bad, steps))
+            valid = (c0 + np.arange(done))[:, None] < valid_until[None, :]
+            err = buf["state"][:, :6] - _target(ref[:done])
+            err[:, 3:6] = wrap_angle(err[:, 3:6])
+            acc.update(c0, err, lifts=buf["command"] if model == "quadrotor" else None,
+                       saturated=buf["saturated"], rho=exo["rho"][:done], valid=valid)
+            if record:
+                for k in shapes:
+                    kept[k].append(one(buf[k]))
+                for k, v in (("rho", exo["rho"]), ("arm_disturbance", exo["arm"]),
+                             ("external_disturbance", exo["external"]), ("arm_angle", exo["arm_angle"]),
+                             ("reference", ref), ("noise", noise)):
+                    exo_kept.setdefault(k, []).append(one(v[:done]))
+            if progress is not None:
+                progress((c0 + done) / steps)
+            if (valid_until < steps).all():
+                break
+    wall = time.perf_counter() - wall0
+    results = []
+    for j, (s, m) in enumerate(zip(scenarios, acc.result())):
+        status = Status.OK if valid_until[j] >= steps else Status.DIVERGED
+        head = {"scenario": s.name, "plant": model, "controller": s.controller["type"],
+                "observer": s.observer["type"], "seed": s.seed, "status": status.value,
+                "diverged_at_s": None if status is Status.OK else float(valid_until[j] * dt),
+                "duration_s": s.duration, "dt_s": dt, "steps": steps,
+                "wall_time_s": wall, "real_time_factor": s.duration / wall if wall > 0 else None,
+                "batch_size": n_runs}
+        head.update(m)
+        series, t = {}, np.zeros(0)
+        if record:
+            series = {k: np.concatenate(v) for k, v in {**kept, **exo_kept}.items()}
+            t = np.arange(len(series["state"])) * dt
+        results.append(RunResult(s, status, t, series, events[j], exos[j].windows(), head))
+    return results
+
+
+def merge_events(events: list[tuple[float, str]]) -> list[tuple[float, str]]:
+    """Events sorted by time, those at the same time joined into one ("roll ..., pitch ...")."""
+    merged: dict[float, list[str]] = {}
+    for t, label in sorted(events):
+        merged.setdefault(t, []).append(label)
+    return [(t, ", ".join(labels)) for t, labels in merged.items()]
+
+
+def _target(ref: np.ndarray) -> np.ndarray:
+    """Target pose (x, y, z, roll 0, pitch 0, yaw) from reference rows (n, 8, N)."""
+    tgt = np.zeros((ref.shape[0], 6, ref.shape[2]))
+    tgt[:, 0:3] = ref[:, 0:3]
+    tgt[:, 5] = ref[:, 3]
+    return tgt
+
+
+def _healthy(state: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """(n, N) bool: finite, upright, away from the Euler singularity, near the reference."""
+    finite = np.isfinite(state).all(axis=1)
+    dist = np.linalg.norm(state[:, 0:3] - ref[:, 0:3], axis=1)
+    speed = np.linalg.norm(state[:, 6:9], axis=1)
+    upright = np.cos(state[:, 3]) * np.cos(state[:, 4]) > 0.0
+    return (finite & upright & (np.abs(state[:, 4]) < DIVERGED_PITCH)
+            & (dist < DIVERGED_DISTANCE) & (speed < DIVERGED_SPEED))
+
+
+__all__ = ["simulate", "simulate_batch", "RunResult", "Status"]

@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# Make .venv/ with every pinned dependency and aerial_ftc installed (editable). Idempotent:
+# re-installs only when requirements.txt or setup.py changed. Needs only python3.11 and pip.
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$root"
+python="${PYTHON:-python3.11}"
+command -v "$python" >/dev/null 2>&1 || python=python3
+stamp=.venv/.installed
+want="$(cat requirements.txt setup.py | sha256sum | cut -d' ' -f1)"
+if [ ! -x .venv/bin/python ]; then
+  "$python" -m venv .venv
+fi
+if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+  .venv/bin/python -m pip install --quiet --upgrade pip
+  .venv/bin/python -m pip install --quiet -r requirements.txt
+  .venv/bin/python -m pip install --quiet --no-deps -e .
+  echo "$want" > "$stamp"
+fi

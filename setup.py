@@ -1,0 +1,30 @@
+"""ament_python package aerial_ftc (also installs with pip into a virtual environment)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "aerial_ftc"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config/scenarios", glob("config/scenarios/*.yaml")),
+    ],
+    install_requires=["setuptools", "numpy", "PyYAML", "matplotlib"],
+    zip_safe=True,
+    maintainer="aerial_ftc maintainers",
+    maintainer_email="maintainers@aerial-ftc.org",
+    description="Observer-based adaptive fault-tolerant flight control (ANFTSM-FTC) of an aerial robot",
+    license="Apache-2.0",
+    python_requires=">=3.11",
+    entry_points={
+        "console_scripts": [
+            "aerial-ftc = aerial_ftc.cli:main",
+        ],
+    },
+)

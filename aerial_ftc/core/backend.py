@@ -115,7 +115,10 @@ class _Array:
 
     @staticmethod
     def vector(rows):
-        return np.stack(np.broadcast_arrays(*rows))
+        try:
+            return np.array(rows)
+        except ValueError:    # some components are floats (constants): broadcast them
+            return np.stack(np.broadcast_arrays(*rows))
 
     @staticmethod
     def rows(vec):

@@ -233,7 +233,7 @@ class MetricsAccumulator:
                 inside = (mark > a[w].astype(dtype)) & (mark <= b[w].astype(dtype))
                 in_mark, in_pos_sq = np.where(inside, mark, 0), np.where(inside, pos_sq, 0.0)
             last_out = (out * in_mark[:, None, :]).max(axis=0).astype(np.int64)
-            last_valid = (np.broadcast_to(in_mark, (t, n)) if valid is None
+            last_valid = (in_mark if valid is None
                           else np.where(valid, in_mark, 0)).max(axis=0).astype(np.int64)
             self._last_out[w] = np.where(last_out > 0, k0 + last_out, self._last_out[w])
             self._last_valid[w] = np.where(last_valid > 0, k0 + last_valid, self._last_valid[w])
@@ -241,7 +241,8 @@ class MetricsAccumulator:
 
     def _lift_variation_add(self, lifts, pair_first, pair_rest):
         """Total variation of a chunk's lifts over consecutive valid samples."""
-        step = np.abs(lifts[1:] - lifts[:-1])
+        step = np.subtract(lifts[1:], lifts[:-1])
+        np.abs(step, out=step)
         first = np.abs(lifts[0] - self._prev_lifts)
         if pair_rest is None:
             self._n_pairs += len(step)
@@ -254,25 +255,27 @@ class MetricsAccumulator:
 
     def _estimation_add(self, rho, rho_hat, valid, pair_first, pair_rest, within, step):
         """Error sums of a chunk's ρ̂; its converged and step-change flags into the views given."""
-        err = np.abs(rho_hat - rho)
+        err = np.subtract(rho_hat, rho)
+        np.abs(err, out=err)
         if valid is not None:
             np.copyto(err, 0.0, where=~valid[:, None, :])
         self._est_sq_sum += np.einsum("kcn,kcn->cn", err, err)
         np.maximum(self._est_max, err.max(axis=0), out=self._est_max)
         np.less_equal(err, self.estimation_band, out=within)
         step[0] = (np.abs(rho[0] - self._prev_rho) > self.step_threshold) & pair_first
-        np.greater(np.abs(rho[1:] - rho[:-1]), self.step_threshold, out=step[1:])
+        change = np.subtract(rho[1:], rho[:-1])
+        np.greater(np.abs(change, out=change), self.step_threshold, out=step[1:])
         if valid is not None:
             within &= valid[:, None, :]
             step[1:] &= pair_rest[:, None, :]
         self._prev_rho = rho[-1].copy()
 
     def _resolve_steps(self, k0, step, within):
-        """Close the steps whose convergence or successor falls in this chunk.
+        """Close the steps of ρ whose convergence or successor falls in this block.
 
         ``step`` and ``within`` are (t, 3N) over flattened columns ``c*N + j``. Each open
-        step (the one pending from earlier chunks, at local sample 0, and this chunk's) waits
-        from its sample until the next step of its column or the chunk's end.
+        step (the one pending from earlier blocks, at local sample 0, and this block's) waits
+        from its sample until the next step of its column or the block's end.
         """
         t = len(step)
         k_new, col_new = np.nonzero(step)
@@ -287,11 +290,13 @@ class MetricsAccumulator:
         col, begin, k_step = col[order], begin[order], k_step[order]
         last = np.append(col[1:] != col[:-1], True)
         end = np.where(last, t, np.roll(begin, -1))
-        rows = np.arange(t)[:, None]
-        candidates = within[:, col] & (rows >= begin) & (rows < end)  # (t, open steps)
-        found = candidates.any(axis=0)
+        dtype = np.min_scalar_type(t)
+        candidates = within[:, col]  # (t, open steps)
+        candidates &= np.arange(t, dtype=dtype)[:, None] >= begin.astype(dtype)
+        first = candidates.argmax(axis=0)  # first converged sample from the step on, if any
+        found = candidates[first, np.arange(len(col))] & (first < end)
         closed = found | ~last
-        k_converged = np.where(found, k0 + candidates.argmax(axis=0), -1)
+        k_converged = np.where(found, k0 + first, -1)
         self._steps.append(np.stack([col, k_step, k_converged])[:, closed])
         self._pending[col] = -1
         self._pending[col[~closed]] = k_step[~closed]

@@ -10,7 +10,10 @@ controller answers, and its command is held over [t_k, t_k+1) while RK4 integrat
 
 from __future__ import annotations
 
+import multiprocessing
+import os
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Callable
@@ -59,15 +62,32 @@ def simulate(scenario: Scenario, *, chunk: int = 1000,
     return _run([scenario], SCALAR, record=True, chunk=chunk, progress=progress)[0]
 
 
-def simulate_batch(scenarios: list[Scenario], *, chunk: int = 1000) -> list[dict]:
+def simulate_batch(scenarios: list[Scenario], *, chunk: int = 100, workers: int | None = None) -> list[dict]:
     """Run N scenarios at once along the run axis; returns each run's metrics.
 
     The runs must share ``dt``, ``duration``, plant model and controller type (the code path);
-    every parameter, profile, seed and gain may differ.
+    every parameter, profile, seed and gain may differ. ``workers`` processes (default: one
+    per CPU, at most one per 100 runs) each run a contiguous share of the batch, vectorized;
+    a run's result does not depend on how the batch is split. Chunks of ``chunk`` steps keep
+    the working set in cache.
     """
+    scenarios = list(scenarios)
     if not scenarios:
         return []
-    return [r.metrics for r in _run(list(scenarios), ARRAY, record=False, chunk=chunk)]
+    _check_batch(scenarios)
+    if workers is None:
+        workers = min(os.cpu_count() or 1, max(1, len(scenarios) // 100))
+    if workers <= 1:
+        return [r.metrics for r in _run(scenarios, ARRAY, record=False, chunk=chunk)]
+    shares = np.array_split(np.arange(len(scenarios)), workers)
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork")) as pool:
+        parts = pool.map(_batch_share, [([scenarios[i] for i in idx], chunk) for idx in shares])
+        return [m for part in parts for m in part]
+
+
+def _batch_share(job) -> list[dict]:
+    scenarios, chunk = job
+    return [r.metrics for r in _run(scenarios, ARRAY, record=False, chunk=chunk)]
 
 
 def _check_batch(scenarios: list[Scenario]):
@@ -92,6 +112,8 @@ def _run(scenarios: list[Scenario], xp, *, record: bool, chunk: int, progress=No
     controller = make_controller([s.controller for s in scenarios], params, dt, xp, model)
     exos = [exogenous(s) for s in scenarios]
     rotor_faults = any(e.has_rotor_faults for e in exos)
+    exo_groups = _Groups([_profile_key(s) for s in scenarios])
+    ref_groups = _Groups([repr(s.raw.get("reference")) + repr(s.duration) for s in scenarios])
     events = [merge_events(e.events() + s.reference.events()) for e, s in zip(exos, scenarios)]
     acc = MetricsAccumulator(dt, events)
     y0 = np.stack([s.initial_state for s in scenarios], -1)
@@ -100,6 +122,9 @@ def _run(scenarios: list[Scenario], xp, *, record: bool, chunk: int, progress=No
     n_in = plant.n_inputs
     shapes = {"state": (12,), "measured": (12,), "command": (n_in,), "u": (6,),
               "thrust": (), "saturated": ()}
+    # one set of chunk buffers, reused (fresh memory each chunk costs page faults)
+    buffers = {k: np.zeros((chunk, *shp, n_runs), bool if k == "saturated" else float)
+               for k, shp in shapes.items()}
     kept: dict[str, list] = {k: [] for k in shapes}
     exo_kept: dict[str, list] = {}
     valid_until = np.full(n_runs, steps)      # first invalid sample of each run
@@ -109,15 +134,17 @@ def _run(scenarios: list[Scenario], xp, *, record: bool, chunk: int, progress=No
         for c0 in range(0, steps, chunk):
             n = min(chunk, steps - c0)
             t = (c0 + np.arange(n)) * dt
-            blocks = [e.block(t) for e in exos]
-            exo = {k: np.stack([b[k] for b in blocks], -1) for k in blocks[0]}
-            refs = [s.reference.block(t) for s in scenarios]
-            ref = np.stack([np.column_stack([r["position"], r["yaw"], r["velocity"], r["yaw_rate"]])
-                            for r in refs], -1)                              # (n, 8, N)
-            noise = np.stack([e.noise.sample(n) for e in exos], -1)         # (n, 12, N)
+            # time-only signals, each distinct profile evaluated once and spread over its runs
+            blocks = [exos[j].block(t) for j in exo_groups.first]
+            exo = {k: exo_groups.spread(np.stack([b[k] for b in blocks], -1)) for k in blocks[0]}
+            ref = ref_groups.spread(np.stack([_reference_rows(scenarios[j].reference.block(t))
+                                              for j in ref_groups.first], -1))   # (n, 8, N)
+            noise_runs = np.empty((n_runs, n, 12))
+            for j, e in enumerate(exos):     # every run its own stream, as when run alone
+                noise_runs[j] = e.noise.sample(n)
+            noise = np.ascontiguousarray(noise_runs.transpose(1, 2, 0))         # (n, 12, N)
             dist = exo["arm"] + exo["external"]
-            buf = {k: np.empty((n, *shp, n_runs), bool if k == "saturated" else float)
-                   for k, shp in shapes.items()}
+            buf = {k: v[:n] for k, v in buffers.items()}
             b = {k: one(v) for k, v in buf.items()}
             rho_v, dist_v, noise_v, ref_v = one(exo["rho"]), one(dist), one(noise), one(ref)
             gain_v, stuck_v = one(exo["rotor_gain"]), one(exo["rotor_stuck"])
@@ -135,8 +162,8 @@ def _run(scenarios: list[Scenario], xp, *, record: bool, chunk: int, progress=No
                         held = plant.held_inputs(cmd, rows(rho_v[i]), rows(dist_v[i]))
                     b["state"][i] = xt
                     b["measured"][i] = ym
-                    b["command"][i] = cmd
-                    b["u"][i] = controller.u
+                    b["command"][i] = xp.vector(cmd)
+                    b["u"][i] = xp.vector(controller.u)
                     b["thrust"][i] = controller.thrust
                     b["saturated"][i] = controller.saturated
                     x = plant.step(x, held)
@@ -156,7 +183,7 @@ def _run(scenarios: list[Scenario], xp, *, record: bool, chunk: int, progress=No
                        saturated=buf["saturated"], rho=exo["rho"][:done], valid=valid)
             if record:
                 for k in shapes:
-                    kept[k].append(one(buf[k]))
+                    kept[k].append(one(buf[k]).copy())
                 for k, v in (("rho", exo["rho"]), ("arm_disturbance", exo["arm"]),
                              ("external_disturbance", exo["external"]), ("arm_angle", exo["arm_angle"]),
                              ("reference", ref), ("noise", noise)):
@@ -182,6 +209,32 @@ def _run(scenarios: list[Scenario], xp, *, record: bool, chunk: int, progress=No
             t = np.arange(len(series["state"])) * dt
         results.append(RunResult(s, status, t, series, events[j], exos[j].windows(), head))
     return results
+
+
+class _Groups:
+    """Runs that share a key: ``first`` holds one run per key, ``spread`` copies per-key
+    values (last axis) back out to every run."""
+
+    def __init__(self, keys: list[str]):
+        index: dict[str, int] = {}
+        self.inverse = np.array([index.setdefault(k, len(index)) for k in keys])
+        self.first = [keys.index(k) for k in index]
+        self.identity = len(index) == len(keys)
+
+    def spread(self, per_key: np.ndarray) -> np.ndarray:
+        return per_key if self.identity else per_key[..., self.inverse]
+
+
+def _profile_key(s: Scenario) -> str:
+    """What the fault, arm and disturbance signals of a run depend on (the seed only through
+    intermittent faults)."""
+    random = any(isinstance(f, dict) and f.get("profile") == "intermittent" for f in s.faults)
+    return repr((s.faults, s.arm, s.disturbance, s.plant, s.duration, s.seed if random else None))
+
+
+def _reference_rows(r: dict) -> np.ndarray:
+    """Reference block as rows x_d y_d z_d psi_d, their rates: (n, 8)."""
+    return np.column_stack([r["position"], r["yaw"], r["velocity"], r["yaw_rate"]])
 
 
 def merge_events(events: list[tuple[float, str]]) -> list[tuple[float, str]]:

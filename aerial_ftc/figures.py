@@ -71,9 +71,10 @@ CHANNELS = {
     "yaw": _Channel(5, r"yaw $\psi$", "rad", ATTITUDE_BAND_RAD, 1.0, "rad"),
 }
 
-# name: (columns, required); columns None = 1-D
+# name: (columns, required); columns None = 1-D. ``command`` is (T, 4) or (T, 6) by plant,
+# checked after the plant is known.
 _SERIES = {"state": (12, True), "measured": (12, True), "reference": (8, True),
-           "command": (None, True),  # (T, 4) or (T, 6) by plant, checked below "saturated": (None, True), "rho": (3, True),
+           "command": (None, True), "saturated": (None, True), "rho": (3, True),
            "arm_disturbance": (6, True), "external_disturbance": (6, True),
            "rho_hat": (3, False), "d_hat": (3, False), "sliding_surface": (6, False),
            "adaptive_gain": (6, False)}
@@ -342,7 +343,7 @@ def _figure_legend(fig, axes, ncols: int = 4, only=None):
                 handles.append(h)
                 labels.append(lab)
     if handles:
-        fig.legend(handles, labels, loc="outside upper center", ncols=min(ncols, len(labels)),
+        fig.legend(handles, labels, loc="outside lower center", ncols=min(ncols, len(labels)),
                    fontsize=8, frameon=False)
 
 
@@ -355,12 +356,14 @@ def _saturation_strip(ax, view):
     dt = float(np.median(np.diff(t)))
     edges = np.diff(np.r_[0, sat.astype(np.int8), 0])
     starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-    t0, t1 = t[starts], t[stops - 1] + dt
-    # spans closer than ~a pixel apart become one, so chattering saturation stays drawable
-    joined = (t0[1:] - t1[:-1]) > (t[-1] - t[0]) / 2000
-    t0, t1 = t0[np.r_[True, joined]], t1[np.r_[joined, True]]
-    ax.broken_barh(list(zip(t0, t1 - t0)), (0.96, 0.04), transform=ax.get_xaxis_transform(),
-                   color="black", label=f"saturated ({100 * sat.mean():.1f} % of steps)")
+    # every span at least ~2 px wide so a lone saturated step shows; spans that then touch
+    # become one, so chattering saturation stays cheap to draw
+    t0 = t[starts]
+    t1 = np.maximum(t[stops - 1] + dt, t0 + (t[-1] - t[0]) / 500)
+    apart = t0[1:] > t1[:-1]
+    t0, t1 = t0[np.r_[True, apart]], np.maximum.accumulate(t1)[np.r_[apart, True]]
+    ax.broken_barh(list(zip(t0, t1 - t0)), (0.95, 0.05), transform=ax.get_xaxis_transform(),
+                   color="black", label=f"saturated ({100 * sat.mean():.2g} % of steps)")
 
 
 def _title(view, what: str) -> str:
@@ -403,7 +406,7 @@ def _tracking_axes(ax, ax_err, entries, ch: str):
     tails = []
     for label, view, color in entries:
         if len(entries) == 1:
-            _line(ax_err, view.t, view.measured_error[:, c.index] * scale, color="0.6", lw=0.6,
+            _line(ax_err, view.t, view.measured_error[:, c.index] * scale, color="0.72", lw=0.5,
                   label="measured (with noise)")
         _line(ax, view.t, view.s["state"][:, c.index], color=color, lw=1.4, label=label)
         _line(ax_err, view.t, view.error[:, c.index] * scale, color=color, lw=1.1)
@@ -414,9 +417,11 @@ def _tracking_axes(ax, ax_err, entries, ch: str):
     ax_err.set_ylim(-lim, lim)
     ax.set_ylabel(f"{c.label} ({c.unit})")
     ax_err.set_ylabel(f"error ({c.error_unit})")
-    settled = [f"{label}: {_fmt(view.metrics.get('settling_time_s', {}).get(ch), '.2f', ' s')}"
-               for label, view, _ in entries]
-    ax_err.set_title("error, zoomed to the band — settling " + ", ".join(settled), fontsize=8)
+    settled = [_fmt((view.metrics.get("settling_time_s") or {}).get(ch), ".2f", " s")
+               for _, view, _ in entries]
+    if len(entries) > 1:
+        settled = [f"{label} {text}" for (label, _, _), text in zip(entries, settled)]
+    ax_err.set_title("error (zoom); settled: " + ", ".join(settled), fontsize=8)
     _time_axes(ax, [v for _, v, _ in entries], xlabel=False)
     _time_axes(ax_err, [v for _, v, _ in entries], xlabel=True)
 
@@ -440,14 +445,14 @@ def _rho_axes(ax, entries, columns):
         name = FAULT_CHANNELS[c]
         suffix = f" {name}" if len(columns) > 1 else ""
         true_color = LINE_COLORS[c] if len(columns) > 1 else "black"
-        _line(ax, first.t, first.s["rho"][:, c], color=true_color, lw=2.0,
+        _line(ax, first.t, first.s["rho"][:, c], color=true_color, lw=1.6, zorder=3,
               label=rf"true $\rho${suffix}")
         top = max(top, np.nanmax(first.s["rho"][:, c]))
         for label, view, color in entries:
             if "rho_hat" not in view.s:
                 continue
             text = (rf"$\hat\rho${suffix}" if len(entries) == 1 else rf"$\hat\rho$ {label}")
-            _line(ax, view.t, view.s["rho_hat"][:, c], lw=1.0, ls="-" if len(columns) == 1 else "--",
+            _line(ax, view.t, view.s["rho_hat"][:, c], lw=0.9, ls="-" if len(columns) == 1 else "--",
                   color=color if len(columns) == 1 else LINE_COLORS[c], label=text)
             top = max(top, np.nanmax(view.s["rho_hat"][:, c], initial=0.0))
     ax.set_ylim(-0.03, min(1.05, max(0.25, 1.15 * top)))
@@ -455,13 +460,20 @@ def _rho_axes(ax, entries, columns):
     _time_axes(ax, [v for _, v, _ in entries], xlabel=False)
 
 
+def _lift_limits(ax, view, lifts, headroom: float):
+    """Dashed lines at 0 and lift_max, with room above for the saturation strip (a legend)."""
+    lm = view.lift_max
+    ax.axhline(0.0, **LIMIT_STYLE, label=f"lift limits 0 and {lm:g} N")
+    ax.axhline(lm, **LIMIT_STYLE)
+    low, high = np.nanmin(lifts, initial=0.0), np.nanmax(lifts, initial=lm)
+    ax.set_ylim(min(-0.06 * lm, low), max((1 + headroom) * lm, high))
+
+
 def _inputs_axes(ax, view, k: int):
     """Command column k: a rotor lift with its limits, or a virtual input."""
     if view.plant == "quadrotor":
-        _line(ax, view.t, view.s["command"][:, k], color=LINE_COLORS[k], lw=0.9,
-              label=f"$L_{k + 1}$")
-        ax.axhline(0.0, **LIMIT_STYLE, label=f"lift limits 0, {view.lift_max:g} N")
-        ax.axhline(view.lift_max, **LIMIT_STYLE)
+        _line(ax, view.t, view.s["command"][:, k], color=LINE_COLORS[k], lw=0.9)
+        _lift_limits(ax, view, view.s["command"][:, k], headroom=0.12)
         ax.set_ylabel(f"$L_{k + 1}$ (N)")
         ax.set_title(f"rotor {k + 1}", fontsize=9)
     else:
@@ -512,15 +524,16 @@ def _faults_figure(view) -> Figure:
         _rho_axes(ax_rho, [("", view, LINE_COLORS[0])], [c])
         ax_rho.set_title(rf"$\rho$ {ch}", fontsize=9)
         ax_rho.set_ylabel(r"$\rho$ (–)")
-        _line(ax_rot, view.t, dist[:, 3 + c], color="black", lw=1.3, label=r"true $\tau + d$")
+        _line(ax_rot, view.t, dist[:, 3 + c], color="black", lw=0.9, zorder=3,
+              label=r"true $\tau + d$")
         if "d_hat" in view.s:
-            _line(ax_rot, view.t, view.s["d_hat"][:, c], color=LINE_COLORS[0], lw=0.9,
+            _line(ax_rot, view.t, view.s["d_hat"][:, c], color=LINE_COLORS[0], lw=0.8,
                   label=r"$\hat d$ (estimate)")
         ax_rot.set_title(rf"$\tau + d$ on {ch}", fontsize=9)
         ax_rot.set_ylabel("rad/s²")
         _time_axes(ax_rot, [view], xlabel=c == 2)
         lin = "xyz"[c]
-        _line(ax_lin, view.t, dist[:, c], color="black", lw=1.3, label=r"true $\tau + d$")
+        _line(ax_lin, view.t, dist[:, c], color="black", lw=0.9, label=r"true $\tau + d$")
         ax_lin.set_title(rf"$\tau + d$ on {lin}", fontsize=9)
         ax_lin.set_ylabel("m/s²")
         _time_axes(ax_lin, [view], xlabel=c == 2)
@@ -554,7 +567,7 @@ def _internals_figure(view) -> Figure:
 
 def _summary_figure(view) -> Figure:
     fig = _figure(SUMMARY_SIZE_IN)
-    axes = fig.subplots(3, 2, sharex="col")
+    axes = fig.subplots(3, 2)
     ax_pos, ax_err = axes[0]
     ax_att, ax_in = axes[1]
     ax_rho, ax_text = axes[2]
@@ -584,8 +597,7 @@ def _summary_figure(view) -> Figure:
         name = f"$L_{k + 1}$" if view.plant == "quadrotor" else f"$u_{k + 1}$"
         _line(ax_in, view.t, view.s["command"][:, k], color=LINE_COLORS[k], lw=0.7, label=name)
     if view.plant == "quadrotor":
-        ax_in.axhline(0.0, **LIMIT_STYLE)
-        ax_in.axhline(view.lift_max, **LIMIT_STYLE)
+        _lift_limits(ax_in, view, view.s["command"], headroom=0.45)
         ax_in.set_ylabel("rotor lift (N)")
         ax_in.set_title(f"rotor lifts (dashed: 0 and {view.lift_max:g} N)", fontsize=9)
     else:
@@ -597,10 +609,11 @@ def _summary_figure(view) -> Figure:
     ax_rho.set_ylabel(r"$\rho$ (–)")
     ax_rho.set_title(r"true $\rho$ (solid)" + (r", $\hat\rho$ (dashed)" if "rho_hat" in view.s
                                                else ""), fontsize=9)
+    for ax in (ax_err, ax_att, ax_in, ax_rho):
+        ax.sharex(ax_pos)
     for ax in (ax_pos, ax_err, ax_att, ax_in):
-        _time_axes(ax, [view], xlabel=False)
+        _time_axes(ax, [view], xlabel=ax is ax_in)
     ax_rho.set_xlabel("time (s)")
-    ax_in.set_xlabel("time (s)")
     shading = {lab for *_, lab in view.windows} | {"event"}
     for ax in (ax_pos, ax_err, ax_att, ax_in, ax_rho):
         data = [(h, lab) for h, lab in zip(*ax.get_legend_handles_labels()) if lab not in shading]

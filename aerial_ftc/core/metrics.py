@@ -95,6 +95,7 @@ class MetricsAccumulator:
             self._start[:len(run) + 1, j] = [0, *first]
             self._end[:len(run) + 1, j] = [*first, _OPEN]
             self._t_open[1:len(run) + 1, j] = times
+        self._buffers: dict[str, np.ndarray] = {}
         self.reset()
 
     def reset(self) -> None:
@@ -206,7 +207,7 @@ class MetricsAccumulator:
 
         ``valid`` is None when every sample of the chunk is valid.
         """
-        abs_error = np.abs(error)
+        abs_error = np.abs(error, out=self._scratch("abs_error", error.shape))
         if valid is None:
             self._n_valid += len(error)
         else:
@@ -217,6 +218,13 @@ class MetricsAccumulator:
         self._sq_sum += np.einsum("kcn,kcn->cn", abs_error, abs_error)
         np.greater(abs_error, self._band, out=out)
         np.einsum("kcn,kcn->kn", abs_error[:, :3], abs_error[:, :3], out=pos_sq)
+
+    def _scratch(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
+        """A reused float array of ``shape``: a fresh chunk-sized temporary costs page faults."""
+        size = math.prod(shape)
+        if name not in self._buffers or self._buffers[name].size < size:
+            self._buffers[name] = np.empty(size)
+        return self._buffers[name][:size].reshape(shape)
 
     def _windows(self, k0, out, pos_sq, valid):
         """Last out and last valid sample, and peak position error, of every window in a block."""
@@ -241,7 +249,7 @@ class MetricsAccumulator:
 
     def _lift_variation_add(self, lifts, pair_first, pair_rest):
         """Total variation of a chunk's lifts over consecutive valid samples."""
-        step = np.subtract(lifts[1:], lifts[:-1])
+        step = np.subtract(lifts[1:], lifts[:-1], out=self._scratch("lift_step", lifts[1:].shape))
         np.abs(step, out=step)
         first = np.abs(lifts[0] - self._prev_lifts)
         if pair_rest is None:
@@ -255,7 +263,7 @@ class MetricsAccumulator:
 
     def _estimation_add(self, rho, rho_hat, valid, pair_first, pair_rest, within, step):
         """Error sums of a chunk's ρ̂; its converged and step-change flags into the views given."""
-        err = np.subtract(rho_hat, rho)
+        err = np.subtract(rho_hat, rho, out=self._scratch("rho_error", rho.shape))
         np.abs(err, out=err)
         if valid is not None:
             np.copyto(err, 0.0, where=~valid[:, None, :])
@@ -263,7 +271,7 @@ class MetricsAccumulator:
         np.maximum(self._est_max, err.max(axis=0), out=self._est_max)
         np.less_equal(err, self.estimation_band, out=within)
         step[0] = (np.abs(rho[0] - self._prev_rho) > self.step_threshold) & pair_first
-        change = np.subtract(rho[1:], rho[:-1])
+        change = np.subtract(rho[1:], rho[:-1], out=self._scratch("rho_change", rho[1:].shape))
         np.greater(np.abs(change, out=change), self.step_threshold, out=step[1:])
         if valid is not None:
             within &= valid[:, None, :]

@@ -1,0 +1,198 @@
+"""``aerial-ftc``: run scenarios, benchmark the core, check scenario files.
+
+Subcommands::
+
+    aerial-ftc sim --scenario FILE --out DIR [--backend core] [--controller pid]
+                   [--plant quadrotor|decoupled] [--seed N] [--force]
+    aerial-ftc bench [--runs 1000] [--duration 3] [--json FILE]
+    aerial-ftc check FILE...
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .core.config import ConfigError
+from .core.scenario import CONTROLLERS, OBSERVERS, PLANT_MODELS, Scenario, load_scenario
+from .core.simulate import RunResult, Status, simulate, simulate_batch
+
+PACKAGE_ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_SCENARIO = PACKAGE_ROOT / "config" / "scenarios" / "paper_controller.yaml"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except ConfigError as exc:
+        print(f"aerial-ftc: error: {exc}", file=sys.stderr)
+        return 2
+    except FileExistsError as exc:
+        print(f"aerial-ftc: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("aerial-ftc: interrupted", file=sys.stderr)
+        return 130
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="aerial-ftc", description=__doc__.split("\n")[0])
+    sub = p.add_subparsers(dest="command", required=True)
+
+    sim = sub.add_parser("sim", help="run one scenario; write metrics.json and figures")
+    sim.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO,
+                     help="scenario YAML (default: the paper's controller scenario)")
+    sim.add_argument("--out", type=Path, required=True, help="output directory")
+    sim.add_argument("--backend", choices=("core",), default="core",
+                     help="core: the numerical core without ROS")
+    sim.add_argument("--controller", choices=CONTROLLERS, help="override the scenario's controller")
+    sim.add_argument("--observer", choices=OBSERVERS, help="override the scenario's observer")
+    sim.add_argument("--plant", choices=PLANT_MODELS, help="override the scenario's plant model")
+    sim.add_argument("--seed", type=int, help="override the scenario's seed")
+    sim.add_argument("--duration", type=float, help="override the scenario's duration (s)")
+    sim.add_argument("--force", action="store_true", help="overwrite an existing output directory")
+    sim.add_argument("--no-figures", action="store_true", help="write metrics.json only")
+    sim.add_argument("--save-series", action="store_true",
+                     help="also write the whole time series as series.npz")
+    sim.set_defaults(func=cmd_sim)
+
+    bench = sub.add_parser("bench", help="measure single-run and batch speed and peak memory")
+    bench.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO)
+    bench.add_argument("--runs", type=int, default=1000, help="batch size (default 1000)")
+    bench.add_argument("--duration", type=float, default=3.0,
+                       help="simulated seconds per batch run (default 3)")
+    bench.add_argument("--workers", type=int, help="worker processes of the batch (default: one per CPU)")
+    bench.add_argument("--json", type=Path, help="also write the numbers to this file")
+    bench.set_defaults(func=cmd_bench)
+
+    check = sub.add_parser("check", help="validate scenario files")
+    check.add_argument("files", type=Path, nargs="+")
+    check.set_defaults(func=cmd_check)
+    return p
+
+
+def _scenario(args) -> Scenario:
+    overrides = {"seed": args.seed, "duration": args.duration}
+    scenario = load_scenario(args.scenario, **overrides)
+    changes = {}
+    if args.controller and args.controller != scenario.controller["type"]:
+        changes["controller"] = {"type": args.controller}
+    if args.observer:
+        changes["observer"] = {"type": args.observer}
+    if args.plant:
+        changes["plant"] = {**scenario.raw.get("plant", {}), "model": args.plant}
+    return scenario.with_overrides(**changes) if changes else scenario
+
+
+def cmd_sim(args) -> int:
+    scenario = _scenario(args)
+    out = _output_dir(args.out, args.force)
+    result = simulate(scenario, progress=_progress_bar(scenario.name))
+    write_run(result, out, figures=not args.no_figures, series=args.save_series)
+    _summary(result, out)
+    return 0 if result.status is Status.OK else 1
+
+
+def _output_dir(out: Path, force: bool) -> Path:
+    if out.exists() and any(out.iterdir()) and not force:
+        raise FileExistsError(f"{out} exists and is not empty; pass --force to overwrite it")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def write_run(result: RunResult, out: Path, *, figures: bool = True, series: bool = False) -> None:
+    """metrics.json (and figures/, series.npz) of one run into ``out``."""
+    metrics = dict(result.metrics)
+    metrics["config"] = {"plant": result.scenario.plant, "controller": result.scenario.controller,
+                         "observer": result.scenario.observer}
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
+    if series:
+        np.savez_compressed(out / "series.npz", t=result.t, **result.series)
+    if figures:
+        from .figures import write_run_figures
+        write_run_figures(result, out / "figures")
+
+
+def _progress_bar(name: str):
+    if not sys.stderr.isatty():
+        return None
+    def show(fraction: float):
+        filled = int(40 * fraction)
+        sys.stderr.write(f"\r{name} [{'#' * filled}{'.' * (40 - filled)}] {100 * fraction:5.1f} %")
+        if fraction >= 1.0:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+    return show
+
+
+def _summary(result: RunResult, out: Path) -> None:
+    m = result.metrics
+    settle = ", ".join(f"{k} {_fmt(v)}" for k, v in m["settling_time_s"].items())
+    print(f"{m['scenario']}: {m['status']} | {m['controller']} on {m['plant']} | "
+          f"{m['steps']} steps in {m['wall_time_s']:.2f} s ({m['real_time_factor']:.1f}x real time)")
+    print(f"  settling (s): {settle}")
+    print(f"  chattering {_fmt(m['chattering_N_per_s'])} N/s, saturation {_fmt(m['saturation_fraction'])}, "
+          f"max deviation per event (m): {[_fmt(v) for v in m['max_deviation_m']]}")
+    print(f"  wrote {out}/metrics.json" + ("" if not (out / "figures").exists() else f" and {out}/figures/"))
+
+
+def _fmt(v) -> str:
+    return "never" if v is None else f"{v:.3g}"
+
+
+def cmd_bench(args) -> int:
+    scenario = load_scenario(args.scenario)
+    numbers = {"scenario": scenario.name, "controller": scenario.controller["type"]}
+    simulate(scenario.with_overrides(duration=1.0))     # warm-up (imports, caches)
+    t0 = time.perf_counter()
+    single = simulate(scenario)
+    wall = time.perf_counter() - t0
+    numbers["single_steps"] = scenario.steps
+    numbers["single_wall_s"] = wall
+    numbers["single_steps_per_s"] = scenario.steps / wall
+    base = scenario.with_overrides(duration=args.duration)
+    batch = [base.with_overrides(seed=scenario.seed + i) for i in range(args.runs)]
+    t0 = time.perf_counter()
+    metrics = simulate_batch(batch, workers=args.workers)
+    wall = time.perf_counter() - t0
+    numbers["batch_runs"] = args.runs
+    numbers["batch_steps_per_run"] = base.steps
+    numbers["batch_wall_s"] = wall
+    numbers["batch_scenario_steps_per_s"] = args.runs * base.steps / wall
+    numbers["batch_diverged"] = sum(m["status"] != "ok" for m in metrics)
+    numbers["peak_memory_MiB"] = max(resource.getrusage(who).ru_maxrss
+                                     for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)) / 1024
+    numbers["single_status"] = single.status.value
+    print(f"single run  : {numbers['single_steps']} steps in {numbers['single_wall_s']:.2f} s = "
+          f"{numbers['single_steps_per_s']:,.0f} steps/s ({scenario.name}, {numbers['controller']}, with metrics)")
+    print(f"batch       : {args.runs} runs x {base.steps} steps in {wall:.2f} s = "
+          f"{numbers['batch_scenario_steps_per_s']:,.0f} scenario-steps/s")
+    print(f"peak memory : {numbers['peak_memory_MiB']:.0f} MiB (largest process)")
+    if args.json:
+        args.json.write_text(json.dumps(numbers, indent=2) + "\n")
+    return 0
+
+
+def cmd_check(args) -> int:
+    failed = 0
+    for path in args.files:
+        try:
+            s = load_scenario(path)
+            print(f"{path}: ok ({s.name}: {s.duration:g} s at dt {s.dt:g} s, {s.plant['model']}, "
+                  f"{s.controller['type']})")
+        except ConfigError as exc:
+            failed += 1
+            print(f"{path}: {exc}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,240 @@
+"""Tests of aerial_ftc.figures: the PNG figures of a run and the method overlays."""
+
+import pathlib
+import threading
+import time
+import types
+
+import numpy as np
+import pytest
+from matplotlib.image import imread
+
+from aerial_ftc.figures import (FigureInputError, MAX_POINTS, WINDOW_STYLE, envelope,
+                                write_overlay_figures, write_run_figures)
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+LIFT_MAX, HOVER = 7.0, 1.121 * 9.8 / 4
+START = np.array([0.4, 0.0, 0.6, -0.1, -0.2, 0.1])
+TARGET = np.array([-0.1, 0.5, 0.3, 0.0, 0.0, 0.0])
+FAULT_AT, ARM = 7.0, (17.0, 21.0)
+WINDOWS = [(FAULT_AT, 30.0, "fault", f"{ch} step") for ch in ("roll", "pitch", "yaw")] + [
+    (*ARM, "arm", "arm motion")]
+RUN_FILES = {"position.png", "attitude.png", "lifts.png", "faults.png", "summary.png"}
+CHANNEL_FILES = {f"compare_{ch}.png" for ch in ("x", "y", "z", "roll", "pitch", "yaw")}
+RHO_FILES = {f"compare_rho_{ch}.png" for ch in ("roll", "pitch", "yaw")}
+
+
+def make_run(plant="quadrotor", *, rho_hat=True, internals=False, windows=WINDOWS, seed=0,
+             steps=3000, dt=0.01, tau=0.4):
+    """A synthetic run shaped like RunResult: an exponential approach to the target, a 15 %
+    fault at 7 s, the arm swinging between 17 and 21 s, noise |n| < 0.015."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(steps) * dt
+    approach = np.exp(-t / tau)[:, None]
+    state = np.zeros((steps, 12))
+    arm = np.zeros((steps, 6))
+    swinging = (t >= ARM[0]) & (t < ARM[1])
+    arm[swinging, 3] = 2.0 * np.sin(2 * np.pi * 0.5 * (t[swinging] - ARM[0]))
+    arm[swinging, 4] = 1.5 * np.sin(2 * np.pi * 0.5 * (t[swinging] - ARM[0]))
+    arm[swinging, 0:2] = 0.3 * np.sin(2 * np.pi * 0.5 * (t[swinging] - ARM[0]))[:, None]
+    bump = np.where(t >= FAULT_AT, np.exp(-(t - FAULT_AT) / 0.3) * (t - FAULT_AT), 0.0)
+    state[:, :6] = TARGET + (START - TARGET) * approach + 0.01 * bump[:, None]
+    state[:, :6] += 0.002 * arm[:, [0, 1, 2, 3, 4, 5]] + 0.001 * rng.standard_normal((steps, 6))
+    state[:, 6:] = np.gradient(state[:, :6], dt, axis=0)
+    measured = state + rng.uniform(-0.015, 0.015, state.shape)
+    reference = np.zeros((steps, 8))
+    reference[:, 0:3], reference[:, 3] = TARGET[0:3], TARGET[5]
+    rho = np.where(t[:, None] >= FAULT_AT, 0.15, 0.0) * np.ones((1, 3))
+    lifts = np.clip(HOVER + 4.0 * approach + 0.3 * rng.standard_normal((steps, 4)), 0, LIFT_MAX)
+    n_in = 4 if plant == "quadrotor" else 6
+    command = lifts if n_in == 4 else 30 * approach * rng.standard_normal((steps, 6))
+    series = {"state": state, "measured": measured, "reference": reference, "command": command,
+              "u": rng.standard_normal((steps, 6)), "thrust": lifts.sum(1),
+              "saturated": (lifts >= LIFT_MAX).any(1) | (lifts <= 0).any(1), "rho": rho,
+              "arm_disturbance": arm, "external_disturbance": 0.05 * rng.standard_normal((steps, 6)),
+              "arm_angle": np.where(swinging, np.sin(t), 0.0)}
+    if rho_hat:
+        lag = np.where(t >= FAULT_AT, 1 - np.exp(-(t - FAULT_AT) / 0.5), 0.0)[:, None]
+        series["rho_hat"] = 0.15 * lag + 0.01 * rng.standard_normal((steps, 3))
+        series["d_hat"] = arm[:, 3:] + 0.1 * rng.standard_normal((steps, 3))
+    if internals:
+        series["sliding_surface"] = approach * rng.standard_normal((steps, 6))
+        series["adaptive_gain"] = np.cumsum(np.abs(rng.standard_normal((steps, 6))), 0) * 1e-3
+    events = sorted([(FAULT_AT, f"{ch} step 0.15") for ch in ("roll", "pitch", "yaw")]
+                    + [(ARM[0], "arm motion")])
+    metrics = {"scenario": "paper_controller", "controller": "pid", "observer": "none",
+               "plant": plant, "status": "ok", "diverged_at_s": None,
+               "settling_time_s": {"x": 1.6, "y": 1.55, "z": 1.7, "roll": 2.1, "pitch": 2.3,
+                                   "yaw": None},
+               "chattering_N_per_s": 3210.0 if plant == "quadrotor" else None,
+               "saturation_fraction": float(series["saturated"].mean()),
+               "max_deviation_m": [0.008, 0.011, 0.004],
+               "fault_estimation": ({ch: {"rmse": 0.02, "max_error": 0.15}
+                                     for ch in ("roll", "pitch", "yaw")} if rho_hat else None)}
+    scenario = types.SimpleNamespace(name="paper_controller",
+                                     plant={"model": plant, "lift_max": LIFT_MAX})
+    return types.SimpleNamespace(t=t, series=series, windows=list(windows), events=events,
+                                 metrics=metrics, scenario=scenario)
+
+
+def png(path: pathlib.Path) -> np.ndarray:
+    """The image of a valid PNG file at least 800 px wide, as an (H, W, 3) float array."""
+    assert path.read_bytes()[:8] == PNG_SIGNATURE, f"{path.name} is not a PNG"
+    image = imread(path)
+    assert image.ndim == 3 and image.shape[1] >= 800, f"{path.name}: {image.shape}"
+    return image[..., :3]
+
+
+def shading_pixels(image: np.ndarray, kind: str) -> int:
+    """Pixels of exactly the window colour of ``kind`` blended over the white axes."""
+    from matplotlib.colors import to_rgb
+    color, alpha = WINDOW_STYLE[kind]
+    blend = 1 - alpha * (1 - np.array(to_rgb(color)))
+    return int((np.abs(image - blend).max(axis=-1) < 0.015).sum())
+
+
+# --------------------------------------------------------------------------- one run
+
+@pytest.mark.parametrize("rho_hat", [True, False], ids=["with_rho_hat", "without_rho_hat"])
+def test_quadrotor_run_writes_every_figure_as_png(tmp_path, rho_hat):
+    paths = write_run_figures(make_run(rho_hat=rho_hat), tmp_path / "figs")
+    assert {p.name for p in paths} == RUN_FILES
+    assert all(p.parent == tmp_path / "figs" for p in paths)
+    for p in paths:
+        png(p)
+
+
+def test_decoupled_run_draws_inputs_instead_of_lifts(tmp_path):
+    names = {p.name for p in write_run_figures(make_run("decoupled"), tmp_path)}
+    assert names == RUN_FILES - {"lifts.png"} | {"inputs.png"}
+    assert not (tmp_path / "lifts.png").exists()
+    png(tmp_path / "inputs.png")
+
+
+def test_internals_figure_only_when_the_controller_recorded_them(tmp_path):
+    with_internals = write_run_figures(make_run(internals=True), tmp_path / "a")
+    assert "internals.png" in {p.name for p in with_internals}
+    png(tmp_path / "a" / "internals.png")
+    assert "internals.png" not in {p.name for p in write_run_figures(make_run(), tmp_path / "b")}
+
+
+def test_fault_and_arm_windows_are_shaded_in_their_own_colours(tmp_path):
+    write_run_figures(make_run(windows=WINDOWS), tmp_path / "shaded")
+    write_run_figures(make_run(windows=[]), tmp_path / "plain")
+    for name in ("position.png", "attitude.png", "faults.png"):
+        shaded, plain = png(tmp_path / "shaded" / name), png(tmp_path / "plain" / name)
+        assert shaded.shape != plain.shape or not np.array_equal(shaded, plain)
+        for kind in ("fault", "arm"):
+            # whole panels of area are tinted with the window's colour, and only then
+            assert shading_pixels(shaded, kind) > 0.01 * shaded[..., 0].size, (name, kind)
+            assert shading_pixels(plain, kind) < 1e-4 * plain[..., 0].size, (name, kind)
+
+
+def test_the_same_run_gives_the_same_pixels_even_from_threads(tmp_path):
+    run = make_run(internals=True)
+    serial = write_run_figures(run, tmp_path / "serial")
+    threads = [threading.Thread(target=write_run_figures, args=(run, tmp_path / f"thread{i}"))
+               for i in range(2)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    for p in serial:
+        for i in range(2):
+            np.testing.assert_array_equal(png(tmp_path / f"thread{i}" / p.name), png(p))
+
+
+def test_a_long_run_at_1khz_draws_quickly(tmp_path):
+    run = make_run(steps=30_000, dt=0.001, internals=True)
+    start = time.perf_counter()
+    paths = write_run_figures(run, tmp_path)
+    elapsed = time.perf_counter() - start
+    # well under a second per figure on a quiet machine; the bound leaves room for a busy CI
+    assert elapsed < 2.5 * len(paths), f"{len(paths)} figures took {elapsed:.1f} s"
+
+
+# --------------------------------------------------------------------------- overlays
+
+def test_overlay_writes_channels_and_fault_estimates(tmp_path):
+    runs = {"ANFTSM": make_run(seed=1, tau=0.3), "SMC [41]": make_run(seed=2, rho_hat=False),
+            "PID": make_run(seed=3, rho_hat=False, tau=0.6)}
+    paths = write_overlay_figures(runs, tmp_path / "cmp")
+    assert {p.name for p in paths} == CHANNEL_FILES | RHO_FILES
+    for p in paths:
+        png(p)
+
+
+def test_overlay_without_estimates_has_no_rho_figures_and_honours_prefix(tmp_path):
+    runs = {"SMC [41]": make_run(rho_hat=False), "PID": make_run(rho_hat=False, seed=4)}
+    names = {p.name for p in write_overlay_figures(runs, tmp_path, prefix="paper")}
+    assert names == {n.replace("compare", "paper") for n in CHANNEL_FILES}
+
+
+def test_overlay_draws_every_method(tmp_path):
+    one = {"ANFTSM": make_run(seed=1)}
+    two = {"ANFTSM": make_run(seed=1), "PID": make_run(seed=3, tau=1.5)}
+    write_overlay_figures(one, tmp_path / "one")
+    write_overlay_figures(two, tmp_path / "two")
+    for name in ("compare_x.png", "compare_rho_roll.png"):
+        a, b = png(tmp_path / "one" / name), png(tmp_path / "two" / name)
+        assert a.shape != b.shape or not np.array_equal(a, b)
+
+
+# --------------------------------------------------------------------------- decimation
+
+def test_envelope_keeps_every_bins_extremes_within_the_point_budget():
+    rng = np.random.default_rng(5)
+    t = np.arange(30_000) * 1e-3
+    y = np.sin(t) + 0.05 * rng.standard_normal(t.size)
+    y[12_345] = 3.0    # one spike must survive
+    y[20_000] = -4.0
+    tk, yk = envelope(t, y)
+    assert len(tk) == len(yk) <= MAX_POINTS
+    assert np.all(np.diff(tk) >= 0)
+    assert yk.max() == 3.0 and yk.min() == -4.0
+    # the bins hold ceil(30000 / 2500) = 12 samples: over any whole number of bins the
+    # decimated line reaches exactly the full series' min and max
+    for k in range(0, t.size, 600):
+        window = slice(k, k + 600)
+        kept = (tk >= t[window][0]) & (tk <= t[window][-1])
+        assert yk[kept].max() == y[window].max() and yk[kept].min() == y[window].min()
+
+
+def test_envelope_leaves_short_series_alone_and_breaks_at_nan_gaps():
+    t = np.arange(100.0)
+    tk, yk = envelope(t, np.cos(t))
+    np.testing.assert_array_equal(tk, t)
+    y = np.ones(10_000)
+    y[4_000:6_000] = np.nan
+    _, yk = envelope(np.arange(10_000.0), y, max_points=1000)
+    assert np.isnan(yk).any() and np.nanmax(yk) == 1.0
+    with pytest.raises(ValueError, match="max_points"):
+        envelope(t, t, max_points=1)
+
+
+# --------------------------------------------------------------------------- bad input
+
+def test_missing_series_is_refused_with_its_name(tmp_path):
+    run = make_run()
+    del run.series["rho"]
+    with pytest.raises(FigureInputError, match="'rho'"):
+        write_run_figures(run, tmp_path)
+
+
+def test_wrong_shape_is_refused_with_the_expected_shape(tmp_path):
+    run = make_run()
+    run.series["state"] = run.series["state"][:, :6]
+    with pytest.raises(FigureInputError, match=r"state.*\(3000, 12\)"):
+        write_run_figures(run, tmp_path)
+
+
+def test_quadrotor_without_lift_limit_is_refused(tmp_path):
+    run = make_run()
+    run.scenario = types.SimpleNamespace(plant={"model": "quadrotor"})
+    with pytest.raises(FigureInputError, match="lift_max"):
+        write_run_figures(run, tmp_path)
+
+
+def test_overlay_of_nothing_is_refused(tmp_path):
+    with pytest.raises(FigureInputError, match="empty"):
+        write_overlay_figures({}, tmp_path)

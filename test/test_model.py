@@ -1,0 +1,199 @@
+"""Plant and mixer: eq. (1), (2), (5), the kinematics, RK4, desaturation, both backends."""
+
+import math
+
+import numpy as np
+import pytest
+
+from aerial_ftc.core.model import (ARRAY, SCALAR, TABLE1, DecoupledPlant, Mixer, PlantParams,
+                                   QuadrotorPlant, body_rates, euler_rates, wrap_angle)
+
+P = PlantParams.from_runs([TABLE1], SCALAR)
+M, L, (IX, IY, IZ), G, C, LMAX = 1.121, 0.54, (0.010, 0.008, 0.015), 9.8, 0.016, 7.0
+ZERO3, ZERO6 = [0.0] * 3, [0.0] * 6
+
+
+def quad(dt=0.001):
+    return QuadrotorPlant(P, dt, SCALAR)
+
+
+def test_eq1_rows_by_hand():
+    u0, u4, u5, u6 = Mixer(P).inputs([1.0, 2.0, 3.0, 4.0])
+    assert u0 == pytest.approx(10.0)
+    assert u4 == pytest.approx(L / IX * (4.0 - 2.0))
+    assert u5 == pytest.approx(L / IY * (3.0 - 1.0))
+    assert u6 == pytest.approx(C / IZ * (-1.0 + 2.0 - 3.0 + 4.0))
+
+
+@pytest.mark.parametrize("u", [(11.0, 0.0, 0.0, 0.0), (12.3, 40.0, -25.0, 3.0), (5.0, -80.0, 60.0, -9.0)])
+def test_mixer_inverse_is_exact(u):
+    mixer = Mixer(P)
+    np.testing.assert_allclose(mixer.inputs(mixer.lifts(*u)), u, rtol=1e-13, atol=1e-12)
+    lifts = [0.7, 3.1, 2.2, 5.9]
+    np.testing.assert_allclose(mixer.lifts(*mixer.inputs(lifts)), lifts, rtol=1e-13)
+
+
+def test_hover_lifts_are_mg_over_4_and_hold_the_vehicle():
+    mixer = Mixer(P)
+    lifts, saturated = mixer.allocate(M * G, 0.0, 0.0, 0.0)
+    np.testing.assert_allclose(lifts, [M * G / 4] * 4, rtol=1e-15)
+    assert not saturated
+    plant = quad()
+    x = plant.from_output([0.0, 0.0, 1.0] + [0.0] * 9)
+    dx = plant.derivative(x, plant.held_inputs(lifts, ZERO3, ZERO6))
+    np.testing.assert_allclose(dx, 0.0, atol=1e-14)
+
+
+def test_zero_lift_is_free_fall_at_g():
+    plant = quad()
+    x = plant.from_output([0.0, 0.0, 10.0, 0.3, -0.2, 1.0] + [0.0] * 6)
+    for _ in range(1000):
+        x = plant.step(x, plant.held_inputs([0.0] * 4, ZERO3, ZERO6))
+    y = plant.output(x)
+    assert y[2] == pytest.approx(10.0 - 0.5 * G, abs=1e-10)
+    assert y[8] == pytest.approx(-G, abs=1e-10)
+    np.testing.assert_allclose(y[:2] + y[3:8], [0.0, 0.0, 0.3, -0.2, 1.0, 0.0, 0.0], atol=1e-12)
+
+
+def test_gyroscopic_terms_hand_computed():
+    # level attitude, so Euler rates = body rates: p' = (Iy - Iz)/Ix q r etc.
+    p, q, r = 0.7, -1.3, 2.1
+    plant = quad()
+    lifts = [M * G / 4] * 4
+    x = plant.from_output([0.0] * 9 + [p, q, r])
+    dx = plant.derivative(x, plant.held_inputs(lifts, ZERO3, ZERO6))
+    np.testing.assert_allclose(dx[9:12], [(IY - IZ) / IX * q * r, (IZ - IX) / IY * p * r,
+                                          (IX - IY) / IZ * p * q], rtol=1e-14)
+    # the decoupled plant of eq. (5): the same terms, in Euler-angle rates, at any attitude
+    dec = DecoupledPlant(P, 0.001, SCALAR)
+    y = [0.0, 0.0, 0.0, 0.4, -0.3, 1.0, 0.0, 0.0, 0.0, p, q, r]
+    dy = dec.derivative(y, dec.held_inputs([0.0, 0.0, M * G, 0.0, 0.0, 0.0], ZERO3, ZERO6))
+    np.testing.assert_allclose(dy[9:12], [(IY - IZ) / IX * q * r, (IZ - IX) / IY * p * r, (IX - IY) / IZ * p * q],
+                               rtol=1e-14)
+
+
+def test_euler_body_rate_round_trip():
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        phi, theta = rng.uniform(-1.2, 1.2), rng.uniform(-1.3, 1.3)
+        rates = rng.normal(size=3)
+        back = euler_rates(SCALAR, phi, theta, *body_rates(SCALAR, phi, theta, *rates))
+        np.testing.assert_allclose(back, rates, rtol=1e-12, atol=1e-12)
+    # by hand: pure yaw rate seen from a pitched body
+    p, q, r = body_rates(SCALAR, 0.0, 0.5, 0.0, 0.0, 1.0)
+    np.testing.assert_allclose([p, q, r], [-math.sin(0.5), 0.0, math.cos(0.5)], atol=1e-15)
+
+
+@pytest.mark.parametrize("rho", [0.15, 0.5, 0.9])
+def test_fault_scales_the_angular_acceleration_by_one_minus_rho(rho):
+    plant = quad()
+    x = plant.from_output([0.0] * 12)
+    lifts = [2.0, 2.5, 3.5, 3.0]        # roll, pitch and yaw torque at once
+    healthy = plant.derivative(x, plant.held_inputs(lifts, ZERO3, ZERO6))
+    for ch in range(3):
+        faulty_rho = [0.0] * 3
+        faulty_rho[ch] = rho
+        faulty = plant.derivative(x, plant.held_inputs(lifts, faulty_rho, ZERO6))
+        assert faulty[9 + ch] == (1.0 - rho) * healthy[9 + ch]
+        others = [i for i in range(12) if i != 9 + ch]
+        np.testing.assert_array_equal(np.array(faulty)[others], np.array(healthy)[others])
+
+
+def test_rotor_fault_gain_and_stuck():
+    plant = quad()
+    lifts = [3.0, 3.0, 3.0, 3.0]
+    out = plant.applied_lifts(lifts, [1.0, 0.5, 1.0, 1.0], [float("nan"), float("nan"), 1.2, float("nan")])
+    assert out == [3.0, 1.5, 1.2, 3.0]
+    assert plant.applied_lifts([9.0, -1.0, 3.0, 3.0]) == [LMAX, 0.0, 3.0, 3.0]   # rotors saturate
+
+
+def test_rk4_is_fourth_order():
+    """Halving the step cuts the error about 16x (against a much finer RK4 solution)."""
+    lifts = [2.6, 3.1, 2.9, 2.4]
+    y0 = [0.1, -0.2, 1.0, 0.3, -0.4, 0.5, 0.2, 0.1, -0.3, 1.5, -1.0, 0.8]
+
+    def solve(h, t_end=0.5):
+        plant = quad(h)
+        x = plant.from_output(y0)
+        held = plant.held_inputs(lifts, [0.1, 0.0, 0.2], ZERO6)
+        for _ in range(int(round(t_end / h))):
+            x = plant.step(x, held)
+        return np.array(x)
+
+    exact = solve(1e-4)
+    errors = [np.abs(solve(h) - exact).max() for h in (0.02, 0.01, 0.005)]
+    ratios = [errors[0] / errors[1], errors[1] / errors[2]]
+    assert all(13.0 < r < 19.0 for r in ratios), (errors, ratios)
+
+
+def test_desaturation_keeps_roll_pitch_when_thrust_is_cut():
+    mixer = Mixer(P)
+    u4, u5 = 300.0, -150.0
+    for thrust in (0.0, 2.0):       # thrust cut below what the torques need
+        lifts, saturated = mixer.allocate(thrust, u4, u5, 0.0)
+        assert saturated
+        assert min(lifts) == pytest.approx(0.0, abs=1e-12)
+        assert max(lifts) <= LMAX + 1e-12
+        _, a4, a5, _ = mixer.inputs(lifts)
+        assert a4 == pytest.approx(u4, rel=1e-12) and a5 == pytest.approx(u5, rel=1e-12)
+
+
+def test_desaturation_order_thrust_then_yaw_then_roll_pitch():
+    mixer = Mixer(P)
+    # full thrust with a roll command: thrust is given up, roll kept
+    lifts, sat = mixer.allocate(4 * LMAX, 200.0, 0.0, 0.0)
+    assert sat and max(lifts) == pytest.approx(LMAX)
+    assert mixer.inputs(lifts)[1] == pytest.approx(200.0)
+    # roll plus yaw that fit only if thrust moves: roll and yaw kept, thrust given up
+    lifts, sat = mixer.allocate(6.0, 300.0, 0.0, 5.0)
+    u0, a4, _, a6 = mixer.inputs(lifts)
+    assert sat and a4 == pytest.approx(300.0) and a6 == pytest.approx(5.0) and u0 > 6.0
+    # a yaw demand too large for what roll leaves: roll kept, yaw cut
+    lifts, sat = mixer.allocate(M * G, 300.0, 0.0, 40.0)
+    u0, a4, _, a6 = mixer.inputs(lifts)
+    assert sat and a4 == pytest.approx(300.0) and 0.0 < a6 < 40.0
+    assert min(lifts) >= -1e-12 and max(lifts) <= LMAX + 1e-12
+    # roll/pitch beyond the range: scaled together, axis kept
+    lifts, sat = mixer.allocate(M * G, 2000.0, 1000.0, 0.0)
+    _, a4, a5, _ = mixer.inputs(lifts)
+    assert sat and a4 / a5 == pytest.approx(2.0) and a4 < 2000.0
+    # feasible commands are left alone
+    u = (M * G, 50.0, -40.0, 2.0)
+    lifts, sat = mixer.allocate(*u)
+    assert not sat
+    np.testing.assert_allclose(mixer.inputs(lifts), u, rtol=1e-12)
+
+
+def test_desaturated_lifts_always_in_range():
+    rng = np.random.default_rng(7)
+    params = PlantParams.from_runs([TABLE1] * 2000, ARRAY)
+    mixer = Mixer(params, ARRAY)
+    u = rng.normal(size=(4, 2000)) * np.array([[10.0], [400.0], [400.0], [30.0]]) + np.array([[11.0], [0], [0], [0]])
+    lifts, sat = mixer.allocate(*u)
+    lifts = np.array(lifts)
+    assert lifts.min() >= -1e-12 and lifts.max() <= LMAX + 1e-12
+    exact = np.array(mixer.lifts(*u))
+    inside = (exact.min(axis=0) >= 0) & (exact.max(axis=0) <= LMAX)
+    np.testing.assert_array_equal(sat, ~inside)
+    np.testing.assert_allclose(lifts[:, inside], exact[:, inside], rtol=1e-13)
+
+
+def test_scalar_and_array_backends_agree_bit_for_bit():
+    rng = np.random.default_rng(11)
+    y0 = rng.normal(scale=0.3, size=(12, 5))
+    lifts = rng.uniform(1.0, 5.0, size=(4, 5))
+    batch = QuadrotorPlant(PlantParams.from_runs([TABLE1] * 5, ARRAY), 0.001, ARRAY)
+    xb = batch.from_output(y0)
+    for _ in range(50):
+        xb = batch.step(xb, batch.held_inputs(lifts, np.full((3, 5), 0.1), np.zeros((6, 5))))
+    for j in range(5):
+        plant = quad()
+        x = plant.from_output(y0[:, j])
+        for _ in range(50):
+            x = plant.step(x, plant.held_inputs(lifts[:, j].tolist(), [0.1] * 3, ZERO6))
+        np.testing.assert_array_equal(np.array(x), xb[:, j])
+
+
+def test_wrap_angle():
+    np.testing.assert_allclose(wrap_angle(np.array([0.0, 3.5, -3.5, 2 * np.pi])),
+                               [0.0, 3.5 - 2 * np.pi, -3.5 + 2 * np.pi, 0.0], atol=1e-15)

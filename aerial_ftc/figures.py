@@ -347,6 +347,10 @@ def _figure_legend(fig, axes, ncols: int = 4, only=None):
                    fontsize=8, frameon=False)
 
 
+def _shading_labels(view) -> set[str]:
+    return {label for *_, label in view.windows} | {"event"}
+
+
 def _saturation_strip(ax, view):
     """Mark the samples where the mixer had to give something up: a strip along the top."""
     sat = view.s["saturated"]
@@ -508,9 +512,11 @@ def _inputs_figure(view) -> Figure:
         ax.set_xlabel("time (s)")
     m = view.metrics
     what = "Rotor lifts" if view.plant == "quadrotor" else "Virtual inputs"
-    fig.suptitle(f"{_title(view, what)}\nchattering {_fmt(m.get('chattering_N_per_s'), '.0f', ' N/s')}"
-                 f", saturated {_fmt(_percent(m.get('saturation_fraction')), '.1f', ' %')} of steps",
-                 fontsize=11)
+    numbers = [f"{text} {_fmt(value, spec, unit)}" for text, value, spec, unit in (
+        ("chattering", m.get("chattering_N_per_s"), ".0f", " N/s"),
+        ("saturated", _percent(m.get("saturation_fraction")), ".2g", " % of steps"))
+        if value is not None]
+    fig.suptitle(_title(view, what) + ("\n" + ", ".join(numbers) if numbers else ""))
     _figure_legend(fig, axes.ravel(), ncols=6)
     return fig
 
@@ -544,24 +550,25 @@ def _faults_figure(view) -> Figure:
 
 
 def _internals_figure(view) -> Figure:
-    rows = [(k, text) for k, text in (("sliding_surface", "sliding surface $s$"),
-                                      ("adaptive_gain", r"adaptive gain $\hat D$"))
-            if k in view.s]
+    # s in velocity units, D̂ in acceleration units, as the ROS topics carry them (DESIGN.md §4)
+    rows = [(key, text, units) for key, text, units in (
+        ("sliding_surface", "sliding surface $s$", ("m/s", "rad/s")),
+        ("adaptive_gain", r"adaptive gain $\hat D$", ("m/s²", "rad/s²"))) if key in view.s]
     fig = _figure(PANELS_SIZE_IN)
     axes = np.atleast_2d(fig.subplots(len(rows), 2, sharex=True, squeeze=False))
-    for r, (key, text) in enumerate(rows):
-        for half, (names, unit) in enumerate(((("x", "y", "z"), "m/s"),
-                                              (("roll", "pitch", "yaw"), "rad/s"))):
+    for r, (key, text, units) in enumerate(rows):
+        for half, names in enumerate((("x", "y", "z"), FAULT_CHANNELS)):
+            unit = units[half]
             ax = axes[r, half]
             for j, ch in enumerate(names):
                 _line(ax, view.t, view.s[key][:, 3 * half + j], color=LINE_COLORS[j], lw=0.9,
                       label=CHANNELS[ch].label)
             ax.set_title(f"{text}, {'translation' if half == 0 else 'rotation'}", fontsize=9)
-            ax.set_ylabel(unit if key == "sliding_surface" else "–")
+            ax.set_ylabel(unit)
             ax.legend(fontsize=7, loc="upper right")
             _time_axes(ax, [view], xlabel=r == len(rows) - 1)
     fig.suptitle(_title(view, "Controller internals"))
-    _figure_legend(fig, axes.ravel(), ncols=6)
+    _figure_legend(fig, axes.ravel(), ncols=6, only=_shading_labels(view))
     return fig
 
 
@@ -614,7 +621,7 @@ def _summary_figure(view) -> Figure:
     for ax in (ax_pos, ax_err, ax_att, ax_in):
         _time_axes(ax, [view], xlabel=ax is ax_in)
     ax_rho.set_xlabel("time (s)")
-    shading = {lab for *_, lab in view.windows} | {"event"}
+    shading = _shading_labels(view)
     for ax in (ax_pos, ax_err, ax_att, ax_in, ax_rho):
         data = [(h, lab) for h, lab in zip(*ax.get_legend_handles_labels()) if lab not in shading]
         ax.legend(*zip(*data), fontsize=7, loc="upper right", ncols=min(3, len(data)))
@@ -644,7 +651,7 @@ def _metrics_text(view) -> str:
              "  " + "  ".join(f"{ch} {_fmt(settle.get(ch))}" for ch in ("x", "y", "z")),
              "  " + "  ".join(f"{ch} {_fmt(settle.get(ch))}" for ch in FAULT_CHANNELS),
              f"chattering  {_fmt(m.get('chattering_N_per_s'), '.0f', ' N/s')}",
-             f"saturated   {_fmt(_percent(m.get('saturation_fraction')), '.1f', ' %')} of steps"]
+             f"saturated   {_fmt(_percent(m.get('saturation_fraction')), '.2g', ' %')} of steps"]
     deviation = m.get("max_deviation_m")
     if deviation:
         lines.append("max dev.    " + ", ".join(_fmt(None if d is None else 100 * d, ".1f")

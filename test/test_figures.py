@@ -7,6 +7,7 @@ import types
 
 import numpy as np
 import pytest
+from matplotlib.colors import to_rgb
 from matplotlib.image import imread
 
 from aerial_ftc.figures import (FigureInputError, MAX_POINTS, WINDOW_STYLE, envelope,
@@ -85,21 +86,45 @@ def png(path: pathlib.Path) -> np.ndarray:
     return image[..., :3]
 
 
-def shading_pixels(image: np.ndarray, kind: str) -> int:
-    """Pixels of exactly the window colour of ``kind`` blended over the white axes."""
-    from matplotlib.colors import to_rgb
+def tint(kind: str, under=np.ones(3)) -> np.ndarray:
+    """The colour of a ``kind`` window drawn over the colour ``under`` (white axes)."""
     color, alpha = WINDOW_STYLE[kind]
-    blend = 1 - alpha * (1 - np.array(to_rgb(color)))
-    return int((np.abs(image - blend).max(axis=-1) < 0.015).sum())
+    return (1 - alpha) * under + alpha * np.array(to_rgb(color))
+
+
+def pixels_of(image: np.ndarray, color: np.ndarray) -> float:
+    """Share of the image's pixels that have ``color``."""
+    return float((np.abs(image - color).max(axis=-1) < 0.012).mean())
+
+
+@pytest.fixture(scope="module")
+def shaded(tmp_path_factory):
+    """Figures of a full run: ρ̂ and d̂, controller internals, fault and arm windows."""
+    out = tmp_path_factory.mktemp("shaded")
+    return out, write_run_figures(make_run(internals=True), out)
+
+
+@pytest.fixture(scope="module")
+def plain(tmp_path_factory):
+    """Figures of a run without estimates, internals or windows."""
+    out = tmp_path_factory.mktemp("plain")
+    return out, write_run_figures(make_run(rho_hat=False, windows=[]), out)
 
 
 # --------------------------------------------------------------------------- one run
 
-@pytest.mark.parametrize("rho_hat", [True, False], ids=["with_rho_hat", "without_rho_hat"])
-def test_quadrotor_run_writes_every_figure_as_png(tmp_path, rho_hat):
-    paths = write_run_figures(make_run(rho_hat=rho_hat), tmp_path / "figs")
+def test_full_run_writes_every_figure_as_png(shaded):
+    out, paths = shaded
+    assert {p.name for p in paths} == RUN_FILES | {"internals.png"}
+    assert all(p.parent == out for p in paths)
+    for p in paths:
+        png(p)
+
+
+def test_run_without_estimates_or_internals_writes_the_core_figures(plain):
+    out, paths = plain
     assert {p.name for p in paths} == RUN_FILES
-    assert all(p.parent == tmp_path / "figs" for p in paths)
+    assert not (out / "internals.png").exists()
     for p in paths:
         png(p)
 
@@ -111,35 +136,26 @@ def test_decoupled_run_draws_inputs_instead_of_lifts(tmp_path):
     png(tmp_path / "inputs.png")
 
 
-def test_internals_figure_only_when_the_controller_recorded_them(tmp_path):
-    with_internals = write_run_figures(make_run(internals=True), tmp_path / "a")
-    assert "internals.png" in {p.name for p in with_internals}
-    png(tmp_path / "a" / "internals.png")
-    assert "internals.png" not in {p.name for p in write_run_figures(make_run(), tmp_path / "b")}
+def test_fault_and_arm_windows_are_shaded_in_their_own_colours(shaded, plain):
+    # the arm swings (17-21 s) while the fault (from 7 s) is active: its tint lies over the fault's
+    fault, arm = tint("fault"), tint("arm", under=tint("fault"))
+    for name in ("position.png", "attitude.png", "faults.png", "summary.png"):
+        with_windows, without = png(shaded[0] / name), png(plain[0] / name)
+        assert with_windows.shape != without.shape or not np.array_equal(with_windows, without)
+        assert pixels_of(with_windows, fault) > 0.05, name
+        assert pixels_of(with_windows, arm) > 0.01, name
+        assert pixels_of(without, fault) < 1e-4 and pixels_of(without, arm) < 1e-4, name
 
 
-def test_fault_and_arm_windows_are_shaded_in_their_own_colours(tmp_path):
-    write_run_figures(make_run(windows=WINDOWS), tmp_path / "shaded")
-    write_run_figures(make_run(windows=[]), tmp_path / "plain")
-    for name in ("position.png", "attitude.png", "faults.png"):
-        shaded, plain = png(tmp_path / "shaded" / name), png(tmp_path / "plain" / name)
-        assert shaded.shape != plain.shape or not np.array_equal(shaded, plain)
-        for kind in ("fault", "arm"):
-            # whole panels of area are tinted with the window's colour, and only then
-            assert shading_pixels(shaded, kind) > 0.01 * shaded[..., 0].size, (name, kind)
-            assert shading_pixels(plain, kind) < 1e-4 * plain[..., 0].size, (name, kind)
-
-
-def test_the_same_run_gives_the_same_pixels_even_from_threads(tmp_path):
+def test_the_same_run_gives_the_same_pixels_even_from_threads(tmp_path, shaded):
     run = make_run(internals=True)
-    serial = write_run_figures(run, tmp_path / "serial")
     threads = [threading.Thread(target=write_run_figures, args=(run, tmp_path / f"thread{i}"))
                for i in range(2)]
     for th in threads:
         th.start()
     for th in threads:
         th.join()
-    for p in serial:
+    for p in shaded[1]:
         for i in range(2):
             np.testing.assert_array_equal(png(tmp_path / f"thread{i}" / p.name), png(p))
 
@@ -155,10 +171,17 @@ def test_a_long_run_at_1khz_draws_quickly(tmp_path):
 
 # --------------------------------------------------------------------------- overlays
 
-def test_overlay_writes_channels_and_fault_estimates(tmp_path):
+@pytest.fixture(scope="module")
+def overlay(tmp_path_factory):
+    """Three methods, only the first with a fault estimate."""
     runs = {"ANFTSM": make_run(seed=1, tau=0.3), "SMC [41]": make_run(seed=2, rho_hat=False),
             "PID": make_run(seed=3, rho_hat=False, tau=0.6)}
-    paths = write_overlay_figures(runs, tmp_path / "cmp")
+    out = tmp_path_factory.mktemp("overlay")
+    return out, write_overlay_figures(runs, out)
+
+
+def test_overlay_writes_channels_and_fault_estimates(overlay):
+    out, paths = overlay
     assert {p.name for p in paths} == CHANNEL_FILES | RHO_FILES
     for p in paths:
         png(p)
@@ -170,14 +193,12 @@ def test_overlay_without_estimates_has_no_rho_figures_and_honours_prefix(tmp_pat
     assert names == {n.replace("compare", "paper") for n in CHANNEL_FILES}
 
 
-def test_overlay_draws_every_method(tmp_path):
-    one = {"ANFTSM": make_run(seed=1)}
-    two = {"ANFTSM": make_run(seed=1), "PID": make_run(seed=3, tau=1.5)}
-    write_overlay_figures(one, tmp_path / "one")
-    write_overlay_figures(two, tmp_path / "two")
-    for name in ("compare_x.png", "compare_rho_roll.png"):
-        a, b = png(tmp_path / "one" / name), png(tmp_path / "two" / name)
-        assert a.shape != b.shape or not np.array_equal(a, b)
+def test_overlay_draws_every_method_and_shades_the_windows(tmp_path, overlay):
+    write_overlay_figures({"ANFTSM": make_run(seed=1, tau=0.3)}, tmp_path)
+    for name in ("compare_x.png", "compare_yaw.png", "compare_rho_roll.png"):
+        three, one = png(overlay[0] / name), png(tmp_path / name)
+        assert three.shape != one.shape or not np.array_equal(three, one)
+        assert pixels_of(three, tint("fault")) > 0.05, name
 
 
 # --------------------------------------------------------------------------- decimation

@@ -56,7 +56,8 @@ class _Scalar:
 
     @staticmethod
     def clip(x, lo, hi):
-        return lo if x < lo else (hi if x > hi else x)
+        # min(max()) like numpy's, also when rounding makes lo > hi
+        return min(max(x, lo), hi)
 
     @staticmethod
     def where(cond, a, b):

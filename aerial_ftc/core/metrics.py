@@ -6,8 +6,26 @@ O(N) state per quantity, so the same metrics come out however the samples are sp
 :func:`metrics_from_series` is the one-run, whole-series view of the same code.
 
 Sample ``k`` has time ``k * dt``. Every event (fault onset or change, arm start,
-disturbance onset) opens a window ``[t_i, t_{i+1})``; the samples before the first event form
-the settling window. A sample is *out* of a channel's band when ``|e| > band``.
+disturbance onset) opens a window ``[t_i, t_{i+1})``, the last one open to the end; the samples
+before the first event form the settling window. A sample is *out* of a channel's band when
+``|e| > band``. Per run:
+
+- ``settling_time_s`` (per channel): ``(last out sample before the first event + 1) * dt``;
+  0.0 if never out, None if out at the last valid sample before the first event (or no
+  valid sample there).
+- ``fault_recovery_time_s`` (per channel, per event): the same inside event i's window,
+  minus ``t_i``.
+- ``max_deviation_m`` (per event): peak of ``‖(e_x, e_y, e_z)‖`` over the window.
+- ``rmse``, ``iae`` (per channel): RMS of e, and ``Σ |e| dt``.
+- ``chattering_N_per_s``: ``Σ_k Σ_i |L_i[k] − L_i[k−1]|`` over pairs of consecutive valid
+  samples, divided by the time those pairs span (``(valid samples − 1) * dt`` for a run valid
+  up to its divergence).
+- ``saturation_fraction``: share of valid samples flagged saturated.
+- ``fault_estimation`` (per roll, pitch, yaw): RMS and peak of ``|ρ̂ − ρ|``, and for each
+  step change of the true ρ (``|ρ[k] − ρ[k−1]| > step_threshold``) its time and the delay
+  until the first sample with ``|ρ̂ − ρ| <= estimation_band`` (0.0 if already there), None if
+  that does not happen before the next step change or the end.
+
 Samples marked not valid (after a run diverged) are ignored by every metric; valid samples
 must be finite.
 """
@@ -23,8 +41,8 @@ CHANNELS = ("x", "y", "z", "roll", "pitch", "yaw")
 FAULT_CHANNELS = ("roll", "pitch", "yaw")
 
 # update() feeds its block through in chunks of about this many error elements, so the
-# temporaries of a chunk stay in the L2 cache: on a (1000, 6, 1000) block this is ~3x faster
-# than whole-block arithmetic, which is bound by memory bandwidth.
+# temporaries of a chunk stay in the L2 cache: on a (1000, 6, 1000) block this is ~1.7x
+# faster than whole-block arithmetic, which is bound by memory bandwidth.
 _CHUNK_ELEMENTS = 1 << 17
 
 # An event at t belongs to the first sample at or after it; the slack keeps t = k*dt that is
@@ -65,8 +83,11 @@ class MetricsAccumulator:
     Per run and per window the state is the last sample out of the band and the last valid
     sample (recovery needs nothing else: the error is back for good after the last out
     sample), plus running sums and maxima; the last sample of each block is carried to
-    difference across block boundaries. A block is processed vectorised over samples and
-    runs; Python loops run only over windows and over step changes of ρ.
+    difference across block boundaries, and a step of ρ still waiting for ρ̂ is carried as
+    pending. Work is vectorised over samples and runs; Python loops run only over the
+    windows a block touches and over cache-sized chunks of the block. Integer results
+    (times) do not depend on how the samples are split into blocks; sums (RMSE, IAE,
+    chattering) differ only by rounding.
     """
 
     def __init__(self, dt: float, events: list[list[tuple[float, str]]], *,
@@ -150,9 +171,12 @@ class MetricsAccumulator:
         Raises
         ------
         ValueError
-            If ``k0`` is not the next sample, a shape is wrong, or the optional inputs
-            given differ from the first block's.
+            If ``k0`` is not the next sample, a shape is wrong, the optional inputs given
+            differ from the first block's, or a valid sample is not finite (the accumulator
+            then needs a :meth:`reset`).
         """
+        if isinstance(k0, bool) or not isinstance(k0, (int, np.integer)):
+            raise ValueError(f"k0: must be an integer sample index, got {k0!r}")
         if k0 != self._next_k:
             raise ValueError(f"k0: blocks must arrive in order without gaps; "
                              f"expected {self._next_k}, got {k0}")
@@ -201,6 +225,13 @@ class MetricsAccumulator:
         if rho_hat is not None:
             self._resolve_steps(k0, step.reshape(tb, -1), within.reshape(tb, -1))
         self._next_k = k0 + tb
+        # A non-finite valid sample shows in the sums it entered; the flags would be wrong.
+        for name, total in (("error", self._sq_sum), ("lifts", self._lift_variation),
+                            ("rho, rho_hat", self._est_sq_sum)):
+            bad = np.flatnonzero(~np.isfinite(total.reshape(-1, n)).all(axis=0))
+            if len(bad):
+                raise ValueError(f"{name}: run {bad[0]} has a non-finite valid sample; "
+                                 f"mark the samples of a diverged run not valid")
 
     def _accumulate(self, error, valid, out, pos_sq):
         """Sums of |e| and e² of a chunk; its out-of-band flags and ‖e_xyz‖² into the views given.
@@ -286,7 +317,8 @@ class MetricsAccumulator:
         from its sample until the next step of its column or the block's end.
         """
         t = len(step)
-        k_new, col_new = np.nonzero(step)
+        # flatnonzero and divmod: 2-D nonzero is ~50x slower on a mostly False array.
+        k_new, col_new = np.divmod(np.flatnonzero(step), step.shape[1])
         col_old = np.flatnonzero(self._pending >= 0)
         if not len(k_new) and not len(col_old):
             return

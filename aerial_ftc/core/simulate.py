@@ -126,7 +126,6 @@ def _run(scenarios: list[Scenario], xp, *, record: bool, chunk: int, progress=No
     buffers = {k: np.zeros((chunk, *shp, n_runs), bool if k == "saturated" else float)
                for k, shp in shapes.items()}
     kept: dict[str, list] = {k: [] for k in shapes}
-    exo_kept: dict[str, list] = {}
     valid_until = np.full(n_runs, steps)      # first invalid sample of each run
     wall0 = time.perf_counter()
     one = (lambda a: a[..., 0]) if scalar else (lambda a: a)   # a single run drops the run axis
@@ -183,11 +182,11 @@ def _run(scenarios: list[Scenario], xp, *, record: bool, chunk: int, progress=No
                        saturated=buf["saturated"], rho=exo["rho"][:done], valid=valid)
             if record:
                 for k in shapes:
-                    kept[k].append(one(buf[k]).copy())
+                    kept[k].append(buf[k].copy())
                 for k, v in (("rho", exo["rho"]), ("arm_disturbance", exo["arm"]),
                              ("external_disturbance", exo["external"]), ("arm_angle", exo["arm_angle"]),
                              ("reference", ref), ("noise", noise)):
-                    exo_kept.setdefault(k, []).append(one(v[:done]))
+                    kept.setdefault(k, []).append(v[:done])
             if progress is not None:
                 progress((c0 + done) / steps)
             if (valid_until < steps).all():
@@ -205,7 +204,7 @@ def _run(scenarios: list[Scenario], xp, *, record: bool, chunk: int, progress=No
         head.update(m)
         series, t = {}, np.zeros(0)
         if record:
-            series = {k: np.concatenate(v) for k, v in {**kept, **exo_kept}.items()}
+            series = {k: np.concatenate(v)[..., j] for k, v in kept.items()}
             t = np.arange(len(series["state"])) * dt
         results.append(RunResult(s, status, t, series, events[j], exos[j].windows(), head))
     return results

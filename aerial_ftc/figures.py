@@ -21,8 +21,6 @@ from dataclasses import dataclass
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from matplotlib.lines import Line2D
-from matplotlib.patches import Patch
 
 #: Settling bands drawn around the target (the metrics' defaults, DESIGN.md §5).
 POSITION_BAND_M = 0.02
@@ -86,7 +84,7 @@ class _Run:
     """A validated view of a run object with derived arrays the figures share."""
 
     t: np.ndarray
-    s: dict
+    series: dict
     windows: list            # merged: (t0, t1, kind, legend label)
     events: list
     metrics: dict
@@ -98,7 +96,10 @@ class _Run:
 
     @property
     def span(self) -> tuple[float, float]:
-        return (float(self.t[0]), float(self.t[-1])) if len(self.t) else (0.0, 1.0)
+        return float(self.t[0]), float(self.t[-1])
+
+    def settling(self, ch: str) -> float | None:
+        return (self.metrics.get("settling_time_s") or {}).get(ch)
 
 
 # ------------------------------------------------------------------------------- public API
@@ -137,7 +138,7 @@ def write_run_figures(run, out_dir) -> list[pathlib.Path]:
                ("lifts.png" if view.plant == "quadrotor" else "inputs.png", _inputs_figure(view)),
                ("faults.png", _faults_figure(view)),
                ("summary.png", _summary_figure(view))]
-    if "sliding_surface" in view.s or "adaptive_gain" in view.s:
+    if "sliding_surface" in view.series or "adaptive_gain" in view.series:
         figures.append(("internals.png", _internals_figure(view)))
     return [_save(fig, out / name) for name, fig in figures]
 
@@ -175,22 +176,22 @@ def write_overlay_figures(runs: dict, out_dir, prefix: str = "compare") -> list[
                for i, (label, run) in enumerate(runs.items())]
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    scenario = entries[0][1].metrics.get("scenario", "")
+    scenario = entries[0][1].metrics.get("scenario")
+    scenario = f" — {scenario}" if scenario else ""
     figures = []
     for ch in CHANNELS:
         fig = _figure(OVERLAY_SIZE_IN)
         ax, ax_err = fig.subplots(2, 1, sharex=True, height_ratios=(3, 2))
         _tracking_axes(ax, ax_err, entries, ch)
-        ax.set_title(f"Tracking of {CHANNELS[ch].label}" + (f" — {scenario}" if scenario else ""))
+        ax.set_title(f"Tracking of {CHANNELS[ch].label}{scenario}")
         _figure_legend(fig, (ax, ax_err))
         figures.append((f"{prefix}_{ch}.png", fig))
-    if any("rho_hat" in view.s for _, view, _ in entries):
+    if any("rho_hat" in view.series for _, view, _ in entries):
         for c, ch in enumerate(FAULT_CHANNELS):
             fig = _figure(RHO_OVERLAY_SIZE_IN)
             ax = fig.subplots()
             _rho_axes(ax, entries, [c])
-            ax.set_title(f"Fault estimation, {CHANNELS[ch].label} channel"
-                         + (f" — {scenario}" if scenario else ""))
+            ax.set_title(f"Fault estimation, {CHANNELS[ch].label} channel{scenario}")
             ax.set_xlabel("time (s)")
             _figure_legend(fig, (ax,))
             figures.append((f"{prefix}_rho_{ch}.png", fig))
@@ -239,7 +240,8 @@ def _view(run, name: str = "run") -> _Run:
             raise FigureInputError(f"{name} has no attribute {attr!r}")
     t = np.asarray(run.t, dtype=float)
     if t.ndim != 1 or len(t) < 2:
-        raise FigureInputError(f"{name}.t must be 1-D with at least 2 samples, got shape {t.shape}")
+        raise FigureInputError(f"{name}.t must be 1-D with at least 2 samples, "
+                               f"got shape {t.shape}")
     metrics = dict(run.metrics or {})
     series = {}
     for key, (cols, required) in _SERIES.items():
@@ -270,9 +272,9 @@ def _view(run, name: str = "run") -> _Run:
     target = np.zeros((len(t), 6))
     target[:, 0:3] = series["reference"][:, 0:3]
     target[:, 5] = series["reference"][:, 3]
-    return _Run(t, series, _merge_windows(run.windows), [(float(a), str(b)) for a, b in run.events],
-                metrics, plant, lift_max, target, _error(series["state"], target),
-                _error(series["measured"], target))
+    events = [(float(te), str(label)) for te, label in run.events]
+    return _Run(t, series, _merge_windows(run.windows), events, metrics, plant, lift_max, target,
+                _error(series["state"], target), _error(series["measured"], target))
 
 
 def _error(state: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -286,7 +288,7 @@ def _merge_windows(windows) -> list[tuple[float, float, str, str]]:
     merged: dict[tuple, list[str]] = {}
     for t0, t1, kind, label in windows:
         labels = merged.setdefault((float(t0), float(t1), str(kind)), [])
-        if label not in labels:
+        if str(label) not in labels:
             labels.append(str(label))
     out = []
     for (t0, t1, kind), labels in merged.items():
@@ -328,6 +330,8 @@ def _time_axes(ax, views, *, xlabel: bool):
             ax.axvspan(t0, t1, color=color, alpha=alpha, lw=0, label=label, zorder=0)
         for te, _ in view.events:
             ax.axvline(te, color="0.35", ls=":", lw=0.8, label="event", zorder=0.5)
+        if view.metrics.get("diverged_at_s") is not None:
+            ax.axvline(view.metrics["diverged_at_s"], color="black", lw=1.5, label="diverged")
     ax.set_xlim(min(v.span[0] for v in views), max(v.span[1] for v in views))
     ax.grid(True, alpha=0.35)
     if xlabel:
@@ -348,12 +352,13 @@ def _figure_legend(fig, axes, ncols: int = 4, only=None):
 
 
 def _shading_labels(view) -> set[str]:
-    return {label for *_, label in view.windows} | {"event"}
+    """Legend labels of what :func:`_time_axes` draws."""
+    return {label for *_, label in view.windows} | {"event", "diverged"}
 
 
 def _saturation_strip(ax, view):
     """Mark the samples where the mixer had to give something up: a strip along the top."""
-    sat = view.s["saturated"]
+    sat = view.series["saturated"]
     if not sat.any():
         return
     t = view.t
@@ -375,11 +380,15 @@ def _title(view, what: str) -> str:
     parts = [what, m.get("scenario"), "/".join(str(m[k]) for k in ("controller", "observer")
                                               if m.get(k)), f"{view.plant} plant"]
     title = " — ".join(str(p) for p in parts if p)
-    status = m.get("status")
+    status = getattr(m.get("status"), "value", m.get("status"))   # a Status or its value
     if status and status != "ok":
         at = m.get("diverged_at_s")
         title += f" — {str(status).upper()}" + (f" at {at:.2f} s" if at is not None else "")
     return title
+
+
+def _percent(fraction):
+    return None if fraction is None else 100.0 * fraction
 
 
 def _fmt(value, spec: str = ".2f", unit: str = "") -> str:
@@ -412,7 +421,7 @@ def _tracking_axes(ax, ax_err, entries, ch: str):
         if len(entries) == 1:
             _line(ax_err, view.t, view.measured_error[:, c.index] * scale, color="0.72", lw=0.5,
                   label="measured (with noise)")
-        _line(ax, view.t, view.s["state"][:, c.index], color=color, lw=1.4, label=label)
+        _line(ax, view.t, view.series["state"][:, c.index], color=color, lw=1.4, label=label)
         _line(ax_err, view.t, view.error[:, c.index] * scale, color=color, lw=1.1)
         tails.append(_settled_error(view, ch) * scale)
     # zoom: the error after settling, at least ±3 bands and at most ±10 bands
@@ -421,8 +430,7 @@ def _tracking_axes(ax, ax_err, entries, ch: str):
     ax_err.set_ylim(-lim, lim)
     ax.set_ylabel(f"{c.label} ({c.unit})")
     ax_err.set_ylabel(f"error ({c.error_unit})")
-    settled = [_fmt((view.metrics.get("settling_time_s") or {}).get(ch), ".2f", " s")
-               for _, view, _ in entries]
+    settled = [_fmt(view.settling(ch), ".2f", " s") for _, view, _ in entries]
     if len(entries) > 1:
         settled = [f"{label} {text}" for (label, _, _), text in zip(entries, settled)]
     ax_err.set_title("error (zoom); settled: " + ", ".join(settled), fontsize=8)
@@ -433,7 +441,7 @@ def _tracking_axes(ax, ax_err, entries, ch: str):
 def _settled_error(view, ch: str) -> float:
     """Largest |error| after the settling time (or after the first fifth of the run)."""
     c = CHANNELS[ch]
-    ts = view.metrics.get("settling_time_s", {}).get(ch)
+    ts = view.settling(ch)
     if ts is None:
         ts = view.t[0] + 0.2 * (view.t[-1] - view.t[0])
     e = np.abs(view.error[view.t >= ts, c.index])
@@ -444,22 +452,23 @@ def _settled_error(view, ch: str) -> float:
 def _rho_axes(ax, entries, columns):
     """True ρ of the first view and each view's ρ̂, for the fault channels in ``columns``."""
     first = entries[0][1]
-    top = 0.0
+    several = len(columns) > 1     # several channels: one colour per channel, ρ̂ dashed
+    drawn = [first.series["rho"][:, columns]]
     for c in columns:
-        name = FAULT_CHANNELS[c]
-        suffix = f" {name}" if len(columns) > 1 else ""
-        true_color = LINE_COLORS[c] if len(columns) > 1 else "black"
-        _line(ax, first.t, first.s["rho"][:, c], color=true_color, lw=1.6, zorder=3,
-              label=rf"true $\rho${suffix}")
-        top = max(top, np.nanmax(first.s["rho"][:, c]))
+        suffix = f" {FAULT_CHANNELS[c]}" if several else ""
+        _line(ax, first.t, first.series["rho"][:, c], color=LINE_COLORS[c] if several else "black",
+              lw=1.6, zorder=3, label=rf"true $\rho${suffix}")
         for label, view, color in entries:
-            if "rho_hat" not in view.s:
+            if "rho_hat" not in view.series:
                 continue
-            text = (rf"$\hat\rho${suffix}" if len(entries) == 1 else rf"$\hat\rho$ {label}")
-            _line(ax, view.t, view.s["rho_hat"][:, c], lw=0.9, ls="-" if len(columns) == 1 else "--",
-                  color=color if len(columns) == 1 else LINE_COLORS[c], label=text)
-            top = max(top, np.nanmax(view.s["rho_hat"][:, c], initial=0.0))
-    ax.set_ylim(-0.03, min(1.05, max(0.25, 1.15 * top)))
+            text = rf"$\hat\rho${suffix}" if len(entries) == 1 else rf"$\hat\rho$ {label}"
+            _line(ax, view.t, view.series["rho_hat"][:, c], lw=0.9, ls="--" if several else "-",
+                  color=LINE_COLORS[c] if several else color, label=text)
+            drawn.append(view.series["rho_hat"][:, [c]])
+    values = np.concatenate([d.ravel() for d in drawn])
+    values = values[np.isfinite(values)]
+    ax.set_ylim(min(-0.03, 1.15 * values.min(initial=0.0)),
+                min(1.05, max(0.25, 1.15 * values.max(initial=0.0))))
     ax.set_ylabel(r"loss of effectiveness $\rho$ (–)")
     _time_axes(ax, [v for _, v, _ in entries], xlabel=False)
 
@@ -469,22 +478,23 @@ def _lift_limits(ax, view, lifts, headroom: float):
     lm = view.lift_max
     ax.axhline(0.0, **LIMIT_STYLE, label=f"lift limits 0 and {lm:g} N")
     ax.axhline(lm, **LIMIT_STYLE)
-    low, high = np.nanmin(lifts, initial=0.0), np.nanmax(lifts, initial=lm)
-    ax.set_ylim(min(-0.06 * lm, low), max((1 + headroom) * lm, high))
+    finite = lifts[np.isfinite(lifts)]
+    ax.set_ylim(min(-0.06 * lm, finite.min(initial=0.0)),
+                max((1 + headroom) * lm, finite.max(initial=lm)))
 
 
 def _inputs_axes(ax, view, k: int):
     """Command column k: a rotor lift with its limits, or a virtual input."""
     if view.plant == "quadrotor":
-        _line(ax, view.t, view.s["command"][:, k], color=LINE_COLORS[k], lw=0.9)
-        _lift_limits(ax, view, view.s["command"][:, k], headroom=0.12)
+        _line(ax, view.t, view.series["command"][:, k], color=LINE_COLORS[k], lw=0.9)
+        _lift_limits(ax, view, view.series["command"][:, k], headroom=0.12)
         ax.set_ylabel(f"$L_{k + 1}$ (N)")
         ax.set_title(f"rotor {k + 1}", fontsize=9)
     else:
         unit = "N" if k < 3 else "rad/s²"
-        _line(ax, view.t, view.s["command"][:, k], color=LINE_COLORS[k % 3], lw=0.9)
+        _line(ax, view.t, view.series["command"][:, k], color=LINE_COLORS[k % 3], lw=0.9)
         ax.set_ylabel(f"$u_{k + 1}$ ({unit})")
-        ax.set_title(f"u{k + 1} ({CHANNELS[list(CHANNELS)[k]].label})", fontsize=9)
+        ax.set_title(f"u{k + 1} ({list(CHANNELS.values())[k].label})", fontsize=9)
     _saturation_strip(ax, view)
     _time_axes(ax, [view], xlabel=False)
 
@@ -504,7 +514,7 @@ def _tracking_figure(view, channels, what: str) -> Figure:
 
 def _inputs_figure(view) -> Figure:
     fig = _figure(PANELS_SIZE_IN)
-    n = view.s["command"].shape[1]
+    n = view.series["command"].shape[1]
     axes = fig.subplots(2, n // 2, sharex=True)
     for k, ax in enumerate(axes.ravel()):
         _inputs_axes(ax, view, k)
@@ -524,7 +534,7 @@ def _inputs_figure(view) -> Figure:
 def _faults_figure(view) -> Figure:
     fig = _figure(PANELS_SIZE_IN)
     axes = fig.subplots(3, 3, sharex=True)
-    dist = view.s["arm_disturbance"] + view.s["external_disturbance"]
+    dist = view.series["arm_disturbance"] + view.series["external_disturbance"]
     for c, ch in enumerate(FAULT_CHANNELS):
         ax_rho, ax_rot, ax_lin = axes[c]
         _rho_axes(ax_rho, [("", view, LINE_COLORS[0])], [c])
@@ -532,8 +542,8 @@ def _faults_figure(view) -> Figure:
         ax_rho.set_ylabel(r"$\rho$ (–)")
         _line(ax_rot, view.t, dist[:, 3 + c], color="black", lw=0.9, zorder=3,
               label=r"true $\tau + d$")
-        if "d_hat" in view.s:
-            _line(ax_rot, view.t, view.s["d_hat"][:, c], color=LINE_COLORS[0], lw=0.8,
+        if "d_hat" in view.series:
+            _line(ax_rot, view.t, view.series["d_hat"][:, c], color=LINE_COLORS[0], lw=0.8,
                   label=r"$\hat d$ (estimate)")
         ax_rot.set_title(rf"$\tau + d$ on {ch}", fontsize=9)
         ax_rot.set_ylabel("rad/s²")
@@ -553,15 +563,15 @@ def _internals_figure(view) -> Figure:
     # s in velocity units, D̂ in acceleration units, as the ROS topics carry them (DESIGN.md §4)
     rows = [(key, text, units) for key, text, units in (
         ("sliding_surface", "sliding surface $s$", ("m/s", "rad/s")),
-        ("adaptive_gain", r"adaptive gain $\hat D$", ("m/s²", "rad/s²"))) if key in view.s]
+        ("adaptive_gain", r"adaptive gain $\hat D$", ("m/s²", "rad/s²"))) if key in view.series]
     fig = _figure(PANELS_SIZE_IN)
-    axes = np.atleast_2d(fig.subplots(len(rows), 2, sharex=True, squeeze=False))
+    axes = fig.subplots(len(rows), 2, sharex=True, squeeze=False)
     for r, (key, text, units) in enumerate(rows):
         for half, names in enumerate((("x", "y", "z"), FAULT_CHANNELS)):
             unit = units[half]
             ax = axes[r, half]
             for j, ch in enumerate(names):
-                _line(ax, view.t, view.s[key][:, 3 * half + j], color=LINE_COLORS[j], lw=0.9,
+                _line(ax, view.t, view.series[key][:, 3 * half + j], color=LINE_COLORS[j], lw=0.9,
                       label=CHANNELS[ch].label)
             ax.set_title(f"{text}, {'translation' if half == 0 else 'rotation'}", fontsize=9)
             ax.set_ylabel(unit)
@@ -579,7 +589,7 @@ def _summary_figure(view) -> Figure:
     ax_att, ax_in = axes[1]
     ax_rho, ax_text = axes[2]
     for j, ch in enumerate(("x", "y", "z")):
-        _line(ax_pos, view.t, view.s["state"][:, j], color=LINE_COLORS[j], lw=1.3, label=ch)
+        _line(ax_pos, view.t, view.series["state"][:, j], color=LINE_COLORS[j], lw=1.3, label=ch)
         _line(ax_pos, view.t, view.target[:, j], color=LINE_COLORS[j], ls="--", lw=0.9)
     ax_pos.set_ylabel("position (m)")
     ax_pos.set_title("position (dashed: target)", fontsize=9)
@@ -593,18 +603,20 @@ def _summary_figure(view) -> Figure:
     ax_err.set_title("position error norm (log scale)", fontsize=9)
 
     for j, ch in enumerate(FAULT_CHANNELS):
-        _line(ax_att, view.t, view.s["state"][:, 3 + j], color=LINE_COLORS[j], lw=1.1, label=ch)
+        _line(ax_att, view.t, view.series["state"][:, 3 + j], color=LINE_COLORS[j], lw=1.1,
+              label=ch)
     _line(ax_att, view.t, view.target[:, 5], color=LINE_COLORS[2], ls="--", lw=0.9)
     ax_att.axhline(0, **TARGET_STYLE)
     ax_att.set_ylabel("attitude (rad)")
     ax_att.set_title("attitude (dashed: target)", fontsize=9)
 
-    n = view.s["command"].shape[1]
+    n = view.series["command"].shape[1]
     for k in range(n):
         name = f"$L_{k + 1}$" if view.plant == "quadrotor" else f"$u_{k + 1}$"
-        _line(ax_in, view.t, view.s["command"][:, k], color=LINE_COLORS[k], lw=0.7, label=name)
+        _line(ax_in, view.t, view.series["command"][:, k], color=LINE_COLORS[k], lw=0.7,
+              label=name)
     if view.plant == "quadrotor":
-        _lift_limits(ax_in, view, view.s["command"], headroom=0.45)
+        _lift_limits(ax_in, view, view.series["command"], headroom=0.45)
         ax_in.set_ylabel("rotor lift (N)")
         ax_in.set_title(f"rotor lifts (dashed: 0 and {view.lift_max:g} N)", fontsize=9)
     else:
@@ -614,7 +626,7 @@ def _summary_figure(view) -> Figure:
 
     _rho_axes(ax_rho, [("", view, LINE_COLORS[0])], [0, 1, 2])
     ax_rho.set_ylabel(r"$\rho$ (–)")
-    ax_rho.set_title(r"true $\rho$ (solid)" + (r", $\hat\rho$ (dashed)" if "rho_hat" in view.s
+    ax_rho.set_title(r"true $\rho$ (solid)" + (r", $\hat\rho$ (dashed)" if "rho_hat" in view.series
                                                else ""), fontsize=9)
     for ax in (ax_err, ax_att, ax_in, ax_rho):
         ax.sharex(ax_pos)
@@ -624,7 +636,8 @@ def _summary_figure(view) -> Figure:
     shading = _shading_labels(view)
     for ax in (ax_pos, ax_err, ax_att, ax_in, ax_rho):
         data = [(h, lab) for h, lab in zip(*ax.get_legend_handles_labels()) if lab not in shading]
-        ax.legend(*zip(*data), fontsize=7, loc="upper right", ncols=min(3, len(data)))
+        if data:
+            ax.legend(*zip(*data), fontsize=7, loc="upper right", ncols=min(3, len(data)))
 
     ax_text.axis("off")
     ax_text.text(0.0, 1.0, _metrics_text(view), transform=ax_text.transAxes, va="top",
@@ -635,19 +648,16 @@ def _summary_figure(view) -> Figure:
     return fig
 
 
-def _percent(fraction):
-    return None if fraction is None else 100.0 * fraction
-
-
 def _metrics_text(view) -> str:
     m = view.metrics
     settle = m.get("settling_time_s") or {}
-    lines = [f"status      {m.get('status', '—')}"
+    status = getattr(m.get("status"), "value", m.get("status", "—"))
+    lines = [f"status      {status}"
              + (f" at {m['diverged_at_s']:.2f} s" if m.get("diverged_at_s") is not None else ""),
              f"scenario    {m.get('scenario', '—')}",
              f"controller  {m.get('controller', '—')}   observer {m.get('observer', '—')}",
              f"plant       {view.plant}",
-             "settling (s, |e| < 2 cm / 0.01 rad)",
+             f"settling (s, |e| < {100 * POSITION_BAND_M:g} cm / {ATTITUDE_BAND_RAD:g} rad)",
              "  " + "  ".join(f"{ch} {_fmt(settle.get(ch))}" for ch in ("x", "y", "z")),
              "  " + "  ".join(f"{ch} {_fmt(settle.get(ch))}" for ch in FAULT_CHANNELS),
              f"chattering  {_fmt(m.get('chattering_N_per_s'), '.0f', ' N/s')}",
@@ -658,8 +668,8 @@ def _metrics_text(view) -> str:
                                               for d in deviation) + " cm (per event)")
     est = m.get("fault_estimation")
     if est:
-        lines.append("rho-hat rmse " + "  ".join(f"{ch} {_fmt((est.get(ch) or {}).get('rmse'), '.3f')}"
-                                                for ch in FAULT_CHANNELS))
+        rmse = (f"{ch} {_fmt((est.get(ch) or {}).get('rmse'), '.3f')}" for ch in FAULT_CHANNELS)
+        lines.append("rho-hat rmse " + "  ".join(rmse))
     return "\n".join(lines)
 
 

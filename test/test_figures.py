@@ -52,7 +52,8 @@ def make_run(plant="quadrotor", *, rho_hat=True, internals=False, windows=WINDOW
     series = {"state": state, "measured": measured, "reference": reference, "command": command,
               "u": rng.standard_normal((steps, 6)), "thrust": lifts.sum(1),
               "saturated": (lifts >= LIFT_MAX).any(1) | (lifts <= 0).any(1), "rho": rho,
-              "arm_disturbance": arm, "external_disturbance": 0.05 * rng.standard_normal((steps, 6)),
+              "arm_disturbance": arm,
+              "external_disturbance": 0.05 * rng.standard_normal((steps, 6)),
               "arm_angle": np.where(swinging, np.sin(t), 0.0)}
     if rho_hat:
         lag = np.where(t >= FAULT_AT, 1 - np.exp(-(t - FAULT_AT) / 0.5), 0.0)[:, None]
@@ -167,6 +168,19 @@ def test_a_long_run_at_1khz_draws_quickly(tmp_path):
     elapsed = time.perf_counter() - start
     # well under a second per figure on a quiet machine; the bound leaves room for a busy CI
     assert elapsed < 2.5 * len(paths), f"{len(paths)} figures took {elapsed:.1f} s"
+
+
+def test_a_diverged_run_with_non_finite_samples_is_still_drawn(tmp_path):
+    run = make_run(rho_hat=False)
+    run.series["state"][2500:] = np.exp(np.linspace(0, 30, 500))[:, None]
+    run.series["state"][-1] = np.nan
+    run.series["command"][2600:] = np.inf
+    run.metrics.update(status="diverged", diverged_at_s=25.0)
+    paths = write_run_figures(run, tmp_path / "run")
+    paths += write_overlay_figures({"diverged": run, "ok": make_run()}, tmp_path / "cmp")
+    assert len(paths) == len(RUN_FILES) + len(CHANNEL_FILES | RHO_FILES)
+    for p in paths:
+        png(p)
 
 
 # --------------------------------------------------------------------------- overlays

@@ -152,7 +152,8 @@ def test_estimation_delay_of_first_order_lag():
     rho[:, 1], rho_hat[:, 1] = lagged_estimate(t, [(1.0, 0.03)], tau)
     # yaw: ρ̂ frozen at 0 never follows the 0.2 step, nor the 0.4 one after it
     rho[3000:, 2], rho[6000:, 2] = 0.2, 0.4
-    fe = metrics_from_series(DT, [], np.zeros((8000, 6)), rho=rho, rho_hat=rho_hat)["fault_estimation"]
+    m = metrics_from_series(DT, [], np.zeros((8000, 6)), rho=rho, rho_hat=rho_hat)
+    fe = m["fault_estimation"]
     assert list(fe) == list(FAULT_CHANNELS)
     np.testing.assert_allclose(fe["roll"]["step_times_s"], [2.0, 5.0], rtol=1e-12)
     np.testing.assert_allclose(fe["roll"]["delay_s"], [tau * np.log(0.3 / 0.05),
@@ -183,9 +184,11 @@ def batch_series(seed=3):
     rho[1000:, 1, :] = 0.3
     rho[1001:, 1, :] = 0.5  # back-to-back steps
     rho[2000:, 2, :] = 0.2
+    rho[2001:, 2, 0] = 0.25  # ends the 2000 step before ρ̂ converged on it
     rho[2999:, 2, 1] = 0.0  # a step at the last sample
     rho_hat = rho + rng.normal(0.0, 0.04, rho.shape)
     rho_hat[700:760, 0, :] = 0.0  # ρ̂ lags the roll step
+    rho_hat[2000:2100, 2, 0] = 0.0
     rho_hat[2000:2900, 2, 2] = 0.0  # run 2 never converges on yaw before it diverges
     valid = np.ones((t_len, n), dtype=bool)
     valid[2500:, 2] = False  # run 2 diverges
@@ -200,7 +203,7 @@ def batch_series(seed=3):
 
 
 @pytest.mark.parametrize("sizes", [
-    [3000], [7] * 428 + [4], [1000] * 3, [1, 6, 693, 300, 1, 999, 1, 999],
+    [3000], [7] * 428 + [4], [1000] * 3, [1, 6, 693, 0, 300, 1, 999, 1, 999],
 ])
 def test_results_do_not_depend_on_block_split(sizes):
     events, series = batch_series()
@@ -245,6 +248,9 @@ def test_result_is_json_ready_and_keyed_as_documented():
     assert len(results[0]["max_deviation_m"]) == 4
     # The window of the event past the end of run 2 holds no sample.
     assert results[2]["max_deviation_m"][3] is None
+    yaw = results[0]["fault_estimation"]["yaw"]
+    np.testing.assert_allclose(yaw["step_times_s"], [20.0, 20.01], rtol=1e-12)
+    assert yaw["delay_s"][0] is None and 0.99 <= yaw["delay_s"][1] < 1.2
 
 
 @pytest.mark.parametrize("kwargs, match", [
@@ -275,3 +281,15 @@ def test_bad_blocks_are_refused():
     with pytest.raises(ValueError, match="rho: the true ρ is required"):
         acc.update(10, np.zeros((5, 6, 2)), lifts=np.zeros((5, 4, 2)),
                    rho_hat=np.zeros((5, 3, 2)))
+    with pytest.raises(ValueError, match="k0: must be an integer sample index, got 10.0"):
+        acc.update(10.0, np.zeros((5, 6, 2)), lifts=np.zeros((5, 4, 2)))
+
+
+def test_non_finite_valid_sample_is_refused():
+    error = np.zeros((10, 6, 2))
+    error[4, 3, 1] = np.nan
+    with pytest.raises(ValueError, match="error: run 1 has a non-finite valid sample"):
+        MetricsAccumulator(DT, [[], []]).update(0, error)
+    valid = np.ones((10, 2), dtype=bool)
+    valid[4:, 1] = False
+    MetricsAccumulator(DT, [[], []]).update(0, error, valid=valid)

@@ -178,7 +178,7 @@ class MetricsAccumulator:
         if isinstance(k0, bool) or not isinstance(k0, (int, np.integer)):
             raise ValueError(f"k0: must be an integer sample index, got {k0!r}")
         if k0 != self._next_k:
-            raise ValueError(f"k0: blocks must arrive in order without gaps; "
+            raise ValueError("k0: blocks must arrive in order without gaps; "
                              f"expected {self._next_k}, got {k0}")
         error = _block(error, "error", (6,), self.n_runs)
         tb = error.shape[0]
@@ -197,6 +197,8 @@ class MetricsAccumulator:
             if given != self._inputs[name]:
                 raise ValueError(f"{name}: must be given in every block or in none; the first "
                                  f"block {'had' if self._inputs[name] else 'did not have'} it")
+        if tb == 0:
+            return
 
         # Per-sample flags, filled chunk by chunk, for the window and step logic of the block.
         n = self.n_runs
@@ -231,10 +233,10 @@ class MetricsAccumulator:
             bad = np.flatnonzero(~np.isfinite(total.reshape(-1, n)).all(axis=0))
             if len(bad):
                 raise ValueError(f"{name}: run {bad[0]} has a non-finite valid sample; "
-                                 f"mark the samples of a diverged run not valid")
+                                 "mark the samples of a diverged run not valid")
 
     def _accumulate(self, error, valid, out, pos_sq):
-        """Sums of |e| and e² of a chunk; its out-of-band flags and ‖e_xyz‖² into the views given.
+        """Sums of |e| and e² of a chunk; its out-of-band flags and ‖e_xyz‖² into the views.
 
         ``valid`` is None when every sample of the chunk is valid.
         """
@@ -289,11 +291,12 @@ class MetricsAccumulator:
             self._n_pairs += np.count_nonzero(pair_rest, axis=0)
             np.copyto(step, 0.0, where=~pair_rest[:, None, :])  # also drops NaN of invalid samples
         self._n_pairs += pair_first
-        self._lift_variation += step.sum(axis=(0, 1)) + np.where(pair_first, first.sum(axis=0), 0.0)
+        self._lift_variation += step.sum(axis=(0, 1))
+        self._lift_variation += np.where(pair_first, first.sum(axis=0), 0.0)
         self._prev_lifts = lifts[-1].copy()
 
     def _estimation_add(self, rho, rho_hat, valid, pair_first, pair_rest, within, step):
-        """Error sums of a chunk's ρ̂; its converged and step-change flags into the views given."""
+        """Error sums of a chunk's ρ̂; its converged and step-change flags into the views."""
         err = np.subtract(rho_hat, rho, out=self._scratch("rho_error", rho.shape))
         np.abs(err, out=err)
         if valid is not None:
@@ -404,7 +407,8 @@ class MetricsAccumulator:
     def _closed_steps(self) -> dict[int, tuple[list[int], list[int]]]:
         """Step and convergence sample indices per flattened column, a pending step as never."""
         col_pending = np.flatnonzero(self._pending >= 0)
-        pending = np.stack([col_pending, self._pending[col_pending], np.full_like(col_pending, -1)])
+        pending = np.stack([col_pending, self._pending[col_pending],
+                            np.full_like(col_pending, -1)])
         col, k_step, k_converged = np.concatenate([*self._steps, pending], axis=1)
         order = np.lexsort((k_step, col))
         col, k_step, k_converged = col[order], k_step[order], k_converged[order]
@@ -449,7 +453,8 @@ def _positive(value, name: str, unit: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ValueError(f"{name}: must be a number, got {type(value).__name__} {value!r}")
     if not (math.isfinite(value) and value > 0):
-        raise ValueError(f"{name}: must be finite and > 0{f' ({unit})' if unit else ''}, got {value}")
+        unit = f" ({unit})" if unit else ""
+        raise ValueError(f"{name}: must be finite and > 0{unit}, got {value}")
     return float(value)
 
 

@@ -413,14 +413,14 @@ def _tracking_axes(ax, ax_err, entries, ch: str):
                     label=f"±{_fmt(band * scale, 'g')} {c.error_unit} band")
     ax.plot(tt, target, **TARGET_STYLE, label="target")
     ax_err.axhspan(-band * scale, band * scale, **BAND_STYLE)
-    for sign in (-1, 1):
-        ax_err.axhline(sign * band * scale, **TARGET_STYLE)
+    for sign in (-1, 1):   # over the lines: noise may be wider than the band
+        ax_err.axhline(sign * band * scale, **TARGET_STYLE, zorder=4)
     ax_err.axhline(0, color="black", lw=0.6)
     tails = []
     for label, view, color in entries:
         if len(entries) == 1:
-            _line(ax_err, view.t, view.measured_error[:, c.index] * scale, color="0.72", lw=0.5,
-                  label="measured (with noise)")
+            _line(ax_err, view.t, view.measured_error[:, c.index] * scale,
+                  color="lightsteelblue", lw=0.5, label="measured (with noise)")
         _line(ax, view.t, view.series["state"][:, c.index], color=color, lw=1.4, label=label)
         _line(ax_err, view.t, view.error[:, c.index] * scale, color=color, lw=1.1)
         tails.append(_settled_error(view, ch) * scale)
@@ -674,4 +674,4 @@ def _metrics_text(view) -> str:
 
 
 __all__ = ["write_run_figures", "write_overlay_figures", "envelope", "FigureInputError",
-           "MAX_POINTS", "POSITION_BAND_M", "ATTITUDE_BAND_RAD"]
+           "MAX_POINTS", "POSITION_BAND_M", "ATTITUDE_BAND_RAD", "WINDOW_STYLE"]

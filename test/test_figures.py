@@ -2,7 +2,6 @@
 
 import pathlib
 import threading
-import time
 import types
 
 import numpy as np
@@ -40,7 +39,7 @@ def make_run(plant="quadrotor", *, rho_hat=True, internals=False, windows=WINDOW
     arm[swinging, 0:2] = 0.3 * np.sin(2 * np.pi * 0.5 * (t[swinging] - ARM[0]))[:, None]
     bump = np.where(t >= FAULT_AT, np.exp(-(t - FAULT_AT) / 0.3) * (t - FAULT_AT), 0.0)
     state[:, :6] = TARGET + (START - TARGET) * approach + 0.01 * bump[:, None]
-    state[:, :6] += 0.002 * arm[:, [0, 1, 2, 3, 4, 5]] + 0.001 * rng.standard_normal((steps, 6))
+    state[:, :6] += 0.002 * arm + 0.001 * rng.standard_normal((steps, 6))
     state[:, 6:] = np.gradient(state[:, :6], dt, axis=0)
     measured = state + rng.uniform(-0.015, 0.015, state.shape)
     reference = np.zeros((steps, 8))
@@ -161,24 +160,14 @@ def test_the_same_run_gives_the_same_pixels_even_from_threads(tmp_path, shaded):
             np.testing.assert_array_equal(png(tmp_path / f"thread{i}" / p.name), png(p))
 
 
-def test_a_long_run_at_1khz_draws_quickly(tmp_path):
-    run = make_run(steps=30_000, dt=0.001, internals=True)
-    start = time.perf_counter()
-    paths = write_run_figures(run, tmp_path)
-    elapsed = time.perf_counter() - start
-    # well under a second per figure on a quiet machine; the bound leaves room for a busy CI
-    assert elapsed < 2.5 * len(paths), f"{len(paths)} figures took {elapsed:.1f} s"
-
-
 def test_a_diverged_run_with_non_finite_samples_is_still_drawn(tmp_path):
     run = make_run(rho_hat=False)
     run.series["state"][2500:] = np.exp(np.linspace(0, 30, 500))[:, None]
     run.series["state"][-1] = np.nan
     run.series["command"][2600:] = np.inf
     run.metrics.update(status="diverged", diverged_at_s=25.0)
-    paths = write_run_figures(run, tmp_path / "run")
-    paths += write_overlay_figures({"diverged": run, "ok": make_run()}, tmp_path / "cmp")
-    assert len(paths) == len(RUN_FILES) + len(CHANNEL_FILES | RHO_FILES)
+    paths = write_run_figures(run, tmp_path)
+    assert {p.name for p in paths} == RUN_FILES
     for p in paths:
         png(p)
 

@@ -183,7 +183,14 @@ class CascadedPID:
         self.thrust = zero
         self.saturated = self.limited
 
-    def update(self, t, y, ref):
+    def applied(self, command):
+        """Angular accelerations (u4, u5, u6) the command asks of the plant, as eq. (1) gives
+        them from the lifts (what an observer may know of the input)."""
+        if self.quadrotor:
+            return self.mixer.inputs(command)[1:]
+        return tuple(command[3:])
+
+    def update(self, t, y, ref, rho_hat=None):
         xp, dt, p = self.xp, self.dt, self.params
         x, yy, z, phi, theta, psi, vx, vy, vz, dphi, dtheta, dpsi = self.filter(y)
         xd, yd, zd, psid, vxd, vyd, vzd, dpsid = ref

@@ -21,7 +21,7 @@ from .model import TABLE1
 
 PLANT_MODELS = ("quadrotor", "decoupled")
 CONTROLLERS = ("pid",)
-OBSERVERS = ("none",)
+OBSERVERS = ("none", "adaptive", "baseline")
 
 TOP_KEYS = ("name", "description", "duration", "dt", "seed", "plant", "initial_state",
             "reference", "faults", "arm", "disturbance", "noise", "controller", "observer")
@@ -148,7 +148,9 @@ def parse_scenario(raw: dict) -> Scenario:
                           "(the decoupled plant of eq. 5 has no rotors)")
     exogenous(scenario)  # validates faults, arm, disturbance and noise now, not mid-run
     from .control import parse_controller
+    from .observer import parse_observer
     scenario.controller = parse_controller(scenario.controller, "controller", plant["model"])
+    scenario.observer = parse_observer(scenario.observer, "observer")
     return scenario
 
 

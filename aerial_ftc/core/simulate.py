@@ -25,6 +25,7 @@ from .config import ConfigError
 from .control import make_controller
 from .metrics import MetricsAccumulator
 from .model import PLANTS, PlantParams, wrap_angle
+from .observer import make_observer
 from .scenario import Scenario, exogenous
 
 #: Limits past which a run counts as diverged (the Euler angles are singular at 90 deg pitch).
@@ -110,6 +111,10 @@ def _run(scenarios: list[Scenario], xp, *, record: bool, chunk: int, progress=No
     params = PlantParams.from_runs([s.plant for s in scenarios], xp)
     plant = PLANTS[model](params, dt, xp)
     controller = make_controller([s.controller for s in scenarios], params, dt, xp, model)
+    observer = make_observer([s.observer for s in scenarios], params, dt, xp, model)
+    zero = 0.0 * params.mass
+    rho_hat = d_hat = (zero, zero, zero)     # what the controller knows of the faults
+    u_prev = (zero, zero, zero)              # angular accelerations commanded over the last step
     exos = [exogenous(s) for s in scenarios]
     rotor_faults = any(e.has_rotor_faults for e in exos)
     exo_groups = _Groups([_profile_key(s) for s in scenarios])
@@ -122,6 +127,10 @@ def _run(scenarios: list[Scenario], xp, *, record: bool, chunk: int, progress=No
     n_in = plant.n_inputs
     shapes = {"state": (12,), "measured": (12,), "command": (n_in,), "u": (6,),
               "thrust": (), "saturated": ()}
+    if observer is not None:
+        shapes.update(rho_hat=(3,), d_hat=(3,))
+    internals = getattr(controller, "internals", ())
+    shapes.update({name: (6,) for name in internals})
     # one set of chunk buffers, reused (fresh memory each chunk costs page faults)
     buffers = {k: np.zeros((chunk, *shp, n_runs), bool if k == "saturated" else float)
                for k, shp in shapes.items()}
@@ -153,7 +162,18 @@ def _run(scenarios: list[Scenario], xp, *, record: bool, chunk: int, progress=No
                 try:
                     xt = plant.output(x)
                     ym = xp.axpy(xt, 1.0, rows(noise_v[i]))
-                    cmd = controller.update(t[i], ym, rows(ref_v[i]))
+                    if observer is not None:
+                        # the controller answers with the estimate of the previous sample, as
+                        # it does over ROS, where both answer the same state at once
+                        cmd = controller.update(t[i], ym, rows(ref_v[i]), rho_hat)
+                        rho_hat, d_hat = observer.update(ym, u_prev)
+                        b["rho_hat"][i] = rho_hat
+                        b["d_hat"][i] = d_hat
+                        u_prev = controller.applied(cmd)
+                    else:
+                        cmd = controller.update(t[i], ym, rows(ref_v[i]))
+                    for name in internals:
+                        b[name][i] = getattr(controller, name)
                     if rotor_faults:
                         held = plant.held_inputs(cmd, rows(rho_v[i]), rows(dist_v[i]),
                                                  rows(gain_v[i]), rows(stuck_v[i]))
@@ -179,7 +199,8 @@ def _run(scenarios: list[Scenario], xp, *, record: bool, chunk: int, progress=No
             err = buf["state"][:, :6] - _target(ref[:done])
             err[:, 3:6] = wrap_angle(err[:, 3:6])
             acc.update(c0, err, lifts=buf["command"] if model == "quadrotor" else None,
-                       saturated=buf["saturated"], rho=exo["rho"][:done], valid=valid)
+                       saturated=buf["saturated"], rho=exo["rho"][:done],
+                       rho_hat=buf.get("rho_hat"), valid=valid)
             if record:
                 for k in shapes:
                     kept[k].append(buf[k].copy())

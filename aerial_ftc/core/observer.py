@@ -1,0 +1,193 @@
+"""The adaptive fault observer (paper eq. 6-10) and the conventional baseline of [40].
+
+Both estimate, from the measured attitude and rates and the angular accelerations u4..u6
+the controller commanded, the loss of effectiveness rho of the roll, pitch and yaw channels;
+the proposed observer also estimates the lumped disturbance d = tau + d of eq. (6).
+
+Eq. (6)/(7) per channel i, with x = (angle, rate):
+
+    angle' = rate                      (+ the exact Euler kinematics on the quadrotor)
+    rate'  = (1 - rho_i) u_i + Theta_i + d_i
+
+    observer: xhat' = A xhat + B (E - rhohat) u + eps(xhat) + L dhat + H (y - yhat)    (7)
+    rhohat_i' = -2 alpha g_i e_y u_i          with G = B^T P, so g_i e_y = p * rate error  (9)
+    dhat' = alpha0 * e_d / (|e_d| + Delta),  alpha0 = kappahat + nu,  kappahat' = sigma |e_d| (10)
+
+What the paper leaves open, and what this code does (docs/method.md has the measurements):
+
+* e_d = d - dhat is not measurable; its proxy is the rate part of e_y (the innovation a
+  disturbance error drives first).
+* rhohat is projected into [0, rho_max], rho_max < 1, since eq. (23) divides by 1 - rhohat.
+* rhohat adapts only while |u_i| > u_min: at hover u_i ~ 0 and rho_i is unobservable, so
+  adapting there would integrate noise.
+* kappahat adapts only on |e_d| above a dead zone (the noise floor), and is bounded: eq. (10)
+  as written grows kappahat without end under measurement noise.
+
+On the quadrotor plant the rates are body rates p q r (Euler's equations, Theta = gyroscopic
+terms in p q r) and the angle equation is the exact kinematics eta' = T(eta) w; on the
+decoupled plant they are the Euler-angle rates of eq. (5). Discretisation: the observer runs
+once per control step; :meth:`update` gets the measurement y_k and the command u_{k-1} that
+acted since the previous measurement, propagates xhat by one explicit Euler step and then
+adapts on the innovation y_k - xhat_k.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import config as cfg
+from .control import stack_gains
+from .model import PlantParams, body_rates, euler_rates, wrap_angle
+
+#: Section 5.1 of the paper, plus the choices it leaves open (docs/method.md).
+OBSERVER_DEFAULTS = {
+    "alpha": 3.0,          # learning rate of eq. (9)
+    "P": 15.07,            # P = p I6
+    "Q": 1.0,              # Q = q I6 (eq. 8; used to check H)
+    "o": 1.6,
+    "chi": 3.8,
+    "nu": 3.0,             # alpha0 = kappahat + nu (eq. 10)
+    "sigma": 30.0,         # kappahat' = sigma |e_d|
+    "delta": 0.001,        # smoothed sign of eq. (10)
+    "H": [[5.51, 0, 0, 0.5, 0, 0], [0, 5.51, 0, 0, 0.5, 0], [0, 0, 5.51, 0, 0, 0.5],
+          [0.5, 0, 0, 5.51, 0, 0], [0, 0.5, 0, 0, 5.51, 0], [0, 0, 0.5, 0, 0, 5.51]],
+    "rho_max": 0.9,                 # projection bound (< 1)
+    "u_min": [0.5, 0.5, 0.5],       # rad/s^2, adaptation gate on |u_i|
+    "kappa_dead_zone": 0.05,        # rad/s, |e_d| below this does not grow kappahat
+    "kappa_max": 20.0,              # rad/s^3
+}
+OBSERVER_KINDS = ("adaptive", "baseline")
+
+
+def eq8_residual(h: np.ndarray, p: float, q: float, o: float, chi: float) -> np.ndarray:
+    """(A - HC)^T P + P (A - HC) + P P / o + o chi^2 I + Q for the model of eq. (6), C = I.
+
+    Zero when eq. (8) holds exactly."""
+    a = np.zeros((6, 6))
+    a[:3, 3:] = np.eye(3)
+    pm = p * np.eye(6)
+    acl = a - h
+    return acl.T @ pm + pm @ acl + pm @ pm / o + o * chi ** 2 * np.eye(6) + q * np.eye(6)
+
+
+def parse_observer(value: dict, path: str) -> dict:
+    """Validate an ``observer`` section (``type: none`` passes through)."""
+    kind = value["type"]
+    if kind == "none":
+        cfg.mapping(value, path, ("type",))
+        return {"type": "none"}
+    v = cfg.mapping(value, path, ("type", *OBSERVER_DEFAULTS))
+    out = {"type": kind}
+    for key in ("alpha", "P", "Q", "o", "chi", "nu", "sigma", "delta", "kappa_max"):
+        out[key] = cfg.number(v.get(key, OBSERVER_DEFAULTS[key]), cfg.join(path, key),
+                              low=0.0, low_open=True)
+    out["kappa_dead_zone"] = cfg.number(v.get("kappa_dead_zone", OBSERVER_DEFAULTS["kappa_dead_zone"]),
+                                        cfg.join(path, "kappa_dead_zone"), low=0.0, unit="rad/s")
+    out["rho_max"] = cfg.number(v.get("rho_max", OBSERVER_DEFAULTS["rho_max"]), cfg.join(path, "rho_max"),
+                                low=0.0, high=1.0, high_open=True)
+    u_min = v.get("u_min", OBSERVER_DEFAULTS["u_min"])
+    if isinstance(u_min, (int, float)) and not isinstance(u_min, bool):
+        u_min = [u_min] * 3
+    out["u_min"] = cfg.vector(u_min, cfg.join(path, "u_min"), 3, low=0.0, unit="rad/s^2").tolist()
+    hpath = cfg.join(path, "H")
+    rows = cfg.sequence(v.get("H", OBSERVER_DEFAULTS["H"]), hpath)
+    if len(rows) != 6:
+        raise cfg.ConfigError(hpath, f"must be a 6 x 6 matrix, got {len(rows)} rows")
+    h = np.array([cfg.vector(r, cfg.join(hpath, i), 6) for i, r in enumerate(rows)])
+    mask = np.zeros((6, 6), bool)
+    for i in range(3):
+        mask[[i, i, i + 3, i + 3], [i, i + 3, i, i + 3]] = True
+    if np.any(h[~mask] != 0.0):
+        raise cfg.ConfigError(hpath, "may couple a channel's angle and rate only (entries (i, i), "
+                              "(i, i+3), (i+3, i), (i+3, i+3)); cross-channel gains are not supported")
+    lhs = eq8_residual(h, out["P"], 0.0, out["o"], out["chi"])
+    if np.linalg.eigvalsh(0.5 * (lhs + lhs.T)).max() >= 0.0:
+        raise cfg.ConfigError(hpath, "with this P, o and chi, eq. (8) has no Q > 0: "
+                              "(A - HC)^T P + P (A - HC) + PP/o + o chi^2 I must be negative definite")
+    out["H"] = h.tolist()
+    return out
+
+
+class FaultObserver:
+    """Adaptive fault observer (eq. 7-10), or with ``estimate_disturbance=False`` the
+    conventional adaptive fault estimator of [40]: the same observer and fault law, without
+    the adaptive disturbance estimate (dhat = 0, no kappahat).
+
+    ``update(y, u)`` takes the measured state (paper convention, 12 components) and the
+    angular accelerations (u4, u5, u6) commanded over the last step; it returns
+    ``(rhohat (3), dhat (3))``.
+    """
+
+    def __init__(self, runs: list[dict], params: PlantParams, dt: float, xp, plant_model: str):
+        self.xp, self.dt, self.params = xp, dt, params
+        self.quadrotor = plant_model == "quadrotor"
+        self.estimate_disturbance = runs[0]["type"] == "adaptive"
+        get = lambda key: xp.param([r[key] for r in runs])  # noqa: E731
+        self.rate_gain = get("alpha") * get("P") * 2.0       # 2 alpha g_i e_y = 2 alpha p e_rate
+        self.nu, self.sigma, self.delta = get("nu"), get("sigma"), get("delta")
+        self.kappa_dead_zone, self.kappa_max, self.rho_max = get("kappa_dead_zone"), get("kappa_max"), get("rho_max")
+        self.u_min = stack_gains(xp, runs, "u_min")
+        h = xp.param([np.array(r["H"]) for r in runs])       # (6, 6[, N])
+        self.h_aa = tuple(h[i][i] for i in range(3))
+        self.h_ar = tuple(h[i][i + 3] for i in range(3))
+        self.h_ra = tuple(h[i + 3][i] for i in range(3))
+        self.h_rr = tuple(h[i + 3][i + 3] for i in range(3))
+        self.reset()
+
+    def reset(self):
+        zero = 0.0 * self.params.mass
+        self.rho_hat = [zero, zero, zero]
+        self.d_hat = [zero, zero, zero]
+        self.kappa_hat = [zero, zero, zero]
+        self.x_hat = None       # (angles, rates) estimate
+        self.innovation = None  # y - yhat at the previous step
+
+    def _measured(self, y):
+        """(angles, rates) of the attitude subsystem: body rates on the quadrotor."""
+        angles = (y[3], y[4], y[5])
+        if self.quadrotor:
+            return angles, body_rates(self.xp, y[3], y[4], y[9], y[10], y[11])
+        return angles, (y[9], y[10], y[11])
+
+    def update(self, y, u):
+        xp, dt = self.xp, self.dt
+        angles, rates = self._measured(y)
+        if self.x_hat is None:            # start at the first measurement
+            self.x_hat = (angles, rates)
+            self.innovation = ((0.0 * angles[0],) * 3, (0.0 * angles[0],) * 3)
+            return self.rho_hat, self.d_hat
+        # eq. (7): one explicit Euler step from the previous sample, with the command held
+        (a_hat, w_hat), (e_a, e_w) = self.x_hat, self.innovation
+        da = euler_rates(xp, a_hat[0], a_hat[1], *w_hat) if self.quadrotor else w_hat
+        g1, g2, g3 = self.params.gyro
+        p, q, r = w_hat
+        theta = (g1 * q * r, g2 * p * r, g3 * p * q)             # eps(xhat) of eq. (6)
+        a_new = [a + dt * (d + haa * ea + har * ew)
+                 for a, d, haa, har, ea, ew in zip(a_hat, da, self.h_aa, self.h_ar, e_a, e_w)]
+        w_new = [w + dt * ((1.0 - rh) * ui + th + dh + hra * ea + hrr * ew)
+                 for w, rh, ui, th, dh, hra, hrr, ea, ew in
+                 zip(w_hat, self.rho_hat, u, theta, self.d_hat, self.h_ra, self.h_rr, e_a, e_w)]
+        e_a = [wrap_angle(m - a) for m, a in zip(angles, a_new)]
+        e_w = [m - w for m, w in zip(rates, w_new)]
+        self.x_hat, self.innovation = (a_new, w_new), (e_a, e_w)
+        # eq. (9) with the gate on |u_i| and the projection into [0, rho_max]
+        self.rho_hat = [xp.clip(rh - dt * xp.where(xp.abs(ui) > umin, 1.0, 0.0) * self.rate_gain * ew * ui,
+                                0.0, self.rho_max)
+                        for rh, ui, umin, ew in zip(self.rho_hat, u, self.u_min, e_w)]
+        if self.estimate_disturbance:
+            # eq. (10), e_d approximated by the rate innovation; kappahat with a dead zone
+            self.kappa_hat = [xp.minimum(k + dt * self.sigma * xp.maximum(xp.abs(ed) - self.kappa_dead_zone, 0.0),
+                                         self.kappa_max)
+                              for k, ed in zip(self.kappa_hat, e_w)]
+            self.d_hat = [dh + dt * (k + self.nu) * ed / (xp.abs(ed) + self.delta)
+                          for dh, k, ed in zip(self.d_hat, self.kappa_hat, e_w)]
+        return self.rho_hat, self.d_hat
+
+
+def make_observer(runs: list[dict], params: PlantParams, dt: float, xp, plant_model: str):
+    """The observer of a batch of runs (one type for all), or None for ``type: none``."""
+    kinds = {r["type"] for r in runs}
+    if len(kinds) != 1:
+        raise cfg.ConfigError("observer.type", f"a batch must use one observer type, got {sorted(kinds)}")
+    kind = kinds.pop()
+    return None if kind == "none" else FaultObserver(runs, params, dt, xp, plant_model)

@@ -38,7 +38,8 @@ def parse_controller(value: dict, path: str, plant_model: str) -> dict:
     kind = value["type"]
     if kind == "pid":
         return _parse_pid(value, path)
-    raise cfg.ConfigError(cfg.join(path, "type"), f"unknown controller {kind!r}")
+    from .smc import parse_sliding_mode
+    return parse_sliding_mode(value, path, plant_model)
 
 
 def _gain3(value, path: str, unit: str) -> list[float]:
@@ -230,12 +231,11 @@ class CascadedPID:
         return self.u
 
 
-CONTROLLER_CLASSES = {"pid": CascadedPID}
-
-
 def make_controller(runs: list[dict], params: PlantParams, dt: float, xp, plant_model: str):
     """The controller of a batch of runs (all of the same type), from their sections."""
+    from .smc import SlidingModeController
     kinds = {r["type"] for r in runs}
     if len(kinds) != 1:
         raise cfg.ConfigError("controller.type", f"a batch must use one controller type, got {sorted(kinds)}")
-    return CONTROLLER_CLASSES[kinds.pop()](runs, params, dt, xp, plant_model)
+    cls = CascadedPID if kinds.pop() == "pid" else SlidingModeController
+    return cls(runs, params, dt, xp, plant_model)

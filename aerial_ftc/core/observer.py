@@ -55,6 +55,9 @@ OBSERVER_DEFAULTS = {
     "u_min": [0.5, 0.5, 0.5],       # rad/s^2, adaptation gate on |u_i|
     "kappa_dead_zone": 0.05,        # rad/s, |e_d| below this does not grow kappahat
     "kappa_max": 20.0,              # rad/s^3
+    "fafe": 0.0,                    # s, weight of the FAFE derivative term (0: eq. 9 as printed)
+    "fafe_filter_hz": 50.0,         # Hz, low-pass of that derivative
+    "input_filter_hz": 0.0,         # Hz, the same low-pass on the measurement and on u (0: off)
 }
 OBSERVER_KINDS = ("adaptive", "baseline")
 
@@ -78,7 +81,10 @@ def parse_observer(value: dict, path: str) -> dict:
         return {"type": "none"}
     v = cfg.mapping(value, path, ("type", *OBSERVER_DEFAULTS))
     out = {"type": kind}
-    for key in ("alpha", "P", "Q", "o", "chi", "nu", "sigma", "delta", "kappa_max"):
+    out["fafe"] = cfg.number(v.get("fafe", OBSERVER_DEFAULTS["fafe"]), cfg.join(path, "fafe"), low=0.0, unit="s")
+    out["input_filter_hz"] = cfg.number(v.get("input_filter_hz", OBSERVER_DEFAULTS["input_filter_hz"]),
+                                        cfg.join(path, "input_filter_hz"), low=0.0, unit="Hz")
+    for key in ("alpha", "P", "Q", "o", "chi", "nu", "sigma", "delta", "kappa_max", "fafe_filter_hz"):
         out[key] = cfg.number(v.get(key, OBSERVER_DEFAULTS[key]), cfg.join(path, key),
                               low=0.0, low_open=True)
     out["kappa_dead_zone"] = cfg.number(v.get("kappa_dead_zone", OBSERVER_DEFAULTS["kappa_dead_zone"]),
@@ -127,6 +133,11 @@ class FaultObserver:
         self.nu, self.sigma, self.delta = get("nu"), get("sigma"), get("delta")
         self.kappa_dead_zone, self.kappa_max, self.rho_max = get("kappa_dead_zone"), get("kappa_max"), get("rho_max")
         self.u_min = stack_gains(xp, runs, "u_min")
+        self.fafe = get("fafe")
+        self.fafe_alpha = 1.0 - np.exp(-2.0 * np.pi * get("fafe_filter_hz") * dt)
+        hz = runs[0]["input_filter_hz"]
+        self.in_alpha = 1.0 if hz <= 0 else 1.0 - float(np.exp(-2.0 * np.pi * hz * dt))
+        self.y_f = self.u_f = None
         h = xp.param([np.array(r["H"]) for r in runs])       # (6, 6[, N])
         self.h_aa = tuple(h[i][i] for i in range(3))
         self.h_ar = tuple(h[i][i + 3] for i in range(3))
@@ -140,6 +151,7 @@ class FaultObserver:
         self.d_hat = [zero, zero, zero]
         self.kappa_hat = [zero, zero, zero]
         self.x_hat = None       # (angles, rates) estimate
+        self.de_w = [zero, zero, zero]   # filtered derivative of the rate innovation (FAFE)
         self.innovation = None  # y - yhat at the previous step
 
     def _measured(self, y):
@@ -152,6 +164,13 @@ class FaultObserver:
     def update(self, y, u):
         xp, dt = self.xp, self.dt
         angles, rates = self._measured(y)
+        if self.in_alpha < 1.0:
+            if self.y_f is None:
+                self.y_f, self.u_f = list(angles) + list(rates), list(u)
+            a = self.in_alpha
+            self.y_f = [f + a * (v - f) for f, v in zip(self.y_f, list(angles) + list(rates))]
+            self.u_f = [f + a * (v - f) for f, v in zip(self.u_f, u)]
+            angles, rates, u = self.y_f[:3], self.y_f[3:], self.u_f
         if self.x_hat is None:            # start at the first measurement
             self.x_hat = (angles, rates)
             self.innovation = ((0.0 * angles[0],) * 3, (0.0 * angles[0],) * 3)
@@ -169,11 +188,13 @@ class FaultObserver:
                  zip(w_hat, self.rho_hat, u, theta, self.d_hat, self.h_ra, self.h_rr, e_a, e_w)]
         e_a = [wrap_angle(m - a) for m, a in zip(angles, a_new)]
         e_w = [m - w for m, w in zip(rates, w_new)]
+        prev_e_w = self.innovation[1]
         self.x_hat, self.innovation = (a_new, w_new), (e_a, e_w)
-        # eq. (9) with the gate on |u_i| and the projection into [0, rho_max]
-        self.rho_hat = [xp.clip(rh - dt * xp.where(xp.abs(ui) > umin, 1.0, 0.0) * self.rate_gain * ew * ui,
-                                0.0, self.rho_max)
-                        for rh, ui, umin, ew in zip(self.rho_hat, u, self.u_min, e_w)]
+        self.de_w = [d + self.fafe_alpha * ((ew - pw) / dt - d) for d, ew, pw in zip(self.de_w, e_w, prev_e_w)]
+        # eq. (9) (+ FAFE term) with the gate on |u_i| and the projection into [0, rho_max]
+        self.rho_hat = [xp.clip(rh - dt * xp.where(xp.abs(ui) > umin, 1.0, 0.0) * self.rate_gain
+                                * (ew + self.fafe * dew) * ui, 0.0, self.rho_max)
+                        for rh, ui, umin, ew, dew in zip(self.rho_hat, u, self.u_min, e_w, self.de_w)]
         if self.estimate_disturbance:
             # eq. (10), e_d approximated by the rate innovation; kappahat with a dead zone
             self.kappa_hat = [xp.minimum(k + dt * self.sigma * xp.maximum(xp.abs(ed) - self.kappa_dead_zone, 0.0),

@@ -20,7 +20,7 @@ from .config import ConfigError
 from .model import TABLE1
 
 PLANT_MODELS = ("quadrotor", "decoupled")
-CONTROLLERS = ("pid",)
+CONTROLLERS = ("pid", "anftsm", "smc")
 OBSERVERS = ("none", "adaptive", "baseline")
 
 TOP_KEYS = ("name", "description", "duration", "dt", "seed", "plant", "initial_state",

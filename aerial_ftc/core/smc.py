@@ -1,0 +1,285 @@
+"""Sliding-mode controllers: the proposed ANFTSM-FTC (eq. 17-26) and the SMC-FTC baseline of [41].
+
+Both share one channel law. Per channel, with e = state - desired (eq. 18):
+
+* ANFTSM, surface eq. (17):  s = e' + lambda e + mu |e|^h sgn(e)
+  reaching law eq. (20):     s' = -Gamma R(s) - Dhat sat(s / phi)
+  control eq. (23):          a = -(lambda e' + mu h |e|^(h-1) e' + f - a_d + Gamma R(s) + Dhat sat(s/phi))
+  adaptive gain eq. (26):    Dhat' = k_D (eta1 |s|^xi1 + eta2 |s|^xi2)   (k_D = 1/m on x y z)
+* SMC [41]:                  s = e' + lambda e,   a = -(lambda e' + f - a_d + k sat(s/phi))
+  (a linear surface, a constant-rate reaching law and a fixed switching gain).
+
+``a`` is the channel acceleration asked for; ``f`` the known drift (-g on z, the gyroscopic
+term of eq. 5 on the decoupled plant's attitude channels), ``a_d`` the desired acceleration.
+On the attitude channels the input is divided by (1 - rhohat) (eq. 23), rhohat from the fault
+observer.
+
+What the paper leaves open or cannot be flown as written (docs/method.md measures each):
+
+* R(s): the literal eq. (20), 1 - exp(-s), grows like exp(|s|) for s < 0; the default is its
+  odd extension sgn(s)(1 - exp(-|s|)), identical for s >= 0 and bounded by 1. The literal law
+  stays selectable (``reaching: literal``), its exponent clipped so it never overflows.
+* sgn(s) in eq. (23) is replaced by sat(s/phi), a boundary layer of width phi (``boundary``;
+  phi = 0 restores the sign function): under measurement noise s never sits at 0.
+* Dhat of eq. (26) only grows. ``adaptation: bounded`` (default) adds a dead zone on |s|, a
+  leakage towards D0 and the bounds [0, D_max]; ``adaptation: pure`` is eq. (26) as written.
+
+On the quadrotor plant the controller is a cascade: the x y z channels give u1..u3, which
+become the thrust and the roll/pitch references by the inverse of eq. (4) (tilt-limited); a
+second-order command filter turns the references into the desired attitude and its first two
+derivatives; the attitude channels give the Euler-angle accelerations, converted exactly to
+body angular accelerations (gyroscopic terms of the rigid body compensated), divided by
+(1 - rhohat) and mixed into rotor lifts with desaturation. On the decoupled plant eq. (23)
+is applied as written to all six channels.
+"""
+
+from __future__ import annotations
+
+import math
+
+from . import config as cfg
+from .control import LowPass, attitude_from_force, body_acceleration, stack_gains
+from .model import Mixer, PlantParams, wrap_angle
+
+LOOPS = ("position", "attitude")
+CHANNELS = ("x", "y", "z", "roll", "pitch", "yaw")
+
+#: Table 2 of the paper (the decoupled plant's defaults, where eq. 23 applies as written).
+TABLE2 = {"lambda": 10.0, "mu": 50.0, "h": 1.4, "Gamma": 0.6, "eta1": 0.5, "eta2": 0.5,
+          "xi1": 0.5, "xi2": 2.0}
+_UNBOUNDED = {"D_max": 1e6, "D0": 0.0, "dead_zone": 0.0, "leakage": 0.0, "boundary": 0.0}
+
+ANFTSM_DEFAULTS = {
+    "quadrotor": {
+        "position": {"lambda": [3.5, 3.5, 4.0], "mu": [6.0, 6.0, 6.0], "h": [1.4] * 3,
+                     "Gamma": [4.0, 4.0, 5.0], "eta1": [0.5] * 3, "eta2": [0.5] * 3,
+                     "xi1": [0.5] * 3, "xi2": [2.0] * 3, "D_max": [3.0] * 3, "D0": [0.0] * 3,
+                     "dead_zone": [0.1] * 3, "leakage": [0.05] * 3, "boundary": [0.3] * 3},
+        "attitude": {"lambda": [45.0, 45.0, 20.0], "mu": [50.0, 50.0, 20.0], "h": [1.4] * 3,
+                     "Gamma": [20.0, 20.0, 10.0], "eta1": [0.5] * 3, "eta2": [0.5] * 3,
+                     "xi1": [0.5] * 3, "xi2": [2.0] * 3, "D_max": [20.0, 20.0, 5.0],
+                     "D0": [0.0] * 3, "dead_zone": [1.0] * 3, "leakage": [0.05] * 3,
+                     "boundary": [1.5] * 3},
+    },
+    "decoupled": {loop: {k: [v] * 3 for k, v in {**TABLE2, **_UNBOUNDED}.items()} for loop in LOOPS},
+}
+SMC_DEFAULTS = {
+    "quadrotor": {"position": {"lambda": [3.5, 3.5, 4.0], "k": [4.0, 4.0, 5.0], "boundary": [0.3] * 3},
+                  "attitude": {"lambda": [45.0, 45.0, 20.0], "k": [30.0, 30.0, 10.0],
+                               "boundary": [1.5] * 3}},
+    "decoupled": {loop: {"lambda": [10.0] * 3, "k": [5.0] * 3, "boundary": [0.0] * 3} for loop in LOOPS},
+}
+COMMON_DEFAULTS = {"tilt_max_deg": 35.0, "filter_hz": 40.0,
+                   "command_filter": {"omega_n": 40.0, "zeta": 1.0}}
+
+# (low, high, low_open, high_open, unit, why) of every gain
+_RANGES = {
+    "lambda": (0.0, None, True, False, "1/s", ""), "mu": (0.0, None, True, False, "", ""),
+    "h": (1.0, None, False, False, "", " (h < 1 makes |e|^(h-1) of eq. (19) singular at e = 0)"),
+    "Gamma": (0.0, None, True, False, "", ""), "eta1": (0.0, None, True, False, "", ""),
+    "eta2": (0.0, None, True, False, "", ""),
+    "xi1": (0.0, 1.0, True, True, "", " (eq. 26 needs 0 < xi1 < 1)"),
+    "xi2": (1.0, None, True, False, "", " (eq. 26 needs xi2 > 1)"),
+    "D_max": (0.0, None, False, False, "", ""), "D0": (0.0, None, False, False, "", ""),
+    "dead_zone": (0.0, None, False, False, "", ""), "leakage": (0.0, None, False, False, "1/s", ""),
+    "boundary": (0.0, None, False, False, "", ""), "k": (0.0, None, True, False, "", ""),
+}
+
+
+def _gains(value, path: str, defaults: dict) -> dict:
+    given = cfg.mapping(value, path, defaults)
+    out = {}
+    for key, default in defaults.items():
+        low, high, low_open, high_open, unit, why = _RANGES[key]
+        v = given.get(key, default)
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            v = [v] * 3
+        try:
+            out[key] = cfg.vector(v, cfg.join(path, key), 3, low=low, high=high, low_open=low_open,
+                                  high_open=high_open, unit=unit).tolist()
+        except cfg.ConfigError as exc:
+            raise cfg.ConfigError(exc.field, str(exc).split(": ", 1)[1] + why) from None
+    return out
+
+
+def parse_sliding_mode(value: dict, path: str, plant_model: str) -> dict:
+    """Validate an ``anftsm`` or ``smc`` controller section, defaults filled in."""
+    kind = value["type"]
+    defaults = (ANFTSM_DEFAULTS if kind == "anftsm" else SMC_DEFAULTS)[plant_model]
+    extra = ("reaching", "adaptation") if kind == "anftsm" else ()
+    v = cfg.mapping(value, path, ("type", *LOOPS, *COMMON_DEFAULTS, *extra))
+    out = {"type": kind}
+    for loop in LOOPS:
+        out[loop] = _gains(v.get(loop), cfg.join(path, loop), defaults[loop])
+    if kind == "anftsm":
+        out["reaching"] = cfg.choice(v.get("reaching", "odd"), cfg.join(path, "reaching"), ("odd", "literal"))
+        out["adaptation"] = cfg.choice(v.get("adaptation", "bounded"), cfg.join(path, "adaptation"),
+                                       ("bounded", "pure"))
+    out["tilt_max_deg"] = cfg.number(v.get("tilt_max_deg", COMMON_DEFAULTS["tilt_max_deg"]),
+                                     cfg.join(path, "tilt_max_deg"), low=1.0, high=80.0, unit="deg")
+    out["filter_hz"] = cfg.number(v.get("filter_hz", COMMON_DEFAULTS["filter_hz"]),
+                                  cfg.join(path, "filter_hz"), low=0.0, unit="Hz")
+    cf_path = cfg.join(path, "command_filter")
+    cf = cfg.mapping(v.get("command_filter"), cf_path, ("omega_n", "zeta"))
+    out["command_filter"] = {
+        "omega_n": cfg.number(cf.get("omega_n", 40.0), cfg.join(cf_path, "omega_n"), low=0.0,
+                              low_open=True, unit="rad/s"),
+        "zeta": cfg.number(cf.get("zeta", 1.0), cfg.join(cf_path, "zeta"), low=0.0, low_open=True)}
+    return out
+
+
+def reaching(xp, s, literal: bool):
+    """R(s) of eq. (20): the odd extension sgn(s)(1 - e^-|s|), or the literal 1 - e^-s with
+    the exponent clipped at 700 (finite, if enormous, for s < -700)."""
+    if literal:
+        return 1.0 - xp.exp(xp.minimum(-s, 700.0))
+    return xp.sign(s) * (1.0 - xp.exp(-xp.abs(s)))
+
+
+def saturation(xp, s, width):
+    """sat(s / width), the boundary-layer sign; the plain sign where width = 0."""
+    return xp.where(width > 0.0, xp.clip(s / xp.maximum(width, 1e-300), -1.0, 1.0), xp.sign(s))
+
+
+class SecondOrderFilter:
+    """Critically damped (by default) command filter: c'' = wn^2 (r - c) - 2 zeta wn c'.
+    Gives the reference, its rate and acceleration; starts at rest on the first input."""
+
+    def __init__(self, omega_n: float, zeta: float, dt: float):
+        self.wn2, self.damp, self.dt = omega_n ** 2, 2.0 * zeta * omega_n, dt
+        self.c = None
+
+    def reset(self):
+        self.c = None
+
+    def __call__(self, r):
+        if self.c is None:
+            self.c, self.dc = list(r), [0.0 * ri for ri in r]
+        dd = [self.wn2 * (ri - ci) - self.damp * di for ri, ci, di in zip(r, self.c, self.dc)]
+        # semi-implicit Euler: rate first, then position (stable for wn dt < 2)
+        self.dc = [di + self.dt * a for di, a in zip(self.dc, dd)]
+        self.c = [ci + self.dt * di for ci, di in zip(self.c, self.dc)]
+        return self.c, self.dc, dd
+
+
+class SlidingModeController:
+    """ANFTSM-FTC (``type: anftsm``) or the SMC-FTC baseline (``type: smc``), see the module
+    docstring. After each update ``sliding_surface`` holds s (x y z roll pitch yaw) and
+    ``adaptive_gain`` Dhat (the fixed gain k for SMC)."""
+
+    internals = ("sliding_surface", "adaptive_gain")
+
+    def __init__(self, runs: list[dict], params: PlantParams, dt: float, xp, plant_model: str):
+        self.xp, self.dt, self.params = xp, dt, params
+        self.kind = runs[0]["type"]
+        self.quadrotor = plant_model == "quadrotor"
+        self.mixer = Mixer(params, xp) if self.quadrotor else None
+        first = runs[0]
+        for key in ("tilt_max_deg", "filter_hz", "command_filter", "reaching", "adaptation"):
+            if any(r.get(key) != first.get(key) for r in runs):
+                raise cfg.ConfigError(cfg.join("controller", key), "must be the same for every run of a batch")
+        self.terminal = self.kind == "anftsm"
+        self.literal = first.get("reaching") == "literal"
+        self.pure = first.get("adaptation") == "pure"
+        self.tilt_max = math.radians(first["tilt_max_deg"])
+        self.filter = LowPass(xp, first["filter_hz"], dt)
+        self.command_filter = SecondOrderFilter(first["command_filter"]["omega_n"],
+                                                first["command_filter"]["zeta"], dt)
+        # per-channel gains of both loops, x y z roll pitch yaw
+        g = lambda key: stack_gains(xp, runs, "position", key) + stack_gains(xp, runs, "attitude", key)  # noqa: E731
+        self.lam, self.boundary = g("lambda"), g("boundary")
+        if self.terminal:
+            self.mu, self.h, self.gamma = g("mu"), g("h"), g("Gamma")
+            self.eta1, self.eta2, self.xi1, self.xi2 = g("eta1"), g("eta2"), g("xi1"), g("xi2")
+            self.d_max, self.d0, self.dead_zone, self.leak = g("D_max"), g("D0"), g("dead_zone"), g("leakage")
+            inv_m = 1.0 / params.mass
+            self.k_d = (inv_m, inv_m, inv_m, 1.0, 1.0, 1.0)      # the 1/m of eq. (26) on x y z
+        else:
+            self.k = g("k")
+        self.reset()
+
+    def reset(self):
+        self.filter.reset()
+        self.command_filter.reset()
+        zero = 0.0 * self.params.mass
+        self.d_hat = list(self.d0) if self.terminal else list(self.k)
+        self.d_hat = [d + zero for d in self.d_hat]
+        self.sliding_surface = (zero,) * 6
+        self.adaptive_gain = tuple(self.d_hat)
+        self.u = (zero,) * 6
+        self.thrust = zero
+        self.saturated = zero > 0.0
+
+    def applied(self, command):
+        """(u4, u5, u6) the command asks of the plant (eq. 1 on the quadrotor's lifts)."""
+        if self.quadrotor:
+            return self.mixer.inputs(command)[1:]
+        return tuple(command[3:])
+
+    def _channel(self, i, e, de, drift, a_d):
+        """Acceleration asked of channel i, and its s (eq. 17/23, or the SMC law)."""
+        xp = self.xp
+        lam, width = self.lam[i], self.boundary[i]
+        if not self.terminal:
+            s = de + lam * e
+            return -(lam * de + drift - a_d + self.k[i] * saturation(xp, s, width)), s
+        ae = xp.abs(e)
+        mu, h = self.mu[i], self.h[i]
+        s = de + lam * e + mu * xp.power(ae, h) * xp.sign(e)                       # eq. (17)
+        equivalent = lam * de + mu * h * xp.power(ae, h - 1.0) * de                 # eq. (19)
+        a = -(equivalent + drift - a_d + self.gamma[i] * reaching(xp, s, self.literal)
+              + self.d_hat[i] * saturation(xp, s, width))                           # eq. (23)
+        # eq. (26), then (unless pure) dead zone, leakage and bounds
+        abs_s = xp.abs(s)
+        rate = self.k_d[i] * (self.eta1[i] * xp.power(abs_s, self.xi1[i])
+                              + self.eta2[i] * xp.power(abs_s, self.xi2[i]))
+        if self.pure:
+            self.d_hat[i] = self.d_hat[i] + self.dt * rate
+        else:
+            rate = xp.where(abs_s > self.dead_zone[i], rate, 0.0) - self.leak[i] * (self.d_hat[i] - self.d0[i])
+            self.d_hat[i] = xp.clip(self.d_hat[i] + self.dt * rate, 0.0, self.d_max[i])
+        return a, s
+
+    def update(self, t, y, ref, rho_hat=None):
+        xp, p = self.xp, self.params
+        x, yy, z, phi, theta, psi, vx, vy, vz, dphi, dtheta, dpsi = self.filter(y)
+        xd, yd, zd, psid, vxd, vyd, vzd, dpsid = ref
+        g, m = p.gravity, p.mass
+        # position channels (eq. 18: e = state - desired); z carries -g as its drift
+        ax, sx = self._channel(0, x - xd, vx - vxd, 0.0, 0.0)
+        ay, sy = self._channel(1, yy - yd, vy - vyd, 0.0, 0.0)
+        az, sz = self._channel(2, z - zd, vz - vzd, -g, 0.0)
+        u1, u2, u3 = m * ax, m * ay, m * az
+        if self.quadrotor:
+            u0, phi_r, theta_r, _ = attitude_from_force(xp, u1, u2, u3, psid, self.tilt_max, 0.2 * m * g)
+            (phi_c, theta_c, psi_c), (dphi_c, dtheta_c, dpsi_c), (ddphi_c, ddtheta_c, ddpsi_c) = \
+                self.command_filter((phi_r, theta_r, psi + wrap_angle(psid - psi)))
+            drift = (0.0, 0.0, 0.0)
+        else:
+            u0 = u3
+            zero = 0.0 * u3
+            phi_c = theta_c = dphi_c = dtheta_c = ddphi_c = ddtheta_c = ddpsi_c = zero
+            psi_c, dpsi_c = psi + wrap_angle(psid - psi), dpsid + zero
+            g1, g2, g3 = p.gyro
+            drift = (g1 * dtheta * dpsi, g2 * dphi * dpsi, g3 * dphi * dtheta)   # eq. (23)
+        a4, s4 = self._channel(3, phi - phi_c, dphi - dphi_c, drift[0], ddphi_c)
+        a5, s5 = self._channel(4, theta - theta_c, dtheta - dtheta_c, drift[1], ddtheta_c)
+        a6, s6 = self._channel(5, psi - psi_c, dpsi - dpsi_c, drift[2], ddpsi_c)
+        if self.quadrotor:
+            # Euler accelerations -> body angular accelerations, rigid-body gyroscopic terms off
+            w4, w5, w6 = body_acceleration(xp, phi, theta, dphi, dtheta, dpsi, a4, a5, a6)
+            g1, g2, g3 = p.gyro
+            bp, bq, br = (dphi - xp.sin(theta) * dpsi,
+                          xp.cos(phi) * dtheta + xp.sin(phi) * xp.cos(theta) * dpsi,
+                          -xp.sin(phi) * dtheta + xp.cos(phi) * xp.cos(theta) * dpsi)
+            a4, a5, a6 = w4 - g1 * bq * br, w5 - g2 * bp * br, w6 - g3 * bp * bq
+        if rho_hat is not None:                                                   # eq. (23)
+            a4, a5, a6 = a4 / (1.0 - rho_hat[0]), a5 / (1.0 - rho_hat[1]), a6 / (1.0 - rho_hat[2])
+        self.sliding_surface = (sx, sy, sz, s4, s5, s6)
+        self.adaptive_gain = tuple(self.d_hat)
+        self.u, self.thrust = (u1, u2, u3, a4, a5, a6), u0
+        if self.quadrotor:
+            lifts, self.saturated = self.mixer.allocate(u0, a4, a5, a6)
+            return lifts
+        self.saturated = u0 != u0
+        return self.u

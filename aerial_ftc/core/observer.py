@@ -39,8 +39,8 @@ from . import config as cfg
 from .control import stack_gains
 from .model import PlantParams, body_rates, euler_rates, wrap_angle
 
-#: Section 5.1 of the paper, plus the choices it leaves open (docs/method.md).
-OBSERVER_DEFAULTS = {
+#: Section 5.1 of the paper, plus the choices it leaves open (docs/method.md measures each).
+_PAPER = {
     "alpha": 3.0,          # learning rate of eq. (9)
     "P": 15.07,            # P = p I6
     "Q": 1.0,              # Q = q I6 (eq. 8; used to check H)
@@ -48,16 +48,29 @@ OBSERVER_DEFAULTS = {
     "chi": 3.8,
     "nu": 3.0,             # alpha0 = kappahat + nu (eq. 10)
     "sigma": 30.0,         # kappahat' = sigma |e_d|
-    "delta": 0.001,        # smoothed sign of eq. (10)
     "H": [[5.51, 0, 0, 0.5, 0, 0], [0, 5.51, 0, 0, 0.5, 0], [0, 0, 5.51, 0, 0, 0.5],
           [0.5, 0, 0, 5.51, 0, 0], [0, 0.5, 0, 0, 5.51, 0], [0, 0, 0.5, 0, 0, 5.51]],
-    "rho_max": 0.9,                 # projection bound (< 1)
-    "u_min": [0.5, 0.5, 0.5],       # rad/s^2, adaptation gate on |u_i|
-    "kappa_dead_zone": 0.05,        # rad/s, |e_d| below this does not grow kappahat
-    "kappa_max": 20.0,              # rad/s^3
-    "fafe": 0.0,                    # s, weight of the FAFE derivative term (0: eq. 9 as printed)
-    "fafe_filter_hz": 50.0,         # Hz, low-pass of that derivative
-    "input_filter_hz": 0.0,         # Hz, the same low-pass on the measurement and on u (0: off)
+}
+OBSERVER_DEFAULTS = {
+    "adaptive": {
+        **_PAPER,
+        "delta": 0.1,                   # smoothed sign of eq. (10); the paper's 0.001 is below the noise
+        "rho_max": 0.9,                 # projection bound (< 1)
+        "u_min": [2.0, 2.0, 2.0],       # rad/s^2, adaptation gate on |u_i|
+        "normalization": 2.0,           # rad/s^2, u_n of the normalized gradient (0: off)
+        "input_filter_hz": 10.0,        # Hz, one low-pass on the measurement and on u (0: off)
+        "fafe": 0.05,                   # s, weight of the FAFE derivative term (0: eq. 9 alone)
+        "fafe_filter_hz": 50.0,         # Hz, low-pass of that derivative
+        "kappa_dead_zone": 0.05,        # rad/s, |e_d| below this does not grow kappahat
+        "kappa_max": 20.0,              # rad/s^3
+    },
+    "baseline": {
+        **{k: _PAPER[k] for k in ("alpha", "P", "Q", "o", "chi", "H")},
+        "rho_max": 0.9,
+        "u_min": [2.0, 2.0, 2.0],
+        "normalization": 3.0,
+        "input_filter_hz": 10.0,
+    },
 }
 OBSERVER_KINDS = ("adaptive", "baseline")
 
@@ -74,29 +87,34 @@ def eq8_residual(h: np.ndarray, p: float, q: float, o: float, chi: float) -> np.
 
 
 def parse_observer(value: dict, path: str) -> dict:
-    """Validate an ``observer`` section (``type: none`` passes through)."""
+    """Validate an ``observer`` section (``type: none`` passes through); defaults filled in.
+
+    ``baseline`` has no disturbance estimate and no FAFE term, so their keys are refused there.
+    """
     kind = value["type"]
     if kind == "none":
         cfg.mapping(value, path, ("type",))
         return {"type": "none"}
-    v = cfg.mapping(value, path, ("type", *OBSERVER_DEFAULTS))
+    defaults = OBSERVER_DEFAULTS[kind]
+    v = cfg.mapping(value, path, ("type", *defaults))
+    get = lambda key, **limits: cfg.number(v.get(key, defaults[key]), cfg.join(path, key), **limits)  # noqa: E731
     out = {"type": kind}
-    out["fafe"] = cfg.number(v.get("fafe", OBSERVER_DEFAULTS["fafe"]), cfg.join(path, "fafe"), low=0.0, unit="s")
-    out["input_filter_hz"] = cfg.number(v.get("input_filter_hz", OBSERVER_DEFAULTS["input_filter_hz"]),
-                                        cfg.join(path, "input_filter_hz"), low=0.0, unit="Hz")
-    for key in ("alpha", "P", "Q", "o", "chi", "nu", "sigma", "delta", "kappa_max", "fafe_filter_hz"):
-        out[key] = cfg.number(v.get(key, OBSERVER_DEFAULTS[key]), cfg.join(path, key),
-                              low=0.0, low_open=True)
-    out["kappa_dead_zone"] = cfg.number(v.get("kappa_dead_zone", OBSERVER_DEFAULTS["kappa_dead_zone"]),
-                                        cfg.join(path, "kappa_dead_zone"), low=0.0, unit="rad/s")
-    out["rho_max"] = cfg.number(v.get("rho_max", OBSERVER_DEFAULTS["rho_max"]), cfg.join(path, "rho_max"),
-                                low=0.0, high=1.0, high_open=True)
-    u_min = v.get("u_min", OBSERVER_DEFAULTS["u_min"])
+    for key in ("alpha", "P", "Q", "o", "chi"):
+        out[key] = get(key, low=0.0, low_open=True)
+    out["rho_max"] = get("rho_max", low=0.0, high=1.0, high_open=True)
+    out["normalization"] = get("normalization", low=0.0, unit="rad/s^2")
+    out["input_filter_hz"] = get("input_filter_hz", low=0.0, unit="Hz")
+    u_min = v.get("u_min", defaults["u_min"])
     if isinstance(u_min, (int, float)) and not isinstance(u_min, bool):
         u_min = [u_min] * 3
     out["u_min"] = cfg.vector(u_min, cfg.join(path, "u_min"), 3, low=0.0, unit="rad/s^2").tolist()
+    if kind == "adaptive":
+        for key in ("nu", "sigma", "delta", "kappa_max", "fafe_filter_hz"):
+            out[key] = get(key, low=0.0, low_open=True)
+        out["kappa_dead_zone"] = get("kappa_dead_zone", low=0.0, unit="rad/s")
+        out["fafe"] = get("fafe", low=0.0, unit="s")
     hpath = cfg.join(path, "H")
-    rows = cfg.sequence(v.get("H", OBSERVER_DEFAULTS["H"]), hpath)
+    rows = cfg.sequence(v.get("H", defaults["H"]), hpath)
     if len(rows) != 6:
         raise cfg.ConfigError(hpath, f"must be a 6 x 6 matrix, got {len(rows)} rows")
     h = np.array([cfg.vector(r, cfg.join(hpath, i), 6) for i, r in enumerate(rows)])
@@ -128,13 +146,19 @@ class FaultObserver:
         self.xp, self.dt, self.params = xp, dt, params
         self.quadrotor = plant_model == "quadrotor"
         self.estimate_disturbance = runs[0]["type"] == "adaptive"
-        get = lambda key: xp.param([r[key] for r in runs])  # noqa: E731
+        get = lambda key, default=0.0: xp.param([r.get(key, default) for r in runs])  # noqa: E731
         self.rate_gain = get("alpha") * get("P") * 2.0       # 2 alpha g_i e_y = 2 alpha p e_rate
-        self.nu, self.sigma, self.delta = get("nu"), get("sigma"), get("delta")
-        self.kappa_dead_zone, self.kappa_max, self.rho_max = get("kappa_dead_zone"), get("kappa_max"), get("rho_max")
+        self.rho_max = get("rho_max")
         self.u_min = stack_gains(xp, runs, "u_min")
+        norm = get("normalization")
+        self.inv_un2 = xp.where(norm > 0, 1.0 / xp.maximum(norm, 1e-12) ** 2, 0.0)
+        if self.estimate_disturbance:
+            self.nu, self.sigma, self.delta = get("nu"), get("sigma"), get("delta")
+            self.kappa_dead_zone, self.kappa_max = get("kappa_dead_zone"), get("kappa_max")
         self.fafe = get("fafe")
-        self.fafe_alpha = 1.0 - np.exp(-2.0 * np.pi * get("fafe_filter_hz") * dt)
+        self.fafe_alpha = 1.0 - np.exp(-2.0 * np.pi * get("fafe_filter_hz", 50.0) * dt)
+        if any(r["input_filter_hz"] != runs[0]["input_filter_hz"] for r in runs):
+            raise cfg.ConfigError("observer.input_filter_hz", "must be the same for every run of a batch")
         hz = runs[0]["input_filter_hz"]
         self.in_alpha = 1.0 if hz <= 0 else 1.0 - float(np.exp(-2.0 * np.pi * hz * dt))
         self.y_f = self.u_f = None
@@ -193,7 +217,7 @@ class FaultObserver:
         self.de_w = [d + self.fafe_alpha * ((ew - pw) / dt - d) for d, ew, pw in zip(self.de_w, e_w, prev_e_w)]
         # eq. (9) (+ FAFE term) with the gate on |u_i| and the projection into [0, rho_max]
         self.rho_hat = [xp.clip(rh - dt * xp.where(xp.abs(ui) > umin, 1.0, 0.0) * self.rate_gain
-                                * (ew + self.fafe * dew) * ui, 0.0, self.rho_max)
+                                * (ew + self.fafe * dew) * ui / (1.0 + self.inv_un2 * ui * ui), 0.0, self.rho_max)
                         for rh, ui, umin, ew, dew in zip(self.rho_hat, u, self.u_min, e_w, self.de_w)]
         if self.estimate_disturbance:
             # eq. (10), e_d approximated by the rate innovation; kappahat with a dead zone

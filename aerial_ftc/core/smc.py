@@ -51,12 +51,12 @@ _UNBOUNDED = {"D_max": 1e6, "D0": 0.0, "dead_zone": 0.0, "leakage": 0.0, "bounda
 
 ANFTSM_DEFAULTS = {
     "quadrotor": {
-        "position": {"lambda": [3.5, 3.5, 4.0], "mu": [6.0, 6.0, 6.0], "h": [1.4] * 3,
+        "position": {"lambda": [3.0, 3.0, 3.0], "mu": [6.0, 6.0, 6.0], "h": [1.4] * 3,
                      "Gamma": [4.0, 4.0, 5.0], "eta1": [0.5] * 3, "eta2": [0.5] * 3,
                      "xi1": [0.5] * 3, "xi2": [2.0] * 3, "D_max": [3.0] * 3, "D0": [0.0] * 3,
-                     "dead_zone": [0.1] * 3, "leakage": [0.05] * 3, "boundary": [0.3] * 3},
-        "attitude": {"lambda": [45.0, 45.0, 20.0], "mu": [50.0, 50.0, 20.0], "h": [1.4] * 3,
-                     "Gamma": [20.0, 20.0, 10.0], "eta1": [0.5] * 3, "eta2": [0.5] * 3,
+                     "dead_zone": [0.1] * 3, "leakage": [0.05] * 3, "boundary": [2.0] * 3},
+        "attitude": {"lambda": [30.0, 30.0, 15.0], "mu": [50.0, 50.0, 20.0], "h": [1.4] * 3,
+                     "Gamma": [15.0, 15.0, 5.0], "eta1": [0.5] * 3, "eta2": [0.5] * 3,
                      "xi1": [0.5] * 3, "xi2": [2.0] * 3, "D_max": [20.0, 20.0, 5.0],
                      "D0": [0.0] * 3, "dead_zone": [1.0] * 3, "leakage": [0.05] * 3,
                      "boundary": [1.5] * 3},
@@ -70,7 +70,7 @@ SMC_DEFAULTS = {
     "decoupled": {loop: {"lambda": [10.0] * 3, "k": [5.0] * 3, "boundary": [0.0] * 3} for loop in LOOPS},
 }
 COMMON_DEFAULTS = {"tilt_max_deg": 35.0, "filter_hz": 40.0,
-                   "command_filter": {"omega_n": 40.0, "zeta": 1.0}}
+                   "command_filter": {"omega_n": 20.0, "zeta": 1.0}}
 
 # (low, high, low_open, high_open, unit, why) of every gain
 _RANGES = {
@@ -122,7 +122,8 @@ def parse_sliding_mode(value: dict, path: str, plant_model: str) -> dict:
     cf_path = cfg.join(path, "command_filter")
     cf = cfg.mapping(v.get("command_filter"), cf_path, ("omega_n", "zeta"))
     out["command_filter"] = {
-        "omega_n": cfg.number(cf.get("omega_n", 40.0), cfg.join(cf_path, "omega_n"), low=0.0,
+        "omega_n": cfg.number(cf.get("omega_n", COMMON_DEFAULTS["command_filter"]["omega_n"]),
+                              cfg.join(cf_path, "omega_n"), low=0.0,
                               low_open=True, unit="rad/s"),
         "zeta": cfg.number(cf.get("zeta", 1.0), cfg.join(cf_path, "zeta"), low=0.0, low_open=True)}
     return out

@@ -73,6 +73,23 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", type=Path, help="also write the numbers to this file")
     bench.set_defaults(func=cmd_bench)
 
+    comp = sub.add_parser("compare", help="the proposed method against the baselines on one scenario")
+    comp.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO)
+    comp.add_argument("--out", type=Path, required=True, help="output directory")
+    comp.add_argument("--backend", choices=("core",), default="core")
+    comp.add_argument("--plant", choices=PLANT_MODELS, help="override the scenario's plant model")
+    comp.add_argument("--seeds", type=_seeds, default=(1, 2, 3, 4, 5), help="e.g. 1-5 or 1,3,7 (default 1-5)")
+    comp.add_argument("--force", action="store_true", help="overwrite an existing output directory")
+    comp.set_defaults(func=cmd_compare)
+
+    rep = sub.add_parser("reproduce", help="the paper's experiments: a (decoupled plant, Table 2), "
+                         "b (quadrotor), c (observer, Figures 5-6), or all")
+    rep.add_argument("experiment", choices=("a", "b", "c", "all"))
+    rep.add_argument("--out", type=Path, required=True, help="output directory (one folder per experiment)")
+    rep.add_argument("--seeds", type=_seeds, default=(1, 2, 3, 4, 5))
+    rep.add_argument("--force", action="store_true")
+    rep.set_defaults(func=cmd_reproduce)
+
     check = sub.add_parser("check", help="validate scenario files")
     check.add_argument("files", type=Path, nargs="+")
     check.set_defaults(func=cmd_check)
@@ -110,6 +127,7 @@ def _output_dir(out: Path, force: bool) -> Path:
 
 def write_run(result: RunResult, out: Path, *, figures: bool = True, series: bool = False) -> None:
     """metrics.json (and figures/, series.npz) of one run into ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
     metrics = dict(result.metrics)
     metrics["config"] = {"plant": result.scenario.plant, "controller": result.scenario.controller,
                          "observer": result.scenario.observer}
@@ -179,6 +197,47 @@ def cmd_bench(args) -> int:
     if args.json:
         args.json.write_text(json.dumps(numbers, indent=2) + "\n")
     return 0
+
+
+def _seeds(text: str) -> tuple[int, ...]:
+    try:
+        if "-" in text:
+            a, b = (int(x) for x in text.split("-"))
+            seeds = tuple(range(a, b + 1))
+        else:
+            seeds = tuple(int(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"seeds must look like 1-5 or 1,3,7; got {text!r}") from None
+    if not seeds or min(seeds) < 0:
+        raise argparse.ArgumentTypeError(f"seeds must be non-negative integers; got {text!r}")
+    return seeds
+
+
+def cmd_compare(args) -> int:
+    from .compare import compare
+    scenario = load_scenario(args.scenario)
+    if args.plant:
+        scenario = scenario.with_overrides(plant={**scenario.raw.get("plant", {}), "model": args.plant})
+    out = _output_dir(args.out, args.force)
+    table = compare(scenario, out, seeds=args.seeds)
+    print((out / "compare.md").read_text())
+    return 0 if all(s["status"] == ["ok"] for s in table["methods"].values()) else 1
+
+
+def cmd_reproduce(args) -> int:
+    from .compare import EXPERIMENTS, compare
+    names = sorted(EXPERIMENTS) if args.experiment == "all" else [args.experiment]
+    out = _output_dir(args.out, args.force)
+    failed = 0
+    for name in names:
+        file, plant = EXPERIMENTS[name]
+        scenario = load_scenario(DEFAULT_SCENARIO.parent / file)
+        scenario = scenario.with_overrides(plant={**scenario.raw.get("plant", {}), "model": plant})
+        table = compare(scenario, out / f"experiment_{name}", seeds=args.seeds)
+        print(f"## experiment {name}\n")
+        print((out / f"experiment_{name}" / "compare.md").read_text())
+        failed += any(s["status"] != ["ok"] for s in table["methods"].values())
+    return 1 if failed else 0
 
 
 def cmd_check(args) -> int:

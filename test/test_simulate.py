@@ -19,7 +19,7 @@ CHANNELS = ("x", "y", "z")
 @pytest.fixture(scope="module")
 def paper_pid():
     """The paper's controller scenario, 30 s with noise, cascaded PID, seed 1."""
-    return simulate(load_scenario(CONTROLLER))
+    return simulate(load_scenario(CONTROLLER, controller={"type": "pid"}, observer={"type": "none"}))
 
 
 def test_pid_reaches_the_target_within_2cm_in_3s(paper_pid):
@@ -104,7 +104,8 @@ def test_a_dead_rotor_is_reported_as_diverged_not_raised():
 
 
 def test_decoupled_plant_runs_the_pid():
-    s = load_scenario(CONTROLLER, duration=5.0).with_overrides(plant={"model": "decoupled"})
+    s = load_scenario(CONTROLLER, duration=5.0, controller={"type": "pid"}).with_overrides(
+        plant={"model": "decoupled"})
     r = simulate(s)
     assert r.status is Status.OK
     assert r.series["command"].shape == (5000, 6)

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from . import config as cfg
 from .model import Mixer, PlantParams, wrap_angle
 
@@ -131,12 +133,15 @@ class LowPass:
 
 
 def stack_gains(xp, runs: list[dict], *keys) -> tuple:
-    """Per-axis gains of every run, batched: a tuple of 3 floats or 3 ``(N,)`` arrays."""
+    """Per-axis gains of every run, batched: per axis a float where every run has the same
+    value, else an ``(N,)`` array. (A shared exponent then takes numpy's scalar fast paths,
+    e.g. x**0.5 = sqrt(x), exactly as a single run does, so a batch stays bit-identical.)"""
     def get(r):
         for k in keys:
             r = r[k]
         return r
-    return tuple(xp.param([get(r) for r in runs]))
+    values = np.array([get(r) for r in runs], float)          # (N, 3)
+    return tuple(float(col[0]) if (col == col[0]).all() else xp.param(col) for col in values.T)
 
 
 class CascadedPID:

@@ -498,3 +498,40 @@ def _block(value, name: str, middle: tuple[int, ...], n_runs: int, tb: int | Non
 def _number(value) -> float | None:
     """A metric as a JSON number, None where it is undefined (NaN)."""
     return None if np.isnan(value) else float(value)
+
+
+def estimation_after_steps(dt: float, rho, rho_hat, *, settle_s: float = 0.5,
+                           step_threshold: float = 0.01, rmse_from_s: float | None = None) -> dict:
+    """How well a fault estimate holds once it has had time to converge, per channel.
+
+    For every step change of the true ρ (a sample with ``|Δρ| > step_threshold``), the largest
+    ``|ρ̂ − ρ|`` from ``settle_s`` after the step until the next step (or the end):
+    ``worst_after_settle`` (the largest of those, None without a step) and ``per_step``.
+    ``max_error`` is the largest error over the whole run (what a healthy channel is judged
+    by) and ``rmse_from`` the RMS error from ``rmse_from_s`` on (default: the first step).
+
+    Parameters
+    ----------
+    dt : float
+        Sample period (s).
+    rho, rho_hat : array_like, shape (T, 3)
+        True and estimated loss of effectiveness of roll, pitch, yaw.
+    """
+    rho, rho_hat = np.asarray(rho, float), np.asarray(rho_hat, float)
+    err = np.abs(rho_hat - rho)
+    settle = int(round(settle_s / dt))
+    out = {}
+    for c, name in enumerate(FAULT_CHANNELS):
+        steps = list(np.flatnonzero(np.abs(np.diff(rho[:, c])) > step_threshold) + 1)
+        bounds = steps + [len(rho)]
+        per_step = [float(err[a + settle:b, c].max()) if a + settle < b else None
+                    for a, b in zip(bounds[:-1], bounds[1:])]
+        start = int(round(rmse_from_s / dt)) if rmse_from_s is not None else (steps[0] if steps else 0)
+        out[name] = {
+            "step_times_s": [k * dt for k in steps],
+            "per_step": per_step,
+            "worst_after_settle": max((v for v in per_step if v is not None), default=None),
+            "max_error": float(err[:, c].max()),
+            "rmse_from": float(np.sqrt(np.mean(err[start:, c] ** 2))) if start < len(rho) else None,
+        }
+    return out

@@ -86,6 +86,17 @@ def simulate_batch(scenarios: list[Scenario], *, chunk: int = 100, workers: int 
         return [m for part in parts for m in part]
 
 
+def simulate_many(scenarios: list[Scenario], *, workers: int | None = None) -> list[RunResult]:
+    """Run each scenario alone, keeping its time series, spread over ``workers`` processes
+    (default: one per CPU). Any mix of plants, controllers and observers."""
+    scenarios = list(scenarios)
+    workers = min(workers or os.cpu_count() or 1, len(scenarios))
+    if workers <= 1:
+        return [simulate(s) for s in scenarios]
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork")) as pool:
+        return list(pool.map(simulate, scenarios))
+
+
 def _batch_share(job) -> list[dict]:
     scenarios, chunk = job
     return [r.metrics for r in _run(scenarios, ARRAY, record=False, chunk=chunk)]
@@ -283,4 +294,4 @@ def _healthy(state: np.ndarray, ref: np.ndarray) -> np.ndarray:
             & (dist < DIVERGED_DISTANCE) & (speed < DIVERGED_SPEED))
 
 
-__all__ = ["simulate", "simulate_batch", "RunResult", "Status"]
+__all__ = ["simulate", "simulate_batch", "simulate_many", "RunResult", "Status"]

@@ -64,8 +64,8 @@ ANFTSM_DEFAULTS = {
     "decoupled": {loop: {k: [v] * 3 for k, v in {**TABLE2, **_UNBOUNDED}.items()} for loop in LOOPS},
 }
 SMC_DEFAULTS = {
-    "quadrotor": {"position": {"lambda": [3.5, 3.5, 4.0], "k": [4.0, 4.0, 5.0], "boundary": [0.3] * 3},
-                  "attitude": {"lambda": [45.0, 45.0, 20.0], "k": [30.0, 30.0, 10.0],
+    "quadrotor": {"position": {"lambda": [3.5] * 3, "k": [5.0] * 3, "boundary": [1.0] * 3},
+                  "attitude": {"lambda": [30.0, 30.0, 15.0], "k": [20.0, 20.0, 8.0],
                                "boundary": [1.5] * 3}},
     "decoupled": {loop: {"lambda": [10.0] * 3, "k": [5.0] * 3, "boundary": [0.0] * 3} for loop in LOOPS},
 }
@@ -226,8 +226,9 @@ class SlidingModeController:
             return -(lam * de + drift - a_d + self.k[i] * saturation(xp, s, width)), s
         ae = xp.abs(e)
         mu, h = self.mu[i], self.h[i]
-        s = de + lam * e + mu * xp.power(ae, h) * xp.sign(e)                       # eq. (17)
-        equivalent = lam * de + mu * h * xp.power(ae, h - 1.0) * de                 # eq. (19)
+        ae_h1 = xp.power(ae, h - 1.0)                                               # |e|^(h-1)
+        s = de + lam * e + mu * ae_h1 * e                                           # eq. (17)
+        equivalent = lam * de + mu * h * ae_h1 * de                                 # eq. (19)
         a = -(equivalent + drift - a_d + self.gamma[i] * reaching(xp, s, self.literal)
               + self.d_hat[i] * saturation(xp, s, width))                           # eq. (23)
         # eq. (26), then (unless pure) dead zone, leakage and bounds

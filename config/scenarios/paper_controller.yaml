@@ -29,6 +29,6 @@ noise:
   type: uniform
   bound: 0.015                    # on all twelve measured states
 controller:
-  type: pid
+  type: anftsm                    # ANFTSM-FTC, eq. (17)-(26); gains: docs/method.md
 observer:
-  type: none
+  type: adaptive                  # the fault observer, eq. (7)-(10)

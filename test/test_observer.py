@@ -1,0 +1,92 @@
+"""The fault observer of eq. (7)-(10) and the [40] baseline: eq. (8), convergence, bounds."""
+
+import math
+
+import numpy as np
+import pytest
+
+from aerial_ftc.core.backend import SCALAR
+from aerial_ftc.core.config import ConfigError
+from aerial_ftc.core.model import TABLE1, Mixer, PlantParams, QuadrotorPlant
+from aerial_ftc.core.observer import OBSERVER_DEFAULTS, FaultObserver, eq8_residual, parse_observer
+
+H = np.array(OBSERVER_DEFAULTS["adaptive"]["H"], float)
+PARAMS = PlantParams.from_runs([TABLE1], SCALAR)
+
+
+def test_eq8_holds_for_the_printed_numbers_within_5_percent():
+    # (A - HC)^T P + P (A - HC) + PP/o + o chi^2 I = -Q with P = 15.07 I, Q = I, o = 1.6, chi = 3.8
+    residual = eq8_residual(H, 15.07, 1.0, 1.6, 3.8)
+    assert np.abs(residual).max() <= 0.05
+    np.testing.assert_allclose(np.diag(residual), -0.027, atol=0.002)   # LHS = -1.027 I
+    # and G = B^T P: g_i e_y = 15.07 * (rate error of channel i)
+    b = np.zeros((6, 3))
+    b[3:] = np.eye(3)
+    np.testing.assert_array_equal(b.T @ (15.07 * np.eye(6)), np.hstack([np.zeros((3, 3)), 15.07 * np.eye(3)]))
+
+
+def observe(kind, rho_true, seconds=6.0, noise=0.0, amplitude=6.0, seed=0, **overrides):
+    """Quadrotor at hover with sinusoidal roll/pitch/yaw excitation (no controller), a constant
+    fault rho_true, the observer fed the (noisy) state and the commanded accelerations."""
+    dt = 0.001
+    plant = QuadrotorPlant(PARAMS, dt, SCALAR)
+    mixer = Mixer(PARAMS, SCALAR)
+    cfg = parse_observer({"type": kind, **overrides}, "observer")
+    obs = FaultObserver([cfg], PARAMS, dt, SCALAR, "quadrotor")
+    rng = np.random.default_rng(seed)
+    x = plant.from_output([0.0, 0.0, 1.0] + [0.0] * 9)
+    u_prev, hist = (0.0, 0.0, 0.0), []
+    for k in range(int(seconds / dt)):
+        t = k * dt
+        u = (amplitude * math.sin(2 * math.pi * 1.0 * t), amplitude * math.sin(2 * math.pi * 1.3 * t),
+             0.5 * amplitude * math.sin(2 * math.pi * 0.7 * t))
+        y = plant.output(x)
+        y = [v + n for v, n in zip(y, rng.uniform(-noise, noise, 12))] if noise else y
+        rho_hat, d_hat = obs.update(y, u_prev)
+        hist.append(list(rho_hat))
+        lifts, _ = mixer.allocate(PARAMS.mass * PARAMS.gravity, *u)
+        x = plant.step(x, plant.held_inputs(lifts, rho_true, [0.0] * 6))
+        u_prev = mixer.inputs(lifts)[1:]
+    return np.array(hist)
+
+
+@pytest.mark.parametrize("kind", ["adaptive", "baseline"])
+def test_rho_hat_converges_to_a_constant_fault_under_excitation(kind):
+    rho = [0.3, 0.0, 0.2]
+    hist = observe(kind, rho)
+    np.testing.assert_allclose(hist[-1000:].mean(axis=0), rho, atol=0.01)
+    assert np.abs(hist[-1000:] - rho).max() < 0.03
+
+
+def test_rho_hat_converges_under_the_paper_noise():
+    rho = [0.3, 0.0, 0.2]
+    hist = observe("adaptive", rho, seconds=8.0, noise=0.015, seed=3)
+    np.testing.assert_allclose(hist[-2000:].mean(axis=0), rho, atol=0.03)
+
+
+def test_projection_keeps_one_over_one_minus_rho_hat_bounded():
+    # a fault far beyond what the projection allows, and huge excitation: rho_hat stops at rho_max
+    cfg = parse_observer({"type": "adaptive", "rho_max": 0.8}, "observer")
+    hist = observe("adaptive", [0.97, 0.97, 0.97], amplitude=40.0, rho_max=0.8)
+    assert hist.max() <= cfg["rho_max"] and hist.min() >= 0.0
+    assert (1.0 / (1.0 - hist)).max() <= 1.0 / (1.0 - 0.8) + 1e-12
+    assert hist[-1].tolist() == pytest.approx([0.8, 0.8, 0.8])
+
+
+def test_adaptation_is_gated_at_hover():
+    # no excitation: |u| stays below u_min, so rho_hat does not move, whatever the noise does
+    hist = observe("adaptive", [0.5, 0.5, 0.5], amplitude=0.0, noise=0.015, seed=1)
+    assert np.abs(hist).max() == 0.0
+
+
+@pytest.mark.parametrize("section, message", [
+    ({"rho_max": 1.0}, r"observer\.rho_max: must be < 1"),
+    ({"alpha": 0.0}, r"observer\.alpha: must be > 0"),
+    ({"H": np.eye(6).tolist()}, r"observer\.H: with this P, o and chi, eq\. \(8\) has no Q > 0"),
+    ({"H": [[1.0] * 6] * 6}, r"observer\.H: may couple a channel's angle and rate only"),
+    ({"u_min": -1.0}, r"observer\.u_min\[0\]: must be >= 0"),
+    ({"nu": 3.0, "type": "baseline"}, r"observer\.nu: unknown key"),
+])
+def test_bad_observer_parameters_are_refused(section, message):
+    with pytest.raises(ConfigError, match=message):
+        parse_observer({"type": "adaptive", **section}, "observer")

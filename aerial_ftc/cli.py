@@ -166,33 +166,38 @@ def _fmt(v) -> str:
     return "never" if v is None else f"{v:.3g}"
 
 
+#: what `bench` measures: (label, controller, observer); the first is the batch's too
+BENCH_CASES = (("plant + cascaded PID + metrics", "pid", "none"),
+               ("plant + adaptive observer + ANFTSM-FTC + metrics", "anftsm", "adaptive"))
+
+
 def cmd_bench(args) -> int:
     scenario = load_scenario(args.scenario)
-    numbers = {"scenario": scenario.name, "controller": scenario.controller["type"]}
+    numbers = {"scenario": scenario.name, "single": {}, "batch": {}}
     simulate(scenario.with_overrides(duration=1.0))     # warm-up (imports, caches)
-    t0 = time.perf_counter()
-    single = simulate(scenario)
-    wall = time.perf_counter() - t0
-    numbers["single_steps"] = scenario.steps
-    numbers["single_wall_s"] = wall
-    numbers["single_steps_per_s"] = scenario.steps / wall
-    base = scenario.with_overrides(duration=args.duration)
-    batch = [base.with_overrides(seed=scenario.seed + i) for i in range(args.runs)]
-    t0 = time.perf_counter()
-    metrics = simulate_batch(batch, workers=args.workers)
-    wall = time.perf_counter() - t0
-    numbers["batch_runs"] = args.runs
-    numbers["batch_steps_per_run"] = base.steps
-    numbers["batch_wall_s"] = wall
-    numbers["batch_scenario_steps_per_s"] = args.runs * base.steps / wall
-    numbers["batch_diverged"] = sum(m["status"] != "ok" for m in metrics)
+    for label, controller, observer in BENCH_CASES:
+        s = scenario.with_overrides(controller={"type": controller}, observer={"type": observer})
+        t0 = time.perf_counter()
+        run = simulate(s)
+        wall = time.perf_counter() - t0
+        numbers["single"][label] = {"steps": s.steps, "wall_s": wall, "steps_per_s": s.steps / wall,
+                                    "status": run.status.value}
+        print(f"single run  : {label}: {s.steps} steps in {wall:.2f} s = {s.steps / wall:,.0f} steps/s")
+    for label, controller, observer in BENCH_CASES:
+        base = scenario.with_overrides(duration=args.duration, controller={"type": controller},
+                                       observer={"type": observer})
+        batch = [base.with_overrides(seed=scenario.seed + i) for i in range(args.runs)]
+        t0 = time.perf_counter()
+        metrics = simulate_batch(batch, workers=args.workers)
+        wall = time.perf_counter() - t0
+        rate = args.runs * base.steps / wall
+        numbers["batch"][label] = {"runs": args.runs, "steps_per_run": base.steps, "wall_s": wall,
+                                   "scenario_steps_per_s": rate,
+                                   "diverged": sum(m["status"] != "ok" for m in metrics)}
+        print(f"batch       : {label}: {args.runs} runs x {base.steps} steps in {wall:.2f} s = "
+              f"{rate:,.0f} scenario-steps/s")
     numbers["peak_memory_MiB"] = max(resource.getrusage(who).ru_maxrss
                                      for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)) / 1024
-    numbers["single_status"] = single.status.value
-    print(f"single run  : {numbers['single_steps']} steps in {numbers['single_wall_s']:.2f} s = "
-          f"{numbers['single_steps_per_s']:,.0f} steps/s ({scenario.name}, {numbers['controller']}, with metrics)")
-    print(f"batch       : {args.runs} runs x {base.steps} steps in {wall:.2f} s = "
-          f"{numbers['batch_scenario_steps_per_s']:,.0f} scenario-steps/s")
     print(f"peak memory : {numbers['peak_memory_MiB']:.0f} MiB (largest process)")
     if args.json:
         args.json.write_text(json.dumps(numbers, indent=2) + "\n")

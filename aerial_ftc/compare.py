@@ -143,9 +143,9 @@ def _mean_list(rows):
     return np.mean(rows, axis=0).tolist()
 
 
-def _fmt(v, scale=1.0, digits=2):
+def _fmt(v, scale=1.0, digits=2, none="never"):
     if v is None:
-        return "never"
+        return none
     return f"{v * scale:.{digits}f}"
 
 
@@ -166,7 +166,8 @@ def markdown(table: dict) -> str:
         for i in range(len(events)):
             row += [_fmt(s["recovery_position_s"][i]), _fmt(s["recovery_attitude_s"][i]),
                     _fmt(s["max_deviation_m"][i], 100.0)]
-        row += [_fmt(s["chattering_N_per_s"], digits=0), _fmt(s["saturation_fraction"], 100.0)]
+        row += [_fmt(s["chattering_N_per_s"], digits=0, none="n/a (no rotors)"),
+                _fmt(s["saturation_fraction"], 100.0, none="n/a")]
         lines.append("| " + " | ".join(row) + " |")
     lines += ["", "Total variation per second of the commanded virtual inputs u1..u3 (N/s) and "
               "u4..u6 (rad/s^3), mean over the seeds:", "",
@@ -182,7 +183,9 @@ def markdown(table: dict) -> str:
                   "|---|---|---|---|---|---|---|"]
         for label, e in est.items():
             for ch, v in e.items():
-                lines.append(f"| {label} | {ch} | {'yes' if v['faulted'] else 'no'} | "
-                             f"{_fmt(v['worst_after_0.5s'], digits=3)} | {_fmt(v['rmse_from_1s_after_first_step'], digits=3)} | "
-                             f"{_fmt(v['max_error'], digits=3)} | {_fmt(v['delay_s'], digits=3)} |")
+                steady = _fmt(v["worst_after_0.5s"], digits=3) if v["faulted"] else "-"
+                delay = _fmt(v["delay_s"], digits=3) if v["faulted"] else "-"
+                lines.append(f"| {label} | {ch} | {'yes' if v['faulted'] else 'no'} | {steady} | "
+                             f"{_fmt(v['rmse_from_1s_after_first_step'], digits=3)} | "
+                             f"{_fmt(v['max_error'], digits=3)} | {delay} |")
     return "\n".join(lines) + "\n"

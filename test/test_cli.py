@@ -77,5 +77,8 @@ def test_bench_prints_its_numbers(tmp_path):
     assert out.returncode == 0, out.stderr
     assert "steps/s" in out.stdout and "scenario-steps/s" in out.stdout and "peak memory" in out.stdout
     numbers = json.loads((tmp_path / "b.json").read_text())
-    assert numbers["batch_runs"] == 4 and numbers["single_steps"] == 30000
-    assert numbers["single_steps_per_s"] > 0 and numbers["batch_diverged"] == 0
+    assert len(numbers["single"]) == 2 and len(numbers["batch"]) == 2
+    for case in numbers["single"].values():
+        assert case["steps"] == 30000 and case["steps_per_s"] > 0 and case["status"] == "ok"
+    for case in numbers["batch"].values():
+        assert case["runs"] == 4 and case["steps_per_run"] == 200 and case["diverged"] == 0

@@ -56,8 +56,9 @@ class _Scalar:
 
     @staticmethod
     def clip(x, lo, hi):
-        # min(max()) like numpy's, also when rounding makes lo > hi
-        return min(max(x, lo), hi)
+        # min(max(x, lo), hi) as numpy computes it (also when lo > hi, and NaN passes through)
+        x = lo if x < lo else x
+        return hi if x > hi else x
 
     @staticmethod
     def where(cond, a, b):

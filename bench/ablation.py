@@ -1,0 +1,92 @@
+"""Every deviation from the paper, measured: the default against the paper's literal choice,
+one change at a time, worst case over seeds 1-5. docs/method.md quotes this script's output.
+
+Run: .venv/bin/python bench/ablation.py [controller|observer]
+"""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from aerial_ftc.core.metrics import estimation_after_steps
+from aerial_ftc.core.scenario import load_scenario
+from aerial_ftc.core.simulate import simulate_batch, simulate_many
+
+SCENARIOS = Path(__file__).resolve().parent.parent / "config" / "scenarios"
+SEEDS = range(1, 6)
+TABLE2_BOTH_LOOPS = {loop: {"lambda": 10, "mu": 50, "h": 1.4, "Gamma": 0.6, "eta1": 0.5, "eta2": 0.5,
+                            "xi1": 0.5, "xi2": 2.0} for loop in ("position", "attitude")}
+
+CONTROLLER_CASES = [
+    ("default (odd reaching law, boundary layers, bounded D-hat, filters)", {}),
+    ("Table 2 gains in both loops of the cascade", TABLE2_BOTH_LOOPS),
+    ("sgn(s) instead of the boundary layers (phi = 0)",
+     {"position": {"boundary": 0.0}, "attitude": {"boundary": 0.0}}),
+    ("pure eq. (26): no dead zone, leakage or bound", {"adaptation": "pure"}),
+    ("command filter at 40 rad/s instead of 20", {"command_filter": {"omega_n": 40.0}}),
+    ("no measurement filter", {"filter_hz": 0.0}),
+]
+
+OBSERVER_CASES = [
+    ("default", {}),
+    ("Delta = 0.001 (the paper's)", {"delta": 0.001}),
+    ("no FAFE term (eq. 9 alone)", {"fafe": 0.0}),
+    ("no normalization of the gradient", {"normalization": 0.0}),
+    ("no input filter", {"input_filter_hz": 0.0}),
+    ("no gate (u_min = 0)", {"u_min": 0.0}),
+    ("kappa-hat without dead zone", {"kappa_dead_zone": 0.0}),
+]
+
+
+def fmt(v, scale=1.0, digits=2):
+    return "never" if v is None else f"{v * scale:.{digits}f}"
+
+
+def worst(values):
+    values = list(values)
+    return None if any(v is None for v in values) else max(values)
+
+
+def controllers():
+    base = load_scenario(SCENARIOS / "paper_controller.yaml")
+    print("| ANFTSM-FTC on the quadrotor, paper_controller.yaml | status | settle x y z (s) | "
+          "att. recovery after fault (s) | arm dev. (cm) | chattering (N/s) | saturation (%) | peak D-hat |")
+    print("|---|---|---|---|---|---|---|---|")
+    for label, change in CONTROLLER_CASES:
+        runs = [base.with_overrides(seed=k, controller={"type": "anftsm", **change}) for k in SEEDS]
+        ms = simulate_batch(runs)
+        status = sorted({m["status"] for m in ms})
+        ok = [m for m in ms if m["status"] == "ok"]
+        settle = worst(m["settling_time_s"][c] for m in ok for c in "xyz") if ok else None
+        rec = worst(m["fault_recovery_time_s"][c][0] for m in ok for c in ("roll", "pitch", "yaw")) if ok else None
+        arm = max((m["max_deviation_m"][1] or 0) for m in ok) if ok else None
+        chat = np.mean([m["chattering_N_per_s"] for m in ok]) if ok else None
+        sat = max(m["saturation_fraction"] for m in ok) if ok else None
+        peak = simulate_many([runs[0]])[0].series["adaptive_gain"].max() if ok else None
+        print(f"| {label} | {'/'.join(status)} | {fmt(settle)} | {fmt(rec)} | {fmt(arm, 100)} | "
+              f"{fmt(chat, digits=0)} | {fmt(sat, 100)} | {fmt(peak, digits=1)} |")
+
+
+def observers():
+    base = load_scenario(SCENARIOS / "paper_observer.yaml")
+    print("| adaptive observer, paper_observer.yaml | roll worst 0.5 s after each step | "
+          "yaw RMSE after 6 s | pitch max | roll delay (s) |")
+    print("|---|---|---|---|---|")
+    for label, change in OBSERVER_CASES:
+        runs = simulate_many([base.with_overrides(seed=k, observer={"type": "adaptive", **change})
+                              for k in SEEDS])
+        est = [estimation_after_steps(r.scenario.dt, r.series["rho"], r.series["rho_hat"], rmse_from_s=6.0)
+               for r in runs]
+        delay = worst(d for r in runs for d in r.metrics["fault_estimation"]["roll"]["delay_s"])
+        print(f"| {label} | {fmt(max(e['roll']['worst_after_settle'] for e in est), digits=3)} | "
+              f"{fmt(max(e['yaw']['rmse_from'] for e in est), digits=3)} | "
+              f"{fmt(max(e['pitch']['max_error'] for e in est), digits=3)} | {fmt(delay, digits=3)} |")
+
+
+if __name__ == "__main__":
+    which = sys.argv[1:] or ["controller", "observer"]
+    if "controller" in which:
+        controllers()
+    if "observer" in which:
+        observers()

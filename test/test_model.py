@@ -197,3 +197,19 @@ def test_scalar_and_array_backends_agree_bit_for_bit():
 def test_wrap_angle():
     np.testing.assert_allclose(wrap_angle(np.array([0.0, 3.5, -3.5, 2 * np.pi])),
                                [0.0, 3.5 - 2 * np.pi, -3.5 + 2 * np.pi, 0.0], atol=1e-15)
+
+
+def test_quaternion_and_frames_round_trip():
+    from aerial_ftc.core.model import body_from_world, euler_from_quaternion, quaternion_from_euler, world_from_body
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        phi, theta, psi = rng.uniform(-3.0, 3.0), rng.uniform(-1.4, 1.4), rng.uniform(-3.1, 3.1)
+        q = quaternion_from_euler(phi, theta, psi)
+        assert sum(v * v for v in q) == pytest.approx(1.0)
+        np.testing.assert_allclose(euler_from_quaternion(*q), [phi, theta, psi], atol=1e-9)
+        state = [1.0, 2.0, 3.0, phi, theta, psi, *rng.normal(size=6)]
+        v_body, rates = body_from_world(state)
+        np.testing.assert_allclose(world_from_body(state[:3], q, v_body, rates), state, atol=1e-9)
+    # by hand: yawed 90 deg, a world +x velocity is a body -y velocity (FLU)
+    v_body, _ = body_from_world([0, 0, 0, 0, 0, math.pi / 2, 1.0, 0, 0, 0, 0, 0])
+    np.testing.assert_allclose(v_body, [0.0, -1.0, 0.0], atol=1e-15)

@@ -291,3 +291,47 @@ PLANTS = {"quadrotor": QuadrotorPlant, "decoupled": DecoupledPlant}
 
 __all__ = ["TABLE1", "PlantParams", "Mixer", "QuadrotorPlant", "DecoupledPlant", "PLANTS",
            "body_rates", "euler_rates", "wrap_angle", "rk4", "ARRAY", "SCALAR"]
+
+
+# --- attitude representations (for the ROS messages; REP 103, quaternion order x y z w) -----
+
+def quaternion_from_euler(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of R = Rz(psi) Ry(theta) Rx(phi)."""
+    cr, sr = math.cos(0.5 * phi), math.sin(0.5 * phi)
+    cp, sp = math.cos(0.5 * theta), math.sin(0.5 * theta)
+    cy, sy = math.cos(0.5 * psi), math.sin(0.5 * psi)
+    return (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy)
+
+
+def euler_from_quaternion(x: float, y: float, z: float, w: float) -> tuple[float, float, float]:
+    """ZYX Euler angles (roll, pitch, yaw in (-pi, pi]) of a unit quaternion (x, y, z, w)."""
+    phi = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    theta = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    psi = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return phi, theta, psi
+
+
+def rotation(phi: float, theta: float, psi: float) -> list[list[float]]:
+    """R = Rz(psi) Ry(theta) Rx(phi): body (FLU) vectors to world (ENU)."""
+    cf, sf, ct, st, cs, ss = (math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta),
+                              math.cos(psi), math.sin(psi))
+    return [[ct * cs, sf * st * cs - cf * ss, cf * st * cs + sf * ss],
+            [ct * ss, sf * st * ss + cf * cs, cf * st * ss - sf * cs],
+            [-st, sf * ct, cf * ct]]
+
+
+def body_from_world(state) -> tuple[tuple, tuple]:
+    """Body-frame linear velocity and body rates of a paper-convention state."""
+    r = rotation(state[3], state[4], state[5])
+    vx, vy, vz = state[6], state[7], state[8]
+    v_body = tuple(r[0][i] * vx + r[1][i] * vy + r[2][i] * vz for i in range(3))
+    return v_body, body_rates(SCALAR, state[3], state[4], state[9], state[10], state[11])
+
+
+def world_from_body(position, quaternion, v_body, rates) -> list[float]:
+    """Paper-convention state from a pose, a body-frame velocity and body rates (exact)."""
+    phi, theta, psi = euler_from_quaternion(*quaternion)
+    r = rotation(phi, theta, psi)
+    v_world = [sum(r[i][j] * v_body[j] for j in range(3)) for i in range(3)]
+    return [*position, phi, theta, psi, *v_world, *euler_rates(SCALAR, phi, theta, *rates)]

@@ -13,6 +13,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
         (f"share/{PACKAGE}/config/scenarios", glob("config/scenarios/*.yaml")),
     ],
     install_requires=["setuptools", "numpy", "PyYAML", "matplotlib"],
@@ -25,6 +26,11 @@ setup(
     entry_points={
         "console_scripts": [
             "aerial-ftc = aerial_ftc.cli:main",
+            "sim = aerial_ftc.cli:ros_sim",
+            "plant_simulator = aerial_ftc.nodes.plant_simulator:main",
+            "fault_observer = aerial_ftc.nodes.fault_observer:main",
+            "anftsm_controller = aerial_ftc.nodes.anftsm_controller:main",
+            "fault_injector = aerial_ftc.nodes.fault_injector:main",
         ],
     },
 )

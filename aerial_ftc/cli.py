@@ -51,8 +51,9 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO,
                      help="scenario YAML (default: the paper's controller scenario)")
     sim.add_argument("--out", type=Path, required=True, help="output directory")
-    sim.add_argument("--backend", choices=("core",), default="core",
-                     help="core: the numerical core without ROS")
+    sim.add_argument("--backend", choices=("ros", "core"), default="ros",
+                     help="ros (default): every node in this process over ROS topics in lockstep; "
+                          "core: the same math without ROS")
     sim.add_argument("--controller", choices=CONTROLLERS, help="override the scenario's controller")
     sim.add_argument("--observer", choices=OBSERVERS, help="override the scenario's observer")
     sim.add_argument("--plant", choices=PLANT_MODELS, help="override the scenario's plant model")
@@ -111,11 +112,28 @@ def _scenario(args) -> Scenario:
 
 def cmd_sim(args) -> int:
     scenario = _scenario(args)
+    if args.backend == "ros" and scenario.plant["model"] != "quadrotor":
+        raise ConfigError("plant.model", "the ROS system flies the quadrotor plant (rotor lifts on "
+                          "rotor_lifts); run the decoupled plant with --backend core")
     out = _output_dir(args.out, args.force)
-    result = simulate(scenario, progress=_progress_bar(scenario.name))
+    if args.backend == "ros":
+        from .launcher import run_ros
+        result = run_ros(scenario, progress=_progress_bar(scenario.name))
+    else:
+        result = simulate(scenario, progress=_progress_bar(scenario.name))
     write_run(result, out, figures=not args.no_figures, series=args.save_series)
     _summary(result, out)
     return 0 if result.status is Status.OK else 1
+
+
+def ros_sim(argv: list[str] | None = None) -> int:
+    """``ros2 run aerial_ftc sim [aerial-ftc sim options] [--ros-args ...]``."""
+    argv = sys.argv[1:] if argv is None else argv
+    if "--ros-args" in argv:
+        argv = argv[:argv.index("--ros-args")]
+    if "--out" not in argv:
+        argv = [*argv, "--out", "runs/ros_sim", "--force"]
+    return main(["sim", *argv])
 
 
 def _output_dir(out: Path, force: bool) -> Path:
@@ -154,7 +172,7 @@ def _progress_bar(name: str):
 def _summary(result: RunResult, out: Path) -> None:
     m = result.metrics
     settle = ", ".join(f"{k} {_fmt(v)}" for k, v in m["settling_time_s"].items())
-    print(f"{m['scenario']}: {m['status']} | {m['controller']} on {m['plant']} | "
+    print(f"{m['scenario']}: {m['status']} | {m['controller']} on {m['plant']} | {m.get('backend', 'core')} backend | "
           f"{m['steps']} steps in {m['wall_time_s']:.2f} s ({m['real_time_factor']:.1f}x real time)")
     print(f"  settling (s): {settle}")
     print(f"  chattering {_fmt(m['chattering_N_per_s'])} N/s, saturation {_fmt(m['saturation_fraction'])}, "

@@ -41,6 +41,7 @@ class Status(str, Enum):
     DIVERGED = "diverged"
     FAILSAFE = "failsafe"
     TIMEOUT = "timeout"
+    INTERRUPTED = "interrupted"     # stopped by the user (Ctrl-C); metrics cover what ran
 
 
 @dataclass

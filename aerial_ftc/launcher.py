@@ -1,0 +1,175 @@
+"""The in-process launcher: every node of DESIGN §4 in one process, one executor, lockstep.
+
+``run_ros(scenario)`` composes plant_simulator, anftsm_controller, fault_observer (when the
+scenario has one) and fault_injector with a collector that subscribes to the topics, spins
+until the plant has run the scenario's duration (or a participant timed out, or Ctrl-C), and
+returns a :class:`RunResult` built from what went over the topics, with the core's metrics.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import AccelStamped, TwistStamped, Vector3Stamped
+from nav_msgs.msg import Odometry
+from rclpy.context import Context
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from .core.metrics import metrics_from_series
+from .core.model import wrap_angle
+from .core.scenario import Scenario, exogenous
+from .core.simulate import RunResult, Status, merge_events
+from .nodes import convert
+from .nodes.anftsm_controller import ControllerNode
+from .nodes.fault_injector import FaultInjectorNode
+from .nodes.fault_observer import FaultObserverNode
+from .nodes.plant_simulator import PlantSimulatorNode
+
+#: series name -> (topic, message type, how many values)
+TOPICS = {
+    "state": ("ground_truth/state", Odometry, 12),
+    "measured": ("state", Odometry, 12),
+    "command": ("rotor_lifts", JointState, 4),
+    "rho": ("fault/injected", Vector3Stamped, 3),
+    "rho_hat": ("fault_estimate", Vector3Stamped, 3),
+    "d_hat": ("disturbance_estimate", Vector3Stamped, 3),
+    "disturbance": ("ground_truth/disturbance", AccelStamped, 6),
+    "sliding_surface": ("controller/sliding_surface", TwistStamped, 6),
+    "adaptive_gain": ("controller/adaptive_gain", AccelStamped, 6),
+}
+
+
+class Collector(Node):
+    """Keeps every message of the run's topics, indexed by the step its stamp belongs to."""
+
+    def __init__(self, dt: float, steps: int, **kwargs):
+        super().__init__("collector", **kwargs)
+        self.dt = dt
+        self.data = {name: np.full((steps, n), np.nan) for name, (_, _, n) in TOPICS.items()}
+        self.count = {name: 0 for name in TOPICS}
+        for name, (topic, kind, _) in TOPICS.items():
+            self.create_subscription(kind, topic, self._store(name), convert.DATA_QOS)
+
+    def _store(self, name):
+        table = self.data[name]
+
+        def store(msg):
+            k = convert.step_index(msg.header.stamp, self.dt)
+            if 0 <= k < len(table):
+                if isinstance(msg, Odometry):
+                    table[k] = convert.state_of(msg)
+                elif isinstance(msg, JointState):
+                    table[k] = msg.effort
+                else:
+                    table[k] = convert.values_of(msg)
+                self.count[name] += 1
+        return store
+
+
+def _executor(context):
+    try:
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    except ImportError:       # older rclpy
+        return rclpy.executors.SingleThreadedExecutor(context=context)
+
+
+def run_ros(scenario: Scenario, *, progress=None, step_timeout_s: float = 5.0,
+            domain_id: int | None = None) -> RunResult:
+    """Fly ``scenario`` over ROS topics in lockstep, all nodes in this process (ROS domain
+    ``domain_id``, default: ROS_DOMAIN_ID)."""
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    kw = {"context": context, "parameter_overrides": []}
+    try:
+        from rclpy.parameter import Parameter
+        plant = PlantSimulatorNode(scenario, context=context, parameter_overrides=[
+            Parameter("step_timeout_s", value=float(step_timeout_s))])
+        nodes = [plant, ControllerNode(scenario, **kw), FaultInjectorNode(scenario, **kw)]
+        if scenario.observer["type"] != "none":
+            nodes.append(FaultObserverNode(scenario, **kw))
+        collector = Collector(scenario.dt, scenario.steps, **kw)
+        nodes.append(collector)
+        executor = _executor(context)
+        for n in nodes:
+            executor.add_node(n)
+        _wait_for_matching(nodes, executor)
+        wall0 = time.perf_counter()
+        plant.start()
+        last, interrupted = -1, False
+        try:
+            while not plant.done and context.ok():
+                executor.spin_once(timeout_sec=0.05)
+                if progress is not None and plant.k // 500 != last:
+                    last = plant.k // 500
+                    progress(plant.k / scenario.steps)
+        except KeyboardInterrupt:
+            interrupted = True
+        for _ in range(20):          # let the answers of the last state land in the collector
+            executor.spin_once(timeout_sec=0.0)
+        wall = time.perf_counter() - wall0
+        if progress is not None:
+            progress(1.0)
+        status = Status.INTERRUPTED if interrupted else Status(plant.status)
+        if interrupted:
+            plant.reason = f"stopped by the user at t = {plant.k * scenario.dt:.3f} s"
+        result = _result(scenario, collector, scenario.steps if status is Status.OK else plant.k,
+                         status, wall, plant.reason)
+    finally:
+        for n in locals().get("nodes", []):
+            n.destroy_node()
+        rclpy.try_shutdown(context=context)
+    return result
+
+
+def _wait_for_matching(nodes, executor, timeout: float = 10.0):
+    """Discovery: wait until every publisher the lockstep needs has its subscribers."""
+    deadline = time.monotonic() + timeout
+    plant = nodes[0]
+    expected = {plant.state_pub: len(nodes) - 1}
+    while time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.01)
+        if all(pub.get_subscription_count() >= n for pub, n in expected.items()):
+            time.sleep(0.05)
+            return
+    raise RuntimeError("ROS discovery did not connect the nodes within 10 s "
+                       "(check ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE)")
+
+
+def _result(scenario: Scenario, collector: Collector, steps: int, status: Status, wall: float,
+            reason: str) -> RunResult:
+    data = {k: v[:steps] for k, v in collector.data.items()}
+    t = np.arange(steps) * scenario.dt
+    exo = exogenous(scenario)
+    ref = scenario.reference.block(t)
+    reference = np.column_stack([ref["position"], ref["yaw"], ref["velocity"], ref["yaw_rate"]])
+    target = np.column_stack([ref["position"], np.zeros((steps, 2)), ref["yaw"]])
+    error = data["state"][:, :6] - target
+    error[:, 3:6] = wrap_angle(error[:, 3:6])
+    lift_max = scenario.plant["lift_max"]
+    saturated = ((data["command"] <= 1e-9) | (data["command"] >= lift_max - 1e-9)).any(axis=1)
+    events = merge_events(exo.events() + scenario.reference.events())
+    has_observer = collector.count["rho_hat"] > 0
+    metrics = metrics_from_series(scenario.dt, events, error, lifts=data["command"], saturated=saturated,
+                                  rho=data["rho"], rho_hat=data["rho_hat"] if has_observer else None)
+    head = {"scenario": scenario.name, "backend": "ros", "plant": scenario.plant["model"],
+            "controller": scenario.controller["type"], "observer": scenario.observer["type"],
+            "seed": scenario.seed, "status": status.value, "status_reason": reason or None,
+            "diverged_at_s": steps * scenario.dt if status is Status.DIVERGED else None,
+            "duration_s": scenario.duration, "dt_s": scenario.dt,
+            "steps": steps, "wall_time_s": wall,
+            "real_time_factor": steps * scenario.dt / wall if wall > 0 else None,
+            "messages": dict(collector.count)}
+    head.update(metrics)
+    block = exo.block(t)
+    series = {"state": data["state"], "measured": data["measured"], "command": data["command"],
+              "reference": reference, "rho": data["rho"], "saturated": saturated,
+              "arm_disturbance": block["arm"], "external_disturbance": block["external"],
+              "arm_angle": block["arm_angle"], "u": np.zeros((steps, 6)), "thrust": data["command"].sum(axis=1)}
+    for k in ("rho_hat", "d_hat", "sliding_surface", "adaptive_gain"):
+        if collector.count[k]:
+            series[k] = data[k]
+    return RunResult(scenario, status, t, series, events, exo.windows(), head)

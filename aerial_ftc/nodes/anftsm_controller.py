@@ -1,0 +1,87 @@
+"""``anftsm_controller``: state (+ fault estimate) in, rotor lifts out.
+
+Runs the controller the ``controller`` parameter selects (anftsm, smc or pid) with the gains
+of the scenario file. Answers every ``state`` with ``rotor_lifts`` stamped with that state's
+time (the lockstep contract), plus ``controller/sliding_surface`` and
+``controller/adaptive_gain``. A non-finite state is rejected: the last safe command is held
+and ERROR goes to /diagnostics.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import AccelStamped, TwistStamped, Vector3Stamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from ..core.backend import SCALAR
+from ..core.control import make_controller
+from ..core.model import PlantParams
+from . import convert
+from .params import declare, scenario_of
+
+
+class ControllerNode(Node):
+    def __init__(self, scenario=None, **kwargs):
+        super().__init__("anftsm_controller", **kwargs)
+        s = scenario or scenario_of(self)
+        kind = declare(self, "controller", s.controller["type"], "controller: anftsm, smc or pid",
+                       read_only=True)
+        if kind not in ("anftsm", "smc", "pid"):
+            raise ValueError(f"anftsm_controller: parameter 'controller' must be anftsm, smc or pid, got {kind!r}")
+        if kind != s.controller["type"]:
+            s = s.with_overrides(controller={"type": kind})
+        self.use_estimate = declare(self, "use_fault_estimate", s.observer["type"] != "none",
+                                    "divide the attitude inputs by 1 - rho_hat from fault_estimate (eq. 23)")
+        self.scenario, self.dt = s, s.dt
+        params = PlantParams.from_runs([s.plant], SCALAR)
+        self.controller = make_controller([s.controller], params, s.dt, SCALAR, s.plant["model"])
+        self.rho_hat = [0.0, 0.0, 0.0]
+        self.last_lifts = [params.hover_lift] * 4        # safe until a first good state arrives
+        self.diag = convert.Diagnostics(self, "control")
+        self.lifts_pub = self.create_publisher(JointState, "rotor_lifts", convert.DATA_QOS)
+        self.surface_pub = self.create_publisher(TwistStamped, "controller/sliding_surface", convert.DATA_QOS)
+        self.gain_pub = self.create_publisher(AccelStamped, "controller/adaptive_gain", convert.DATA_QOS)
+        self.create_subscription(Odometry, "state", self.on_state, convert.DATA_QOS)
+        self.create_subscription(Vector3Stamped, "fault_estimate", self.on_estimate, convert.DATA_QOS)
+
+    def on_estimate(self, msg: Vector3Stamped):
+        values = convert.values_of(msg)
+        if convert.finite(values):
+            self.rho_hat = values
+
+    def on_state(self, msg: Odometry):
+        t = convert.seconds(msg.header.stamp)
+        y = convert.state_of(msg)
+        if not convert.finite(y):
+            self.lifts_pub.publish(convert.lifts_msg(msg.header.stamp, self.last_lifts))
+            self.diag.report("error", "non-finite state rejected; holding the last safe command", t)
+            return
+        ref = self.reference(t)
+        lifts = self.controller.update(t, y, ref, self.rho_hat if self.use_estimate else None)
+        self.last_lifts = list(lifts)
+        self.lifts_pub.publish(convert.lifts_msg(msg.header.stamp, lifts))
+        surface = getattr(self.controller, "sliding_surface", None)
+        if surface is not None:
+            self.surface_pub.publish(convert.six(msg.header.stamp, surface, TwistStamped))
+            self.gain_pub.publish(convert.six(msg.header.stamp, self.controller.adaptive_gain, AccelStamped))
+        self.diag.report("warn" if self.controller.saturated else "ok",
+                         "mixer saturated" if self.controller.saturated else "tracking", t)
+
+    def reference(self, t: float):
+        r = self.scenario.reference.block(np.array([t]))
+        return (*r["position"][0], r["yaw"][0], *r["velocity"][0], r["yaw_rate"][0])
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = ControllerNode()
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()

@@ -1,0 +1,127 @@
+"""Messages <-> the core's numbers, and the QoS and diagnostics every node shares."""
+
+from __future__ import annotations
+
+import math
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import AccelStamped, TwistStamped, Vector3Stamped
+from nav_msgs.msg import Odometry
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from ..core.model import body_from_world, quaternion_from_euler, world_from_body
+
+WORLD, BODY = "world", "base_link"
+ROTORS = ["rotor_1", "rotor_2", "rotor_3", "rotor_4"]
+
+#: every data topic: reliable and deep enough that lockstep never drops a sample
+DATA_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=100)
+#: latched setpoints (the reference): the last one reaches late joiners
+LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def stamp(t: float) -> Time:
+    sec = math.floor(t)
+    return Time(sec=int(sec), nanosec=int(round((t - sec) * 1e9)) % 1_000_000_000)
+
+
+def seconds(time: Time) -> float:
+    return time.sec + 1e-9 * time.nanosec
+
+
+def step_index(time: Time, dt: float) -> int:
+    """The lockstep step a stamp belongs to."""
+    return int(round(seconds(time) / dt))
+
+
+def odometry(t: float, y) -> Odometry:
+    """A paper-convention state (12) as nav_msgs/Odometry: pose in world, twist in base_link."""
+    msg = Odometry()
+    msg.header.stamp = stamp(t)
+    msg.header.frame_id, msg.child_frame_id = WORLD, BODY
+    p, o = msg.pose.pose.position, msg.pose.pose.orientation
+    p.x, p.y, p.z = float(y[0]), float(y[1]), float(y[2])
+    o.x, o.y, o.z, o.w = quaternion_from_euler(y[3], y[4], y[5])
+    v_body, rates = body_from_world(y)
+    tw = msg.twist.twist
+    tw.linear.x, tw.linear.y, tw.linear.z = v_body
+    tw.angular.x, tw.angular.y, tw.angular.z = rates
+    return msg
+
+
+def state_of(msg: Odometry) -> list[float]:
+    """nav_msgs/Odometry -> the paper-convention state (exact conversions)."""
+    p, o, tw = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist
+    return world_from_body((p.x, p.y, p.z), (o.x, o.y, o.z, o.w),
+                           (tw.linear.x, tw.linear.y, tw.linear.z), (tw.angular.x, tw.angular.y, tw.angular.z))
+
+
+def finite(values) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+def lifts_msg(time: Time, lifts) -> JointState:
+    msg = JointState()
+    msg.header.stamp = time
+    msg.header.frame_id = BODY
+    msg.name = list(ROTORS)
+    msg.effort = [float(v) for v in lifts]
+    return msg
+
+
+def vector3(time: Time, values, frame: str = BODY) -> Vector3Stamped:
+    msg = Vector3Stamped()
+    msg.header.stamp, msg.header.frame_id = time, frame
+    msg.vector.x, msg.vector.y, msg.vector.z = (float(v) for v in values)
+    return msg
+
+
+def six(time: Time, values, kind, frame: str = BODY):
+    """Six per-channel values (x y z, roll pitch yaw) as an AccelStamped or TwistStamped."""
+    msg = kind()
+    msg.header.stamp, msg.header.frame_id = time, frame
+    body = msg.accel if kind is AccelStamped else msg.twist
+    body.linear.x, body.linear.y, body.linear.z = (float(v) for v in values[:3])
+    body.angular.x, body.angular.y, body.angular.z = (float(v) for v in values[3:6])
+    return msg
+
+
+def values_of(msg) -> list[float]:
+    """The numbers of a Vector3Stamped, AccelStamped or TwistStamped."""
+    if isinstance(msg, Vector3Stamped):
+        return [msg.vector.x, msg.vector.y, msg.vector.z]
+    body = msg.accel if isinstance(msg, AccelStamped) else msg.twist
+    return [body.linear.x, body.linear.y, body.linear.z, body.angular.x, body.angular.y, body.angular.z]
+
+
+LEVELS = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "error": DiagnosticStatus.ERROR,
+          "stale": DiagnosticStatus.STALE}
+
+
+class Diagnostics:
+    """Publishes a node's health on /diagnostics: at every change of level or message, and at
+    most ``period`` s apart otherwise (in the node's clock)."""
+
+    def __init__(self, node, name: str, period: float = 1.0):
+        self.node, self.name, self.period = node, name, period
+        self.pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.last = None
+        self.last_time = -math.inf
+
+    def report(self, level: str, message: str, t: float, **values):
+        key = (level, message)
+        if key == self.last and t - self.last_time < self.period:
+            return
+        self.last, self.last_time = key, t
+        status = DiagnosticStatus(level=LEVELS[level], name=f"{self.node.get_name()}: {self.name}",
+                                  message=message, hardware_id=self.node.get_namespace())
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = stamp(t)
+        self.pub.publish(array)
+
+
+__all__ = ["AccelStamped", "TwistStamped", "Vector3Stamped", "Odometry", "JointState"]

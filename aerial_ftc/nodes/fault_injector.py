@@ -1,0 +1,98 @@
+"""``fault_injector``: the true loss of effectiveness rho of the roll, pitch and yaw channels.
+
+Publishes ``fault/injected`` (ground truth, what the plant applies), answering every ``state``
+with the value at that state's time. The fault is either the scenario's schedule (eq. 32/33,
+the 15 % step at 7 s, ...) or the constant ``rho`` parameter. Services: ``~/inject`` starts the
+schedule now (or applies ``rho`` when the scenario has none), ``~/clear`` makes every channel
+healthy. ``rho`` is refused outside [0, 1], with the reason.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import Vector3Stamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from std_srvs.srv import Trigger
+
+from ..core.scenario import exogenous
+from . import convert
+from .params import declare, scenario_of
+
+
+class FaultInjectorNode(Node):
+    def __init__(self, scenario=None, **kwargs):
+        super().__init__("fault_injector", **kwargs)
+        s = scenario or scenario_of(self)
+        self.profiles = exogenous(s)
+        self.has_schedule = any(np.any(self.profiles.block(np.linspace(0, s.duration, 2001))["rho"] > 0, axis=0))
+        self.rho = declare(self, "rho", [0.0, 0.0, 0.0], "constant loss of effectiveness of roll, pitch, "
+                           "yaw applied by ~/inject when the scenario has no fault schedule (each in [0, 1])",
+                           low=0.0, high=1.0)
+        autostart = declare(self, "autostart", True, "run the scenario's fault schedule from t = 0 "
+                            "(its times absolute, as in the scenario file)", read_only=True)
+        self.add_on_set_parameters_callback(self.on_parameters)
+        self.mode = "schedule" if (autostart and self.has_schedule) else "healthy"
+        self.t0 = 0.0
+        self.now = 0.0
+        self.diag = convert.Diagnostics(self, "fault injection")
+        self.pub = self.create_publisher(Vector3Stamped, "fault/injected", convert.DATA_QOS)
+        self.create_subscription(Odometry, "state", self.on_state, convert.DATA_QOS)
+        self.create_service(Trigger, "~/inject", self.on_inject)
+        self.create_service(Trigger, "~/clear", self.on_clear)
+
+    def on_parameters(self, params):
+        for p in params:
+            if p.name == "rho":
+                values = list(p.value)
+                if len(values) != 3:
+                    return SetParametersResult(successful=False, reason=f"rho needs 3 values (roll, pitch, "
+                                               f"yaw), got {len(values)}")
+                bad = [v for v in values if not 0.0 <= v <= 1.0]
+                if bad:
+                    return SetParametersResult(successful=False, reason=f"rho must be in [0, 1] "
+                                               f"(0 healthy, 1 channel lost), got {values}")
+                self.rho = values
+        return SetParametersResult(successful=True)
+
+    def value(self, t: float) -> list[float]:
+        if self.mode == "schedule":
+            return self.profiles.block(np.array([t - self.t0]))["rho"][0].tolist()
+        if self.mode == "constant":
+            return list(self.rho)
+        return [0.0, 0.0, 0.0]
+
+    def on_state(self, msg: Odometry):
+        self.now = convert.seconds(msg.header.stamp)
+        rho = self.value(self.now)
+        self.pub.publish(convert.vector3(msg.header.stamp, rho))
+        self.diag.report("warn" if any(rho) else "ok", f"{self.mode}: rho = {np.round(rho, 3).tolist()}", self.now)
+
+    def on_inject(self, request, response):
+        if self.has_schedule:
+            self.mode, self.t0 = "schedule", self.now
+            response.message = f"fault schedule started at t = {self.now:.3f} s"
+        else:
+            self.mode = "constant"
+            response.message = f"constant fault rho = {self.rho} applied at t = {self.now:.3f} s"
+        response.success = True
+        return response
+
+    def on_clear(self, request, response):
+        self.mode = "healthy"
+        response.success, response.message = True, f"all channels healthy from t = {self.now:.3f} s"
+        return response
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = FaultInjectorNode()
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()

@@ -1,0 +1,72 @@
+"""``fault_observer``: state and rotor lifts in, fault and disturbance estimates out.
+
+Answers every ``state`` with ``fault_estimate`` (rho_hat of roll, pitch, yaw) and
+``disturbance_estimate`` (d_hat, rad/s^2), stamped with that state's time. The input u of
+eq. (7) is the angular acceleration the last ``rotor_lifts`` asked for (eq. 1).
+"""
+
+from __future__ import annotations
+
+import rclpy
+from geometry_msgs.msg import Vector3Stamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from ..core.backend import SCALAR
+from ..core.model import Mixer, PlantParams
+from ..core.observer import make_observer
+from . import convert
+from .params import declare, scenario_of
+
+
+class FaultObserverNode(Node):
+    def __init__(self, scenario=None, **kwargs):
+        super().__init__("fault_observer", **kwargs)
+        s = scenario or scenario_of(self)
+        kind = declare(self, "observer", s.observer["type"] if s.observer["type"] != "none" else "adaptive",
+                       "observer: adaptive (eq. 7-10) or baseline ([40])", read_only=True)
+        if kind not in ("adaptive", "baseline"):
+            raise ValueError(f"fault_observer: parameter 'observer' must be adaptive or baseline, got {kind!r}")
+        if kind != s.observer["type"]:
+            s = s.with_overrides(observer={"type": kind})
+        params = PlantParams.from_runs([s.plant], SCALAR)
+        self.quadrotor = s.plant["model"] == "quadrotor"
+        self.mixer = Mixer(params, SCALAR)
+        self.observer = make_observer([s.observer], params, s.dt, SCALAR, s.plant["model"])
+        self.u = (0.0, 0.0, 0.0)
+        self.diag = convert.Diagnostics(self, "fault estimation")
+        self.rho_pub = self.create_publisher(Vector3Stamped, "fault_estimate", convert.DATA_QOS)
+        self.d_pub = self.create_publisher(Vector3Stamped, "disturbance_estimate", convert.DATA_QOS)
+        self.create_subscription(Odometry, "state", self.on_state, convert.DATA_QOS)
+        self.create_subscription(JointState, "rotor_lifts", self.on_lifts, convert.DATA_QOS)
+
+    def on_lifts(self, msg: JointState):
+        if len(msg.effort) == 4 and convert.finite(msg.effort):
+            self.u = self.mixer.inputs(list(msg.effort))[1:]
+
+    def on_state(self, msg: Odometry):
+        t = convert.seconds(msg.header.stamp)
+        y = convert.state_of(msg)
+        if not convert.finite(y):
+            self.diag.report("error", "non-finite state rejected; estimates held", t)
+        else:
+            self.observer.update(y, self.u)
+        rho_hat, d_hat = self.observer.rho_hat, self.observer.d_hat
+        self.rho_pub.publish(convert.vector3(msg.header.stamp, rho_hat))
+        self.d_pub.publish(convert.vector3(msg.header.stamp, d_hat))
+        at_bound = max(rho_hat) >= self.observer.rho_max if isinstance(self.observer.rho_max, float) else False
+        self.diag.report("warn" if at_bound else "ok",
+                         "rho_hat at its projection bound" if at_bound else "estimating", t)
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = FaultObserverNode()
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()

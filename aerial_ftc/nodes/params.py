@@ -1,0 +1,34 @@
+"""Declaring parameters with descriptors, and reading a scenario for a node."""
+
+from __future__ import annotations
+
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+
+from ..core.scenario import load_scenario
+
+_TYPES = {str: ParameterType.PARAMETER_STRING, float: ParameterType.PARAMETER_DOUBLE,
+          bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER}
+
+
+def declare(node, name: str, default, description: str, *, read_only: bool = False,
+            low: float | None = None, high: float | None = None):
+    """Declare one parameter with its descriptor (description, range, read_only); returns its value."""
+    desc = ParameterDescriptor(name=name, description=description, read_only=read_only)
+    if isinstance(default, list):
+        desc.type = (ParameterType.PARAMETER_STRING_ARRAY if default and isinstance(default[0], str)
+                     else ParameterType.PARAMETER_DOUBLE_ARRAY)
+    else:
+        desc.type = _TYPES[type(default)]
+    if low is not None and high is not None:
+        desc.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
+    return node.declare_parameter(name, default, desc).value
+
+
+def scenario_of(node, default: str = ""):
+    """The node's ``scenario`` parameter (a scenario YAML file), read and validated."""
+    path = declare(node, "scenario", default, "scenario YAML file (docs/scenarios.md) that configures "
+                   "this node", read_only=True)
+    if not path:
+        raise ValueError(f"{node.get_name()}: parameter 'scenario' is required "
+                         "(a scenario YAML file, e.g. config/scenarios/paper_controller.yaml)")
+    return load_scenario(path)

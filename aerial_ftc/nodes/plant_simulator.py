@@ -1,0 +1,193 @@
+"""``plant_simulator``: the aerial robot of the scenario, stepped in lockstep or in real time.
+
+Publishes ``state`` (measured: with the scenario's noise), ``ground_truth/state``,
+``ground_truth/disturbance`` (true tau + d per channel) and ``/clock``; takes ``rotor_lifts``
+and ``fault/injected`` (the attitude-channel faults; rotor faults, the arm motion, the external
+disturbance and the noise come from the scenario).
+
+Lockstep (DESIGN §4): state k goes out; the plant steps to k + 1 only when every configured
+participant has answered with its message stamped t_k; a participant that has not answered
+within ``step_timeout_s`` (wall clock) ends the run with status ``timeout``, naming it.
+``realtime``: the plant steps on a wall timer and holds the last inputs (zero-order hold).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import AccelStamped, Vector3Stamped
+from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+
+from ..core.backend import SCALAR
+from ..core.model import PlantParams, QuadrotorPlant
+from ..core.scenario import exogenous
+from ..core.simulate import DIVERGED_PITCH, DIVERGED_SPEED
+from . import convert
+from .params import declare, scenario_of
+
+#: participant -> the topic whose message answers a state
+PARTICIPANTS = {"controller": "rotor_lifts", "observer": "fault_estimate", "fault_injector": "fault/injected"}
+CHUNK = 1000
+
+
+def healthy(x) -> bool:
+    """Finite, upright, away from the Euler singularity and not flying off (docs/model.md)."""
+    return (all(v == v and abs(v) < 1e9 for v in x) and math.cos(x[3]) * math.cos(x[4]) > 0.0
+            and abs(x[4]) < DIVERGED_PITCH and math.sqrt(x[6] ** 2 + x[7] ** 2 + x[8] ** 2) < DIVERGED_SPEED)
+
+
+class PlantSimulatorNode(Node):
+    def __init__(self, scenario=None, **kwargs):
+        super().__init__("plant_simulator", **kwargs)
+        s = scenario or scenario_of(self)
+        if s.plant["model"] != "quadrotor":
+            raise ValueError("plant_simulator flies the quadrotor plant (rotor lifts in); "
+                             "run the decoupled plant with --backend core")
+        self.mode = declare(self, "mode", "lockstep", "lockstep: step when every participant answered; "
+                            "realtime: step on a wall timer, inputs held", read_only=True)
+        if self.mode not in ("lockstep", "realtime"):
+            raise ValueError(f"plant_simulator: parameter 'mode' must be lockstep or realtime, got {self.mode!r}")
+        default = ["controller", "fault_injector"] + (["observer"] if s.observer["type"] != "none" else [])
+        self.participants = declare(self, "participants", default, "lockstep participants that must "
+                                    "answer every state: controller, observer, fault_injector", read_only=True)
+        unknown = sorted(set(self.participants) - set(PARTICIPANTS))
+        if unknown:
+            raise ValueError(f"plant_simulator: unknown participants {unknown}; known: {sorted(PARTICIPANTS)}")
+        self.step_timeout = declare(self, "step_timeout_s", 5.0, "wall-clock time a participant may take "
+                                    "to answer a state before the run ends with status timeout (s)",
+                                    low=0.001, high=3600.0)
+        self.scenario, self.dt, self.steps = s, s.dt, s.steps
+        params = PlantParams.from_runs([s.plant], SCALAR)
+        self.plant = QuadrotorPlant(params, s.dt, SCALAR)
+        self.exo = exogenous(s)
+        self.x = self.plant.from_output(s.initial_state.tolist())
+        self.k = 0
+        self.lifts = [params.hover_lift] * 4
+        self.rho = [0.0, 0.0, 0.0]
+        self.answered_for: dict[str, bool] = {}
+        self.status, self.reason, self.done = "ok", "", False
+        self.waiting_since = time.monotonic()
+        self.diag = convert.Diagnostics(self, "simulation")
+        self.state_pub = self.create_publisher(Odometry, "state", convert.DATA_QOS)
+        self.truth_pub = self.create_publisher(Odometry, "ground_truth/state", convert.DATA_QOS)
+        self.dist_pub = self.create_publisher(AccelStamped, "ground_truth/disturbance", convert.DATA_QOS)
+        self.clock_pub = self.create_publisher(ClockMsg, "/clock", 10)
+        self.create_subscription(JointState, "rotor_lifts", self.on_lifts, convert.DATA_QOS)
+        self.create_subscription(Vector3Stamped, "fault/injected", self.on_fault, convert.DATA_QOS)
+        self.create_subscription(Vector3Stamped, "fault_estimate", self.on_estimate, convert.DATA_QOS)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        if self.mode == "lockstep":
+            self.create_timer(min(0.5, self.step_timeout / 4), self.check_timeout, clock=steady)
+        else:
+            self.create_timer(self.dt, self.advance, clock=steady)
+        self._chunk(0)
+
+    # --- time-only signals, a chunk of steps at a time (as the core loop does)
+    def _chunk(self, k0: int):
+        t = (k0 + np.arange(CHUNK)) * self.dt
+        block = self.exo.block(t)
+        self.c0 = k0
+        self.dist = (block["arm"] + block["external"]).tolist()
+        self.gain = block["rotor_gain"].tolist() if self.exo.has_rotor_faults else None
+        self.stuck = block["rotor_stuck"].tolist() if self.exo.has_rotor_faults else None
+        self.noise = self.exo.noise.sample(CHUNK).tolist()
+
+    def start(self):
+        """Publish the first state (lockstep: the participants' answers drive the rest)."""
+        self.publish_state()
+
+    def publish_state(self):
+        i = self.k - self.c0
+        t = self.k * self.dt
+        truth = self.plant.output(self.x)
+        measured = SCALAR.axpy(truth, 1.0, self.noise[i])
+        stamp = convert.stamp(t)
+        self.clock_pub.publish(ClockMsg(clock=stamp))
+        self.truth_pub.publish(convert.odometry(t, truth))
+        self.dist_pub.publish(convert.six(stamp, self.dist[i], AccelStamped, convert.BODY))
+        self.state_pub.publish(convert.odometry(t, measured))
+        self.answered_for = {}
+        self.waiting_since = time.monotonic()
+
+    def _answer(self, who: str, msg):
+        if self.mode != "lockstep" or self.done:
+            return
+        if convert.step_index(msg.header.stamp, self.dt) == self.k:
+            self.answered_for[who] = True
+            if all(self.answered_for.get(p) for p in self.participants):
+                self.advance()
+
+    def on_lifts(self, msg: JointState):
+        if len(msg.effort) == 4 and convert.finite(msg.effort):
+            self.lifts = list(msg.effort)
+        else:
+            self.diag.report("error", "rotor_lifts rejected (need 4 finite efforts); holding the last",
+                             self.k * self.dt)
+        self._answer("controller", msg)
+
+    def on_fault(self, msg: Vector3Stamped):
+        rho = convert.values_of(msg)
+        if convert.finite(rho) and all(0.0 <= v <= 1.0 for v in rho):
+            self.rho = rho
+        else:
+            self.diag.report("error", f"fault/injected rejected (rho must be finite, in [0, 1]): {rho}",
+                             self.k * self.dt)
+        self._answer("fault_injector", msg)
+
+    def on_estimate(self, msg: Vector3Stamped):
+        self._answer("observer", msg)
+
+    def advance(self):
+        """Step the plant over [t_k, t_k+1) with the inputs held, then publish state k + 1."""
+        if self.done:
+            return
+        i = self.k - self.c0
+        rows = (self.gain[i], self.stuck[i]) if self.gain is not None else ()
+        held = self.plant.held_inputs(self.lifts, self.rho, self.dist[i], *rows)
+        self.x = self.plant.step(self.x, held)
+        self.k += 1
+        if not healthy(self.x):
+            self.status, self.done = "diverged", True
+            self.reason = f"the vehicle diverged at t = {self.k * self.dt:.3f} s (docs/model.md)"
+            self.diag.report("error", self.reason, self.k * self.dt)
+            return
+        if self.k >= self.steps:
+            self.done = True
+            self.diag.report("ok", "run complete", self.k * self.dt)
+            return
+        if self.k - self.c0 >= CHUNK:
+            self._chunk(self.k)
+        self.publish_state()
+
+    def check_timeout(self):
+        if self.done or self.mode != "lockstep":
+            return
+        waited = time.monotonic() - self.waiting_since
+        if waited > self.step_timeout:
+            missing = [p for p in self.participants if not self.answered_for.get(p)]
+            self.status, self.done = "timeout", True
+            self.reason = (f"step {self.k} (t = {self.k * self.dt:.3f} s): no answer from "
+                           f"{', '.join(missing)} within {self.step_timeout:g} s")
+            self.diag.report("error", f"lockstep timeout: {self.reason}", self.k * self.dt)
+            self.get_logger().error(f"lockstep timeout: {self.reason}")
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = PlantSimulatorNode()
+    node.start()
+    try:
+        while rclpy.ok() and not node.done:
+            rclpy.spin_once(node, timeout_sec=0.1)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()

@@ -88,7 +88,9 @@ def run_ros(scenario: Scenario, *, progress=None, step_timeout_s: float = 5.0,
         from rclpy.parameter import Parameter
         plant = PlantSimulatorNode(scenario, context=context, parameter_overrides=[
             Parameter("step_timeout_s", value=float(step_timeout_s))])
-        nodes = [plant, ControllerNode(scenario, **kw), FaultInjectorNode(scenario, **kw)]
+        controller = ControllerNode(scenario, context=context, parameter_overrides=[
+            Parameter("state_timeout_s", value=0.0)])     # lockstep: the plant's timeout applies
+        nodes = [plant, controller, FaultInjectorNode(scenario, **kw)]
         if scenario.observer["type"] != "none":
             nodes.append(FaultObserverNode(scenario, **kw))
         collector = Collector(scenario.dt, scenario.steps, **kw)

@@ -5,14 +5,22 @@ of the scenario file. Answers every ``state`` with ``rotor_lifts`` stamped with 
 time (the lockstep contract), plus ``controller/sliding_surface`` and
 ``controller/adaptive_gain``. A non-finite state is rejected: the last safe command is held
 and ERROR goes to /diagnostics.
+
+Failsafe: when no state has arrived for ``state_timeout_s`` (wall clock; 0 disables it, as the
+lockstep launcher does, where the plant's own timeout applies), the node commands four equal
+lifts of ``failsafe_thrust_ratio`` x m g / 4 -- no torque, so the attitude is held as it was,
+and a controlled descent at (1 - ratio) g -- at 100 Hz, and reports ERROR until states return.
 """
 
 from __future__ import annotations
+
+import time
 
 import numpy as np
 import rclpy
 from geometry_msgs.msg import AccelStamped, TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -46,6 +54,26 @@ class ControllerNode(Node):
         self.gain_pub = self.create_publisher(AccelStamped, "controller/adaptive_gain", convert.DATA_QOS)
         self.create_subscription(Odometry, "state", self.on_state, convert.DATA_QOS)
         self.create_subscription(Vector3Stamped, "fault_estimate", self.on_estimate, convert.DATA_QOS)
+        self.state_timeout = declare(self, "state_timeout_s", 0.2, "wall-clock age of the last state "
+                                     "after which the failsafe descent takes over (s; 0: off)",
+                                     low=0.0, high=60.0)
+        ratio = declare(self, "failsafe_thrust_ratio", 0.95, "failsafe thrust as a share of the hover "
+                        "thrust (below 1: a controlled descent)", low=0.5, high=1.0)
+        self.failsafe_lifts = [ratio * params.hover_lift] * 4
+        self.failsafe = False
+        self.last_state_wall = time.monotonic()
+        if self.state_timeout > 0.0:
+            self.create_timer(0.01, self.check_stale, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def check_stale(self):
+        age = time.monotonic() - self.last_state_wall
+        if age <= self.state_timeout:
+            return
+        self.failsafe = True
+        now = self.get_clock().now().to_msg()
+        self.lifts_pub.publish(convert.lifts_msg(now, self.failsafe_lifts))
+        self.diag.report("error", f"state stale ({age:.2f} s > {self.state_timeout:g} s): failsafe "
+                         "descent, equal lifts", convert.seconds(now))
 
     def on_estimate(self, msg: Vector3Stamped):
         values = convert.values_of(msg)
@@ -53,6 +81,8 @@ class ControllerNode(Node):
             self.rho_hat = values
 
     def on_state(self, msg: Odometry):
+        self.last_state_wall = time.monotonic()
+        self.failsafe = False
         t = convert.seconds(msg.header.stamp)
         y = convert.state_of(msg)
         if not convert.finite(y):

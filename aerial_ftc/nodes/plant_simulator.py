@@ -124,7 +124,14 @@ class PlantSimulatorNode(Node):
             if all(self.answered_for.get(p) for p in self.participants):
                 self.advance()
 
+    def _current(self, msg) -> bool:
+        """In lockstep only the answer to the current state counts (anything else is late or
+        stray and must not change the run); in real time the latest message counts."""
+        return self.mode != "lockstep" or convert.step_index(msg.header.stamp, self.dt) == self.k
+
     def on_lifts(self, msg: JointState):
+        if not self._current(msg):
+            return
         if len(msg.effort) == 4 and convert.finite(msg.effort):
             self.lifts = list(msg.effort)
         else:
@@ -133,6 +140,8 @@ class PlantSimulatorNode(Node):
         self._answer("controller", msg)
 
     def on_fault(self, msg: Vector3Stamped):
+        if not self._current(msg):
+            return
         rho = convert.values_of(msg)
         if convert.finite(rho) and all(0.0 <= v <= 1.0 for v in rho):
             self.rho = rho

@@ -1,0 +1,205 @@
+"""Each node alone, over real topics in its own ROS domain: publish its inputs, assert its outputs."""
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import Vector3Stamped
+from nav_msgs.msg import Odometry
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from aerial_ftc.core.scenario import load_scenario
+from aerial_ftc.nodes import convert
+from aerial_ftc.nodes.anftsm_controller import ControllerNode
+from aerial_ftc.nodes.fault_injector import FaultInjectorNode
+from aerial_ftc.nodes.plant_simulator import PlantSimulatorNode
+
+ROOT = Path(__file__).resolve().parent.parent
+CONTROLLER = ROOT / "config" / "scenarios" / "paper_controller.yaml"
+HOVER = 1.121 * 9.8 / 4
+
+
+class Bench:
+    """A node under test plus a probe node, one executor, in a fresh context and domain."""
+
+    def __init__(self, domain_id):
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.probe = Node("probe", context=self.context)
+        self.executor.add_node(self.probe)
+        self.received: dict[str, list] = {}
+
+    def add(self, node):
+        self.executor.add_node(node)
+        return node
+
+    def listen(self, kind, topic):
+        self.received[topic] = []
+        self.probe.create_subscription(kind, topic, self.received[topic].append, convert.DATA_QOS)
+
+    def publisher(self, kind, topic):
+        return self.probe.create_publisher(kind, topic, convert.DATA_QOS)
+
+    def spin_until(self, condition, timeout=5.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.01)
+            if condition():
+                return True
+        return False
+
+    def connected(self, pub, n=1):
+        assert self.spin_until(lambda: pub.get_subscription_count() >= n), "discovery failed"
+
+    def close(self):
+        for node in self.executor.get_nodes():
+            node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+@pytest.fixture
+def bench(domain_id):
+    b = Bench(domain_id)
+    yield b
+    b.close()
+
+
+def hover_state(t, **changes):
+    y = [0.0, 0.0, 0.5] + [0.0] * 9
+    for i, v in changes.items():
+        y[int(i)] = v
+    return convert.odometry(t, y)
+
+
+def test_controller_answers_a_state_with_lifts_stamped_with_its_time(bench):
+    s = load_scenario(CONTROLLER, observer={"type": "none"})
+    bench.add(ControllerNode(s, context=bench.context))
+    bench.listen(JointState, "rotor_lifts")
+    pub = bench.publisher(Odometry, "state")
+    bench.connected(pub)
+    pub.publish(hover_state(0.123))
+    assert bench.spin_until(lambda: bench.received["rotor_lifts"])
+    msg = bench.received["rotor_lifts"][0]
+    assert convert.seconds(msg.header.stamp) == pytest.approx(0.123)
+    assert msg.name == ["rotor_1", "rotor_2", "rotor_3", "rotor_4"]
+    assert all(0.0 <= v <= 7.0 and math.isfinite(v) for v in msg.effort)
+
+
+def test_a_nan_state_is_rejected_the_last_command_held_and_error_reported(bench):
+    s = load_scenario(CONTROLLER, observer={"type": "none"})
+    bench.add(ControllerNode(s, context=bench.context))
+    bench.listen(JointState, "rotor_lifts")
+    bench.listen(DiagnosticArray, "/diagnostics")
+    pub = bench.publisher(Odometry, "state")
+    bench.connected(pub)
+    pub.publish(hover_state(0.0))
+    assert bench.spin_until(lambda: len(bench.received["rotor_lifts"]) == 1)
+    good = list(bench.received["rotor_lifts"][0].effort)
+    pub.publish(hover_state(0.001, **{"2": float("nan")}))
+    assert bench.spin_until(lambda: len(bench.received["rotor_lifts"]) == 2)
+    held = bench.received["rotor_lifts"][1]
+    assert list(held.effort) == good and convert.seconds(held.header.stamp) == pytest.approx(0.001)
+    errors = lambda: [st for a in bench.received["/diagnostics"] for st in a.status  # noqa: E731
+                      if st.level == DiagnosticStatus.ERROR]
+    assert bench.spin_until(lambda: errors())
+    assert "non-finite state" in errors()[0].message
+
+
+def test_injector_services_change_the_injected_fault(bench):
+    s = load_scenario(CONTROLLER, faults=[])       # no schedule: ~/inject applies the rho parameter
+    node = bench.add(FaultInjectorNode(s, context=bench.context,
+                                       parameter_overrides=[Parameter("rho", value=[0.2, 0.0, 0.4])]))
+    bench.listen(Vector3Stamped, "fault/injected")
+    pub = bench.publisher(Odometry, "state")
+    bench.connected(pub)
+
+    def answer(t):
+        n = len(bench.received["fault/injected"])
+        pub.publish(hover_state(t))
+        assert bench.spin_until(lambda: len(bench.received["fault/injected"]) > n)
+        return convert.values_of(bench.received["fault/injected"][-1])
+
+    assert answer(0.0) == [0.0, 0.0, 0.0]
+    for service, expected in (("inject", [0.2, 0.0, 0.4]), ("clear", [0.0, 0.0, 0.0])):
+        client = bench.probe.create_client(Trigger, f"fault_injector/{service}")
+        assert bench.spin_until(client.service_is_ready)
+        future = client.call_async(Trigger.Request())
+        assert bench.spin_until(future.done) and future.result().success
+        assert answer(0.5) == expected
+    assert node.mode == "healthy"
+
+
+def test_injector_refuses_an_out_of_range_fault_with_a_reason(bench):
+    s = load_scenario(CONTROLLER, faults=[])
+    node = bench.add(FaultInjectorNode(s, context=bench.context))
+    result = node.set_parameters([Parameter("rho", value=[1.5, 0.0, 0.0])])[0]
+    assert not result.successful and "[0, 1]" in result.reason
+    assert node.rho == [0.0, 0.0, 0.0]
+    assert node.set_parameters([Parameter("rho", value=[0.3, 0.3, 0.3])])[0].successful
+    assert node.rho == [0.3, 0.3, 0.3]
+
+
+def test_a_participant_that_never_answers_ends_the_run_with_timeout_naming_it(bench):
+    s = load_scenario(CONTROLLER, duration=1.0, observer={"type": "none"})
+    plant = bench.add(PlantSimulatorNode(s, context=bench.context, parameter_overrides=[
+        Parameter("participants", value=["controller", "fault_injector"]),
+        Parameter("step_timeout_s", value=0.3)]))
+    bench.add(FaultInjectorNode(s, context=bench.context))      # the controller never comes
+    bench.listen(DiagnosticArray, "/diagnostics")
+    bench.connected(plant.state_pub)
+    t0 = time.monotonic()
+    plant.start()
+    assert bench.spin_until(lambda: plant.done, timeout=5.0)
+    assert time.monotonic() - t0 < 3.0
+    assert plant.status == "timeout" and plant.k == 0
+    assert "controller" in plant.reason and "fault_injector" not in plant.reason
+    assert bench.spin_until(lambda: any("lockstep timeout" in st.message for a in bench.received["/diagnostics"]
+                                        for st in a.status))
+
+
+def test_bad_rotor_lifts_are_rejected_and_reported(bench):
+    s = load_scenario(CONTROLLER, duration=1.0, observer={"type": "none"})
+    plant = bench.add(PlantSimulatorNode(s, context=bench.context, parameter_overrides=[
+        Parameter("participants", value=["controller"])]))
+    bench.listen(Odometry, "state")
+    bench.listen(DiagnosticArray, "/diagnostics")
+    lifts = bench.publisher(JointState, "rotor_lifts")
+    bench.connected(lifts)
+    bench.connected(plant.state_pub)
+    plant.start()
+    assert bench.spin_until(lambda: bench.received["state"])
+    lifts.publish(convert.lifts_msg(convert.stamp(0.0), [float("inf"), 1.0, 1.0, 1.0]))
+    assert bench.spin_until(lambda: plant.k == 1)
+    assert plant.lifts == [HOVER] * 4                       # the bad command was not applied
+    assert bench.spin_until(lambda: any("rotor_lifts rejected" in st.message
+                                        for a in bench.received["/diagnostics"] for st in a.status))
+
+
+def test_stale_state_triggers_the_failsafe_descent(bench):
+    s = load_scenario(CONTROLLER, observer={"type": "none"})
+    node = bench.add(ControllerNode(s, context=bench.context, parameter_overrides=[
+        Parameter("state_timeout_s", value=0.1)]))
+    bench.listen(JointState, "rotor_lifts")
+    bench.listen(DiagnosticArray, "/diagnostics")
+    pub = bench.publisher(Odometry, "state")
+    bench.connected(pub)
+    pub.publish(hover_state(0.0))
+    assert bench.spin_until(lambda: len(bench.received["rotor_lifts"]) >= 1)
+    # no more states: within one timeout (plus a timer period) the failsafe takes over
+    assert bench.spin_until(lambda: node.failsafe, timeout=1.0)
+    assert bench.spin_until(lambda: len(bench.received["rotor_lifts"]) >= 3)
+    assert list(bench.received["rotor_lifts"][-1].effort) == pytest.approx([0.95 * HOVER] * 4)
+    assert bench.spin_until(lambda: any("failsafe" in st.message for a in bench.received["/diagnostics"]
+                                        for st in a.status))
+    pub.publish(hover_state(0.5))                             # states return: control resumes
+    assert bench.spin_until(lambda: not node.failsafe)

@@ -23,8 +23,9 @@ from .core.config import ConfigError
 from .core.scenario import CONTROLLERS, OBSERVERS, PLANT_MODELS, Scenario, load_scenario
 from .core.simulate import RunResult, Status, simulate, simulate_batch
 
-PACKAGE_ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_SCENARIO = PACKAGE_ROOT / "config" / "scenarios" / "paper_controller.yaml"
+from .paths import config_dir, scenario_path
+
+DEFAULT_SCENARIO = config_dir() / "scenarios" / "paper_controller.yaml"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -99,7 +100,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _scenario(args) -> Scenario:
     overrides = {"seed": args.seed, "duration": args.duration}
-    scenario = load_scenario(args.scenario, **overrides)
+    scenario = load_scenario(scenario_path(args.scenario), **overrides)
     changes = {}
     if args.controller and args.controller != scenario.controller["type"]:
         changes["controller"] = {"type": args.controller}

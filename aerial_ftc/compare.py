@@ -158,7 +158,7 @@ def markdown(table: dict) -> str:
     events = first["events"]
     head = ["method", "status", "settle x y z (s)", "settle attitude (s)"]
     for e in events:
-        head += [f"recovery pos. after '{e}' (s)", f"recovery att. (s)", f"max dev. (cm)"]
+        head += [f"recovery pos. after '{e}' (s)", "recovery att. (s)", "max dev. (cm)"]
     head += ["chattering (N/s)", "saturation (%)"]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for label, s in table["methods"].items():

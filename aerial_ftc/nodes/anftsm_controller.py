@@ -17,7 +17,6 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import AccelStamped, TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
@@ -28,7 +27,7 @@ from ..core.backend import SCALAR
 from ..core.control import make_controller
 from ..core.model import PlantParams
 from . import convert
-from .params import declare, scenario_of
+from .params import declare, run_node, scenario_of
 
 
 class ControllerNode(Node):
@@ -106,12 +105,4 @@ class ControllerNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = ControllerNode()
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    return run_node(ControllerNode, args)

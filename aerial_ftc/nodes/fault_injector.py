@@ -10,7 +10,6 @@ healthy. ``rho`` is refused outside [0, 1], with the reason.
 from __future__ import annotations
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
@@ -19,7 +18,7 @@ from std_srvs.srv import Trigger
 
 from ..core.scenario import exogenous
 from . import convert
-from .params import declare, scenario_of
+from .params import declare, run_node, scenario_of
 
 
 class FaultInjectorNode(Node):
@@ -87,12 +86,4 @@ class FaultInjectorNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = FaultInjectorNode()
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    return run_node(FaultInjectorNode, args)

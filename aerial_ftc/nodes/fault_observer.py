@@ -7,7 +7,6 @@ eq. (7) is the angular acceleration the last ``rotor_lifts`` asked for (eq. 1).
 
 from __future__ import annotations
 
-import rclpy
 from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
@@ -17,7 +16,7 @@ from ..core.backend import SCALAR
 from ..core.model import Mixer, PlantParams
 from ..core.observer import make_observer
 from . import convert
-from .params import declare, scenario_of
+from .params import declare, run_node, scenario_of
 
 
 class FaultObserverNode(Node):
@@ -61,12 +60,4 @@ class FaultObserverNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = FaultObserverNode()
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    return run_node(FaultObserverNode, args)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
 
 from ..core.scenario import load_scenario
+from ..paths import scenario_path
 
 _TYPES = {str: ParameterType.PARAMETER_STRING, float: ParameterType.PARAMETER_DOUBLE,
           bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER}
@@ -27,8 +28,35 @@ def declare(node, name: str, default, description: str, *, read_only: bool = Fal
 def scenario_of(node, default: str = ""):
     """The node's ``scenario`` parameter (a scenario YAML file), read and validated."""
     path = declare(node, "scenario", default, "scenario YAML file (docs/scenarios.md) that configures "
-                   "this node", read_only=True)
+                   "this node, or a shipped scenario's name (paper_controller)", read_only=True)
     if not path:
         raise ValueError(f"{node.get_name()}: parameter 'scenario' is required "
                          "(a scenario YAML file, e.g. config/scenarios/paper_controller.yaml)")
-    return load_scenario(path)
+    return load_scenario(scenario_path(path))
+
+
+def run_node(factory, args=None, *, spin=None) -> int:
+    """``main()`` of a node: init, build it (a bad parameter or scenario exits with code 2 and a
+    message saying what is wrong, no traceback), spin until Ctrl-C or shutdown, clean exit."""
+    import sys
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    from ..core.config import ConfigError
+
+    rclpy.init(args=args)
+    try:
+        node = factory()
+    except (ConfigError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        (spin or rclpy.spin)(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

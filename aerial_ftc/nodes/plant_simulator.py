@@ -30,7 +30,7 @@ from ..core.model import PlantParams, QuadrotorPlant
 from ..core.scenario import exogenous
 from ..core.simulate import DIVERGED_PITCH, DIVERGED_SPEED
 from . import convert
-from .params import declare, scenario_of
+from .params import declare, run_node, scenario_of
 
 #: participant -> the topic whose message answers a state
 PARTICIPANTS = {"controller": "rotor_lifts", "observer": "fault_estimate", "fault_injector": "fault/injected"}
@@ -188,15 +188,19 @@ class PlantSimulatorNode(Node):
             self.get_logger().error(f"lockstep timeout: {self.reason}")
 
 
-def main(args=None):
-    rclpy.init(args=args)
-    node = PlantSimulatorNode()
+def _run(node: PlantSimulatorNode):
+    """As its own process: wait until every participant listens, then run the scenario once."""
+    waited = time.monotonic()
+    while rclpy.ok() and node.state_pub.get_subscription_count() < len(node.participants):
+        rclpy.spin_once(node, timeout_sec=0.1)
+        if time.monotonic() - waited > 5.0:
+            node.get_logger().info(f"waiting for the participants {node.participants} to subscribe to state")
+            waited = time.monotonic()
     node.start()
-    try:
-        while rclpy.ok() and not node.done:
-            rclpy.spin_once(node, timeout_sec=0.1)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    while rclpy.ok() and not node.done:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    node.get_logger().info(f"run ended: {node.status} {node.reason}".strip())
+
+
+def main(args=None):
+    return run_node(PlantSimulatorNode, args, spin=_run)

@@ -1,0 +1,46 @@
+"""`ros2 run aerial_ftc <node> --ros-args --params-file config/sim.yaml`: every node as its
+own process, talking over DDS, runs a (short) scenario to its end."""
+
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parent.parent
+BIN = Path(sys.executable).parent
+NODES = ("anftsm_controller", "fault_observer", "fault_injector")
+
+
+def test_every_node_runs_as_its_own_process_with_the_params_file(tmp_path, domain_id):
+    raw = yaml.safe_load((ROOT / "config" / "scenarios" / "paper_controller.yaml").read_text())
+    raw["duration"] = 0.3
+    scenario = tmp_path / "short.yaml"
+    scenario.write_text(yaml.safe_dump(raw))
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    args = ["--ros-args", "--params-file", str(ROOT / "config" / "sim.yaml"), "-p", f"scenario:={scenario}"]
+    others = [subprocess.Popen([str(BIN / n), *args], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                               text=True) for n in NODES]
+    try:
+        plant = subprocess.run([str(BIN / "plant_simulator"), *args], env=env, capture_output=True, text=True,
+                               timeout=120)
+        assert plant.returncode == 0, plant.stdout + plant.stderr
+        assert "run ended: ok" in plant.stdout + plant.stderr
+    finally:
+        for p in others:
+            p.send_signal(signal.SIGINT)
+        outputs = [p.communicate(timeout=30)[0] for p in others]
+    for name, p, out in zip(NODES, others, outputs):
+        assert p.returncode == 0, f"{name} exited with {p.returncode}:\n{out}"
+        assert "Traceback" not in out, out
+
+
+def test_a_node_without_its_scenario_says_what_to_do(domain_id):
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id)}
+    out = subprocess.run([str(BIN / "anftsm_controller"), "--ros-args", "-p", "scenario:=/nonexistent.yaml"],
+                         env=env, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2
+    assert "error: scenario file /nonexistent.yaml does not exist" in out.stderr
+    assert "Traceback" not in out.stderr

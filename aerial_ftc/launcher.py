@@ -8,6 +8,7 @@ returns a :class:`RunResult` built from what went over the topics, with the core
 
 from __future__ import annotations
 
+import sys
 import time
 
 import numpy as np
@@ -70,11 +71,18 @@ class Collector(Node):
 
 
 def _executor(context):
+    """The EventsExecutor (about twice the SingleThreadedExecutor's lockstep rate here, see
+    docs/ros.md), or the SingleThreadedExecutor where rclpy has none."""
     try:
         from rclpy.experimental import EventsExecutor
-        return EventsExecutor(context=context)
     except ImportError:       # older rclpy
         return rclpy.executors.SingleThreadedExecutor(context=context)
+    # it enables faulthandler on sys.stderr, which need not be a real file (pytest, notebooks)
+    stderr, sys.stderr = sys.stderr, sys.__stderr__
+    try:
+        return EventsExecutor(context=context)
+    finally:
+        sys.stderr = stderr
 
 
 def run_ros(scenario: Scenario, *, progress=None, step_timeout_s: float = 5.0,

@@ -33,7 +33,8 @@ def test_sim_writes_metrics_and_figures(tmp_path, capsys):
     assert "settling (s)" in capsys.readouterr().out
 
 
-def test_sim_refuses_to_overwrite_without_force(tmp_path, capsys):
+def test_sim_refuses_to_overwrite_without_force(tmp_path, capsys, monkeypatch, domain_id):
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id))     # the default backend is ROS
     out = tmp_path / "run"
     out.mkdir()
     (out / "metrics.json").write_text('{"keep": true}')

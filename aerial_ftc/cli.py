@@ -93,7 +93,7 @@ def _parser() -> argparse.ArgumentParser:
     rep.set_defaults(func=cmd_reproduce)
 
     check = sub.add_parser("check", help="validate scenario files")
-    check.add_argument("files", type=Path, nargs="+")
+    check.add_argument("files", type=Path, nargs="+", help="scenario files or shipped scenario names")
     check.set_defaults(func=cmd_check)
     return p
 
@@ -191,7 +191,7 @@ BENCH_CASES = (("plant + cascaded PID + metrics", "pid", "none"),
 
 
 def cmd_bench(args) -> int:
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(scenario_path(args.scenario))
     numbers = {"scenario": scenario.name, "single": {}, "batch": {}}
     simulate(scenario.with_overrides(duration=1.0))     # warm-up (imports, caches)
     for label, controller, observer in BENCH_CASES:
@@ -239,7 +239,7 @@ def _seeds(text: str) -> tuple[int, ...]:
 
 def cmd_compare(args) -> int:
     from .compare import compare
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(scenario_path(args.scenario))
     if args.plant:
         scenario = scenario.with_overrides(plant={**scenario.raw.get("plant", {}), "model": args.plant})
     out = _output_dir(args.out, args.force)
@@ -268,7 +268,7 @@ def cmd_check(args) -> int:
     failed = 0
     for path in args.files:
         try:
-            s = load_scenario(path)
+            s = load_scenario(scenario_path(path))
             print(f"{path}: ok ({s.name}: {s.duration:g} s at dt {s.dt:g} s, {s.plant['model']}, "
                   f"{s.controller['type']})")
         except ConfigError as exc:

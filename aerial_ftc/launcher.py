@@ -13,61 +13,56 @@ import time
 
 import numpy as np
 import rclpy
-from geometry_msgs.msg import AccelStamped, TwistStamped, Vector3Stamped
-from nav_msgs.msg import Odometry
 from rclpy.context import Context
-from rclpy.node import Node
-from sensor_msgs.msg import JointState
 
 from .core.metrics import metrics_from_series
 from .core.model import wrap_angle
 from .core.scenario import Scenario, exogenous
 from .core.simulate import RunResult, Status, merge_events
-from .nodes import convert
 from .nodes.anftsm_controller import ControllerNode
 from .nodes.fault_injector import FaultInjectorNode
 from .nodes.fault_observer import FaultObserverNode
 from .nodes.plant_simulator import PlantSimulatorNode
 
-#: series name -> (topic, message type, how many values)
-TOPICS = {
-    "state": ("ground_truth/state", Odometry, 12),
-    "measured": ("state", Odometry, 12),
-    "command": ("rotor_lifts", JointState, 4),
-    "rho": ("fault/injected", Vector3Stamped, 3),
-    "rho_hat": ("fault_estimate", Vector3Stamped, 3),
-    "d_hat": ("disturbance_estimate", Vector3Stamped, 3),
-    "disturbance": ("ground_truth/disturbance", AccelStamped, 6),
-    "sliding_surface": ("controller/sliding_surface", TwistStamped, 6),
-    "adaptive_gain": ("controller/adaptive_gain", AccelStamped, 6),
+#: series name -> (node, its output, how many values): every message the run sends on these
+#: topics is logged as it is published
+SERIES = {
+    "state": ("plant", "truth_out", 12),            # ground_truth/state
+    "measured": ("plant", "state_out", 12),         # state
+    "disturbance": ("plant", "dist_out", 6),        # ground_truth/disturbance
+    "command": ("controller", "lifts_out", 4),      # rotor_lifts
+    "sliding_surface": ("controller", "surface_out", 6),
+    "adaptive_gain": ("controller", "gain_out", 6),
+    "rho": ("injector", "fault_out", 3),            # fault/injected
+    "rho_hat": ("observer", "rho_out", 3),          # fault_estimate
+    "d_hat": ("observer", "d_out", 3),              # disturbance_estimate
 }
 
 
-class Collector(Node):
-    """Keeps every message of the run's topics, indexed by the step its stamp belongs to."""
+class Collector:
+    """The values each topic carried during the run, indexed by the step of their stamp."""
 
-    def __init__(self, dt: float, steps: int, **kwargs):
-        super().__init__("collector", **kwargs)
-        self.dt = dt
-        self.data = {name: np.full((steps, n), np.nan) for name, (_, _, n) in TOPICS.items()}
-        self.count = {name: 0 for name in TOPICS}
-        for name, (topic, kind, _) in TOPICS.items():
-            self.create_subscription(kind, topic, self._store(name), convert.DATA_QOS)
+    def __init__(self, nodes: dict, dt: float, steps: int):
+        self.dt, self.steps = dt, steps
+        self.topics = {}
+        for name, (who, out, n) in SERIES.items():
+            if who in nodes:
+                topic = getattr(nodes[who], out)
+                topic.log = []
+                self.topics[name] = (topic, n)
 
-    def _store(self, name):
-        table = self.data[name]
+    @property
+    def count(self) -> dict:
+        return {name: len(topic.log) for name, (topic, _) in self.topics.items()}
 
-        def store(msg):
-            k = convert.step_index(msg.header.stamp, self.dt)
-            if 0 <= k < len(table):
-                if isinstance(msg, Odometry):
-                    table[k] = convert.state_of(msg)
-                elif isinstance(msg, JointState):
-                    table[k] = msg.effort
-                else:
-                    table[k] = convert.values_of(msg)
-                self.count[name] += 1
-        return store
+    def table(self, name: str, steps: int) -> np.ndarray:
+        out = np.full((steps, SERIES[name][2]), np.nan)
+        if name in self.topics:
+            for t, values in self.topics[name][0].log:
+                k = int(round(t / self.dt))
+                if 0 <= k < steps:
+                    out[k] = values
+        return out
 
 
 def _executor(context):
@@ -98,15 +93,15 @@ def run_ros(scenario: Scenario, *, progress=None, step_timeout_s: float = 5.0,
             Parameter("step_timeout_s", value=float(step_timeout_s))])
         controller = ControllerNode(scenario, context=context, parameter_overrides=[
             Parameter("state_timeout_s", value=0.0)])     # lockstep: the plant's timeout applies
-        nodes = [plant, controller, FaultInjectorNode(scenario, **kw)]
+        named = {"plant": plant, "controller": controller, "injector": FaultInjectorNode(scenario, **kw)}
         if scenario.observer["type"] != "none":
-            nodes.append(FaultObserverNode(scenario, **kw))
-        collector = Collector(scenario.dt, scenario.steps, **kw)
-        nodes.append(collector)
+            named["observer"] = FaultObserverNode(scenario, **kw)
+        nodes = list(named.values())
+        collector = Collector(named, scenario.dt, scenario.steps)
         executor = _executor(context)
         for n in nodes:
             executor.add_node(n)
-        _wait_for_matching(nodes, executor)
+        _wait_for_matching(named, executor)
         wall0 = time.perf_counter()
         plant.start()
         last, interrupted = -1, False
@@ -135,15 +130,17 @@ def run_ros(scenario: Scenario, *, progress=None, step_timeout_s: float = 5.0,
     return result
 
 
-def _wait_for_matching(nodes, executor, timeout: float = 10.0):
-    """Discovery: wait until every publisher the lockstep needs has its subscribers."""
+def _wait_for_matching(named: dict, executor, timeout: float = 10.0):
+    """Discovery: wait until every publisher the lockstep needs reaches its subscribers."""
+    observer = "observer" in named
+    expected = [(named["plant"].state_out.pub, 1 + observer), (named["plant"].clock_pub, 1),
+                (named["controller"].lifts_out.pub, 1 + observer), (named["injector"].fault_out.pub, 1)]
+    if observer:
+        expected.append((named["observer"].rho_out.pub, 2))
     deadline = time.monotonic() + timeout
-    plant = nodes[0]
-    expected = {plant.state_pub: len(nodes) - 1}
     while time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.01)
-        if all(pub.get_subscription_count() >= n for pub, n in expected.items()):
-            time.sleep(0.05)
+        if all(pub.get_subscription_count() >= n for pub, n in expected):
             return
     raise RuntimeError("ROS discovery did not connect the nodes within 10 s "
                        "(check ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE)")
@@ -151,7 +148,7 @@ def _wait_for_matching(nodes, executor, timeout: float = 10.0):
 
 def _result(scenario: Scenario, collector: Collector, steps: int, status: Status, wall: float,
             reason: str) -> RunResult:
-    data = {k: v[:steps] for k, v in collector.data.items()}
+    data = {k: collector.table(k, steps) for k in SERIES}
     t = np.arange(steps) * scenario.dt
     exo = exogenous(scenario)
     ref = scenario.reference.block(t)
@@ -162,7 +159,8 @@ def _result(scenario: Scenario, collector: Collector, steps: int, status: Status
     lift_max = scenario.plant["lift_max"]
     saturated = ((data["command"] <= 1e-9) | (data["command"] >= lift_max - 1e-9)).any(axis=1)
     events = merge_events(exo.events() + scenario.reference.events())
-    has_observer = collector.count["rho_hat"] > 0
+    count = collector.count
+    has_observer = count.get("rho_hat", 0) > 0
     metrics = metrics_from_series(scenario.dt, events, error, lifts=data["command"], saturated=saturated,
                                   rho=data["rho"], rho_hat=data["rho_hat"] if has_observer else None)
     head = {"scenario": scenario.name, "backend": "ros", "plant": scenario.plant["model"],
@@ -172,7 +170,7 @@ def _result(scenario: Scenario, collector: Collector, steps: int, status: Status
             "duration_s": scenario.duration, "dt_s": scenario.dt,
             "steps": steps, "wall_time_s": wall,
             "real_time_factor": steps * scenario.dt / wall if wall > 0 else None,
-            "messages": dict(collector.count)}
+            "messages": count}
     head.update(metrics)
     block = exo.block(t)
     series = {"state": data["state"], "measured": data["measured"], "command": data["command"],
@@ -180,6 +178,6 @@ def _result(scenario: Scenario, collector: Collector, steps: int, status: Status
               "arm_disturbance": block["arm"], "external_disturbance": block["external"],
               "arm_angle": block["arm_angle"], "u": np.zeros((steps, 6)), "thrust": data["command"].sum(axis=1)}
     for k in ("rho_hat", "d_hat", "sliding_surface", "adaptive_gain"):
-        if collector.count[k]:
+        if count.get(k):
             series[k] = data[k]
     return RunResult(scenario, status, t, series, events, exo.windows(), head)

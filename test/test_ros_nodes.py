@@ -13,6 +13,7 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
@@ -77,7 +78,7 @@ def hover_state(t, **changes):
     y = [0.0, 0.0, 0.5] + [0.0] * 9
     for i, v in changes.items():
         y[int(i)] = v
-    return convert.odometry(t, y)
+    return convert.odometry(convert.stamp(t), y)
 
 
 def test_controller_answers_a_state_with_lifts_stamped_with_its_time(bench):
@@ -119,12 +120,12 @@ def test_injector_services_change_the_injected_fault(bench):
     node = bench.add(FaultInjectorNode(s, context=bench.context,
                                        parameter_overrides=[Parameter("rho", value=[0.2, 0.0, 0.4])]))
     bench.listen(Vector3Stamped, "fault/injected")
-    pub = bench.publisher(Odometry, "state")
+    pub = bench.publisher(ClockMsg, "/clock")          # it answers every sample of sim time
     bench.connected(pub)
 
     def answer(t):
         n = len(bench.received["fault/injected"])
-        pub.publish(hover_state(t))
+        pub.publish(ClockMsg(clock=convert.stamp(t)))
         assert bench.spin_until(lambda: len(bench.received["fault/injected"]) > n)
         return convert.values_of(bench.received["fault/injected"][-1])
 
@@ -155,7 +156,7 @@ def test_a_participant_that_never_answers_ends_the_run_with_timeout_naming_it(be
         Parameter("step_timeout_s", value=0.3)]))
     bench.add(FaultInjectorNode(s, context=bench.context))      # the controller never comes
     bench.listen(DiagnosticArray, "/diagnostics")
-    bench.connected(plant.state_pub)
+    bench.connected(plant.clock_pub)
     t0 = time.monotonic()
     plant.start()
     assert bench.spin_until(lambda: plant.done, timeout=5.0)

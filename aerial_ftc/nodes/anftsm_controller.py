@@ -48,9 +48,9 @@ class ControllerNode(Node):
         self.rho_hat = [0.0, 0.0, 0.0]
         self.last_lifts = [params.hover_lift] * 4        # safe until a first good state arrives
         self.diag = convert.Diagnostics(self, "control")
-        self.lifts_pub = self.create_publisher(JointState, "rotor_lifts", convert.DATA_QOS)
-        self.surface_pub = self.create_publisher(TwistStamped, "controller/sliding_surface", convert.DATA_QOS)
-        self.gain_pub = self.create_publisher(AccelStamped, "controller/adaptive_gain", convert.DATA_QOS)
+        self.lifts_out = convert.Topic(self, JointState, "rotor_lifts")
+        self.surface_out = convert.Topic(self, TwistStamped, "controller/sliding_surface")
+        self.gain_out = convert.Topic(self, AccelStamped, "controller/adaptive_gain")
         self.create_subscription(Odometry, "state", self.on_state, convert.DATA_QOS)
         self.create_subscription(Vector3Stamped, "fault_estimate", self.on_estimate, convert.DATA_QOS)
         self.state_timeout = declare(self, "state_timeout_s", 0.2, "wall-clock age of the last state "
@@ -70,7 +70,7 @@ class ControllerNode(Node):
             return
         self.failsafe = True
         now = self.get_clock().now().to_msg()
-        self.lifts_pub.publish(convert.lifts_msg(now, self.failsafe_lifts))
+        self.lifts_out.send(now, self.failsafe_lifts)
         self.diag.report("error", f"state stale ({age:.2f} s > {self.state_timeout:g} s): failsafe "
                          "descent, equal lifts", convert.seconds(now))
 
@@ -85,17 +85,17 @@ class ControllerNode(Node):
         t = convert.seconds(msg.header.stamp)
         y = convert.state_of(msg)
         if not convert.finite(y):
-            self.lifts_pub.publish(convert.lifts_msg(msg.header.stamp, self.last_lifts))
+            self.lifts_out.send(msg.header.stamp, self.last_lifts)
             self.diag.report("error", "non-finite state rejected; holding the last safe command", t)
             return
         ref = self.reference(t)
         lifts = self.controller.update(t, y, ref, self.rho_hat if self.use_estimate else None)
         self.last_lifts = list(lifts)
-        self.lifts_pub.publish(convert.lifts_msg(msg.header.stamp, lifts))
+        self.lifts_out.send(msg.header.stamp, lifts)
         surface = getattr(self.controller, "sliding_surface", None)
         if surface is not None:
-            self.surface_pub.publish(convert.six(msg.header.stamp, surface, TwistStamped))
-            self.gain_pub.publish(convert.six(msg.header.stamp, self.controller.adaptive_gain, AccelStamped))
+            self.surface_out.send(msg.header.stamp, surface)
+            self.gain_out.send(msg.header.stamp, self.controller.adaptive_gain)
         self.diag.report("warn" if self.controller.saturated else "ok",
                          "mixer saturated" if self.controller.saturated else "tracking", t)
 

@@ -37,10 +37,10 @@ def step_index(time: Time, dt: float) -> int:
     return int(round(seconds(time) / dt))
 
 
-def odometry(t: float, y) -> Odometry:
+def odometry(time: Time, y, msg: Odometry | None = None) -> Odometry:
     """A paper-convention state (12) as nav_msgs/Odometry: pose in world, twist in base_link."""
-    msg = Odometry()
-    msg.header.stamp = stamp(t)
+    msg = msg or Odometry()
+    msg.header.stamp = time
     msg.header.frame_id, msg.child_frame_id = WORLD, BODY
     p, o = msg.pose.pose.position, msg.pose.pose.orientation
     p.x, p.y, p.z = float(y[0]), float(y[1]), float(y[2])
@@ -63,30 +63,60 @@ def finite(values) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
-def lifts_msg(time: Time, lifts) -> JointState:
-    msg = JointState()
+def lifts_msg(time: Time, lifts, msg: JointState | None = None) -> JointState:
+    msg = msg or JointState()
     msg.header.stamp = time
     msg.header.frame_id = BODY
-    msg.name = list(ROTORS)
+    msg.name = ROTORS
     msg.effort = [float(v) for v in lifts]
     return msg
 
 
-def vector3(time: Time, values, frame: str = BODY) -> Vector3Stamped:
-    msg = Vector3Stamped()
+def vector3(time: Time, values, msg: Vector3Stamped | None = None, frame: str = BODY) -> Vector3Stamped:
+    msg = msg or Vector3Stamped()
     msg.header.stamp, msg.header.frame_id = time, frame
     msg.vector.x, msg.vector.y, msg.vector.z = (float(v) for v in values)
     return msg
 
 
-def six(time: Time, values, kind, frame: str = BODY):
-    """Six per-channel values (x y z, roll pitch yaw) as an AccelStamped or TwistStamped."""
-    msg = kind()
+def accel(time: Time, values, msg: AccelStamped | None = None, frame: str = BODY) -> AccelStamped:
+    """Six per-channel values (x y z, roll pitch yaw) as an AccelStamped."""
+    msg = msg or AccelStamped()
     msg.header.stamp, msg.header.frame_id = time, frame
-    body = msg.accel if kind is AccelStamped else msg.twist
-    body.linear.x, body.linear.y, body.linear.z = (float(v) for v in values[:3])
-    body.angular.x, body.angular.y, body.angular.z = (float(v) for v in values[3:6])
+    a = msg.accel
+    a.linear.x, a.linear.y, a.linear.z = (float(v) for v in values[:3])
+    a.angular.x, a.angular.y, a.angular.z = (float(v) for v in values[3:6])
     return msg
+
+
+def twist(time: Time, values, msg: TwistStamped | None = None, frame: str = BODY) -> TwistStamped:
+    """Six per-channel values (x y z, roll pitch yaw) as a TwistStamped."""
+    msg = msg or TwistStamped()
+    msg.header.stamp, msg.header.frame_id = time, frame
+    w = msg.twist
+    w.linear.x, w.linear.y, w.linear.z = (float(v) for v in values[:3])
+    w.angular.x, w.angular.y, w.angular.z = (float(v) for v in values[3:6])
+    return msg
+
+
+BUILDERS = {Odometry: odometry, JointState: lifts_msg, Vector3Stamped: vector3, AccelStamped: accel,
+            TwistStamped: twist}
+
+
+class Topic:
+    """A publisher that fills one reused message from numbers, and logs what it sends when the
+    in-process launcher asks (``log = []``): the launcher's metrics are built from exactly the
+    values that went over the topic, without receiving every message a second time."""
+
+    def __init__(self, node, kind, name: str, qos=None):
+        self.pub = node.create_publisher(kind, name, qos or DATA_QOS)
+        self.msg, self.build = kind(), BUILDERS[kind]
+        self.log: list | None = None
+
+    def send(self, time: Time, values):
+        self.pub.publish(self.build(time, values, self.msg))
+        if self.log is not None:
+            self.log.append((seconds(time), list(values)))
 
 
 def values_of(msg) -> list[float]:

@@ -1,7 +1,7 @@
 """``fault_injector``: the true loss of effectiveness rho of the roll, pitch and yaw channels.
 
-Publishes ``fault/injected`` (ground truth, what the plant applies), answering every ``state``
-with the value at that state's time. The fault is either the scenario's schedule (eq. 32/33,
+Publishes ``fault/injected`` (ground truth, what the plant applies), answering every sample
+of sim time (``/clock``, published with each state) with the value at that time. The fault is either the scenario's schedule (eq. 32/33,
 the 15 % step at 7 s, ...) or the constant ``rho`` parameter. Services: ``~/inject`` starts the
 schedule now (or applies ``rho`` when the scenario has none), ``~/clear`` makes every channel
 healthy. ``rho`` is refused outside [0, 1], with the reason.
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 from geometry_msgs.msg import Vector3Stamped
-from nav_msgs.msg import Odometry
+from rosgraph_msgs.msg import Clock as ClockMsg
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from std_srvs.srv import Trigger
@@ -37,8 +37,9 @@ class FaultInjectorNode(Node):
         self.t0 = 0.0
         self.now = 0.0
         self.diag = convert.Diagnostics(self, "fault injection")
-        self.pub = self.create_publisher(Vector3Stamped, "fault/injected", convert.DATA_QOS)
-        self.create_subscription(Odometry, "state", self.on_state, convert.DATA_QOS)
+        self.fault_out = convert.Topic(self, Vector3Stamped, "fault/injected")
+        # it answers every sample of sim time: /clock, which the plant publishes with each state
+        self.create_subscription(ClockMsg, "/clock", self.on_clock, convert.DATA_QOS)
         self.create_service(Trigger, "~/inject", self.on_inject)
         self.create_service(Trigger, "~/clear", self.on_clear)
 
@@ -63,10 +64,10 @@ class FaultInjectorNode(Node):
             return list(self.rho)
         return [0.0, 0.0, 0.0]
 
-    def on_state(self, msg: Odometry):
-        self.now = convert.seconds(msg.header.stamp)
+    def on_clock(self, msg: ClockMsg):
+        self.now = convert.seconds(msg.clock)
         rho = self.value(self.now)
-        self.pub.publish(convert.vector3(msg.header.stamp, rho))
+        self.fault_out.send(msg.clock, rho)
         self.diag.report("warn" if any(rho) else "ok", f"{self.mode}: rho = {np.round(rho, 3).tolist()}", self.now)
 
     def on_inject(self, request, response):

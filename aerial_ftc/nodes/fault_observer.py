@@ -35,8 +35,8 @@ class FaultObserverNode(Node):
         self.observer = make_observer([s.observer], params, s.dt, SCALAR, s.plant["model"])
         self.u = (0.0, 0.0, 0.0)
         self.diag = convert.Diagnostics(self, "fault estimation")
-        self.rho_pub = self.create_publisher(Vector3Stamped, "fault_estimate", convert.DATA_QOS)
-        self.d_pub = self.create_publisher(Vector3Stamped, "disturbance_estimate", convert.DATA_QOS)
+        self.rho_out = convert.Topic(self, Vector3Stamped, "fault_estimate")
+        self.d_out = convert.Topic(self, Vector3Stamped, "disturbance_estimate")
         self.create_subscription(Odometry, "state", self.on_state, convert.DATA_QOS)
         self.create_subscription(JointState, "rotor_lifts", self.on_lifts, convert.DATA_QOS)
 
@@ -52,8 +52,8 @@ class FaultObserverNode(Node):
         else:
             self.observer.update(y, self.u)
         rho_hat, d_hat = self.observer.rho_hat, self.observer.d_hat
-        self.rho_pub.publish(convert.vector3(msg.header.stamp, rho_hat))
-        self.d_pub.publish(convert.vector3(msg.header.stamp, d_hat))
+        self.rho_out.send(msg.header.stamp, rho_hat)
+        self.d_out.send(msg.header.stamp, d_hat)
         at_bound = max(rho_hat) >= self.observer.rho_max if isinstance(self.observer.rho_max, float) else False
         self.diag.report("warn" if at_bound else "ok",
                          "rho_hat at its projection bound" if at_bound else "estimating", t)

@@ -75,10 +75,13 @@ class PlantSimulatorNode(Node):
         self.status, self.reason, self.done = "ok", "", False
         self.waiting_since = time.monotonic()
         self.diag = convert.Diagnostics(self, "simulation")
-        self.state_pub = self.create_publisher(Odometry, "state", convert.DATA_QOS)
-        self.truth_pub = self.create_publisher(Odometry, "ground_truth/state", convert.DATA_QOS)
-        self.dist_pub = self.create_publisher(AccelStamped, "ground_truth/disturbance", convert.DATA_QOS)
-        self.clock_pub = self.create_publisher(ClockMsg, "/clock", 10)
+        self.state_out = convert.Topic(self, Odometry, "state")
+        self.state_pub = self.state_out.pub
+        self.truth_out = convert.Topic(self, Odometry, "ground_truth/state")
+        self.dist_out = convert.Topic(self, AccelStamped, "ground_truth/disturbance")
+        # sim time; reliable and deep as the data topics, since it also paces the fault injector
+        self.clock_pub = self.create_publisher(ClockMsg, "/clock", convert.DATA_QOS)
+        self.clock_msg = ClockMsg()
         self.create_subscription(JointState, "rotor_lifts", self.on_lifts, convert.DATA_QOS)
         self.create_subscription(Vector3Stamped, "fault/injected", self.on_fault, convert.DATA_QOS)
         self.create_subscription(Vector3Stamped, "fault_estimate", self.on_estimate, convert.DATA_QOS)
@@ -99,6 +102,12 @@ class PlantSimulatorNode(Node):
         self.stuck = block["rotor_stuck"].tolist() if self.exo.has_rotor_faults else None
         self.noise = self.exo.noise.sample(CHUNK).tolist()
 
+    def participants_listening(self) -> bool:
+        """The controller and the observer read ``state``, the fault injector ``/clock``."""
+        on_state = sum(p in self.participants for p in ("controller", "observer"))
+        return (self.state_pub.get_subscription_count() >= on_state
+                and ("fault_injector" not in self.participants or self.clock_pub.get_subscription_count() >= 1))
+
     def start(self):
         """Publish the first state (lockstep: the participants' answers drive the rest)."""
         self.publish_state()
@@ -109,10 +118,11 @@ class PlantSimulatorNode(Node):
         truth = self.plant.output(self.x)
         measured = SCALAR.axpy(truth, 1.0, self.noise[i])
         stamp = convert.stamp(t)
-        self.clock_pub.publish(ClockMsg(clock=stamp))
-        self.truth_pub.publish(convert.odometry(t, truth))
-        self.dist_pub.publish(convert.six(stamp, self.dist[i], AccelStamped, convert.BODY))
-        self.state_pub.publish(convert.odometry(t, measured))
+        self.clock_msg.clock = stamp
+        self.clock_pub.publish(self.clock_msg)
+        self.truth_out.send(stamp, truth)
+        self.dist_out.send(stamp, self.dist[i])
+        self.state_out.send(stamp, measured)
         self.answered_for = {}
         self.waiting_since = time.monotonic()
 
@@ -191,7 +201,7 @@ class PlantSimulatorNode(Node):
 def _run(node: PlantSimulatorNode):
     """As its own process: wait until every participant listens, then run the scenario once."""
     waited = time.monotonic()
-    while rclpy.ok() and node.state_pub.get_subscription_count() < len(node.participants):
+    while rclpy.ok() and not node.participants_listening():
         rclpy.spin_once(node, timeout_sec=0.1)
         if time.monotonic() - waited > 5.0:
             node.get_logger().info(f"waiting for the participants {node.participants} to subscribe to state")

@@ -46,6 +46,7 @@ class ControllerNode(Node):
         params = PlantParams.from_runs([s.plant], SCALAR)
         self.controller = make_controller([s.controller], params, s.dt, SCALAR, s.plant["model"])
         self.rho_hat = [0.0, 0.0, 0.0]
+        self._ref_k0, self._ref = 0, []
         self.last_lifts = [params.hover_lift] * 4        # safe until a first good state arrives
         self.diag = convert.Diagnostics(self, "control")
         self.lifts_out = convert.Topic(self, JointState, "rotor_lifts")
@@ -100,6 +101,18 @@ class ControllerNode(Node):
                          "mixer saturated" if self.controller.saturated else "tracking", t)
 
     def reference(self, t: float):
+        """The scenario's reference at t, evaluated 1,000 steps at a time (a numpy call per
+        sample would cost more than the control law)."""
+        k = int(round(t / self.dt))
+        if not self._ref_k0 <= k < self._ref_k0 + len(self._ref):
+            times = (k + np.arange(1000)) * self.dt
+            r = self.scenario.reference.block(times)
+            self._ref_k0 = k
+            self._ref = np.column_stack([r["position"], r["yaw"], r["velocity"], r["yaw_rate"]]).tolist()
+        row = self._ref[k - self._ref_k0]
+        return row if abs(t - k * self.dt) < 1e-9 else self._exact_reference(t)
+
+    def _exact_reference(self, t: float):
         r = self.scenario.reference.block(np.array([t]))
         return (*r["position"][0], r["yaw"][0], *r["velocity"][0], r["yaw_rate"][0])
 

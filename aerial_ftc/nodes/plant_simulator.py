@@ -73,6 +73,8 @@ class PlantSimulatorNode(Node):
         self.rho = [0.0, 0.0, 0.0]
         self.answered_for: dict[str, bool] = {}
         self.status, self.reason, self.done = "ok", "", False
+        self.on_done = None        # called once when the run ends (the in-process launcher)
+        self.on_step = None        # called with k every 500 steps (progress)
         self.waiting_since = time.monotonic()
         self.diag = convert.Diagnostics(self, "simulation")
         self.state_out = convert.Topic(self, Odometry, "state")
@@ -173,14 +175,13 @@ class PlantSimulatorNode(Node):
         self.x = self.plant.step(self.x, held)
         self.k += 1
         if not healthy(self.x):
-            self.status, self.done = "diverged", True
-            self.reason = f"the vehicle diverged at t = {self.k * self.dt:.3f} s (docs/model.md)"
-            self.diag.report("error", self.reason, self.k * self.dt)
+            self._finish("diverged", f"the vehicle diverged at t = {self.k * self.dt:.3f} s (docs/model.md)")
             return
         if self.k >= self.steps:
-            self.done = True
-            self.diag.report("ok", "run complete", self.k * self.dt)
+            self._finish("ok", "")
             return
+        if self.on_step is not None and self.k % 500 == 0:
+            self.on_step(self.k)
         if self.k - self.c0 >= CHUNK:
             self._chunk(self.k)
         self.publish_state()
@@ -191,11 +192,19 @@ class PlantSimulatorNode(Node):
         waited = time.monotonic() - self.waiting_since
         if waited > self.step_timeout:
             missing = [p for p in self.participants if not self.answered_for.get(p)]
-            self.status, self.done = "timeout", True
-            self.reason = (f"step {self.k} (t = {self.k * self.dt:.3f} s): no answer from "
-                           f"{', '.join(missing)} within {self.step_timeout:g} s")
-            self.diag.report("error", f"lockstep timeout: {self.reason}", self.k * self.dt)
-            self.get_logger().error(f"lockstep timeout: {self.reason}")
+            self._finish("timeout", f"step {self.k} (t = {self.k * self.dt:.3f} s): no answer from "
+                         f"{', '.join(missing)} within {self.step_timeout:g} s")
+
+    def _finish(self, status: str, reason: str):
+        self.status, self.reason, self.done = status, reason, True
+        t = self.k * self.dt
+        if status == "ok":
+            self.diag.report("ok", "run complete", t)
+        else:
+            self.diag.report("error", f"{'lockstep timeout' if status == 'timeout' else status}: {reason}", t)
+            self.get_logger().error(f"run ended ({status}): {reason}")
+        if self.on_done is not None:
+            self.on_done()
 
 
 def _run(node: PlantSimulatorNode):

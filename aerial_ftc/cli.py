@@ -73,6 +73,8 @@ def _parser() -> argparse.ArgumentParser:
                        help="simulated seconds per batch run (default 3)")
     bench.add_argument("--workers", type=int, help="worker processes of the batch (default: one per CPU)")
     bench.add_argument("--json", type=Path, help="also write the numbers to this file")
+    bench.add_argument("--ros", action="store_true",
+                       help="also run the scenario over ROS (lockstep, in-process) and report its real-time factor")
     bench.set_defaults(func=cmd_bench)
 
     comp = sub.add_parser("compare", help="the proposed method against the baselines on one scenario")
@@ -215,6 +217,14 @@ def cmd_bench(args) -> int:
                                    "diverged": sum(m["status"] != "ok" for m in metrics)}
         print(f"batch       : {label}: {args.runs} runs x {base.steps} steps in {wall:.2f} s = "
               f"{rate:,.0f} scenario-steps/s")
+    if args.ros:
+        from .launcher import run_ros
+        run = run_ros(scenario)
+        m = run.metrics
+        numbers["ros"] = {"steps": m["steps"], "wall_s": m["wall_time_s"], "real_time_factor": m["real_time_factor"],
+                          "steps_per_s": m["steps"] / m["wall_time_s"], "status": m["status"]}
+        print(f"ROS lockstep: {scenario.name}, {m['controller']} + {m['observer']} observer, every node in one "
+              f"process: {m['steps']} steps in {m['wall_time_s']:.2f} s = {m['real_time_factor']:.2f}x real time")
     numbers["peak_memory_MiB"] = max(resource.getrusage(who).ru_maxrss
                                      for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)) / 1024
     print(f"peak memory : {numbers['peak_memory_MiB']:.0f} MiB (largest process)")

@@ -179,12 +179,12 @@ def _summary(result: RunResult, out: Path) -> None:
           f"{m['steps']} steps in {m['wall_time_s']:.2f} s ({m['real_time_factor']:.1f}x real time)")
     print(f"  settling (s): {settle}")
     print(f"  chattering {_fmt(m['chattering_N_per_s'])} N/s, saturation {_fmt(m['saturation_fraction'])}, "
-          f"max deviation per event (m): {[_fmt(v) for v in m['max_deviation_m']]}")
+          f"max deviation per event (m): {[_fmt(v, 'n/a') for v in m['max_deviation_m']]}")
     print(f"  wrote {out}/metrics.json" + ("" if not (out / "figures").exists() else f" and {out}/figures/"))
 
 
-def _fmt(v) -> str:
-    return "never" if v is None else f"{v:.3g}"
+def _fmt(v, none: str = "never") -> str:
+    return none if v is None else f"{v:.3g}"
 
 
 #: what `bench` measures: (label, controller, observer); the first is the batch's too

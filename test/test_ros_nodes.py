@@ -203,3 +203,18 @@ def test_stale_state_triggers_the_failsafe_descent(bench):
                                         for st in a.status))
     pub.publish(hover_state(0.5))                             # states return: control resumes
     assert bench.spin_until(lambda: not node.failsafe)
+
+
+def test_controller_gains_change_live_and_bad_ones_are_refused_with_a_reason(bench):
+    s = load_scenario(CONTROLLER, observer={"type": "none"})
+    node = bench.add(ControllerNode(s, context=bench.context))
+    assert list(node.get_parameter("attitude.lambda").value) == [30.0, 30.0, 15.0]
+    node.controller.d_hat[3] = 12.0                      # state that a retune must keep
+    ok = node.set_parameters([Parameter("attitude.lambda", value=[25.0, 25.0, 12.0])])[0]
+    assert ok.successful
+    assert node.controller.lam[3:] == (25.0, 25.0, 12.0) and node.controller.d_hat[3] == 12.0
+    bad = node.set_parameters([Parameter("attitude.xi2", value=[1.0, 2.0, 2.0])])[0]
+    assert not bad.successful and "controller.attitude.xi2[0]: must be > 1" in bad.reason
+    bad = node.set_parameters([Parameter("position.lambda", value=[-1.0, 3.0, 3.0])])[0]
+    assert not bad.successful and "position.lambda[0]: must be > 0" in bad.reason
+    assert node.controller.lam[0] == 3.0                  # refused changes change nothing

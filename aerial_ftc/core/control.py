@@ -162,6 +162,17 @@ class CascadedPID:
         self.xp, self.dt, self.params = xp, dt, params
         self.quadrotor = plant_model == "quadrotor"
         self.mixer = Mixer(params, xp) if self.quadrotor else None
+        self.retune(runs)
+        for key in ("tilt_max_deg", "filter_hz"):
+            if any(r[key] != runs[0][key] for r in runs):
+                raise cfg.ConfigError(cfg.join("controller", key), "must be the same for every run of a batch")
+        self.tilt_max = math.radians(runs[0]["tilt_max_deg"])
+        self.filter = LowPass(xp, runs[0]["filter_hz"], dt)
+        self.reset()
+
+    def retune(self, runs: list[dict]):
+        """Take new gains (validated sections) and keep the integrators and filters."""
+        xp = self.xp
         self.kp = stack_gains(xp, runs, "position", "kp")
         self.ki = stack_gains(xp, runs, "position", "ki")
         self.kd = stack_gains(xp, runs, "position", "kd")
@@ -172,12 +183,6 @@ class CascadedPID:
         self.ki_rate = stack_gains(xp, runs, "rate", "ki")
         self.i_rate_limit = stack_gains(xp, runs, "rate", "i_limit")
         self.rate_max = stack_gains(xp, runs, "rate_max")
-        for key in ("tilt_max_deg", "filter_hz"):
-            if any(r[key] != runs[0][key] for r in runs):
-                raise cfg.ConfigError(cfg.join("controller", key), "must be the same for every run of a batch")
-        self.tilt_max = math.radians(runs[0]["tilt_max_deg"])
-        self.filter = LowPass(xp, runs[0]["filter_hz"], dt)
-        self.reset()
 
     def reset(self):
         self.filter.reset()

@@ -186,18 +186,27 @@ class SlidingModeController:
         self.filter = LowPass(xp, first["filter_hz"], dt)
         self.command_filter = SecondOrderFilter(first["command_filter"]["omega_n"],
                                                 first["command_filter"]["zeta"], dt)
-        # per-channel gains of both loops, x y z roll pitch yaw
+        inv_m = 1.0 / params.mass
+        self.k_d = (inv_m, inv_m, inv_m, 1.0, 1.0, 1.0)          # the 1/m of eq. (26) on x y z
+        self.retune(runs)
+        self.reset()
+
+    def retune(self, runs: list[dict]):
+        """Take new gains (validated sections of the same type) and keep every state: D-hat
+        (clipped into its new bounds), the filters, the surfaces. Safe between two steps."""
+        xp = self.xp
         g = lambda key: stack_gains(xp, runs, "position", key) + stack_gains(xp, runs, "attitude", key)  # noqa: E731
-        self.lam, self.boundary = g("lambda"), g("boundary")
+        self.lam, self.boundary = g("lambda"), g("boundary")    # x y z roll pitch yaw
         if self.terminal:
             self.mu, self.h, self.gamma = g("mu"), g("h"), g("Gamma")
             self.eta1, self.eta2, self.xi1, self.xi2 = g("eta1"), g("eta2"), g("xi1"), g("xi2")
             self.d_max, self.d0, self.dead_zone, self.leak = g("D_max"), g("D0"), g("dead_zone"), g("leakage")
-            inv_m = 1.0 / params.mass
-            self.k_d = (inv_m, inv_m, inv_m, 1.0, 1.0, 1.0)      # the 1/m of eq. (26) on x y z
+            if hasattr(self, "d_hat"):
+                self.d_hat = [xp.clip(d, 0.0, dm) for d, dm in zip(self.d_hat, self.d_max)]
         else:
             self.k = g("k")
-        self.reset()
+            if hasattr(self, "d_hat"):
+                self.d_hat = list(self.k)
 
     def reset(self):
         self.filter.reset()

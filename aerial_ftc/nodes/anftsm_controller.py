@@ -14,17 +14,20 @@ and a controlled descent at (1 - ratio) g -- at 100 Hz, and reports ERROR until 
 
 from __future__ import annotations
 
+import copy
 import time
 
 import numpy as np
 from geometry_msgs.msg import AccelStamped, TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from ..core.backend import SCALAR
-from ..core.control import make_controller
+from ..core.config import ConfigError
+from ..core.control import make_controller, parse_controller
 from ..core.model import PlantParams
 from . import convert
 from .params import declare, run_node, scenario_of
@@ -45,6 +48,8 @@ class ControllerNode(Node):
         self.scenario, self.dt = s, s.dt
         params = PlantParams.from_runs([s.plant], SCALAR)
         self.controller = make_controller([s.controller], params, s.dt, SCALAR, s.plant["model"])
+        self.section = copy.deepcopy(s.controller)
+        self._declare_gains()
         self.rho_hat = [0.0, 0.0, 0.0]
         self._ref_k0, self._ref = 0, []
         self.last_lifts = [params.hover_lift] * 4        # safe until a first good state arrives
@@ -64,6 +69,36 @@ class ControllerNode(Node):
         self.last_state_wall = time.monotonic()
         if self.state_timeout > 0.0:
             self.create_timer(0.01, self.check_stale, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _declare_gains(self):
+        """Every per-axis gain of the controller as a live parameter ``<loop>.<gain>`` (three
+        values: x y z or roll pitch yaw); structural options stay in the scenario."""
+        for loop, gains in self.section.items():
+            if not isinstance(gains, dict) or loop in ("command_filter",):
+                continue
+            for gain, value in gains.items():
+                declare(self, f"{loop}.{gain}", [float(v) for v in value],
+                        f"{self.section['type']} {loop} gain {gain}, per axis (docs/method.md, "
+                        "docs/baselines.md); changes apply at the next state")
+        self.add_on_set_parameters_callback(self.on_parameters)
+
+    def on_parameters(self, params):
+        """Validate gain changes exactly as a scenario file is validated; apply them between two
+        states, keeping the controller's state (adaptive gains, integrators, filters)."""
+        section = copy.deepcopy(self.section)
+        for p in params:
+            loop, _, gain = p.name.partition(".")
+            if gain and isinstance(section.get(loop), dict) and gain in section[loop]:
+                section[loop][gain] = list(p.value)
+        if section == self.section:
+            return SetParametersResult(successful=True)
+        try:
+            parsed = parse_controller(section, "controller", self.scenario.plant["model"])
+        except ConfigError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self.controller.retune([parsed])
+        self.section = parsed
+        return SetParametersResult(successful=True)
 
     def check_stale(self):
         age = time.monotonic() - self.last_state_wall

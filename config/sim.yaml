@@ -13,6 +13,7 @@ anftsm_controller:
     scenario: paper_controller
     controller: anftsm             # anftsm | smc | pid
     use_fault_estimate: true       # divide u4..u6 by 1 - rho_hat (eq. 23)
+    reference_source: scenario     # scenario | topic (the latest PoseStamped on `reference`)
     state_timeout_s: 0.0           # s; 0 in lockstep (the plant times out); e.g. 0.2 in real time
     failsafe_thrust_ratio: 0.95
 

@@ -218,3 +218,22 @@ def test_controller_gains_change_live_and_bad_ones_are_refused_with_a_reason(ben
     bad = node.set_parameters([Parameter("position.lambda", value=[-1.0, 3.0, 3.0])])[0]
     assert not bad.successful and "position.lambda[0]: must be > 0" in bad.reason
     assert node.controller.lam[0] == 3.0                  # refused changes change nothing
+
+
+def test_controller_follows_a_setpoint_on_the_reference_topic(bench):
+    from geometry_msgs.msg import PoseStamped
+    from aerial_ftc.core.model import quaternion_from_euler
+    s = load_scenario(CONTROLLER, observer={"type": "none"})
+    node = bench.add(ControllerNode(s, context=bench.context, parameter_overrides=[
+        Parameter("reference_source", value="topic")]))
+    ref = bench.probe.create_publisher(PoseStamped, "reference", convert.LATCHED_QOS)
+    bench.connected(ref)
+    assert node.reference(0.0)[:3] == pytest.approx([-0.1, 0.5, 0.3])        # the scenario's until one arrives
+    msg = PoseStamped()
+    msg.header.frame_id = "world"
+    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = 1.0, 2.0, 1.5
+    q = msg.pose.orientation
+    q.x, q.y, q.z, q.w = quaternion_from_euler(0.0, 0.0, 0.7)
+    ref.publish(msg)
+    assert bench.spin_until(lambda: node.setpoint is not None)
+    assert node.reference(3.0) == pytest.approx((1.0, 2.0, 1.5, 0.7, 0.0, 0.0, 0.0, 0.0))

@@ -18,7 +18,7 @@ import copy
 import time
 
 import numpy as np
-from geometry_msgs.msg import AccelStamped, TwistStamped, Vector3Stamped
+from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
@@ -28,7 +28,7 @@ from sensor_msgs.msg import JointState
 from ..core.backend import SCALAR
 from ..core.config import ConfigError
 from ..core.control import make_controller, parse_controller
-from ..core.model import PlantParams
+from ..core.model import PlantParams, euler_from_quaternion
 from . import convert
 from .params import declare, run_node, scenario_of
 
@@ -59,6 +59,15 @@ class ControllerNode(Node):
         self.gain_out = convert.Topic(self, AccelStamped, "controller/adaptive_gain")
         self.create_subscription(Odometry, "state", self.on_state, convert.DATA_QOS)
         self.create_subscription(Vector3Stamped, "fault_estimate", self.on_estimate, convert.DATA_QOS)
+        self.reference_source = declare(self, "reference_source", "scenario", "scenario: fly the scenario's "
+                                        "reference (setpoint, waypoints); topic: the latest PoseStamped on "
+                                        "`reference` (the scenario's until one arrives)", read_only=True)
+        if self.reference_source not in ("scenario", "topic"):
+            raise ValueError(f"anftsm_controller: parameter 'reference_source' must be scenario or topic, "
+                             f"got {self.reference_source!r}")
+        self.setpoint = None
+        if self.reference_source == "topic":
+            self.create_subscription(PoseStamped, "reference", self.on_reference, convert.LATCHED_QOS)
         self.state_timeout = declare(self, "state_timeout_s", 0.2, "wall-clock age of the last state "
                                      "after which the failsafe descent takes over (s; 0: off)",
                                      low=0.0, high=60.0)
@@ -135,7 +144,19 @@ class ControllerNode(Node):
         self.diag.report("warn" if self.controller.saturated else "ok",
                          "mixer saturated" if self.controller.saturated else "tracking", t)
 
+    def on_reference(self, msg: PoseStamped):
+        p, o = msg.pose.position, msg.pose.orientation
+        values = [p.x, p.y, p.z, o.x, o.y, o.z, o.w]
+        if not convert.finite(values) or abs(sum(v * v for v in values[3:]) - 1.0) > 1e-3:
+            self.diag.report("error", "reference rejected (needs a finite position and a unit quaternion)",
+                             convert.seconds(msg.header.stamp))
+            return
+        yaw = euler_from_quaternion(*values[3:])[2]
+        self.setpoint = (p.x, p.y, p.z, yaw, 0.0, 0.0, 0.0, 0.0)
+
     def reference(self, t: float):
+        if self.setpoint is not None:
+            return self.setpoint
         """The scenario's reference at t, evaluated 1,000 steps at a time (a numpy call per
         sample would cost more than the control law)."""
         k = int(round(t / self.dt))

@@ -79,24 +79,21 @@ def vector3(time: Time, values, msg: Vector3Stamped | None = None, frame: str = 
     return msg
 
 
-def accel(time: Time, values, msg: AccelStamped | None = None, frame: str = BODY) -> AccelStamped:
-    """Six per-channel values (x y z, roll pitch yaw) as an AccelStamped."""
-    msg = msg or AccelStamped()
-    msg.header.stamp, msg.header.frame_id = time, frame
-    a = msg.accel
-    a.linear.x, a.linear.y, a.linear.z = (float(v) for v in values[:3])
-    a.angular.x, a.angular.y, a.angular.z = (float(v) for v in values[3:6])
-    return msg
+def _six(kind, field: str):
+    """Builder of six per-channel values (x y z, roll pitch yaw) as ``kind`` (AccelStamped or
+    TwistStamped), in ``msg.<field>.linear`` and ``.angular``."""
+    def build(time: Time, values, msg=None, frame: str = BODY):
+        msg = msg or kind()
+        msg.header.stamp, msg.header.frame_id = time, frame
+        body = getattr(msg, field)
+        body.linear.x, body.linear.y, body.linear.z = (float(v) for v in values[:3])
+        body.angular.x, body.angular.y, body.angular.z = (float(v) for v in values[3:6])
+        return msg
+    return build
 
 
-def twist(time: Time, values, msg: TwistStamped | None = None, frame: str = BODY) -> TwistStamped:
-    """Six per-channel values (x y z, roll pitch yaw) as a TwistStamped."""
-    msg = msg or TwistStamped()
-    msg.header.stamp, msg.header.frame_id = time, frame
-    w = msg.twist
-    w.linear.x, w.linear.y, w.linear.z = (float(v) for v in values[:3])
-    w.angular.x, w.angular.y, w.angular.z = (float(v) for v in values[3:6])
-    return msg
+accel = _six(AccelStamped, "accel")
+twist = _six(TwistStamped, "twist")
 
 
 BUILDERS = {Odometry: odometry, JointState: lifts_msg, Vector3Stamped: vector3, AccelStamped: accel,

@@ -20,7 +20,7 @@ from rclpy.task import Future
 from .core.metrics import metrics_from_series
 from .core.model import wrap_angle
 from .core.scenario import Scenario, exogenous
-from .core.simulate import RunResult, Status, merge_events
+from .core.simulate import RunResult, Status, merge_events, target_pose
 from .nodes.anftsm_controller import ControllerNode
 from .nodes.fault_injector import FaultInjectorNode
 from .nodes.fault_observer import FaultObserverNode
@@ -158,8 +158,7 @@ def _result(scenario: Scenario, collector: Collector, steps: int, status: Status
     exo = exogenous(scenario)
     ref = scenario.reference.block(t)
     reference = np.column_stack([ref["position"], ref["yaw"], ref["velocity"], ref["yaw_rate"]])
-    target = np.column_stack([ref["position"], np.zeros((steps, 2)), ref["yaw"]])
-    error = data["state"][:, :6] - target
+    error = data["state"][:, :6] - target_pose(reference[..., None])[..., 0]
     error[:, 3:6] = wrap_angle(error[:, 3:6])
     lift_max = scenario.plant["lift_max"]
     saturated = ((data["command"] <= 1e-9) | (data["command"] >= lift_max - 1e-9)).any(axis=1)

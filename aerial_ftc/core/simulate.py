@@ -208,7 +208,7 @@ def _run(scenarios: list[Scenario], xp, *, record: bool, chunk: int, progress=No
                 bad = np.minimum(bad, done)
             valid_until = np.minimum(valid_until, np.where(bad < done, c0 + bad, steps))
             valid = (c0 + np.arange(done))[:, None] < valid_until[None, :]
-            err = buf["state"][:, :6] - _target(ref[:done])
+            err = buf["state"][:, :6] - target_pose(ref[:done])
             err[:, 3:6] = wrap_angle(err[:, 3:6])
             acc.update(c0, err, lifts=buf["command"] if model == "quadrotor" else None,
                        saturated=buf["saturated"], rho=exo["rho"][:done],
@@ -277,7 +277,7 @@ def merge_events(events: list[tuple[float, str]]) -> list[tuple[float, str]]:
     return [(t, ", ".join(labels)) for t, labels in merged.items()]
 
 
-def _target(ref: np.ndarray) -> np.ndarray:
+def target_pose(ref: np.ndarray) -> np.ndarray:
     """Target pose (x, y, z, roll 0, pitch 0, yaw) from reference rows (n, 8, N)."""
     tgt = np.zeros((ref.shape[0], 6, ref.shape[2]))
     tgt[:, 0:3] = ref[:, 0:3]

@@ -39,7 +39,7 @@ import math
 
 from . import config as cfg
 from .control import LowPass, attitude_from_force, body_acceleration, stack_gains
-from .model import Mixer, PlantParams, wrap_angle
+from .model import Mixer, PlantParams, body_rates, wrap_angle
 
 LOOPS = ("position", "attitude")
 CHANNELS = ("x", "y", "z", "roll", "pitch", "yaw")
@@ -280,9 +280,7 @@ class SlidingModeController:
             # Euler accelerations -> body angular accelerations, rigid-body gyroscopic terms off
             w4, w5, w6 = body_acceleration(xp, phi, theta, dphi, dtheta, dpsi, a4, a5, a6)
             g1, g2, g3 = p.gyro
-            bp, bq, br = (dphi - xp.sin(theta) * dpsi,
-                          xp.cos(phi) * dtheta + xp.sin(phi) * xp.cos(theta) * dpsi,
-                          -xp.sin(phi) * dtheta + xp.cos(phi) * xp.cos(theta) * dpsi)
+            bp, bq, br = body_rates(xp, phi, theta, dphi, dtheta, dpsi)
             a4, a5, a6 = w4 - g1 * bq * br, w5 - g2 * bp * br, w6 - g3 * bp * bq
         if rho_hat is not None:                                                   # eq. (23)
             a4, a5, a6 = a4 / (1.0 - rho_hat[0]), a5 / (1.0 - rho_hat[1]), a6 / (1.0 - rho_hat[2])

@@ -26,6 +26,7 @@ class FaultInjectorNode(Node):
         super().__init__("fault_injector", **kwargs)
         s = scenario or scenario_of(self)
         self.profiles = exogenous(s)
+        self.dt, self._k0, self._cache = s.dt, 0, []
         self.has_schedule = any(np.any(self.profiles.block(np.linspace(0, s.duration, 2001))["rho"] > 0, axis=0))
         self.rho = declare(self, "rho", [0.0, 0.0, 0.0], "constant loss of effectiveness of roll, pitch, "
                            "yaw applied by ~/inject when the scenario has no fault schedule (each in [0, 1])",
@@ -59,10 +60,20 @@ class FaultInjectorNode(Node):
 
     def value(self, t: float) -> list[float]:
         if self.mode == "schedule":
-            return self.profiles.block(np.array([t - self.t0]))["rho"][0].tolist()
+            return self._scheduled(t - self.t0)
         if self.mode == "constant":
             return list(self.rho)
         return [0.0, 0.0, 0.0]
+
+    def _scheduled(self, t: float) -> list[float]:
+        """The schedule at t, evaluated 1,000 steps at a time on the sim-time grid."""
+        k = int(round(t / self.dt))
+        if abs(t - k * self.dt) > 1e-9:                  # off the grid (a manual inject)
+            return self.profiles.block(np.array([t]))["rho"][0].tolist()
+        if not self._k0 <= k < self._k0 + len(self._cache):
+            self._k0 = k
+            self._cache = self.profiles.block((k + np.arange(1000)) * self.dt)["rho"].tolist()
+        return self._cache[k - self._k0]
 
     def on_clock(self, msg: ClockMsg):
         self.now = convert.seconds(msg.clock)

@@ -36,6 +36,11 @@ class _Scalar:
 
     @staticmethod
     def power(x, y):
+        # numpy's own fast paths for these exponents, which math reproduces exactly
+        if y == 2.0:
+            return x * x
+        if y == 0.5:
+            return math.sqrt(x) if x >= 0.0 else math.nan
         return float(np.power(x, y))
 
     @staticmethod

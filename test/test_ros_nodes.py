@@ -237,3 +237,20 @@ def test_controller_follows_a_setpoint_on_the_reference_topic(bench):
     ref.publish(msg)
     assert bench.spin_until(lambda: node.setpoint is not None)
     assert node.reference(3.0) == pytest.approx((1.0, 2.0, 1.5, 0.7, 0.0, 0.0, 0.0, 0.0))
+
+
+def test_realtime_mode_steps_on_the_wall_clock_with_the_inputs_held(bench):
+    s = load_scenario(CONTROLLER, duration=0.4, observer={"type": "none"})
+    plant = bench.add(PlantSimulatorNode(s, context=bench.context, parameter_overrides=[
+        Parameter("mode", value="realtime")]))
+    bench.add(ControllerNode(s, context=bench.context, parameter_overrides=[Parameter("state_timeout_s", value=0.0)]))
+    bench.add(FaultInjectorNode(s, context=bench.context))
+    bench.listen(Odometry, "state")
+    t0 = time.monotonic()
+    assert bench.spin_until(lambda: plant.done, timeout=10.0)
+    wall = time.monotonic() - t0
+    assert plant.status == "ok" and plant.k == s.steps
+    # a wall timer, not lockstep: it cannot run ahead of real time (400 steps of 1 ms)
+    assert wall >= 0.5 * s.duration
+    assert len(bench.received["state"]) >= s.steps - 2      # volatile QoS: discovery may miss the first
+    assert plant.lifts != [HOVER] * 4          # the controller's commands reached the plant and were held

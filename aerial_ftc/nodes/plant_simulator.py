@@ -91,7 +91,8 @@ class PlantSimulatorNode(Node):
         if self.mode == "lockstep":
             self.create_timer(min(0.5, self.step_timeout / 4), self.check_timeout, clock=steady)
         else:
-            self.create_timer(self.dt, self.advance, clock=steady)
+            self.started = False
+            self.create_timer(self.dt, self.tick, clock=steady)
         self._chunk(0)
 
     # --- time-only signals, a chunk of steps at a time (as the core loop does)
@@ -164,6 +165,15 @@ class PlantSimulatorNode(Node):
 
     def on_estimate(self, msg: Vector3Stamped):
         self._answer("observer", msg)
+
+    def tick(self):
+        """Real time: the first tick publishes state 0, every later one steps with the inputs
+        last received (zero-order hold) and publishes the next state."""
+        if not self.started:
+            self.started = True
+            self.publish_state()
+        else:
+            self.advance()
 
     def advance(self):
         """Step the plant over [t_k, t_k+1) with the inputs held, then publish state k + 1."""

@@ -81,11 +81,6 @@ def slug(label: str) -> str:
 def summarize(runs: list[RunResult]) -> dict:
     """Worst case over the seeds of the numbers the paper's claims are about."""
     ms = [r.metrics for r in runs]
-
-    def worst(values):
-        values = list(values)
-        return None if not values or any(v is None for v in values) else max(values)
-
     events = [e["label"] for e in ms[0]["events"]]
     summary = {
         "status": sorted({m["status"] for m in ms}),
@@ -143,7 +138,14 @@ def _mean_list(rows):
     return np.mean(rows, axis=0).tolist()
 
 
-def _fmt(v, scale=1.0, digits=2, none="never"):
+def worst(values):
+    """The largest value, or None when there is none or any is None (never settled, ...)."""
+    values = list(values)
+    return None if not values or any(v is None for v in values) else max(values)
+
+
+def fmt(v, scale=1.0, digits=2, none="never"):
+    """A number for a table, ``none`` for None."""
     if v is None:
         return none
     return f"{v * scale:.{digits}f}"
@@ -162,12 +164,12 @@ def markdown(table: dict) -> str:
     head += ["chattering (N/s)", "saturation (%)"]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for label, s in table["methods"].items():
-        row = [label, "/".join(s["status"]), _fmt(s["settling_position_s"]), _fmt(s["settling_attitude_s"])]
+        row = [label, "/".join(s["status"]), fmt(s["settling_position_s"]), fmt(s["settling_attitude_s"])]
         for i in range(len(events)):
-            row += [_fmt(s["recovery_position_s"][i]), _fmt(s["recovery_attitude_s"][i]),
-                    _fmt(s["max_deviation_m"][i], 100.0)]
-        row += [_fmt(s["chattering_N_per_s"], digits=0, none="n/a (no rotors)"),
-                _fmt(s["saturation_fraction"], 100.0, none="n/a")]
+            row += [fmt(s["recovery_position_s"][i]), fmt(s["recovery_attitude_s"][i]),
+                    fmt(s["max_deviation_m"][i], 100.0)]
+        row += [fmt(s["chattering_N_per_s"], digits=0, none="n/a (no rotors)"),
+                fmt(s["saturation_fraction"], 100.0, none="n/a")]
         lines.append("| " + " | ".join(row) + " |")
     lines += ["", "Total variation per second of the commanded virtual inputs u1..u3 (N/s) and "
               "u4..u6 (rad/s^3), mean over the seeds:", "",
@@ -183,9 +185,9 @@ def markdown(table: dict) -> str:
                   "|---|---|---|---|---|---|---|"]
         for label, e in est.items():
             for ch, v in e.items():
-                steady = _fmt(v["worst_after_0.5s"], digits=3) if v["faulted"] else "-"
-                delay = _fmt(v["delay_s"], digits=3) if v["faulted"] else "-"
+                steady = fmt(v["worst_after_0.5s"], digits=3) if v["faulted"] else "-"
+                delay = fmt(v["delay_s"], digits=3) if v["faulted"] else "-"
                 lines.append(f"| {label} | {ch} | {'yes' if v['faulted'] else 'no'} | {steady} | "
-                             f"{_fmt(v['rmse_from_1s_after_first_step'], digits=3)} | "
-                             f"{_fmt(v['max_error'], digits=3)} | {delay} |")
+                             f"{fmt(v['rmse_from_1s_after_first_step'], digits=3)} | "
+                             f"{fmt(v['max_error'], digits=3)} | {delay} |")
     return "\n".join(lines) + "\n"

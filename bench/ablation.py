@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from aerial_ftc.compare import fmt, worst
 from aerial_ftc.core.metrics import estimation_after_steps
 from aerial_ftc.core.scenario import load_scenario
 from aerial_ftc.core.simulate import simulate_batch, simulate_many
@@ -37,15 +38,6 @@ OBSERVER_CASES = [
     ("no gate (u_min = 0)", {"u_min": 0.0}),
     ("kappa-hat without dead zone", {"kappa_dead_zone": 0.0}),
 ]
-
-
-def fmt(v, scale=1.0, digits=2):
-    return "never" if v is None else f"{v * scale:.{digits}f}"
-
-
-def worst(values):
-    values = list(values)
-    return None if any(v is None for v in values) else max(values)
 
 
 def controllers():

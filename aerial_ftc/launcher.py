@@ -126,8 +126,8 @@ def run_ros(scenario: Scenario, *, progress=None, step_timeout_s: float = 5.0,
         status = Status.INTERRUPTED if interrupted else Status(plant.status)
         if interrupted:
             plant.reason = f"stopped by the user at t = {plant.k * scenario.dt:.3f} s"
-        result = _result(scenario, collector, scenario.steps if status is Status.OK else plant.k,
-                         status, wall, plant.reason)
+        steps = {Status.OK: scenario.steps, Status.DIVERGED: plant.valid_steps}.get(status, plant.k)
+        result = _result(scenario, collector, steps, status, wall, plant.reason)
     finally:
         for n in locals().get("nodes", []):
             n.destroy_node()

@@ -115,6 +115,23 @@ def test_a_nan_state_is_rejected_the_last_command_held_and_error_reported(bench)
     assert "non-finite state" in errors()[0].message
 
 
+def test_a_malformed_state_is_dropped_and_reported(bench):
+    s = load_scenario(CONTROLLER, observer={"type": "none"})
+    bench.add(ControllerNode(s, context=bench.context))
+    bench.listen(JointState, "rotor_lifts")
+    bench.listen(DiagnosticArray, "/diagnostics")
+    pub = bench.publisher(Odometry, "state")
+    bench.connected(pub)
+    pub.publish(b"\x00\x01\x00\x00" + b"\x00" * 11)          # a header cut short: no Odometry
+    errors = lambda: [st.message for a in bench.received["/diagnostics"] for st in a.status  # noqa: E731
+                      if st.level == DiagnosticStatus.ERROR]
+    assert bench.spin_until(lambda: errors())
+    assert "malformed Odometry on state dropped" in errors()[0]
+    pub.publish(hover_state(0.0))                              # and the node carries on
+    assert bench.spin_until(lambda: bench.received["rotor_lifts"])
+    assert not bench.received["rotor_lifts"][1:]
+
+
 def test_injector_services_change_the_injected_fault(bench):
     s = load_scenario(CONTROLLER, faults=[])       # no schedule: ~/inject applies the rho parameter
     node = bench.add(FaultInjectorNode(s, context=bench.context,

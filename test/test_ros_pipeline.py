@@ -40,3 +40,14 @@ def test_observer_rho_hat_rises_after_the_fault_appears_in_the_plant(domain_id):
     rho_hat, t = r.series["rho_hat"], r.t
     assert rho_hat[t < 5.0, 0].max() < 0.05
     assert abs(rho_hat[(t > 5.6) & (t < 6.5), 0].mean() - 0.5) < 0.05     # eq. (32): 0.5 from 5 s
+
+
+def test_divergence_over_ros_is_reported_where_the_core_reports_it(domain_id):
+    """One divergence check for both backends (core.simulate.healthy): a dead rotor."""
+    s = load_scenario(CONTROLLER, duration=6.0).with_overrides(
+        faults=[{"channel": "rotor_1", "profile": "stuck", "start": 3.0, "lift": 0.0}])
+    ros, core = run_ros(s, domain_id=domain_id), simulate(s)
+    assert ros.status is core.status is Status.DIVERGED
+    assert ros.metrics["diverged_at_s"] == core.metrics["diverged_at_s"]
+    assert "diverged at t = " in ros.metrics["status_reason"]
+    assert len(ros.t) == round(core.metrics["diverged_at_s"] / s.dt)

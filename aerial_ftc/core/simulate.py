@@ -202,8 +202,8 @@ def _run(scenarios: list[Scenario], xp, *, record: bool, chunk: int, progress=No
                     done = i   # float math ran out of range: the run diverged here
                     break
             buf = {k: v[:done] for k, v in buf.items()}
-            healthy = _healthy(buf["state"], ref[:done])
-            bad = np.where(healthy.all(axis=0), done, healthy.argmin(axis=0))
+            ok = healthy(buf["state"], ref[:done])
+            bad = np.where(ok.all(axis=0), done, ok.argmin(axis=0))
             if done < n:
                 bad = np.minimum(bad, done)
             valid_until = np.minimum(valid_until, np.where(bad < done, c0 + bad, steps))
@@ -285,8 +285,10 @@ def target_pose(ref: np.ndarray) -> np.ndarray:
     return tgt
 
 
-def _healthy(state: np.ndarray, ref: np.ndarray) -> np.ndarray:
-    """(n, N) bool: finite, upright, away from the Euler singularity, near the reference."""
+def healthy(state: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """Per step (and run): finite, upright, away from the Euler singularity, within
+    DIVERGED_DISTANCE of the reference and below DIVERGED_SPEED (docs/model.md). ``state``
+    (n, 12[, N]) in the paper's convention, ``ref`` (n, >=3[, N]) -> (n[, N]) bool."""
     finite = np.isfinite(state).all(axis=1)
     dist = np.linalg.norm(state[:, 0:3] - ref[:, 0:3], axis=1)
     speed = np.linalg.norm(state[:, 6:9], axis=1)
@@ -295,4 +297,4 @@ def _healthy(state: np.ndarray, ref: np.ndarray) -> np.ndarray:
             & (dist < DIVERGED_DISTANCE) & (speed < DIVERGED_SPEED))
 
 
-__all__ = ["simulate", "simulate_batch", "simulate_many", "RunResult", "Status"]
+__all__ = ["simulate", "simulate_batch", "simulate_many", "healthy", "RunResult", "Status"]

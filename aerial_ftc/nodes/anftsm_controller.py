@@ -29,7 +29,7 @@ from ..core.backend import SCALAR
 from ..core.config import ConfigError
 from ..core.control import make_controller, parse_controller
 from ..core.model import PlantParams, euler_from_quaternion
-from . import convert
+from . import cdr, convert
 from .params import declare, run_node, scenario_of
 
 
@@ -57,8 +57,8 @@ class ControllerNode(Node):
         self.lifts_out = convert.Topic(self, JointState, "rotor_lifts")
         self.surface_out = convert.Topic(self, TwistStamped, "controller/sliding_surface")
         self.gain_out = convert.Topic(self, AccelStamped, "controller/adaptive_gain")
-        self.create_subscription(Odometry, "state", self.on_state, convert.DATA_QOS)
-        self.create_subscription(Vector3Stamped, "fault_estimate", self.on_estimate, convert.DATA_QOS)
+        convert.subscribe(self, Odometry, "state", cdr.odometry, self.on_state)
+        convert.subscribe(self, Vector3Stamped, "fault_estimate", cdr.vector, self.on_estimate)
         self.reference_source = declare(self, "reference_source", "scenario", "scenario: fly the scenario's "
                                         "reference (setpoint, waypoints); topic: the latest PoseStamped on "
                                         "`reference` (the scenario's until one arrives)", read_only=True)
@@ -114,33 +114,32 @@ class ControllerNode(Node):
         if age <= self.state_timeout:
             return
         self.failsafe = True
-        now = self.get_clock().now().to_msg()
+        now = self.get_clock().now().seconds_nanoseconds()
         self.lifts_out.send(now, self.failsafe_lifts)
         self.diag.report("error", f"state stale ({age:.2f} s > {self.state_timeout:g} s): failsafe "
                          "descent, equal lifts", convert.seconds(now))
 
-    def on_estimate(self, msg: Vector3Stamped):
-        values = convert.values_of(msg)
+    def on_estimate(self, stamp, values):
         if convert.finite(values):
-            self.rho_hat = values
+            self.rho_hat = list(values)
 
-    def on_state(self, msg: Odometry):
+    def on_state(self, stamp, pose, twist):
         self.last_state_wall = time.monotonic()
         self.failsafe = False
-        t = convert.seconds(msg.header.stamp)
-        y = convert.state_of(msg)
+        t = convert.seconds(stamp)
+        y = convert.state_from(pose, twist)
         if not convert.finite(y):
-            self.lifts_out.send(msg.header.stamp, self.last_lifts)
+            self.lifts_out.send(stamp, self.last_lifts)
             self.diag.report("error", "non-finite state rejected; holding the last safe command", t)
             return
         ref = self.reference(t)
         lifts = self.controller.update(t, y, ref, self.rho_hat if self.use_estimate else None)
         self.last_lifts = list(lifts)
-        self.lifts_out.send(msg.header.stamp, lifts)
+        self.lifts_out.send(stamp, lifts)
         surface = getattr(self.controller, "sliding_surface", None)
         if surface is not None:
-            self.surface_out.send(msg.header.stamp, surface)
-            self.gain_out.send(msg.header.stamp, self.controller.adaptive_gain)
+            self.surface_out.send(stamp, surface)
+            self.gain_out.send(stamp, self.controller.adaptive_gain)
         self.diag.report("warn" if self.controller.saturated else "ok",
                          "mixer saturated" if self.controller.saturated else "tracking", t)
 

@@ -12,6 +12,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 
 from ..core.model import body_from_world, quaternion_from_euler, world_from_body
+from . import cdr
 
 WORLD, BODY = "world", "base_link"
 ROTORS = ["rotor_1", "rotor_2", "rotor_3", "rotor_4"]
@@ -24,17 +25,38 @@ LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=History
 
 
 def stamp(t: float) -> Time:
+    sec, nanosec = stamp_pair(t)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def stamp_pair(t: float) -> tuple[int, int]:
+    """(sec, nanosec) of t, as :func:`stamp` (the form the serialized-message codecs use)."""
     sec = math.floor(t)
-    return Time(sec=int(sec), nanosec=int(round((t - sec) * 1e9)) % 1_000_000_000)
+    return int(sec), int(round((t - sec) * 1e9)) % 1_000_000_000
 
 
-def seconds(time: Time) -> float:
+def seconds(time) -> float:
+    """A builtin_interfaces/Time or a (sec, nanosec) pair in seconds."""
+    if isinstance(time, tuple):
+        return time[0] + 1e-9 * time[1]
     return time.sec + 1e-9 * time.nanosec
 
 
-def step_index(time: Time, dt: float) -> int:
+def step_index(time, dt: float) -> int:
     """The lockstep step a stamp belongs to."""
     return int(round(seconds(time) / dt))
+
+
+def pose_twist(y) -> tuple:
+    """A paper-convention state (12) as Odometry's numbers: position, quaternion (x y z w),
+    body velocity, body rates (REP 103: pose in world, twist in base_link)."""
+    v_body, rates = body_from_world(y)
+    return (y[0], y[1], y[2], *quaternion_from_euler(y[3], y[4], y[5]), *v_body, *rates)
+
+
+def state_from(pose, twist) -> list[float]:
+    """Odometry's numbers (as :func:`cdr.odometry` returns them) -> the paper-convention state."""
+    return world_from_body(pose[:3], pose[3:7], twist[:3], twist[3:6])
 
 
 def odometry(time: Time, y, msg: Odometry | None = None) -> Odometry:
@@ -101,19 +123,45 @@ BUILDERS = {Odometry: odometry, JointState: lifts_msg, Vector3Stamped: vector3, 
 
 
 class Topic:
-    """A publisher that fills one reused message from numbers, and logs what it sends when the
-    in-process launcher asks (``log = []``): the launcher's metrics are built from exactly the
-    values that went over the topic, without receiving every message a second time."""
+    """A publisher of numbers: it packs them into the message's CDR bytes (:mod:`cdr`, a
+    seventh of the cost of an rclpy message object) and logs what it sends when the in-process
+    launcher asks (``log = []``): the launcher's metrics are built from exactly the values that
+    went over the topic, without receiving every message a second time. An Odometry takes the
+    paper-convention state (12 values) and carries it as REP 103 says (:func:`pose_twist`)."""
 
-    def __init__(self, node, kind, name: str, qos=None):
+    def __init__(self, node, kind, name: str, qos=None, frame: str = BODY):
         self.pub = node.create_publisher(kind, name, qos or DATA_QOS)
-        self.msg, self.build = kind(), BUILDERS[kind]
+        # the bytes go straight to rcl: Publisher.publish would only check their type first
+        self.publish = self.pub.handle.publish_raw
+        frame = WORLD if kind is Odometry else frame
+        self.encode = cdr.Encoder(kind, frame, BODY).encode
+        self.numbers = pose_twist if kind is Odometry else _same
         self.log: list | None = None
 
-    def send(self, time: Time, values):
-        self.pub.publish(self.build(time, values, self.msg))
+    def send(self, stamp: tuple[int, int], values):
+        """Publish ``values`` stamped (sec, nanosec)."""
+        self.publish(self.encode(stamp[0], stamp[1], self.numbers(values)))
         if self.log is not None:
-            self.log.append((seconds(time), list(values)))
+            self.log.append((stamp[0] + 1e-9 * stamp[1], list(values)))
+
+
+def _same(values):
+    return values
+
+
+def subscribe(node, kind, name: str, decode, callback, qos=None):
+    """A raw subscription to ``name`` that calls ``callback(*decode(data))`` with the numbers
+    :mod:`cdr` reads from each message; a malformed message is dropped and reported on the
+    node's /diagnostics (``node.diag``)."""
+    def on_data(data: bytes):
+        try:
+            args = decode(data)
+        except cdr.Malformed as exc:
+            node.diag.report("error", f"malformed {kind.__name__} on {name} dropped: {exc}",
+                             max(node.diag.last_time, 0.0))
+            return
+        callback(*args)
+    return node.create_subscription(kind, name, on_data, qos or DATA_QOS, raw=True)
 
 
 def values_of(msg) -> list[float]:

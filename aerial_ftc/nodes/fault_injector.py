@@ -17,7 +17,7 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from ..core.scenario import exogenous
-from . import convert
+from . import cdr, convert
 from .params import declare, run_node, scenario_of
 
 
@@ -37,10 +37,11 @@ class FaultInjectorNode(Node):
         self.mode = "schedule" if (autostart and self.has_schedule) else "healthy"
         self.t0 = 0.0
         self.now = 0.0
+        self._reported, self._status = None, ("ok", "")
         self.diag = convert.Diagnostics(self, "fault injection")
         self.fault_out = convert.Topic(self, Vector3Stamped, "fault/injected")
         # it answers every sample of sim time: /clock, which the plant publishes with each state
-        self.create_subscription(ClockMsg, "/clock", self.on_clock, convert.DATA_QOS)
+        convert.subscribe(self, ClockMsg, "/clock", lambda data: (cdr.clock(data),), self.on_clock)
         self.create_service(Trigger, "~/inject", self.on_inject)
         self.create_service(Trigger, "~/clear", self.on_clear)
 
@@ -75,11 +76,14 @@ class FaultInjectorNode(Node):
             self._cache = self.profiles.block((k + np.arange(1000)) * self.dt)["rho"].tolist()
         return self._cache[k - self._k0]
 
-    def on_clock(self, msg: ClockMsg):
-        self.now = convert.seconds(msg.clock)
+    def on_clock(self, stamp):
+        self.now = convert.seconds(stamp)
         rho = self.value(self.now)
-        self.fault_out.send(msg.clock, rho)
-        self.diag.report("warn" if any(rho) else "ok", f"{self.mode}: rho = {np.round(rho, 3).tolist()}", self.now)
+        self.fault_out.send(stamp, rho)
+        if rho != self._reported:            # the status text only changes with the fault
+            self._reported = rho
+            self._status = ("warn" if any(rho) else "ok", f"{self.mode}: rho = {np.round(rho, 3).tolist()}")
+        self.diag.report(*self._status, self.now)
 
     def on_inject(self, request, response):
         if self.has_schedule:
@@ -88,11 +92,11 @@ class FaultInjectorNode(Node):
         else:
             self.mode = "constant"
             response.message = f"constant fault rho = {self.rho} applied at t = {self.now:.3f} s"
-        response.success = True
+        response.success, self._reported = True, None
         return response
 
     def on_clear(self, request, response):
-        self.mode = "healthy"
+        self.mode, self._reported = "healthy", None
         response.success, response.message = True, f"all channels healthy from t = {self.now:.3f} s"
         return response
 

@@ -15,7 +15,7 @@ from sensor_msgs.msg import JointState
 from ..core.backend import SCALAR
 from ..core.model import Mixer, PlantParams
 from ..core.observer import make_observer
-from . import convert
+from . import cdr, convert
 from .params import declare, run_node, scenario_of
 
 
@@ -37,23 +37,23 @@ class FaultObserverNode(Node):
         self.diag = convert.Diagnostics(self, "fault estimation")
         self.rho_out = convert.Topic(self, Vector3Stamped, "fault_estimate")
         self.d_out = convert.Topic(self, Vector3Stamped, "disturbance_estimate")
-        self.create_subscription(Odometry, "state", self.on_state, convert.DATA_QOS)
-        self.create_subscription(JointState, "rotor_lifts", self.on_lifts, convert.DATA_QOS)
+        convert.subscribe(self, Odometry, "state", cdr.odometry, self.on_state)
+        convert.subscribe(self, JointState, "rotor_lifts", cdr.efforts, self.on_lifts)
 
-    def on_lifts(self, msg: JointState):
-        if len(msg.effort) == 4 and convert.finite(msg.effort):
-            self.u = self.mixer.inputs(list(msg.effort))[1:]
+    def on_lifts(self, stamp, effort):
+        if len(effort) == 4 and convert.finite(effort):
+            self.u = self.mixer.inputs(list(effort))[1:]
 
-    def on_state(self, msg: Odometry):
-        t = convert.seconds(msg.header.stamp)
-        y = convert.state_of(msg)
+    def on_state(self, stamp, pose, twist):
+        t = convert.seconds(stamp)
+        y = convert.state_from(pose, twist)
         if not convert.finite(y):
             self.diag.report("error", "non-finite state rejected; estimates held", t)
         else:
             self.observer.update(y, self.u)
         rho_hat, d_hat = self.observer.rho_hat, self.observer.d_hat
-        self.rho_out.send(msg.header.stamp, rho_hat)
-        self.d_out.send(msg.header.stamp, d_hat)
+        self.rho_out.send(stamp, rho_hat)
+        self.d_out.send(stamp, d_hat)
         at_bound = max(rho_hat) >= self.observer.rho_max if isinstance(self.observer.rho_max, float) else False
         self.diag.report("warn" if at_bound else "ok",
                          "rho_hat at its projection bound" if at_bound else "estimating", t)

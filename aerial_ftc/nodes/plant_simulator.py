@@ -13,7 +13,6 @@ within ``step_timeout_s`` (wall clock) ends the run with status ``timeout``, nam
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
@@ -28,19 +27,15 @@ from sensor_msgs.msg import JointState
 from ..core.backend import SCALAR
 from ..core.model import PlantParams, QuadrotorPlant
 from ..core.scenario import exogenous
-from ..core.simulate import DIVERGED_PITCH, DIVERGED_SPEED
-from . import convert
+from ..core.simulate import healthy
+from . import cdr, convert
 from .params import declare, run_node, scenario_of
 
 #: participant -> the topic whose message answers a state
 PARTICIPANTS = {"controller": "rotor_lifts", "observer": "fault_estimate", "fault_injector": "fault/injected"}
 CHUNK = 1000
-
-
-def healthy(x) -> bool:
-    """Finite, upright, away from the Euler singularity and not flying off (docs/model.md)."""
-    return (all(v == v and abs(v) < 1e9 for v in x) and math.cos(x[3]) * math.cos(x[4]) > 0.0
-            and abs(x[4]) < DIVERGED_PITCH and math.sqrt(x[6] ** 2 + x[7] ** 2 + x[8] ** 2) < DIVERGED_SPEED)
+#: steps between two divergence checks (the core's criteria, vectorized, on the states sent)
+CHECK = 100
 
 
 class PlantSimulatorNode(Node):
@@ -73,6 +68,8 @@ class PlantSimulatorNode(Node):
         self.rho = [0.0, 0.0, 0.0]
         self.answered_for: dict[str, bool] = {}
         self.status, self.reason, self.done = "ok", "", False
+        self.sent: list = []       # the true states sent since the last divergence check
+        self.valid_steps = 0       # states sent and found healthy (the first unchecked one)
         self.on_done = None        # called once when the run ends (the in-process launcher)
         self.on_step = None        # called with k every 500 steps (progress)
         self.waiting_since = time.monotonic()
@@ -82,11 +79,11 @@ class PlantSimulatorNode(Node):
         self.truth_out = convert.Topic(self, Odometry, "ground_truth/state")
         self.dist_out = convert.Topic(self, AccelStamped, "ground_truth/disturbance")
         # sim time; reliable and deep as the data topics, since it also paces the fault injector
-        self.clock_pub = self.create_publisher(ClockMsg, "/clock", convert.DATA_QOS)
-        self.clock_msg = ClockMsg()
-        self.create_subscription(JointState, "rotor_lifts", self.on_lifts, convert.DATA_QOS)
-        self.create_subscription(Vector3Stamped, "fault/injected", self.on_fault, convert.DATA_QOS)
-        self.create_subscription(Vector3Stamped, "fault_estimate", self.on_estimate, convert.DATA_QOS)
+        self.clock_out = convert.Topic(self, ClockMsg, "/clock")
+        self.clock_pub = self.clock_out.pub
+        convert.subscribe(self, JointState, "rotor_lifts", cdr.efforts, self.on_lifts)
+        convert.subscribe(self, Vector3Stamped, "fault/injected", cdr.vector, self.on_fault)
+        convert.subscribe(self, Vector3Stamped, "fault_estimate", cdr.vector, self.on_estimate)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         if self.mode == "lockstep":
             self.create_timer(min(0.5, self.step_timeout / 4), self.check_timeout, clock=steady)
@@ -101,6 +98,7 @@ class PlantSimulatorNode(Node):
         block = self.exo.block(t)
         self.c0 = k0
         self.dist = (block["arm"] + block["external"]).tolist()
+        self.ref_position = self.scenario.reference.block(t)["position"]
         self.gain = block["rotor_gain"].tolist() if self.exo.has_rotor_faults else None
         self.stuck = block["rotor_stuck"].tolist() if self.exo.has_rotor_faults else None
         self.noise = self.exo.noise.sample(CHUNK).tolist()
@@ -119,52 +117,51 @@ class PlantSimulatorNode(Node):
         i = self.k - self.c0
         t = self.k * self.dt
         truth = self.plant.output(self.x)
+        self.sent.append(truth)
         measured = SCALAR.axpy(truth, 1.0, self.noise[i])
-        stamp = convert.stamp(t)
-        self.clock_msg.clock = stamp
-        self.clock_pub.publish(self.clock_msg)
+        stamp = convert.stamp_pair(t)
+        self.clock_out.send(stamp, ())
         self.truth_out.send(stamp, truth)
         self.dist_out.send(stamp, self.dist[i])
         self.state_out.send(stamp, measured)
         self.answered_for = {}
         self.waiting_since = time.monotonic()
 
-    def _answer(self, who: str, msg):
+    def _answer(self, who: str, stamp):
         if self.mode != "lockstep" or self.done:
             return
-        if convert.step_index(msg.header.stamp, self.dt) == self.k:
+        if convert.step_index(stamp, self.dt) == self.k:
             self.answered_for[who] = True
             if all(self.answered_for.get(p) for p in self.participants):
                 self.advance()
 
-    def _current(self, msg) -> bool:
+    def _current(self, stamp) -> bool:
         """In lockstep only the answer to the current state counts (anything else is late or
         stray and must not change the run); in real time the latest message counts."""
-        return self.mode != "lockstep" or convert.step_index(msg.header.stamp, self.dt) == self.k
+        return self.mode != "lockstep" or convert.step_index(stamp, self.dt) == self.k
 
-    def on_lifts(self, msg: JointState):
-        if not self._current(msg):
+    def on_lifts(self, stamp, effort):
+        if not self._current(stamp):
             return
-        if len(msg.effort) == 4 and convert.finite(msg.effort):
-            self.lifts = list(msg.effort)
+        if len(effort) == 4 and convert.finite(effort):
+            self.lifts = list(effort)
         else:
             self.diag.report("error", "rotor_lifts rejected (need 4 finite efforts); holding the last",
                              self.k * self.dt)
-        self._answer("controller", msg)
+        self._answer("controller", stamp)
 
-    def on_fault(self, msg: Vector3Stamped):
-        if not self._current(msg):
+    def on_fault(self, stamp, rho):
+        if not self._current(stamp):
             return
-        rho = convert.values_of(msg)
         if convert.finite(rho) and all(0.0 <= v <= 1.0 for v in rho):
-            self.rho = rho
+            self.rho = list(rho)
         else:
-            self.diag.report("error", f"fault/injected rejected (rho must be finite, in [0, 1]): {rho}",
+            self.diag.report("error", f"fault/injected rejected (rho must be finite, in [0, 1]): {list(rho)}",
                              self.k * self.dt)
-        self._answer("fault_injector", msg)
+        self._answer("fault_injector", stamp)
 
-    def on_estimate(self, msg: Vector3Stamped):
-        self._answer("observer", msg)
+    def on_estimate(self, stamp, values):
+        self._answer("observer", stamp)
 
     def tick(self):
         """Real time: the first tick publishes state 0, every later one steps with the inputs
@@ -182,10 +179,14 @@ class PlantSimulatorNode(Node):
         i = self.k - self.c0
         rows = (self.gain[i], self.stuck[i]) if self.gain is not None else ()
         held = self.plant.held_inputs(self.lifts, self.rho, self.dist[i], *rows)
-        self.x = self.plant.step(self.x, held)
+        try:
+            self.x = self.plant.step(self.x, held)
+        except (ValueError, OverflowError, ZeroDivisionError):     # float math out of range
+            if self._check():
+                self._diverged(self.k)
+            return
         self.k += 1
-        if not healthy(self.x):
-            self._finish("diverged", f"the vehicle diverged at t = {self.k * self.dt:.3f} s (docs/model.md)")
+        if (self.k % CHECK == 0 or self.k >= self.steps) and not self._check():
             return
         if self.k >= self.steps:
             self._finish("ok", "")
@@ -195,6 +196,22 @@ class PlantSimulatorNode(Node):
         if self.k - self.c0 >= CHUNK:
             self._chunk(self.k)
         self.publish_state()
+
+    def _check(self) -> bool:
+        """The core's divergence criteria (``core.simulate.healthy``) on the states sent since
+        the last check; on the first unhealthy one the run ends as diverged."""
+        k0, n = self.valid_steps, len(self.sent)
+        ok = healthy(np.array(self.sent), self.ref_position[k0 - self.c0:k0 + n - self.c0])
+        self.sent = []
+        if ok.all():
+            self.valid_steps = k0 + n
+            return True
+        self._diverged(k0 + int(ok.argmin()))
+        return False
+
+    def _diverged(self, k: int):
+        self.valid_steps = k
+        self._finish("diverged", f"the vehicle diverged at t = {k * self.dt:.3f} s (docs/model.md)")
 
     def check_timeout(self):
         if self.done or self.mode != "lockstep":

@@ -16,7 +16,7 @@ setup(
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
         (f"share/{PACKAGE}/config/scenarios", glob("config/scenarios/*.yaml")),
     ],
-    install_requires=["setuptools", "numpy", "PyYAML", "matplotlib"],
+    install_requires=["setuptools", "numpy", "PyYAML", "matplotlib", "rosbags", "mcap"],
     zip_safe=True,
     maintainer="aerial_ftc maintainers",
     maintainer_email="maintainers@aerial-ftc.org",
@@ -31,6 +31,7 @@ setup(
             "fault_observer = aerial_ftc.nodes.fault_observer:main",
             "anftsm_controller = aerial_ftc.nodes.anftsm_controller:main",
             "fault_injector = aerial_ftc.nodes.fault_injector:main",
+            "recorder = aerial_ftc.nodes.recorder:main",
         ],
     },
 )

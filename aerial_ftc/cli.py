@@ -3,8 +3,11 @@
 Subcommands::
 
     aerial-ftc sim --scenario FILE --out DIR [--backend core] [--controller pid]
-                   [--plant quadrotor|decoupled] [--seed N] [--force]
-    aerial-ftc bench [--runs 1000] [--duration 3] [--json FILE]
+                   [--plant quadrotor|decoupled] [--seed N] [--no-record] [--force]
+    aerial-ftc report BAG --out DIR [--scenario FILE] [--force]
+    aerial-ftc compare --scenario FILE --out DIR [--backend ros|core] [--seeds 1-5]
+    aerial-ftc reproduce a|b|c|all --out DIR
+    aerial-ftc bench [--runs 1000] [--duration 3] [--ros] [--json FILE]
     aerial-ftc check FILE...
 """
 
@@ -24,6 +27,7 @@ from .core.scenario import CONTROLLERS, OBSERVERS, PLANT_MODELS, Scenario, load_
 from .core.simulate import RunResult, Status, simulate, simulate_batch
 
 from .paths import config_dir, scenario_path
+from .report import BagError
 
 DEFAULT_SCENARIO = config_dir() / "scenarios" / "paper_controller.yaml"
 
@@ -37,6 +41,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"aerial-ftc: error: {exc}", file=sys.stderr)
         return 2
     except FileExistsError as exc:
+        print(f"aerial-ftc: error: {exc}", file=sys.stderr)
+        return 2
+    except BagError as exc:
         print(f"aerial-ftc: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
@@ -64,7 +71,20 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--no-figures", action="store_true", help="write metrics.json only")
     sim.add_argument("--save-series", action="store_true",
                      help="also write the whole time series as series.npz")
+    sim.add_argument("--no-record", action="store_true",
+                     help="ros backend: do not record the topics to DIR/bag")
+    sim.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap",
+                     help="bag storage of the recording (default mcap)")
     sim.set_defaults(func=cmd_sim)
+
+    report = sub.add_parser("report", help="metrics.json and figures from a recorded bag alone")
+    report.add_argument("bag", type=Path, help="a rosbag2 bag directory (MCAP or sqlite3), or its .mcap file")
+    report.add_argument("--out", type=Path, required=True, help="output directory")
+    report.add_argument("--scenario", type=Path,
+                        help="the scenario file, when the bag has no scenario topic")
+    report.add_argument("--force", action="store_true", help="overwrite an existing output directory")
+    report.add_argument("--no-figures", action="store_true", help="write metrics.json only")
+    report.set_defaults(func=cmd_report)
 
     bench = sub.add_parser("bench", help="measure single-run and batch speed and peak memory")
     bench.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO)
@@ -80,7 +100,9 @@ def _parser() -> argparse.ArgumentParser:
     comp = sub.add_parser("compare", help="the proposed method against the baselines on one scenario")
     comp.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO)
     comp.add_argument("--out", type=Path, required=True, help="output directory")
-    comp.add_argument("--backend", choices=("core",), default="core")
+    comp.add_argument("--backend", choices=("core", "ros"), default="core",
+                      help="core (default): the runs in parallel without ROS; ros: every run over "
+                           "ROS topics in lockstep, one bag per run (quadrotor plant)")
     comp.add_argument("--plant", choices=PLANT_MODELS, help="override the scenario's plant model")
     comp.add_argument("--seeds", type=_seeds, default=(1, 2, 3, 4, 5), help="e.g. 1-5 or 1,3,7 (default 1-5)")
     comp.add_argument("--force", action="store_true", help="overwrite an existing output directory")
@@ -121,7 +143,8 @@ def cmd_sim(args) -> int:
     out = _output_dir(args.out, args.force)
     if args.backend == "ros":
         from .launcher import run_ros
-        result = run_ros(scenario, progress=_progress_bar(scenario.name))
+        result = run_ros(scenario, progress=_progress_bar(scenario.name),
+                         bag=None if args.no_record else out / "bag", force=args.force, storage=args.storage)
     else:
         result = simulate(scenario, progress=_progress_bar(scenario.name))
     write_run(result, out, figures=not args.no_figures, series=args.save_series)
@@ -175,12 +198,27 @@ def _progress_bar(name: str):
 def _summary(result: RunResult, out: Path) -> None:
     m = result.metrics
     settle = ", ".join(f"{k} {_fmt(v)}" for k, v in m["settling_time_s"].items())
+    speed = (f"{m['steps']} steps in {m['wall_time_s']:.2f} s ({m['real_time_factor']:.1f}x real time)"
+             if m.get("wall_time_s") else f"{m['steps']} steps")
     print(f"{m['scenario']}: {m['status']} | {m['controller']} on {m['plant']} | {m.get('backend', 'core')} backend | "
-          f"{m['steps']} steps in {m['wall_time_s']:.2f} s ({m['real_time_factor']:.1f}x real time)")
+          + speed)
     print(f"  settling (s): {settle}")
     print(f"  chattering {_fmt(m['chattering_N_per_s'])} N/s, saturation {_fmt(m['saturation_fraction'])}, "
           f"max deviation per event (m): {[_fmt(v, 'n/a') for v in m['max_deviation_m']]}")
+    if result.recording:
+        r = result.recording
+        print(f"  bag {r['bag']} ({r['storage']}): {sum(r['messages'].values())} messages on "
+              f"{len(r['messages'])} topics, {r['size_bytes'] / 2**20:.1f} MiB")
     print(f"  wrote {out}/metrics.json" + ("" if not (out / "figures").exists() else f" and {out}/figures/"))
+
+
+def cmd_report(args) -> int:
+    from .report import read_run
+    result = read_run(args.bag, scenario_path(args.scenario) if args.scenario else None)
+    out = _output_dir(args.out, args.force)
+    write_run(result, out, figures=not args.no_figures)
+    _summary(result, out)
+    return 0 if result.status is Status.OK else 1
 
 
 def _fmt(v, none: str = "never") -> str:
@@ -218,13 +256,24 @@ def cmd_bench(args) -> int:
         print(f"batch       : {label}: {args.runs} runs x {base.steps} steps in {wall:.2f} s = "
               f"{rate:,.0f} scenario-steps/s")
     if args.ros:
+        import tempfile
         from .launcher import run_ros
-        run = run_ros(scenario)
-        m = run.metrics
-        numbers["ros"] = {"steps": m["steps"], "wall_s": m["wall_time_s"], "real_time_factor": m["real_time_factor"],
-                          "steps_per_s": m["steps"] / m["wall_time_s"], "status": m["status"]}
-        print(f"ROS lockstep: {scenario.name}, {m['controller']} + {m['observer']} observer, every node in one "
-              f"process: {m['steps']} steps in {m['wall_time_s']:.2f} s = {m['real_time_factor']:.2f}x real time")
+        with tempfile.TemporaryDirectory() as tmp:
+            for key, bag in (("ros", None), ("ros_recording", Path(tmp) / "bag")):
+                run = run_ros(scenario, bag=bag)
+                m = run.metrics
+                numbers[key] = {"steps": m["steps"], "wall_s": m["wall_time_s"],
+                                "real_time_factor": m["real_time_factor"],
+                                "steps_per_s": m["steps"] / m["wall_time_s"], "status": m["status"]}
+                what = "recording every topic (MCAP, zstd)" if bag else "not recording"
+                print(f"ROS lockstep: {scenario.name}, {m['controller']} + {m['observer']} observer, every node "
+                      f"in one process, {what}: {m['steps']} steps in {m['wall_time_s']:.2f} s = "
+                      f"{m['real_time_factor']:.2f}x real time")
+                if bag:
+                    r = run.recording
+                    numbers[key]["bag_bytes"] = r["size_bytes"]
+                    numbers[key]["bag_messages"] = sum(r["messages"].values())
+                    print(f"bag         : {sum(r['messages'].values())} messages, {r['size_bytes'] / 2**20:.1f} MiB")
     numbers["peak_memory_MiB"] = max(resource.getrusage(who).ru_maxrss
                                      for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)) / 1024
     print(f"peak memory : {numbers['peak_memory_MiB']:.0f} MiB (largest process)")
@@ -253,7 +302,7 @@ def cmd_compare(args) -> int:
     if args.plant:
         scenario = scenario.with_overrides(plant={**scenario.raw.get("plant", {}), "model": args.plant})
     out = _output_dir(args.out, args.force)
-    table = compare(scenario, out, seeds=args.seeds)
+    table = compare(scenario, out, seeds=args.seeds, backend=args.backend)
     print((out / "compare.md").read_text())
     return 0 if all(s["status"] == ["ok"] for s in table["methods"].values()) else 1
 

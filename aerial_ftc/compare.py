@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import json
 import re
+import sys
 from pathlib import Path
 
 import numpy as np
 
+from .core.config import ConfigError
 from .core.metrics import CHANNELS, estimation_after_steps
 from .core.scenario import Scenario
 from .core.simulate import RunResult, simulate_many
@@ -48,21 +50,36 @@ def _type(section, default: str) -> str:
 
 
 def compare(scenario: Scenario, out: Path, *, seeds=(1, 2, 3, 4, 5), methods=None,
-            workers: int | None = None, figures: bool = True) -> dict:
+            workers: int | None = None, figures: bool = True, backend: str = "core") -> dict:
     """Run every method on every seed; write the table, the overlays and each method's
-    figures for the first seed into ``out``. Returns the table as a dict."""
+    figures for the first seed into ``out``. Returns the table as a dict.
+
+    ``backend`` core runs them in parallel without ROS; ros flies each over ROS topics in
+    lockstep, one after the other, and records each to ``out/bags/<method>_seed<N>``."""
     from .cli import write_run
     from .figures import write_overlay_figures
 
     methods = methods or METHODS
+    if backend == "ros" and scenario.plant["model"] != "quadrotor":
+        raise ConfigError("plant.model", "the ROS system flies the quadrotor plant (rotor lifts); "
+                          "compare the decoupled plant with --backend core")
     out.mkdir(parents=True, exist_ok=True)
     jobs = [(label, seed, method_scenario(scenario, c, o, seed))
             for label, (c, o) in methods.items() for seed in seeds]
-    results = simulate_many([s for _, _, s in jobs], workers=workers)
+    if backend == "ros":
+        from .launcher import run_ros
+        results = []
+        for i, (label, seed, s) in enumerate(jobs):
+            bag = out / "bags" / f"{slug(label)}_seed{seed}"
+            results.append(run_ros(s, bag=bag, force=True))
+            print(f"[{i + 1}/{len(jobs)}] {label}, seed {seed}: {results[-1].status.value}, "
+                  f"{results[-1].metrics['real_time_factor']:.1f}x real time, bag {bag}", file=sys.stderr)
+    else:
+        results = simulate_many([s for _, _, s in jobs], workers=workers)
     by_method: dict[str, list[RunResult]] = {}
     for (label, _, _), r in zip(jobs, results):
         by_method.setdefault(label, []).append(r)
-    table = {"scenario": scenario.name, "plant": scenario.plant["model"], "seeds": list(seeds),
+    table = {"scenario": scenario.name, "plant": scenario.plant["model"], "backend": backend, "seeds": list(seeds),
              "methods": {label: summarize(runs) for label, runs in by_method.items()}}
     (out / "compare.json").write_text(json.dumps(table, indent=2, allow_nan=False) + "\n")
     (out / "compare.md").write_text(markdown(table))
@@ -117,8 +134,11 @@ def _first_step(run: RunResult) -> float:
     return float((steps[0] + 1) * run.scenario.dt) if len(steps) else 0.0
 
 
-def _variation(run: RunResult) -> list[float]:
-    """Total variation per second of the commanded u1..u6 (N/s, rad/s^3)."""
+def _variation(run: RunResult) -> list[float] | None:
+    """Total variation per second of the commanded u1..u6 (N/s, rad/s^3); None for a run
+    over ROS, whose topics carry the rotor lifts but not the controller's virtual inputs."""
+    if "u" not in run.series:
+        return None
     u = run.series["u"]
     return (np.abs(np.diff(u, axis=0)).sum(axis=0) / (len(u) * run.scenario.dt)).tolist()
 
@@ -135,7 +155,7 @@ def _mean(values):
 
 
 def _mean_list(rows):
-    return np.mean(rows, axis=0).tolist()
+    return None if any(r is None for r in rows) else np.mean(rows, axis=0).tolist()
 
 
 def worst(values):
@@ -175,7 +195,9 @@ def markdown(table: dict) -> str:
               "u4..u6 (rad/s^3), mean over the seeds:", "",
               "| method | u1 | u2 | u3 | u4 | u5 | u6 |", "|---|---|---|---|---|---|---|"]
     for label, s in table["methods"].items():
-        lines.append("| " + " | ".join([label] + [f"{v:.0f}" for v in s["input_variation_per_s"]]) + " |")
+        values = s["input_variation_per_s"]
+        cells = [f"{v:.0f}" for v in values] if values else ["n/a (not on the ROS topics)"] + [""] * 5
+        lines.append("| " + " | ".join([label] + cells) + " |")
     est = {label: s["estimation"] for label, s in table["methods"].items() if s["estimation"]}
     if est:
         lines += ["", "Fault estimation (worst over the seeds): |rho_hat - rho| from 0.5 s after each "

@@ -56,6 +56,8 @@ class RunResult:
     events: list[tuple[float, str]]
     windows: list[tuple[float, float, str, str]]
     metrics: dict = field(default_factory=dict)
+    #: the bag of a recorded ROS run: path, storage, messages per topic, size_bytes
+    recording: dict | None = None
 
 
 def simulate(scenario: Scenario, *, chunk: int = 1000,

@@ -132,6 +132,18 @@ def stamp_of(data: bytes) -> tuple[int, int]:
     return stamp
 
 
+def stamp_ns(data: bytes, default: int) -> int:
+    """The stamp of a Header-first message (or a Clock) in ns; ``default`` when the bytes are
+    not little-endian CDR or too short to hold one."""
+    if not _cdr_le(data):
+        return default
+    try:
+        sec, nanosec = stamp_of(data)
+    except (struct.error, Malformed):
+        return default
+    return sec * 1_000_000_000 + nanosec
+
+
 def _after_header(data: bytes) -> int:
     return _string_end(data, 8)
 

@@ -125,9 +125,10 @@ BUILDERS = {Odometry: odometry, JointState: lifts_msg, Vector3Stamped: vector3, 
 class Topic:
     """A publisher of numbers: it packs them into the message's CDR bytes (:mod:`cdr`, a
     seventh of the cost of an rclpy message object) and logs what it sends when the in-process
-    launcher asks (``log = []``): the launcher's metrics are built from exactly the values that
-    went over the topic, without receiving every message a second time. An Odometry takes the
-    paper-convention state (12 values) and carries it as REP 103 says (:func:`pose_twist`)."""
+    launcher asks (``log = []``): the launcher's metrics are built from exactly the numbers that
+    went over the topic, as a report reads them back from a bag, without receiving every
+    message a second time. An Odometry takes the paper-convention state (12 values) and
+    carries it as REP 103 says (:func:`pose_twist`); its log holds those 13 numbers."""
 
     def __init__(self, node, kind, name: str, qos=None, frame: str = BODY):
         self.pub = node.create_publisher(kind, name, qos or DATA_QOS)
@@ -139,10 +140,11 @@ class Topic:
         self.log: list | None = None
 
     def send(self, stamp: tuple[int, int], values):
-        """Publish ``values`` stamped (sec, nanosec)."""
-        self.publish(self.encode(stamp[0], stamp[1], self.numbers(values)))
+        """Publish ``values`` stamped (sec, nanosec); the log holds the message's numbers."""
+        numbers = self.numbers(values)
+        self.publish(self.encode(stamp[0], stamp[1], numbers))
         if self.log is not None:
-            self.log.append((stamp[0] + 1e-9 * stamp[1], list(values)))
+            self.log.append((stamp, tuple(numbers)))
 
 
 def _same(values):

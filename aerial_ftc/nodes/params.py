@@ -48,7 +48,7 @@ def run_node(factory, args=None, *, spin=None) -> int:
     rclpy.init(args=args)
     try:
         node = factory()
-    except (ConfigError, ValueError) as exc:
+    except (ConfigError, ValueError, FileExistsError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         rclpy.try_shutdown()
         return 2

@@ -17,12 +17,14 @@ import time
 
 import numpy as np
 import rclpy
+import yaml
 from geometry_msgs.msg import AccelStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
 from ..core.backend import SCALAR
 from ..core.model import PlantParams, QuadrotorPlant
@@ -73,6 +75,7 @@ class PlantSimulatorNode(Node):
         self.on_done = None        # called once when the run ends (the in-process launcher)
         self.on_step = None        # called with k every 500 steps (progress)
         self.waiting_since = time.monotonic()
+        self.wall_start, self.wall = time.perf_counter(), 0.0
         self.diag = convert.Diagnostics(self, "simulation")
         self.state_out = convert.Topic(self, Odometry, "state")
         self.state_pub = self.state_out.pub
@@ -81,6 +84,9 @@ class PlantSimulatorNode(Node):
         # sim time; reliable and deep as the data topics, since it also paces the fault injector
         self.clock_out = convert.Topic(self, ClockMsg, "/clock")
         self.clock_pub = self.clock_out.pub
+        # the scenario itself, latched: a bag of the run holds everything needed to report on it
+        self.scenario_pub = self.create_publisher(String, "scenario", convert.LATCHED_QOS)
+        self.scenario_pub.publish(String(data=yaml.safe_dump(s.raw, sort_keys=False)))
         convert.subscribe(self, JointState, "rotor_lifts", cdr.efforts, self.on_lifts)
         convert.subscribe(self, Vector3Stamped, "fault/injected", cdr.vector, self.on_fault)
         convert.subscribe(self, Vector3Stamped, "fault_estimate", cdr.vector, self.on_estimate)
@@ -111,6 +117,7 @@ class PlantSimulatorNode(Node):
 
     def start(self):
         """Publish the first state (lockstep: the participants' answers drive the rest)."""
+        self.wall_start = time.perf_counter()
         self.publish_state()
 
     def publish_state(self):
@@ -213,6 +220,14 @@ class PlantSimulatorNode(Node):
         self.valid_steps = k
         self._finish("diverged", f"the vehicle diverged at t = {k * self.dt:.3f} s (docs/model.md)")
 
+    @property
+    def steps_run(self) -> int:
+        """Steps whose data the run's metrics cover: all of them, up to the first unhealthy
+        state (diverged), or up to where it stopped."""
+        if self.status == "ok":
+            return self.steps
+        return self.valid_steps if self.status == "diverged" else self.k
+
     def check_timeout(self):
         if self.done or self.mode != "lockstep":
             return
@@ -224,11 +239,15 @@ class PlantSimulatorNode(Node):
 
     def _finish(self, status: str, reason: str):
         self.status, self.reason, self.done = status, reason, True
+        self.wall = time.perf_counter() - self.wall_start
         t = self.k * self.dt
+        # the run's outcome, also for a report built from a bag (docs/recording.md)
+        outcome = {"status": status, "reason": reason, "steps": self.steps_run, "wall_time_s": repr(self.wall)}
         if status == "ok":
-            self.diag.report("ok", "run complete", t)
+            self.diag.report("ok", "run complete", t, **outcome)
         else:
-            self.diag.report("error", f"{'lockstep timeout' if status == 'timeout' else status}: {reason}", t)
+            self.diag.report("error", f"{'lockstep timeout' if status == 'timeout' else status}: {reason}", t,
+                             **outcome)
             self.get_logger().error(f"run ended ({status}): {reason}")
         if self.on_done is not None:
             self.on_done()

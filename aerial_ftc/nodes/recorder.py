@@ -1,0 +1,221 @@
+"""``recorder``: the configured topics to a rosbag2 bag (version 9, MCAP or sqlite3), via rosbags.
+
+Every topic (default: those of DESIGN §4, plus ``ground_truth/state`` and ``scenario``) is
+subscribed raw as soon as a publisher of it appears, with a QoS that matches what its
+publishers offer. The serialized bytes are written unchanged, and the publishers' offered QoS
+goes into the bag's metadata.
+
+The recorder does not take one message per executor callback. Its subscriptions sit on a
+helper node the executor never spins, with a KEEP_ALL history, and a timer (``drain_period_s``)
+takes everything waiting in one pass: an executor dispatch per message would cost as much as
+the message itself (docs/recording.md). In lockstep nothing is lost: a reliable KEEP_ALL
+reader keeps every sample until it is taken.
+
+Timestamps (``stamps``): ``header`` (the default) stamps each message with its header's time,
+or a Clock with its own time, so a lockstep bag is deterministic and its timeline is sim
+time. A message with no header takes the latest stamp recorded before it. ``receive`` uses
+the time the middleware received it, as ``ros2 bag record`` does.
+
+Crash safety (MCAP): every ``flush_period_s`` of wall time the open chunk is closed and
+written to the file. A recorder killed at any moment leaves a file whose complete records
+hold everything up to the last flush (``aerial-ftc report`` reads it; docs/recording.md).
+``metadata.yaml`` is written when the recorder stops cleanly (end of run, Ctrl-C, shutdown).
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from . import bag_writer, cdr
+from .params import declare, run_node
+
+#: the topics recorded by default: DESIGN §4, the true state and the scenario
+DEFAULT_TOPICS = ["state", "reference", "rotor_lifts", "fault_estimate", "disturbance_estimate",
+                  "fault/injected", "ground_truth/state", "ground_truth/disturbance",
+                  "controller/sliding_surface", "controller/adaptive_gain", "/diagnostics", "/clock",
+                  "scenario"]
+
+#: message types that start with a std_msgs/Header (or, for Clock, a time at the same place)
+STAMPED = {"nav_msgs/msg/Odometry", "sensor_msgs/msg/JointState", "geometry_msgs/msg/Vector3Stamped",
+           "geometry_msgs/msg/AccelStamped", "geometry_msgs/msg/TwistStamped",
+           "geometry_msgs/msg/PoseStamped", "sensor_msgs/msg/Imu", "diagnostic_msgs/msg/DiagnosticArray",
+           "rosgraph_msgs/msg/Clock"}
+
+
+def _message_class(type_name: str):
+    """``pkg/msg/Name`` -> the Python message class."""
+    pkg, _, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+def _qos_row(profile) -> list:
+    """An offered rclpy QoSProfile as the writer process takes it (bag_writer.TOPIC)."""
+    return [int(profile.history), int(profile.depth), int(profile.reliability), int(profile.durability),
+            profile.deadline.nanoseconds, profile.lifespan.nanoseconds, int(profile.liveliness),
+            profile.liveliness_lease_duration.nanoseconds, bool(profile.avoid_ros_namespace_conventions)]
+
+
+class _Topic:
+    def __init__(self, name, type_name, sub, connection, stamped):
+        self.name, self.type_name, self.sub, self.connection = name, type_name, sub, connection
+        self.take, self.kind, self.stamped = sub.handle.take_message, sub.msg_type, stamped
+        self.count = 0
+
+
+class RecorderNode(Node):
+    def __init__(self, bag: str | None = None, topics: list[str] | None = None, *,
+                 force: bool | None = None, **kwargs):
+        super().__init__("recorder", **kwargs)
+        path = declare(self, "bag", bag or time.strftime("bags/aerial_ftc_%Y%m%d_%H%M%S"),
+                       "directory of the bag to write (must not exist, unless force)", read_only=True)
+        self.topic_names = declare(self, "topics", list(topics or DEFAULT_TOPICS),
+                                   "topics to record (relative names resolve in the node's namespace)",
+                                   read_only=True)
+        storage = declare(self, "storage", "mcap", "bag storage: mcap or sqlite3", read_only=True)
+        self.stamps = declare(self, "stamps", "header", "message timestamps: header (the message's own "
+                              "stamp; sim time in simulation) or receive (the middleware's receive time)",
+                              read_only=True)
+        overwrite = declare(self, "force", bool(force), "replace an existing bag directory", read_only=True)
+        compress = declare(self, "compress", True, "zstd-compress the MCAP chunks (as ros2 bag does)",
+                           read_only=True)
+        self.flush_period = declare(self, "flush_period_s", 1.0, "wall time between two flushes to "
+                                    "the file; a crash loses at most this much (s)", low=0.01, high=600.0)
+        drain = declare(self, "drain_period_s", 0.02, "wall time between two passes that take the "
+                        "waiting messages (s)", low=0.001, high=1.0, read_only=True)
+        if storage not in ("mcap", "sqlite3"):
+            raise ValueError(f"recorder: parameter 'storage' must be mcap or sqlite3, got {storage!r}")
+        if self.stamps not in ("header", "receive"):
+            raise ValueError(f"recorder: parameter 'stamps' must be header or receive, got {self.stamps!r}")
+        self.path = Path(path)
+        if self.path.exists():
+            if not overwrite:
+                raise FileExistsError(f"recorder: {self.path} exists; choose another bag path or set "
+                                      "force (--force) to replace it")
+            shutil.rmtree(self.path) if self.path.is_dir() else self.path.unlink()
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.storage = storage
+        self.writer = subprocess.Popen([sys.executable, "-m", "aerial_ftc.nodes.bag_writer"],
+                                       stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+        self._send(bag_writer.OPEN, json.dumps({"path": str(self.path), "storage": storage,
+                                                "compress": compress}).encode())
+        # the subscriptions live on a node no executor spins: the drain timer takes their messages
+        self.holder = Node("recorder_subscriptions", context=self.context, namespace=self.get_namespace(),
+                           start_parameter_services=False)
+        self.topics: dict[str, _Topic] = {}
+        self.last_ns = 0
+        self.closed = False
+        self.discover()
+        self.create_timer(0.1, self.discover)
+        self.create_timer(drain, self.drain)
+        self.create_timer(self.flush_period, self.flush)
+        self.get_logger().info(f"recording {len(self.topic_names)} topics to {self.path} ({storage})")
+
+    # --- topics
+    def discover(self) -> int:
+        """Subscribe to every configured topic that has a publisher now; returns how many are
+        subscribed."""
+        for name in self.topic_names:
+            if name in self.topics:
+                continue
+            resolved = self.holder.resolve_topic_name(name)
+            infos = self.holder.get_publishers_info_by_topic(resolved)
+            if not infos:
+                continue
+            types = sorted({i.topic_type for i in infos})
+            if len(types) > 1:
+                self.get_logger().error(f"{resolved} is published with several types {types}; not recorded")
+                continue
+            self._subscribe(name, resolved, types[0], [i.qos_profile for i in infos])
+        return len(self.topics)
+
+    def _subscribe(self, name, resolved, type_name, offered):
+        reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+        latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+        qos = QoSProfile(history=HistoryPolicy.KEEP_ALL,
+                         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+        kind = _message_class(type_name)
+        sub = self.holder.create_subscription(kind, resolved, lambda _: None, qos, raw=True)
+        index = len(self.topics) + 1
+        self._send(bag_writer.TOPIC, json.dumps({"id": index, "topic": resolved, "type": type_name,
+                                                 "qos": [_qos_row(q) for q in offered]}).encode())
+        self.topics[name] = _Topic(resolved, type_name, sub, index, type_name in STAMPED)
+
+    def matched(self) -> bool:
+        """Every subscribed topic is connected to all of its publishers (the launcher waits for
+        this before the first step, so nothing is lost)."""
+        return all(t.sub.get_publisher_count() >= 1 for t in self.topics.values())
+
+    # --- data
+    def drain(self):
+        """Take every waiting message of every topic and write it."""
+        if self.closed:
+            return
+        batch, pack, header = bytearray(), bag_writer.RECORD.pack, self.stamps == "header"
+        for topic in self.topics.values():
+            take, kind, index = topic.take, topic.kind, topic.connection
+            while True:
+                got = take(kind, True)
+                if got is None:
+                    break
+                data, info = got
+                if not header:
+                    ns = info["received_timestamp"]
+                elif topic.stamped:
+                    ns = self.last_ns = cdr.stamp_ns(data, self.last_ns)
+                else:
+                    ns = self.last_ns
+                batch += pack(index, ns, len(data))
+                batch += data
+                topic.count += 1
+        if batch:
+            self._send(bag_writer.DATA, batch)
+
+    def flush(self):
+        """Have the writer put what it holds into the file: a killed recorder keeps
+        everything up to here."""
+        if not self.closed:
+            self._send(bag_writer.FLUSH)
+
+    def _send(self, op: int, payload: bytes = b""):
+        self.writer.stdin.write(bag_writer.frame(op, bytes(payload)))
+        self.writer.stdin.flush()
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Messages written per topic (resolved name)."""
+        return {t.name: t.count for t in self.topics.values()}
+
+    def close(self):
+        """Take what is left, write the index and metadata.yaml."""
+        if self.closed:
+            return
+        self.drain()
+        self.closed = True
+        self._send(bag_writer.CLOSE)
+        answer = self.writer.stdout.readline().decode().strip()
+        self.writer.stdin.close()
+        self.writer.wait(timeout=60)
+        self.holder.destroy_node()
+        written = int(answer.split()[1]) if answer.startswith("closed") else None
+        if written != sum(self.counts.values()):
+            raise RuntimeError(f"recorder: the bag writer wrote {written} of {sum(self.counts.values())} "
+                               f"messages to {self.path} (exit code {self.writer.returncode})")
+        self.get_logger().info(f"bag {self.path}: {written} messages")
+
+    def destroy_node(self):
+        self.close()
+        return super().destroy_node()
+
+
+def main(args=None):
+    return run_node(RecorderNode, args)

@@ -1,0 +1,176 @@
+"""``aerial-ftc report BAG``: a run rebuilt from a rosbag2 bag alone.
+
+The bag may be MCAP or sqlite3, written by the recorder or by ``ros2 bag record``, and closed
+cleanly or cut short by a crash: an MCAP file without its index is read record by record, up
+to where it ends. The scenario comes from the bag's ``scenario`` topic, which the plant
+simulator publishes latched, unless ``--scenario`` names one. The run's outcome (status, steps,
+wall time) comes from the plant's last report on ``/diagnostics``. Every series is decoded
+from the bytes with the codecs the nodes use (``nodes/cdr.py``) and goes through
+:func:`aerial_ftc.runs.run_result`, as the launcher's does, so the metrics equal the run's to
+the last digit.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from pathlib import Path
+
+import yaml
+
+from .core.config import ConfigError
+from .core.scenario import Scenario, load_scenario, parse_scenario
+from .core.simulate import RunResult, Status
+from .runs import REQUIRED, SERIES, run_result
+
+PLANT_STATUS = "plant_simulator: simulation"
+
+
+class BagError(ValueError):
+    """A bag that cannot be reported on, and why."""
+
+
+def read_run(path: Path, scenario_file: Path | None = None) -> RunResult:
+    """The run recorded in the bag at ``path`` (a bag directory, or its .mcap / .db3 file)."""
+    from .nodes import cdr
+
+    topics, messages = _read(Path(path))
+    wanted = {topic: name for name, (topic, _, _) in SERIES.items()}
+    found = _match(topics, [*wanted, "scenario", "diagnostics"])
+    missing = [SERIES[name][0] for name in REQUIRED if SERIES[name][0] not in found]
+    if missing:
+        raise BagError(f"{path}: no messages on {', '.join(missing)}, needed to rebuild the run "
+                       f"(the bag has {', '.join(sorted(topics)) or 'no topics'}); record the topics "
+                       "of DESIGN §4 (aerial-ftc sim records them all)")
+    scenario = _scenario(path, found, messages, scenario_file)
+    series, counts = {}, {}
+    for topic, name in wanted.items():
+        if topic not in found:
+            continue
+        decode = _decoder(SERIES[name][1], cdr)
+        try:
+            series[name] = [decode(data) for data in messages[found[topic]]]
+        except cdr.Malformed as exc:
+            raise BagError(f"{path}: a malformed message on {found[topic]}: {exc}") from None
+        counts[name] = len(series[name])
+    status, steps, wall, reason = _outcome(found, messages, series, scenario)
+    return run_result(scenario, series, steps, status, wall, reason, counts)
+
+
+def _decoder(numbers: int, cdr):
+    if numbers == 13:
+        def odometry(data):
+            stamp, pose, twist = cdr.odometry(data)
+            return stamp, pose + twist
+        return odometry
+    if numbers == 4:
+        return cdr.efforts
+    return lambda data: cdr.vector(data, numbers)
+
+
+# --- reading ---------------------------------------------------------------------------------
+
+def _read(path: Path) -> tuple[dict[str, str], dict[str, list[bytes]]]:
+    """(topic -> type, topic -> serialized messages in bag order) of every topic."""
+    if not path.exists():
+        raise BagError(f"{path}: no such bag (give a bag directory with metadata.yaml, or its "
+                       ".mcap or .db3 file)")
+    if path.is_dir() and (path / "metadata.yaml").exists():
+        return _read_rosbags(path)
+    files = [path] if path.is_file() else sorted(path.glob("*.mcap"))
+    if not files:
+        raise BagError(f"{path}: holds no bag (no metadata.yaml and no .mcap file)")
+    if files[0].suffix != ".mcap":
+        raise BagError(f"{path}: a {files[0].suffix or 'plain'} file without the bag's metadata.yaml; "
+                       "give the bag directory")
+    return _read_mcap(files[0])
+
+
+def _read_rosbags(path: Path):
+    from rosbags.rosbag2 import Reader, ReaderError
+    types, messages = {}, defaultdict(list)
+    try:
+        with Reader(path) as reader:
+            for c in reader.connections:
+                types[c.topic] = c.msgtype
+            for connection, _, data in reader.messages():
+                messages[connection.topic].append(bytes(data))
+    except ReaderError as exc:
+        raise BagError(f"{path}: not a readable rosbag2 bag: {exc}") from None
+    except Exception as exc:              # a storage file cut short or corrupt
+        raise BagError(f"{path}: the bag is truncated or corrupt ({type(exc).__name__}: {exc}); "
+                       f"read {sum(map(len, messages.values()))} messages before it") from None
+    if not any(messages.values()):
+        raise BagError(f"{path}: the bag holds no messages")
+    return types, messages
+
+
+def _read_mcap(file: Path):
+    """An MCAP file record by record, also one without its summary and footer (a recorder
+    killed before it closed the bag): everything up to the last complete record."""
+    from mcap.exceptions import McapError
+    from mcap.reader import NonSeekingReader
+    types, messages = {}, defaultdict(list)
+    if file.stat().st_size == 0:
+        raise BagError(f"{file}: the file is empty")
+    with file.open("rb") as f:
+        try:
+            for schema, channel, message in NonSeekingReader(f).iter_messages(log_time_order=False):
+                types[channel.topic] = schema.name if schema else ""
+                messages[channel.topic].append(message.data)
+        except (McapError, EOFError, ValueError) as exc:
+            if not any(messages.values()):
+                raise BagError(f"{file}: not a readable MCAP bag ({type(exc).__name__}: {exc})") from None
+            # the end of a file cut short by a crash: keep what came before it
+    if not any(messages.values()):
+        raise BagError(f"{file}: the bag holds no messages")
+    return types, messages
+
+
+def _match(topics, names) -> dict[str, str]:
+    """name (relative) -> the bag's topic: ``/name``, else the one topic ending in ``/name``."""
+    found = {}
+    for name in names:
+        if f"/{name}" in topics:
+            found[name] = f"/{name}"
+            continue
+        candidates = sorted(t for t in topics if t.endswith(f"/{name}"))
+        if len(candidates) == 1:
+            found[name] = candidates[0]
+        elif candidates:
+            raise BagError(f"several vehicles' {name} in the bag ({', '.join(candidates)}); "
+                           "report on one namespace at a time")
+    return found
+
+
+def _scenario(path, found, messages, scenario_file) -> Scenario:
+    if scenario_file is not None:
+        return load_scenario(scenario_file)
+    if "scenario" not in found:
+        raise BagError(f"{path}: no scenario topic in the bag (the plant simulator publishes it); "
+                       "give the scenario file with --scenario")
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import String
+    text = deserialize_message(messages[found["scenario"]][-1], String).data
+    try:
+        return parse_scenario(yaml.safe_load(text))
+    except (ConfigError, yaml.YAMLError) as exc:
+        raise BagError(f"{path}: the bag's scenario does not parse: {exc}") from None
+
+
+def _outcome(found, messages, series, scenario):
+    """(status, steps, wall time, reason) from the plant's last outcome on /diagnostics, or,
+    without one, the steps the bag holds and status interrupted."""
+    if "diagnostics" in found:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.serialization import deserialize_message
+        for data in reversed(messages[found["diagnostics"]]):
+            for st in deserialize_message(data, DiagnosticArray).status:
+                values = {kv.key: kv.value for kv in st.values}
+                if st.name.endswith(PLANT_STATUS) and "steps" in values:
+                    return (Status(values["status"]), int(values["steps"]), float(values["wall_time_s"]),
+                            values.get("reason", ""))
+    last = max(round((s + 1e-9 * ns) / scenario.dt) for (s, ns), _ in series["state"])
+    steps = min(last + 1, scenario.steps)
+    return (Status.INTERRUPTED, steps, None,
+            f"the bag ends at t = {steps * scenario.dt:.3f} s without the run's outcome "
+            "(the recording stopped before the run ended)")

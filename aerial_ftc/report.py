@@ -53,7 +53,22 @@ def read_run(path: Path, scenario_file: Path | None = None) -> RunResult:
             raise BagError(f"{path}: a malformed message on {found[topic]}: {exc}") from None
         counts[name] = len(series[name])
     status, steps, wall, reason = _outcome(found, messages, series, scenario)
+    _check_complete(path, series, steps, scenario.dt)
     return run_result(scenario, series, steps, status, wall, reason, counts)
+
+
+def _check_complete(path, series, steps: int, dt: float):
+    """Every step of the run on every series the metrics use, or an error saying which are
+    missing (a recorder started late, or a lossy QoS)."""
+    for name in (*REQUIRED, "rho_hat"):
+        if name not in series:
+            continue
+        seen = {round((s + 1e-9 * ns) / dt) for (s, ns), _ in series[name]}
+        missing = [k for k in range(steps) if k not in seen]
+        if missing:
+            raise BagError(f"{path}: {SERIES[name][0]} misses {len(missing)} of the run's {steps} steps "
+                           f"(the first at t = {missing[0] * dt:.3f} s): the recording did not hold the whole "
+                           "run; metrics need every step (docs/recording.md)")
 
 
 def _decoder(numbers: int, cdr):
@@ -169,8 +184,9 @@ def _outcome(found, messages, series, scenario):
                 if st.name.endswith(PLANT_STATUS) and "steps" in values:
                     return (Status(values["status"]), int(values["steps"]), float(values["wall_time_s"]),
                             values.get("reason", ""))
-    last = max(round((s + 1e-9 * ns) / scenario.dt) for (s, ns), _ in series["state"])
-    steps = min(last + 1, scenario.steps)
+    # the steps every required topic has (a recording cut short may hold a state unanswered)
+    steps = min(scenario.steps, *(1 + max(round((s + 1e-9 * ns) / scenario.dt) for (s, ns), _ in series[name])
+                                  for name in REQUIRED))
     return (Status.INTERRUPTED, steps, None,
             f"the bag ends at t = {steps * scenario.dt:.3f} s without the run's outcome "
             "(the recording stopped before the run ended)")

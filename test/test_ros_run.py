@@ -21,10 +21,13 @@ def test_every_node_runs_as_its_own_process_with_the_params_file(tmp_path, domai
     scenario.write_text(yaml.safe_dump(raw))
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     args = ["--ros-args", "--params-file", str(ROOT / "config" / "sim.yaml"), "-p", f"scenario:={scenario}"]
+    bag = tmp_path / "bag"
+    recorder = subprocess.Popen([str(BIN / "recorder"), "--ros-args", "-p", f"bag:={bag}"], env=env,
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     others = [subprocess.Popen([str(BIN / n), *args], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                               text=True) for n in NODES]
+                               text=True) for n in NODES] + [recorder]
     try:
-        plant = subprocess.run([str(BIN / "plant_simulator"), *args], env=env, capture_output=True, text=True,
+        plant = subprocess.run([str(BIN / "plant_simulator"), *args, "-p", "recorders:=1"], env=env, capture_output=True, text=True,
                                timeout=120)
         assert plant.returncode == 0, plant.stdout + plant.stderr
         assert "run ended: ok" in plant.stdout + plant.stderr
@@ -32,9 +35,14 @@ def test_every_node_runs_as_its_own_process_with_the_params_file(tmp_path, domai
         for p in others:
             p.send_signal(signal.SIGINT)
         outputs = [p.communicate(timeout=30)[0] for p in others]
-    for name, p, out in zip(NODES, others, outputs):
+    for name, p, out in zip(NODES + ("recorder",), others, outputs):
         assert p.returncode == 0, f"{name} exited with {p.returncode}:\n{out}"
         assert "Traceback" not in out, out
+    # the recorder as its own process: a closed bag that reports the run (what it caught of it)
+    from aerial_ftc.report import read_run
+    run = read_run(bag)
+    print(run.metrics["status"], run.metrics["steps"], run.metrics["messages"])
+    assert run.metrics["status"] == "ok" and run.metrics["steps"] == 300
 
 
 def test_a_node_without_its_scenario_says_what_to_do(domain_id):

@@ -13,6 +13,9 @@ Protocol: frames of ``<B I`` (op, payload length) and the payload.
 - ``FLUSH``: the open chunk goes to the file (a crash keeps everything up to here)
 - ``CLOSE``: index and metadata.yaml; answers ``closed <count>`` on stdout
 
+With ``AERIAL_FTC_BAG_WRITER_LOG`` set, every flush prints ``bag_writer: flushed <count>`` to
+stderr (the messages in the file so far).
+
 If stdin ends without CLOSE (the recorder was killed), the bag is closed all the same, with
 everything that arrived.
 """
@@ -20,6 +23,7 @@ everything that arrived.
 from __future__ import annotations
 
 import json
+import os
 import struct
 import sys
 
@@ -82,6 +86,8 @@ class BagFile:
             storage.bio.flush()
         else:
             storage.conn.commit()
+        if os.environ.get("AERIAL_FTC_BAG_WRITER_LOG"):       # for tests and debugging
+            print(f"bag_writer: flushed {self.count}", file=sys.stderr, flush=True)
 
     def close(self):
         self.writer.close()

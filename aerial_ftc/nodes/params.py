@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 
 from ..core.scenario import load_scenario
 from ..paths import scenario_path
@@ -20,7 +20,9 @@ def declare(node, name: str, default, description: str, *, read_only: bool = Fal
                      else ParameterType.PARAMETER_DOUBLE_ARRAY)
     else:
         desc.type = _TYPES[type(default)]
-    if low is not None and high is not None:
+    if low is not None and high is not None and desc.type == ParameterType.PARAMETER_INTEGER:
+        desc.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
+    elif low is not None and high is not None:
         desc.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
     return node.declare_parameter(name, default, desc).value
 

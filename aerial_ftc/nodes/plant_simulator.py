@@ -57,6 +57,9 @@ class PlantSimulatorNode(Node):
         unknown = sorted(set(self.participants) - set(PARTICIPANTS))
         if unknown:
             raise ValueError(f"plant_simulator: unknown participants {unknown}; known: {sorted(PARTICIPANTS)}")
+        self.recorders = declare(self, "recorders", 0, "recorders (ros2 run aerial_ftc recorder) to wait "
+                                 "for before the first state, as separate processes: each subscribes to "
+                                 "every topic the plant publishes", low=0, high=16, read_only=True)
         self.step_timeout = declare(self, "step_timeout_s", 5.0, "wall-clock time a participant may take "
                                     "to answer a state before the run ends with status timeout (s)",
                                     low=0.001, high=3600.0)
@@ -110,10 +113,13 @@ class PlantSimulatorNode(Node):
         self.noise = self.exo.noise.sample(CHUNK).tolist()
 
     def participants_listening(self) -> bool:
-        """The controller and the observer read ``state``, the fault injector ``/clock``."""
-        on_state = sum(p in self.participants for p in ("controller", "observer"))
+        """The controller and the observer read ``state``, the fault injector ``/clock``, and
+        each recorder every topic of the plant."""
+        on_state = sum(p in self.participants for p in ("controller", "observer")) + self.recorders
+        on_clock = ("fault_injector" in self.participants) + self.recorders
         return (self.state_pub.get_subscription_count() >= on_state
-                and ("fault_injector" not in self.participants or self.clock_pub.get_subscription_count() >= 1))
+                and self.clock_pub.get_subscription_count() >= on_clock
+                and all(t.pub.get_subscription_count() >= self.recorders for t in (self.truth_out, self.dist_out)))
 
     def start(self):
         """Publish the first state (lockstep: the participants' answers drive the rest)."""
@@ -261,6 +267,12 @@ def _run(node: PlantSimulatorNode):
         if time.monotonic() - waited > 5.0:
             node.get_logger().info(f"waiting for the participants {node.participants} to subscribe to state")
             waited = time.monotonic()
+    if node.recorders:
+        # the participants' publishers must reach the recorders too, which the plant cannot
+        # see: give that discovery the time it takes on one host (docs/recording.md)
+        settle = time.monotonic() + 1.0
+        while rclpy.ok() and time.monotonic() < settle:
+            rclpy.spin_once(node, timeout_sec=0.05)
     node.start()
     while rclpy.ok() and not node.done:
         rclpy.spin_once(node, timeout_sec=0.1)

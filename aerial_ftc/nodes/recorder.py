@@ -1,9 +1,11 @@
 """``recorder``: the configured topics to a rosbag2 bag (version 9, MCAP or sqlite3), via rosbags.
 
-Every topic (default: those of DESIGN §4, plus ``ground_truth/state`` and ``scenario``) is
-subscribed raw as soon as a publisher of it appears, with a QoS that matches what its
-publishers offer. The serialized bytes are written unchanged, and the publishers' offered QoS
-goes into the bag's metadata.
+The default topics (those of DESIGN §4, plus ``ground_truth/state`` and ``scenario``) are
+subscribed raw at start, with the QoS the nodes offer, so a run started after the recorder is
+recorded from its first message; any other configured topic is subscribed as soon as a
+publisher of it appears, with a QoS that matches what its publishers offer. The serialized
+bytes are written unchanged. Before a topic's first message the offered QoS of its
+publishers, as the ROS graph reports them, goes into the bag's metadata.
 
 The recorder does not take one message per executor callback. Its subscriptions sit on a
 helper node the executor never spins, with a KEEP_ALL history, and a timer (``drain_period_s``)
@@ -44,6 +46,20 @@ DEFAULT_TOPICS = ["state", "reference", "rotor_lifts", "fault_estimate", "distur
                   "controller/sliding_surface", "controller/adaptive_gain", "/diagnostics", "/clock",
                   "scenario"]
 
+#: the types of the default topics: subscribed at start, before their publishers appear, so a
+#: run started after the recorder is recorded from its first message
+KNOWN_TYPES = {"state": "nav_msgs/msg/Odometry", "reference": "geometry_msgs/msg/PoseStamped",
+               "rotor_lifts": "sensor_msgs/msg/JointState", "fault_estimate": "geometry_msgs/msg/Vector3Stamped",
+               "disturbance_estimate": "geometry_msgs/msg/Vector3Stamped",
+               "fault/injected": "geometry_msgs/msg/Vector3Stamped", "ground_truth/state": "nav_msgs/msg/Odometry",
+               "ground_truth/disturbance": "geometry_msgs/msg/AccelStamped",
+               "controller/sliding_surface": "geometry_msgs/msg/TwistStamped",
+               "controller/adaptive_gain": "geometry_msgs/msg/AccelStamped",
+               "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray", "/clock": "rosgraph_msgs/msg/Clock",
+               "scenario": "std_msgs/msg/String"}
+#: ... and the QoS their publishers offer (the latched ones transient local)
+LATCHED = {"reference", "scenario"}
+
 #: message types that start with a std_msgs/Header (or, for Clock, a time at the same place)
 STAMPED = {"nav_msgs/msg/Odometry", "sensor_msgs/msg/JointState", "geometry_msgs/msg/Vector3Stamped",
            "geometry_msgs/msg/AccelStamped", "geometry_msgs/msg/TwistStamped",
@@ -65,10 +81,11 @@ def _qos_row(profile) -> list:
 
 
 class _Topic:
-    def __init__(self, name, type_name, sub, connection, stamped):
-        self.name, self.type_name, self.sub, self.connection = name, type_name, sub, connection
+    def __init__(self, name, type_name, sub, index, stamped):
+        self.name, self.type_name, self.sub, self.index = name, type_name, sub, index
         self.take, self.kind, self.stamped = sub.handle.take_message, sub.msg_type, stamped
         self.count = 0
+        self.announced = False      # its connection (type, offered QoS) sent to the writer
 
 
 class RecorderNode(Node):
@@ -121,12 +138,15 @@ class RecorderNode(Node):
 
     # --- topics
     def discover(self) -> int:
-        """Subscribe to every configured topic that has a publisher now; returns how many are
-        subscribed."""
+        """Subscribe to every configured topic of a known type (the defaults) and to every other
+        one that has a publisher now; returns how many are subscribed."""
         for name in self.topic_names:
             if name in self.topics:
                 continue
             resolved = self.holder.resolve_topic_name(name)
+            if name in KNOWN_TYPES:
+                self._subscribe(name, resolved, KNOWN_TYPES[name], reliable=True, latched=name in LATCHED)
+                continue
             infos = self.holder.get_publishers_info_by_topic(resolved)
             if not infos:
                 continue
@@ -134,26 +154,34 @@ class RecorderNode(Node):
             if len(types) > 1:
                 self.get_logger().error(f"{resolved} is published with several types {types}; not recorded")
                 continue
-            self._subscribe(name, resolved, types[0], [i.qos_profile for i in infos])
+            offered = [i.qos_profile for i in infos]
+            self._subscribe(name, resolved, types[0],
+                            reliable=all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered),
+                            latched=all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered))
         return len(self.topics)
 
-    def _subscribe(self, name, resolved, type_name, offered):
-        reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
-        latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+    def _subscribe(self, name, resolved, type_name, *, reliable: bool, latched: bool):
         qos = QoSProfile(history=HistoryPolicy.KEEP_ALL,
                          reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
-        kind = _message_class(type_name)
-        sub = self.holder.create_subscription(kind, resolved, lambda _: None, qos, raw=True)
-        index = len(self.topics) + 1
-        self._send(bag_writer.TOPIC, json.dumps({"id": index, "topic": resolved, "type": type_name,
+        sub = self.holder.create_subscription(_message_class(type_name), resolved, lambda _: None, qos, raw=True)
+        self.topics[name] = _Topic(resolved, type_name, sub, len(self.topics) + 1, type_name in STAMPED)
+
+    def _announce(self, topic: _Topic):
+        """The topic's connection, with its publishers' offered QoS, goes to the writer before
+        its first message (a message has arrived, so its publishers are known)."""
+        offered = [i.qos_profile for i in self.holder.get_publishers_info_by_topic(topic.name)]
+        if not offered:               # gone again: what the recorder's subscription accepts
+            offered = [topic.sub.qos_profile]
+        self._send(bag_writer.TOPIC, json.dumps({"id": topic.index, "topic": topic.name, "type": topic.type_name,
                                                  "qos": [_qos_row(q) for q in offered]}).encode())
-        self.topics[name] = _Topic(resolved, type_name, sub, index, type_name in STAMPED)
+        topic.announced = True
 
     def matched(self) -> bool:
         """Every subscribed topic is connected to all of its publishers (the launcher waits for
         this before the first step, so nothing is lost)."""
-        return all(t.sub.get_publisher_count() >= 1 for t in self.topics.values())
+        return all(t.sub.get_publisher_count() >= 1 for t in self.topics.values()
+                   if self.holder.get_publishers_info_by_topic(t.name))
 
     # --- data
     def drain(self):
@@ -162,11 +190,16 @@ class RecorderNode(Node):
             return
         batch, pack, header = bytearray(), bag_writer.RECORD.pack, self.stamps == "header"
         for topic in self.topics.values():
-            take, kind, index = topic.take, topic.kind, topic.connection
+            take, kind, index = topic.take, topic.kind, topic.index
             while True:
                 got = take(kind, True)
                 if got is None:
                     break
+                if not topic.announced:
+                    if batch:                # the writer must know the topic before its data
+                        self._send(bag_writer.DATA, batch)
+                        batch = bytearray()
+                    self._announce(topic)
                 data, info = got
                 if not header:
                     ns = info["received_timestamp"]
@@ -192,8 +225,8 @@ class RecorderNode(Node):
 
     @property
     def counts(self) -> dict[str, int]:
-        """Messages written per topic (resolved name)."""
-        return {t.name: t.count for t in self.topics.values()}
+        """Messages written per topic (resolved name), for the topics that had any."""
+        return {t.name: t.count for t in self.topics.values() if t.count}
 
     def close(self):
         """Take what is left, write the index and metadata.yaml."""

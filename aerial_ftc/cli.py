@@ -113,6 +113,9 @@ def _parser() -> argparse.ArgumentParser:
     rep.add_argument("experiment", choices=("a", "b", "c", "all"))
     rep.add_argument("--out", type=Path, required=True, help="output directory (one folder per experiment)")
     rep.add_argument("--seeds", type=_seeds, default=(1, 2, 3, 4, 5))
+    rep.add_argument("--backend", choices=("core", "ros"), default="core",
+                     help="ros: experiments b and c over ROS topics, a bag per run (a, on the decoupled "
+                          "plant, always runs on the core)")
     rep.add_argument("--force", action="store_true")
     rep.set_defaults(func=cmd_reproduce)
 
@@ -316,7 +319,8 @@ def cmd_reproduce(args) -> int:
         file, plant = EXPERIMENTS[name]
         scenario = load_scenario(DEFAULT_SCENARIO.parent / file)
         scenario = scenario.with_overrides(plant={**scenario.raw.get("plant", {}), "model": plant})
-        table = compare(scenario, out / f"experiment_{name}", seeds=args.seeds)
+        backend = "core" if plant == "decoupled" else args.backend
+        table = compare(scenario, out / f"experiment_{name}", seeds=args.seeds, backend=backend)
         print(f"## experiment {name}\n")
         print((out / f"experiment_{name}" / "compare.md").read_text())
         failed += any(s["status"] != ["ok"] for s in table["methods"].values())

@@ -28,3 +28,21 @@ def test_compare_writes_the_table_and_the_overlays(tmp_path):
 def test_worst_and_fmt():
     assert worst([0.5, 1.5]) == 1.5 and worst([0.5, None]) is None and worst([]) is None
     assert fmt(None) == "never" and fmt(0.0123, 100) == "1.23" and fmt(None, none="n/a") == "n/a"
+
+
+def test_compare_over_ros_records_a_bag_per_run_and_equals_the_core(tmp_path, domain_id, monkeypatch):
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id))
+    s = load_scenario(ROOT / "config" / "scenarios" / "paper_controller.yaml", duration=2.5)
+    methods = {k: METHODS[k] for k in ("ANFTSM-FTC + adaptive observer (proposed)", "cascaded PID")}
+    ros = compare(s, tmp_path / "ros", seeds=(1,), methods=methods, backend="ros")
+    core = compare(s, tmp_path / "core", seeds=(1,), methods=methods, figures=False)
+    assert ros["backend"] == "ros" and core["backend"] == "core"
+    bags = sorted(p.name for p in (tmp_path / "ros" / "bags").iterdir())
+    assert bags == ["anftsm_ftc_adaptive_observer_proposed_seed1", "cascaded_pid_seed1"]
+    assert all((tmp_path / "ros" / "bags" / b / "metadata.yaml").exists() for b in bags)
+    for label in methods:
+        r, c = ros["methods"][label], core["methods"][label]
+        assert r["settling_position_s"] == c["settling_position_s"] and r["status"] == ["ok"]
+        assert r["input_variation_per_s"] is None          # the ROS topics carry lifts, not u
+    assert "n/a (not on the ROS topics)" in (tmp_path / "ros" / "compare.md").read_text()
+    assert (tmp_path / "ros" / "figures" / "compare_x.png").exists()

@@ -7,6 +7,7 @@ plant_simulator:
     mode: lockstep                 # lockstep | realtime
     participants: [controller, observer, fault_injector]
     step_timeout_s: 5.0            # s, wall clock
+    recorders: 0                   # recorder processes to wait for (1 with `ros2 run aerial_ftc recorder`)
 
 anftsm_controller:
   ros__parameters:
@@ -27,3 +28,10 @@ fault_injector:
     scenario: paper_controller
     autostart: true                # the scenario's fault schedule from t = 0
     rho: [0.0, 0.0, 0.0]           # constant fault for ~/inject when the scenario has no schedule
+
+recorder:
+  ros__parameters:
+    bag: bags/sim                  # must not exist (or force: true)
+    storage: mcap                  # mcap | sqlite3
+    stamps: header                 # header (sim time) | receive
+    flush_period_s: 1.0

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The main job: the paper's controller scenario (Section 5.2) end to end over ROS 2 topics
 # (plant simulator, fault observer, controller and fault injector nodes in lockstep, one process),
-# flown by the paper's method (ANFTSM-FTC with the adaptive fault observer); metrics and figures
-# land in runs/paper_controller/. Extra arguments go to `aerial-ftc sim`.
+# flown by the paper's method (ANFTSM-FTC with the adaptive fault observer); the rosbag2 bag of
+# every topic, metrics and figures land in runs/paper_controller/. Extra arguments go to
+# `aerial-ftc sim`.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$root/scripts/setup.sh"

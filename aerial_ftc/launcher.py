@@ -108,8 +108,10 @@ def run_ros(scenario: Scenario, *, progress=None, step_timeout_s: float = 5.0,
         gc.collect()
         gc.disable()      # the run allocates only acyclic data; collections would cost ~30 %
         try:
-            # the executor's own loop, not a Python spin_once loop: twice the lockstep rate
-            executor.spin_until_future_complete(finished)
+            # the executor's own loop, not a Python spin_once loop: twice the lockstep rate.
+            # With no timeout the EventsExecutor of rclpy 9.1 never runs a timer (measured: a
+            # real-time plant stops after one step), and the plant's step timeout is a timer
+            spin_until(executor, finished)
         except KeyboardInterrupt:
             interrupted = True
         finally:
@@ -133,6 +135,12 @@ def run_ros(scenario: Scenario, *, progress=None, step_timeout_s: float = 5.0,
             n.destroy_node()
         rclpy.try_shutdown(context=context)
     return result
+
+
+def spin_until(executor, future, period: float = 0.5):
+    """Spin ``executor`` until ``future`` is done, timers included (see run_ros)."""
+    while not future.done():
+        executor.spin_until_future_complete(future, timeout_sec=period)
 
 
 def _wait_for_matching(named: dict, executor, timeout: float = 10.0):

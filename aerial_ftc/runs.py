@@ -10,10 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .core.metrics import metrics_from_series
-from .core.model import wrap_angle, world_from_body
-from .core.scenario import Scenario, exogenous
-from .core.simulate import RunResult, Status, merge_events, target_pose
+from .core.model import world_from_body
+from .core.scenario import Scenario
+from .core.simulate import RunResult, Status, result_from_series
 
 #: series -> (topic, numbers per message, values per sample): an Odometry's 13 numbers
 #: (position, quaternion, body velocity, body rates) become the paper's 12-value state
@@ -32,9 +31,11 @@ SERIES = {
 REQUIRED = ("state", "measured", "command", "rho")
 
 
-def table(name: str, messages, dt: float, steps: int) -> np.ndarray:
+def table(name: str, messages, dt: float, steps: int, hold=None) -> np.ndarray:
     """(steps, n) values of series ``name`` indexed by the step of each message's stamp (NaN
-    where no message came)."""
+    where no message came). ``hold`` (n values): a real-time run, whose messages come at
+    their own rate: each value holds until the next, as the plant holds its inputs, from
+    ``hold`` before the first."""
     _, numbers, n = SERIES[name]
     out = np.full((steps, n), np.nan)
     for (sec, nanosec), values in messages:
@@ -42,41 +43,22 @@ def table(name: str, messages, dt: float, steps: int) -> np.ndarray:
         if 0 <= k < steps:
             out[k] = world_from_body(values[0:3], values[3:7], values[7:10], values[10:13]) \
                 if numbers == 13 else values
+    if hold is not None:
+        last = np.asarray(hold, dtype=float)
+        for k in range(steps):
+            if np.isnan(out[k, 0]):
+                out[k] = last
+            else:
+                last = out[k]
     return out
 
 
 def run_result(scenario: Scenario, messages: dict, steps: int, status: Status, wall: float | None,
-               reason: str, counts: dict, backend: str = "ros") -> RunResult:
+               reason: str, counts: dict, backend: str = "ros", hold: dict | None = None) -> RunResult:
     """The run of ``scenario`` whose topics carried ``messages`` (series -> [(stamp, numbers)])
-    over its first ``steps`` steps, with the core's metrics."""
-    data = {k: table(k, messages.get(k, ()), scenario.dt, steps) for k in SERIES}
-    t = np.arange(steps) * scenario.dt
-    exo = exogenous(scenario)
-    ref = scenario.reference.block(t)
-    reference = np.column_stack([ref["position"], ref["yaw"], ref["velocity"], ref["yaw_rate"]])
-    error = data["state"][:, :6] - target_pose(reference[..., None])[..., 0]
-    error[:, 3:6] = wrap_angle(error[:, 3:6])
-    lift_max = scenario.plant["lift_max"]
-    saturated = ((data["command"] <= 1e-9) | (data["command"] >= lift_max - 1e-9)).any(axis=1)
-    events = merge_events(exo.events() + scenario.reference.events())
-    has_observer = counts.get("rho_hat", 0) > 0
-    metrics = metrics_from_series(scenario.dt, events, error, lifts=data["command"], saturated=saturated,
-                                  rho=data["rho"], rho_hat=data["rho_hat"] if has_observer else None)
-    head = {"scenario": scenario.name, "backend": backend, "plant": scenario.plant["model"],
-            "controller": scenario.controller["type"], "observer": scenario.observer["type"],
-            "seed": scenario.seed, "status": status.value, "status_reason": reason or None,
-            "diverged_at_s": steps * scenario.dt if status is Status.DIVERGED else None,
-            "duration_s": scenario.duration, "dt_s": scenario.dt,
-            "steps": steps, "wall_time_s": wall,
-            "real_time_factor": steps * scenario.dt / wall if wall else None,
-            "messages": dict(counts)}
-    head.update(metrics)
-    block = exo.block(t)
-    series = {"state": data["state"], "measured": data["measured"], "command": data["command"],
-              "reference": reference, "rho": data["rho"], "saturated": saturated,
-              "arm_disturbance": block["arm"], "external_disturbance": block["external"],
-              "arm_angle": block["arm_angle"], "thrust": data["command"].sum(axis=1)}
-    for k in ("rho_hat", "d_hat", "sliding_surface", "adaptive_gain"):
-        if counts.get(k):
-            series[k] = data[k]
-    return RunResult(scenario, status, t, series, events, exo.windows(), head)
+    over its first ``steps`` steps, with the core's metrics. ``hold``: series -> initial
+    values, for the series of a real-time run that arrive at their own rate (see table)."""
+    hold = hold or {}
+    data = {k: table(k, messages.get(k, ()), scenario.dt, steps, hold.get(k)) for k in SERIES}
+    data = {k: v for k, v in data.items() if k in REQUIRED or counts.get(k)}
+    return result_from_series(scenario, data, steps, status, wall, reason, {"messages": dict(counts)}, backend)

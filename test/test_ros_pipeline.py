@@ -51,3 +51,13 @@ def test_divergence_over_ros_is_reported_where_the_core_reports_it(domain_id):
     assert ros.metrics["diverged_at_s"] == core.metrics["diverged_at_s"]
     assert "diverged at t = " in ros.metrics["status_reason"]
     assert len(ros.t) == round(core.metrics["diverged_at_s"] / s.dt)
+
+
+def test_a_participant_that_never_answers_ends_the_launcher_run_with_timeout(domain_id, monkeypatch):
+    """The plant's step timeout is a timer: the launcher's executor must run it."""
+    from aerial_ftc.nodes.fault_injector import FaultInjectorNode
+    monkeypatch.setattr(FaultInjectorNode, "on_clock", lambda self, stamp: None)
+    s = load_scenario(CONTROLLER, duration=0.5)
+    r = run_ros(s, domain_id=domain_id, step_timeout_s=0.3)
+    assert r.status is Status.TIMEOUT
+    assert "no answer from fault_injector within 0.3 s" in r.metrics["status_reason"]

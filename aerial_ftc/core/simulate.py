@@ -23,7 +23,7 @@ import numpy as np
 from .backend import ARRAY, SCALAR
 from .config import ConfigError
 from .control import make_controller
-from .metrics import MetricsAccumulator
+from .metrics import MetricsAccumulator, metrics_from_series
 from .model import PLANTS, PlantParams, wrap_angle
 from .observer import make_observer
 from .scenario import Scenario, exogenous
@@ -299,4 +299,41 @@ def healthy(state: np.ndarray, ref: np.ndarray) -> np.ndarray:
             & (dist < DIVERGED_DISTANCE) & (speed < DIVERGED_SPEED))
 
 
-__all__ = ["simulate", "simulate_batch", "simulate_many", "healthy", "RunResult", "Status"]
+def result_from_series(scenario: Scenario, data: dict, steps: int, status: Status, wall: float | None,
+                       reason: str, extra: dict | None = None, backend: str = "ros") -> RunResult:
+    """A run from its sampled series (``data``: ``state`` (steps, 12) true, ``measured``,
+    ``command`` (steps, 4) lifts, ``rho`` and optionally ``rho_hat``, ``d_hat``,
+    ``sliding_surface``, ``adaptive_gain``) on the quadrotor plant, with the core's metrics:
+    the ROS run, its report from a bag and the mocap closed loop all end here."""
+    t = np.arange(steps) * scenario.dt
+    exo = exogenous(scenario)
+    ref = scenario.reference.block(t)
+    reference = np.column_stack([ref["position"], ref["yaw"], ref["velocity"], ref["yaw_rate"]])
+    error = data["state"][:, :6] - target_pose(reference[..., None])[..., 0]
+    error[:, 3:6] = wrap_angle(error[:, 3:6])
+    lift_max = scenario.plant["lift_max"]
+    saturated = ((data["command"] <= 1e-9) | (data["command"] >= lift_max - 1e-9)).any(axis=1)
+    events = merge_events(exo.events() + scenario.reference.events())
+    metrics = metrics_from_series(scenario.dt, events, error, lifts=data["command"], saturated=saturated,
+                                  rho=data["rho"], rho_hat=data.get("rho_hat"))
+    head = {"scenario": scenario.name, "backend": backend, "plant": scenario.plant["model"],
+            "controller": scenario.controller["type"], "observer": scenario.observer["type"],
+            "seed": scenario.seed, "status": status.value, "status_reason": reason or None,
+            "diverged_at_s": steps * scenario.dt if status is Status.DIVERGED else None,
+            "duration_s": scenario.duration, "dt_s": scenario.dt,
+            "steps": steps, "wall_time_s": wall,
+            "real_time_factor": steps * scenario.dt / wall if wall else None}
+    head.update(extra or {})
+    head.update(metrics)
+    block = exo.block(t)
+    series = {"state": data["state"], "measured": data["measured"], "command": data["command"],
+              "reference": reference, "rho": data["rho"], "saturated": saturated,
+              "arm_disturbance": block["arm"], "external_disturbance": block["external"],
+              "arm_angle": block["arm_angle"], "thrust": data["command"].sum(axis=1)}
+    for k in ("rho_hat", "d_hat", "sliding_surface", "adaptive_gain"):
+        if k in data:
+            series[k] = data[k]
+    return RunResult(scenario, status, t, series, events, exo.windows(), head)
+
+
+__all__ = ["simulate", "result_from_series", "simulate_batch", "simulate_many", "healthy", "RunResult", "Status"]

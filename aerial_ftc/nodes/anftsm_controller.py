@@ -24,10 +24,12 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
 from ..core.backend import SCALAR
 from ..core.config import ConfigError
 from ..core.control import make_controller, parse_controller
+from ..core.mocap import ThrustCurve
 from ..core.model import PlantParams, euler_from_quaternion
 from . import cdr, convert
 from .params import declare, run_node, scenario_of
@@ -46,8 +48,18 @@ class ControllerNode(Node):
         self.use_estimate = declare(self, "use_fault_estimate", s.observer["type"] != "none",
                                     "divide the attitude inputs by 1 - rho_hat from fault_estimate (eq. 23)")
         self.scenario, self.dt = s, s.dt
+        self.period = declare(self, "control_period_s", s.dt, "the interval between two states, which the "
+                              "control law integrates over (s): the scenario's dt in simulation, the mocap "
+                              "period on hardware", low=1e-5, high=0.1, read_only=True)
+        self.time_origin = declare(self, "time_origin", "stamp", "stamp: state stamps are scenario time "
+                                   "(simulation); first_state: scenario time starts at the first state "
+                                   "(hardware, wall-clock stamps)", read_only=True)
+        if self.time_origin not in ("stamp", "first_state"):
+            raise ValueError(f"anftsm_controller: parameter 'time_origin' must be stamp or first_state, "
+                             f"got {self.time_origin!r}")
+        self.t0 = None if self.time_origin == "first_state" else 0.0
         params = PlantParams.from_runs([s.plant], SCALAR)
-        self.controller = make_controller([s.controller], params, s.dt, SCALAR, s.plant["model"])
+        self.controller = make_controller([s.controller], params, self.period, SCALAR, s.plant["model"])
         self.section = copy.deepcopy(s.controller)
         self._declare_gains()
         self.rho_hat = [0.0, 0.0, 0.0]
@@ -75,6 +87,19 @@ class ControllerNode(Node):
                         "thrust (below 1: a controlled descent)", low=0.5, high=1.0)
         self.failsafe_lifts = [ratio * params.hover_lift] * 4
         self.failsafe = False
+        # normalized motor commands for a flight controller's direct-actuator input (hardware)
+        self.motors = None
+        if declare(self, "motor_commands", False, "also publish motor_commands (std_msgs/Float64MultiArray, "
+                   "rotor 1..4 in [0, 1]) through the thrust curve", read_only=True):
+            self.curve = ThrustCurve(
+                lift_max=declare(self, "thrust_curve.lift_max", float(s.plant["lift_max"]), "lift of one rotor at "
+                                 "command 1 (N)", low=0.01, high=1000.0, read_only=True),
+                factor=declare(self, "thrust_curve.factor", ThrustCurve.factor, "L = lift_max (f u^2 + (1 - f) u) "
+                               "(PX4 THR_MDL_FAC)", low=0.0, high=1.0, read_only=True),
+                idle=declare(self, "thrust_curve.idle", ThrustCurve.idle, "the least command of an armed rotor",
+                             low=0.0, high=0.5, read_only=True))
+            self.curve.check()
+            self.motors = self.create_publisher(Float64MultiArray, "motor_commands", convert.DATA_QOS)
         self.last_state_wall = time.monotonic()
         if self.state_timeout > 0.0:
             self.create_timer(0.01, self.check_stale, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -109,13 +134,18 @@ class ControllerNode(Node):
         self.section = parsed
         return SetParametersResult(successful=True)
 
+    def send_lifts(self, stamp, lifts):
+        self.lifts_out.send(stamp, lifts)
+        if self.motors is not None:
+            self.motors.publish(Float64MultiArray(data=[self.curve.command(v) for v in lifts]))
+
     def check_stale(self):
         age = time.monotonic() - self.last_state_wall
         if age <= self.state_timeout:
             return
         self.failsafe = True
         now = self.get_clock().now().seconds_nanoseconds()
-        self.lifts_out.send(now, self.failsafe_lifts)
+        self.send_lifts(now, self.failsafe_lifts)
         self.diag.report("error", f"state stale ({age:.2f} s > {self.state_timeout:g} s): failsafe "
                          "descent, equal lifts", convert.seconds(now))
 
@@ -127,15 +157,18 @@ class ControllerNode(Node):
         self.last_state_wall = time.monotonic()
         self.failsafe = False
         t = convert.seconds(stamp)
+        if self.t0 is None:
+            self.t0 = t
+        t -= self.t0
         y = convert.state_from(pose, twist)
         if not convert.finite(y):
-            self.lifts_out.send(stamp, self.last_lifts)
+            self.send_lifts(stamp, self.last_lifts)
             self.diag.report("error", "non-finite state rejected; holding the last safe command", t)
             return
         ref = self.reference(t)
         lifts = self.controller.update(t, y, ref, self.rho_hat if self.use_estimate else None)
         self.last_lifts = list(lifts)
-        self.lifts_out.send(stamp, lifts)
+        self.send_lifts(stamp, lifts)
         surface = getattr(self.controller, "sliding_surface", None)
         if surface is not None:
             self.surface_out.send(stamp, surface)

@@ -29,6 +29,11 @@ def stamp(t: float) -> Time:
     return Time(sec=sec, nanosec=nanosec)
 
 
+def time_msg(stamp: tuple[int, int]) -> Time:
+    """A (sec, nanosec) pair as builtin_interfaces/Time."""
+    return Time(sec=int(stamp[0]), nanosec=int(stamp[1]))
+
+
 def stamp_pair(t: float) -> tuple[int, int]:
     """(sec, nanosec) of t, as :func:`stamp` (the form the serialized-message codecs use)."""
     sec = math.floor(t)

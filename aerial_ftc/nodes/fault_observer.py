@@ -32,7 +32,9 @@ class FaultObserverNode(Node):
         params = PlantParams.from_runs([s.plant], SCALAR)
         self.quadrotor = s.plant["model"] == "quadrotor"
         self.mixer = Mixer(params, SCALAR)
-        self.observer = make_observer([s.observer], params, s.dt, SCALAR, s.plant["model"])
+        period = declare(self, "control_period_s", s.dt, "the interval between two states (s): the scenario's "
+                         "dt in simulation, the mocap period on hardware", low=1e-5, high=0.1, read_only=True)
+        self.observer = make_observer([s.observer], params, period, SCALAR, s.plant["model"])
         self.u = (0.0, 0.0, 0.0)
         self.diag = convert.Diagnostics(self, "fault estimation")
         self.rho_out = convert.Topic(self, Vector3Stamped, "fault_estimate")

@@ -1,0 +1,139 @@
+"""Real-time flight with a motion-capture bridge: on a vehicle (``aerial-ftc fly``), or in
+closed loop against the simulator through a synthetic mocap (``aerial-ftc sim --mocap``).
+
+On a vehicle: ``fly(config)`` runs mocap_bridge, fault_observer and anftsm_controller in this
+process, in real time, with their parameters from one ROS parameters file
+(``config/fly.yaml``), until Ctrl-C. There is no plant: the mocap driver and the vehicle's
+flight controller are the rest of the loop (docs/hardware.md).
+
+In simulation: ``run_mocap_loop(scenario)`` adds the plant simulator in real-time mode, with
+its ``state`` moved to ``sim/state``, and mocap_simulator. That node samples the true state as
+a mocap and a gyro would, so the bridge, the observer and the controller fly exactly the loop
+they fly on hardware, over topics, on the wall clock.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import rclpy
+from rclpy.context import Context
+from rclpy.parameter import Parameter
+from rclpy.task import Future
+
+from .core.backend import SCALAR
+from .core.mocap import StreamConfig
+from .core.model import PlantParams
+from .core.scenario import Scenario
+from .core.simulate import RunResult, Status
+
+
+def _params(path: Path | None) -> list[str]:
+    return ["--ros-args", "--params-file", str(path)] if path else []
+
+
+def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, use_imu: bool = True,
+                   frame: str = "z_up", domain_id: int | None = None, progress=None) -> RunResult:
+    """Fly ``scenario`` in real time: plant (real-time mode, 1/dt Hz) -> mocap_simulator ->
+    mocap_bridge -> fault_observer + anftsm_controller -> plant. The metrics are those of the
+    true state against the scenario's reference."""
+    from .launcher import Collector, _executor, spin_until
+    from .nodes.anftsm_controller import ControllerNode
+    from .nodes.fault_injector import FaultInjectorNode
+    from .nodes.fault_observer import FaultObserverNode
+    from .nodes.mocap_bridge import MocapBridgeNode
+    from .nodes.mocap_simulator import MocapSimulatorNode
+    from .nodes.plant_simulator import PlantSimulatorNode
+    from .runs import run_result
+
+    stream = stream or StreamConfig()
+    period = 1.0 / stream.mocap_hz
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    nodes = []
+    try:
+        def make(factory, *args, params=(), remap=()):
+            cli = ["--ros-args", *(a for r in remap for a in ("-r", r))] if remap else None
+            node = factory(*args, context=context, cli_args=cli,
+                           parameter_overrides=[Parameter(k, value=v) for k, v in params])
+            nodes.append(node)
+            return node
+        plant = make(PlantSimulatorNode, scenario, params=[("mode", "realtime")], remap=["state:=sim/state"])
+        make(MocapSimulatorNode, params=[("mocap_hz", stream.mocap_hz), ("latency_s", stream.latency_s),
+                                         ("position_noise_m", stream.position_noise_m),
+                                         ("angle_noise_deg", stream.angle_noise_rad * 57.29577951308232),
+                                         ("gyro_hz", stream.gyro_hz if use_imu else 0.0),
+                                         ("gyro_noise_rad_s", stream.gyro_noise_rad_s),
+                                         ("seed", int(scenario.seed)), ("frame", frame)])
+        make(MocapBridgeNode, params=[("use_imu", use_imu), ("latency_s", stream.latency_s), ("frame", frame),
+                                      ("position_noise_m", max(stream.position_noise_m, 1e-5)),
+                                      ("angle_noise_deg", max(stream.angle_noise_rad * 57.29577951308232, 1e-3)),
+                                      ("gyro_noise_rad_s", stream.gyro_noise_rad_s)])
+        controller = make(ControllerNode, scenario, params=[("control_period_s", period), ("state_timeout_s", 0.2)])
+        named = {"plant": plant, "controller": controller, "injector": make(FaultInjectorNode, scenario)}
+        if scenario.observer["type"] != "none":
+            named["observer"] = make(FaultObserverNode, scenario, params=[("control_period_s", period)])
+        collector = Collector(named)
+        executor = _executor(context)
+        for n in nodes:
+            executor.add_node(n)
+        deadline = time.monotonic() + 10.0
+        while not (plant.truth_out.pub.get_subscription_count() >= 1
+                   and controller.lifts_out.pub.get_subscription_count() >= 1):
+            executor.spin_once(timeout_sec=0.01)
+            if time.monotonic() > deadline:
+                raise RuntimeError("ROS discovery did not connect the nodes within 10 s")
+        done = Future(executor=executor)
+        plant.on_done = lambda: done.done() or done.set_result(plant.status)
+        if progress is not None:
+            plant.on_step = lambda k: progress(k / scenario.steps)
+        plant.wall_start = time.perf_counter()
+        interrupted = False
+        try:
+            spin_until(executor, done)
+        except KeyboardInterrupt:
+            interrupted = True
+            plant._finish("interrupted", f"stopped by the user at t = {plant.k * scenario.dt:.3f} s")
+        hover = PlantParams.from_runs([scenario.plant], SCALAR).hover_lift
+        hold = {"command": [hover] * 4, "rho_hat": [0.0] * 3, "d_hat": [0.0] * 3, "sliding_surface": [0.0] * 6,
+                "adaptive_gain": [0.0] * 6, "rho": [0.0] * 3}
+        result = run_result(scenario, collector.logs, plant.steps_run, Status(plant.status), plant.wall,
+                            plant.reason, collector.count, backend="ros-mocap", hold=hold)
+        result.metrics["mocap"] = {"mocap_hz": stream.mocap_hz, "gyro_hz": stream.gyro_hz if use_imu else 0.0,
+                                   "latency_s": stream.latency_s, "frame": frame,
+                                   "failsafe": controller.failsafe, "interrupted": interrupted}
+        return result
+    finally:
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def fly(config: Path, *, domain_id: int | None = None) -> int:
+    """The bridge, the observer and the controller on a real vehicle, until Ctrl-C."""
+    from .launcher import _executor
+    from .nodes.anftsm_controller import ControllerNode
+    from .nodes.fault_observer import FaultObserverNode
+    from .nodes.mocap_bridge import MocapBridgeNode
+
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    nodes = []
+    try:
+        for factory in (MocapBridgeNode, FaultObserverNode, ControllerNode):
+            nodes.append(factory(context=context, cli_args=_params(config)))
+        executor = _executor(context)
+        for n in nodes:
+            executor.add_node(n)
+        nodes[0].get_logger().info(f"flying with {config}: mocap_bridge, fault_observer, anftsm_controller "
+                                   "in real time; Ctrl-C stops")
+        try:
+            executor.spin()
+        except KeyboardInterrupt:
+            pass
+        return 0
+    finally:
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown(context=context)

@@ -1,0 +1,121 @@
+"""The mocap bridge's estimator on a synthetic stream of the paper's manoeuvre (docs/hardware.md).
+
+    .venv/bin/python bench/mocap.py [--mocap-hz 120] [--accel-psd 20] [--seeds 1-5]
+
+The true trajectory is the core run of paper_controller.yaml (ANFTSM + adaptive observer,
+noise off); a mocap stream samples it (position noise 1 mm, orientation 0.5 deg per axis,
+5 ms latency) and a gyro at 500 Hz (0.01 rad/s). Each estimate, made when a pose arrives and
+predicted over the known latency, is compared with the true state at that moment.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+import numpy as np
+
+from aerial_ftc.core.mocap import EstimatorConfig, PoseEstimator, StreamConfig, SyntheticStreams, sample_times
+from aerial_ftc.core.model import body_from_world
+from aerial_ftc.core.scenario import load_scenario
+from aerial_ftc.core.simulate import simulate
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def evaluate(truth: np.ndarray, dt: float, stream: StreamConfig, est: EstimatorConfig, seed: int,
+             use_gyro: bool, until_s: float | None = None) -> dict:
+    """Errors of the estimates against the truth (T, 12) sampled every dt."""
+    streams = SyntheticStreams(stream, seed)
+    T = len(truth) if until_s is None else int(until_s / dt)
+    lat = int(round(stream.latency_s / dt))
+    poses = {k + lat: k for k in sample_times(stream.mocap_hz, T * dt, dt)}     # arrival step -> capture
+    gyros = set(sample_times(stream.gyro_hz, T * dt, dt)) if use_gyro else set()
+    e = PoseEstimator(est)
+    v_err, w_err, p_err, lag_rows = [], [], [], []
+    for i in range(T):
+        if i in gyros:
+            e.gyro(i * dt, streams.gyro(truth[i]))
+        if i in poses:
+            k = poses[i]
+            p, q = streams.pose(truth[k])
+            e.pose(k * dt, p, q)
+            t, position, _, velocity, rates, _, _ = e.state()
+            j = min(T - 1, int(round(t / dt)))
+            _, w_true = body_from_world(truth[j])
+            v_err.append(np.subtract(velocity, truth[j, 6:9]))
+            w_err.append(np.subtract(rates, w_true))
+            p_err.append(np.subtract(position, truth[j, 0:3]))
+            lag_rows.append((j, velocity))
+    v, w, p = np.array(v_err), np.array(w_err), np.array(p_err)
+    skip = max(1, len(v) // 100)          # the first samples: the filter starting
+    rms = lambda a: float(np.sqrt(np.mean(np.sum(a[skip:] ** 2, axis=1))))  # noqa: E731
+    return {"velocity_rmse": rms(v), "velocity_rmse_axis": np.sqrt(np.mean(v[skip:] ** 2, axis=0)).tolist(),
+            "rate_rmse": rms(w), "rate_rmse_axis": np.sqrt(np.mean(w[skip:] ** 2, axis=0)).tolist(),
+            "position_rmse": rms(p), "delay_s": _delay(truth, lag_rows, dt)}
+
+
+def _delay(truth, rows, dt) -> float:
+    """The lag that best aligns the estimated velocity with the true one (s)."""
+    js = np.array([j for j, _ in rows])
+    est = np.array([v for _, v in rows])
+    best, best_err = 0, math.inf
+    for lag in range(0, 80):
+        idx = np.clip(js - lag, 0, len(truth) - 1)
+        err = np.mean((est - truth[idx, 6:9]) ** 2)
+        if err < best_err:
+            best, best_err = lag, err
+    return best * dt
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--mocap-hz", type=float, default=120.0)
+    ap.add_argument("--accel-psd", type=float, default=EstimatorConfig.accel_psd)
+    ap.add_argument("--angular-accel-psd", type=float, default=EstimatorConfig.angular_accel_psd)
+    ap.add_argument("--seeds", default="1-5")
+    ap.add_argument("--closed-loop", action="store_true", help="also fly paper_controller.yaml on the stream")
+    args = ap.parse_args()
+    a, b = (int(x) for x in args.seeds.split("-"))
+    if args.closed_loop:
+        closed_loop(list(range(a, b + 1)), (100.0, 120.0, 240.0))
+    s = load_scenario(ROOT / "config" / "scenarios" / "paper_controller.yaml", noise=None)
+    truth = simulate(s).series["state"]
+    stream = StreamConfig(mocap_hz=args.mocap_hz)
+    for until, what in ((3.0, "manoeuvre 0-3 s"), (None, "whole 30 s run")):
+        for use_gyro in (True, False):
+            est = EstimatorConfig(accel_psd=args.accel_psd, angular_accel_psd=args.angular_accel_psd,
+                                  latency_s=stream.latency_s)
+            rows = [evaluate(truth, s.dt, stream, est, seed, use_gyro, until) for seed in range(a, b + 1)]
+            worst = {k: max(r[k] for r in rows) for k in ("velocity_rmse", "rate_rmse", "position_rmse", "delay_s")}
+            print(f"{args.mocap_hz:g} Hz, {what}, {'gyro' if use_gyro else 'pose only'}: "
+                  f"velocity RMSE {worst['velocity_rmse']:.4f} m/s (3-D; per axis "
+                  f"{np.round(rows[0]['velocity_rmse_axis'], 4).tolist()}), body-rate RMSE {worst['rate_rmse']:.4f} "
+                  f"rad/s, position RMSE {1000 * worst['position_rmse']:.2f} mm, velocity delay "
+                  f"{1000 * worst['delay_s']:.0f} ms (worst over seeds {a}-{b})")
+
+
+
+
+def closed_loop(seeds, rates=(120.0,)):
+    """paper_controller.yaml flown on the synthetic mocap (+ gyro) through the estimator."""
+    from aerial_ftc.core.mocap import simulate_mocap
+    s = load_scenario(ROOT / "config" / "scenarios" / "paper_controller.yaml")
+    for hz in rates:
+        for gyro in (500.0, 0.0):
+            rows = [simulate_mocap(s.with_overrides(seed=seed), StreamConfig(mocap_hz=hz, gyro_hz=gyro)).metrics
+                    for seed in seeds]
+            status = sorted({m["status"] for m in rows})
+            settle = [max(m["settling_time_s"][c] or math.inf for c in "xyz") for m in rows]
+            dev = [max((d if d is not None else math.inf) for d in m["max_deviation_m"]) for m in rows]
+            rec = [max(max(v or 0.0 for v in m["fault_recovery_time_s"][c]) for c in "xyz") for m in rows]
+            print(f"closed loop {hz:g} Hz, {'gyro 500 Hz' if gyro else 'pose only'}: status {status}, "
+                  f"x y z within 2 cm after {max(settle):.2f} s, largest deviation in the fault and arm "
+                  f"windows {100 * max(dev):.2f} cm, back in the band after {max(rec):.2f} s at most, "
+                  f"chattering {np.mean([m['chattering_N_per_s'] for m in rows]):.0f} N/s, saturation "
+                  f"{100 * max(m['saturation_fraction'] for m in rows):.2f} % (seeds {seeds[0]}-{seeds[-1]})")
+
+
+if __name__ == "__main__":
+    main()

@@ -16,57 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-from aerial_ftc.core.mocap import EstimatorConfig, PoseEstimator, StreamConfig, SyntheticStreams, sample_times
-from aerial_ftc.core.model import body_from_world
+from aerial_ftc.core.mocap import EstimatorConfig, StreamConfig, stream_errors as evaluate
 from aerial_ftc.core.scenario import load_scenario
 from aerial_ftc.core.simulate import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def evaluate(truth: np.ndarray, dt: float, stream: StreamConfig, est: EstimatorConfig, seed: int,
-             use_gyro: bool, until_s: float | None = None) -> dict:
-    """Errors of the estimates against the truth (T, 12) sampled every dt."""
-    streams = SyntheticStreams(stream, seed)
-    T = len(truth) if until_s is None else int(until_s / dt)
-    lat = int(round(stream.latency_s / dt))
-    poses = {k + lat: k for k in sample_times(stream.mocap_hz, T * dt, dt)}     # arrival step -> capture
-    gyros = set(sample_times(stream.gyro_hz, T * dt, dt)) if use_gyro else set()
-    e = PoseEstimator(est)
-    v_err, w_err, p_err, lag_rows = [], [], [], []
-    for i in range(T):
-        if i in gyros:
-            e.gyro(i * dt, streams.gyro(truth[i]))
-        if i in poses:
-            k = poses[i]
-            p, q = streams.pose(truth[k])
-            e.pose(k * dt, p, q)
-            t, position, _, velocity, rates, _, _ = e.state()
-            j = min(T - 1, int(round(t / dt)))
-            _, w_true = body_from_world(truth[j])
-            v_err.append(np.subtract(velocity, truth[j, 6:9]))
-            w_err.append(np.subtract(rates, w_true))
-            p_err.append(np.subtract(position, truth[j, 0:3]))
-            lag_rows.append((j, velocity))
-    v, w, p = np.array(v_err), np.array(w_err), np.array(p_err)
-    skip = max(1, len(v) // 100)          # the first samples: the filter starting
-    rms = lambda a: float(np.sqrt(np.mean(np.sum(a[skip:] ** 2, axis=1))))  # noqa: E731
-    return {"velocity_rmse": rms(v), "velocity_rmse_axis": np.sqrt(np.mean(v[skip:] ** 2, axis=0)).tolist(),
-            "rate_rmse": rms(w), "rate_rmse_axis": np.sqrt(np.mean(w[skip:] ** 2, axis=0)).tolist(),
-            "position_rmse": rms(p), "delay_s": _delay(truth, lag_rows, dt)}
-
-
-def _delay(truth, rows, dt) -> float:
-    """The lag that best aligns the estimated velocity with the true one (s)."""
-    js = np.array([j for j, _ in rows])
-    est = np.array([v for _, v in rows])
-    best, best_err = 0, math.inf
-    for lag in range(0, 80):
-        idx = np.clip(js - lag, 0, len(truth) - 1)
-        err = np.mean((est - truth[idx, 6:9]) ** 2)
-        if err < best_err:
-            best, best_err = lag, err
-    return best * dt
 
 
 def main():

@@ -2,6 +2,7 @@
 
 import itertools
 import os
+import time
 
 import pytest
 
@@ -13,3 +14,56 @@ _domains = itertools.count()
 @pytest.fixture
 def domain_id():
     return 1 + (os.getpid() * 7 + next(_domains)) % 100
+
+
+class Bench:
+    """A node under test plus a probe node, one executor, in a fresh context and domain."""
+
+    def __init__(self, domain_id):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.probe = Node("probe", context=self.context)
+        self.executor.add_node(self.probe)
+        self.received: dict[str, list] = {}
+
+    def add(self, node):
+        self.executor.add_node(node)
+        return node
+
+    def listen(self, kind, topic, qos=None):
+        from aerial_ftc.nodes import convert
+        self.received[topic] = []
+        self.probe.create_subscription(kind, topic, self.received[topic].append, qos or convert.DATA_QOS)
+
+    def publisher(self, kind, topic, qos=None):
+        from aerial_ftc.nodes import convert
+        return self.probe.create_publisher(kind, topic, qos or convert.DATA_QOS)
+
+    def spin_until(self, condition, timeout=5.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.01)
+            if condition():
+                return True
+        return False
+
+    def connected(self, pub, n=1):
+        assert self.spin_until(lambda: pub.get_subscription_count() >= n), "discovery failed"
+
+    def close(self):
+        import rclpy
+        for node in self.executor.get_nodes():
+            node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+@pytest.fixture
+def bench(domain_id):
+    b = Bench(domain_id)
+    yield b
+    b.close()

@@ -5,13 +5,9 @@ import time
 from pathlib import Path
 
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -26,52 +22,6 @@ from aerial_ftc.nodes.plant_simulator import PlantSimulatorNode
 ROOT = Path(__file__).resolve().parent.parent
 CONTROLLER = ROOT / "config" / "scenarios" / "paper_controller.yaml"
 HOVER = 1.121 * 9.8 / 4
-
-
-class Bench:
-    """A node under test plus a probe node, one executor, in a fresh context and domain."""
-
-    def __init__(self, domain_id):
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.probe = Node("probe", context=self.context)
-        self.executor.add_node(self.probe)
-        self.received: dict[str, list] = {}
-
-    def add(self, node):
-        self.executor.add_node(node)
-        return node
-
-    def listen(self, kind, topic):
-        self.received[topic] = []
-        self.probe.create_subscription(kind, topic, self.received[topic].append, convert.DATA_QOS)
-
-    def publisher(self, kind, topic):
-        return self.probe.create_publisher(kind, topic, convert.DATA_QOS)
-
-    def spin_until(self, condition, timeout=5.0):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.01)
-            if condition():
-                return True
-        return False
-
-    def connected(self, pub, n=1):
-        assert self.spin_until(lambda: pub.get_subscription_count() >= n), "discovery failed"
-
-    def close(self):
-        for node in self.executor.get_nodes():
-            node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-
-
-@pytest.fixture
-def bench(domain_id):
-    b = Bench(domain_id)
-    yield b
-    b.close()
 
 
 def hover_state(t, **changes):

@@ -1,0 +1,168 @@
+"""The mocap bridge over topics: synthetic streams in, state out; stream health; the closed loop."""
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Imu
+
+from aerial_ftc.core.mocap import quaternion_from_euler
+from aerial_ftc.core.scenario import load_scenario
+from aerial_ftc.core.simulate import Status
+from aerial_ftc.nodes import convert
+from aerial_ftc.nodes.mocap_bridge import SENSOR_QOS, MocapBridgeNode
+from aerial_ftc.nodes.mocap_simulator import y_up
+
+ROOT = Path(__file__).resolve().parent.parent
+CONTROLLER = ROOT / "config" / "scenarios" / "paper_controller.yaml"
+V = (0.4, -0.3, 0.1)          # the probe's trajectory: constant velocity, turning slowly in yaw
+YAW_RATE = 0.5
+
+
+def truth(t):
+    p = (0.1 + V[0] * t, 0.2 + V[1] * t, 1.0 + V[2] * t)
+    return p, quaternion_from_euler(0.0, 0.0, YAW_RATE * t)
+
+
+def pose_msg(t, p, q):
+    msg = PoseStamped()
+    msg.header.stamp, msg.header.frame_id = convert.stamp(t), "mocap"
+    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = p
+    o = msg.pose.orientation
+    o.x, o.y, o.z, o.w = q
+    return msg
+
+
+def start_bridge(bench, namespace="", **params):
+    node = bench.add(MocapBridgeNode(context=bench.context, namespace=namespace, parameter_overrides=[
+        Parameter(k, value=v) for k, v in params.items()]))
+    prefix = f"/{namespace}/" if namespace else ""
+    bench.listen(Odometry, f"{prefix}state")
+    poses = bench.publisher(PoseStamped, f"{prefix}mocap/pose", SENSOR_QOS)
+    imu = bench.publisher(Imu, f"{prefix}imu/data", SENSOR_QOS)
+    bench.connected(poses)
+    if params.get("use_imu", True):
+        bench.connected(imu)
+    return node, poses, imu
+
+
+def feed(bench, pub, msg, topic="state", more=1):
+    """Publish one sample and spin until the bridge has answered it (best effort, depth 10:
+    a probe that publishes faster than the bridge takes would drop samples)."""
+    n = len(bench.received[topic])
+    pub.publish(msg)
+    return bench.spin_until(lambda: len(bench.received[topic]) >= n + more, timeout=1.0)
+
+
+def errors(states, t_end):
+    """Velocity (world) and yaw-rate errors of the last state."""
+    msg = states[-1]
+    tw = msg.twist.twist
+    q = msg.pose.pose.orientation
+    from aerial_ftc.core.mocap import qrotate
+    v_world = qrotate((q.x, q.y, q.z, q.w), (tw.linear.x, tw.linear.y, tw.linear.z))
+    return np.subtract(v_world, V), tw.angular.z - YAW_RATE
+
+
+@pytest.mark.parametrize("hz", [100.0, 240.0])
+def test_the_bridge_turns_a_noisy_stream_into_state_at_the_mocap_rate(bench, hz):
+    rng = np.random.default_rng(7)
+    _, poses, imu = start_bridge(bench)
+    n, k_gyro = int(2 * hz), 0
+    for k in range(n):
+        t = k / hz
+        while k_gyro / 500.0 <= t:              # the gyro at 500 Hz, 0.01 rad/s
+            m = Imu()
+            m.header.stamp = convert.stamp(k_gyro / 500.0)
+            m.angular_velocity.z = YAW_RATE + 0.01 * rng.standard_normal()
+            imu.publish(m)
+            bench.executor.spin_once(timeout_sec=0.002)
+            k_gyro += 1
+        p, q = truth(t)
+        assert feed(bench, poses, pose_msg(t, [v + 0.001 * rng.standard_normal() for v in p], q))
+    states = bench.received["state"]
+    assert len(states) == n                       # one state per pose, at the mocap rate
+    dv, dr = errors(states, 2.0)
+    assert np.linalg.norm(dv) < 0.05 and abs(dr) < 0.03
+    last = states[-1]
+    assert last.header.frame_id == "world" and last.child_frame_id == "base_link"
+    assert convert.seconds(last.header.stamp) == pytest.approx((n - 1) / hz, abs=1e-6)
+    cov = np.array(last.pose.covariance).reshape(6, 6)
+    assert (np.diag(cov) > 0).all() and np.count_nonzero(cov - np.diag(np.diag(cov))) == 0
+    assert (np.diag(np.array(last.twist.covariance).reshape(6, 6)) > 0).all()
+
+
+def _diagnostics(bench, level):
+    return [(time.monotonic(), st.message) for a in bench.received["/diagnostics"] for st in a.status
+            if st.level == level and st.name.startswith("mocap_bridge")]
+
+
+def test_a_dropout_longer_than_the_timeout_is_reported_stale_within_one_timeout(bench):
+    timeout = 0.2
+    bench.listen(DiagnosticArray, "/diagnostics")
+    _, poses, _ = start_bridge(bench, timeout_s=timeout)
+    for k in range(20):
+        assert feed(bench, poses, pose_msg(k / 100, *truth(k / 100)))
+    bench.received["/diagnostics"].clear()
+    last_pose = time.monotonic()
+    assert bench.spin_until(lambda: _diagnostics(bench, DiagnosticStatus.STALE), timeout=3 * timeout)
+    when, message = _diagnostics(bench, DiagnosticStatus.STALE)[0]
+    assert timeout <= when - last_pose <= 2 * timeout + 0.05
+    assert "mocap stale" in message
+    n = len(bench.received["state"])
+    bench.spin_until(lambda: False, timeout=0.2)
+    assert len(bench.received["state"]) == n          # stale: no state, so the controller fails safe
+
+
+def test_a_pose_jump_is_flagged_and_not_differentiated(bench):
+    bench.listen(DiagnosticArray, "/diagnostics")
+    node, poses, _ = start_bridge(bench, use_imu=False, recover_samples=5)
+    for k in range(100):
+        assert feed(bench, poses, pose_msg(k / 100, *truth(k / 100)))
+    # a tracking swap: the body is suddenly 1 m away
+    p, q = truth(1.0)
+    poses.publish(pose_msg(1.0, (p[0] + 1.0, p[1], p[2]), q))
+    assert bench.spin_until(lambda: _diagnostics(bench, DiagnosticStatus.ERROR))
+    assert "pose jump" in _diagnostics(bench, DiagnosticStatus.ERROR)[-1][1]
+    assert len(bench.received["state"]) == 100        # the jump made no state
+    for k in range(101, 110):                          # the true track goes on
+        assert feed(bench, poses, pose_msg(k / 100, *truth(k / 100)))
+    speeds = [math.hypot(m.twist.twist.linear.x, m.twist.twist.linear.y) for m in bench.received["state"]]
+    assert max(speeds[50:]) < 1.0                      # never 1 m / 10 ms = 100 m/s
+    assert node.estimator.counts["jump"] == 1
+
+
+def test_y_up_poses_give_the_same_state_as_z_up(bench):
+    start_bridge(bench, namespace="enu", use_imu=False)
+    _, y_poses, _ = start_bridge(bench, namespace="motive", use_imu=False, frame="y_up")
+    z_poses = bench.publisher(PoseStamped, "/enu/mocap/pose", SENSOR_QOS)
+    bench.connected(z_poses)
+    for k in range(50):
+        t = k / 120
+        p, q = truth(t)
+        assert feed(bench, z_poses, pose_msg(t, p, q), "/enu/state")
+        assert feed(bench, y_poses, pose_msg(t, *y_up(p, q)), "/motive/state")
+    for a, b in zip(bench.received["/enu/state"], bench.received["/motive/state"]):
+        pa, pb = a.pose.pose, b.pose.pose
+        np.testing.assert_allclose([pa.position.x, pa.position.y, pa.position.z, pa.orientation.z, pa.orientation.w],
+                                   [pb.position.x, pb.position.y, pb.position.z, pb.orientation.z, pb.orientation.w],
+                                   atol=1e-9)
+        np.testing.assert_allclose([a.twist.twist.linear.x, a.twist.twist.angular.z],
+                                   [b.twist.twist.linear.x, b.twist.twist.angular.z], atol=1e-9)
+
+
+def test_the_closed_loop_over_topics_reaches_the_band(domain_id):
+    """plant (real time) -> mocap_simulator (120 Hz, 1 mm, 0.5 deg, 5 ms; gyro 500 Hz) ->
+    mocap_bridge -> fault_observer + anftsm_controller -> plant, on the wall clock."""
+    from aerial_ftc.flight import run_mocap_loop
+    s = load_scenario(CONTROLLER, duration=2.8)
+    r = run_mocap_loop(s, domain_id=domain_id)
+    assert r.status is Status.OK and not r.metrics["mocap"]["failsafe"]
+    assert max(r.metrics["settling_time_s"][c] for c in "xyz") <= 2.5
+    assert 0.9 * 120 * 2.8 <= r.metrics["messages"]["command"] <= 1.05 * 120 * 2.8    # at the mocap rate

@@ -32,6 +32,8 @@ setup(
             "anftsm_controller = aerial_ftc.nodes.anftsm_controller:main",
             "fault_injector = aerial_ftc.nodes.fault_injector:main",
             "recorder = aerial_ftc.nodes.recorder:main",
+            "mocap_bridge = aerial_ftc.nodes.mocap_bridge:main",
+            "mocap_simulator = aerial_ftc.nodes.mocap_simulator:main",
         ],
     },
 )

@@ -75,7 +75,18 @@ def _parser() -> argparse.ArgumentParser:
                      help="ros backend: do not record the topics to DIR/bag")
     sim.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap",
                      help="bag storage of the recording (default mcap)")
+    sim.add_argument("--mocap", action="store_true",
+                     help="fly as on hardware, in real time: the plant seen through a synthetic mocap "
+                          "(120 Hz, 1 mm, 0.5 deg, 5 ms) and gyro (500 Hz) by the mocap bridge")
+    sim.add_argument("--mocap-hz", type=float, default=120.0, help="--mocap: pose rate (Hz)")
+    sim.add_argument("--no-imu", action="store_true", help="--mocap: body rates from the poses only")
     sim.set_defaults(func=cmd_sim)
+
+    fly = sub.add_parser("fly", help="on a real vehicle: mocap_bridge + fault_observer + anftsm_controller "
+                         "in real time (docs/hardware.md)")
+    fly.add_argument("--config", type=Path, default=config_dir() / "fly.yaml",
+                     help="ROS parameters file of the three nodes (default config/fly.yaml)")
+    fly.set_defaults(func=cmd_fly)
 
     report = sub.add_parser("report", help="metrics.json and figures from a recorded bag alone")
     report.add_argument("bag", type=Path, help="a rosbag2 bag directory (MCAP or sqlite3), or its .mcap file")
@@ -144,7 +155,16 @@ def cmd_sim(args) -> int:
         raise ConfigError("plant.model", "the ROS system flies the quadrotor plant (rotor lifts on "
                           "rotor_lifts); run the decoupled plant with --backend core")
     out = _output_dir(args.out, args.force)
-    if args.backend == "ros":
+    if args.mocap:
+        from .core.mocap import StreamConfig
+        from .flight import run_mocap_loop
+        if args.backend != "ros":
+            from .core.mocap import simulate_mocap
+            result = simulate_mocap(scenario, StreamConfig(mocap_hz=args.mocap_hz, gyro_hz=0.0 if args.no_imu else 500.0))
+        else:
+            result = run_mocap_loop(scenario, stream=StreamConfig(mocap_hz=args.mocap_hz), use_imu=not args.no_imu,
+                                    progress=_progress_bar(scenario.name))
+    elif args.backend == "ros":
         from .launcher import run_ros
         result = run_ros(scenario, progress=_progress_bar(scenario.name),
                          bag=None if args.no_record else out / "bag", force=args.force, storage=args.storage)
@@ -213,6 +233,13 @@ def _summary(result: RunResult, out: Path) -> None:
         print(f"  bag {r['bag']} ({r['storage']}): {sum(r['messages'].values())} messages on "
               f"{len(r['messages'])} topics, {r['size_bytes'] / 2**20:.1f} MiB")
     print(f"  wrote {out}/metrics.json" + ("" if not (out / "figures").exists() else f" and {out}/figures/"))
+
+
+def cmd_fly(args) -> int:
+    from .flight import fly
+    if not args.config.exists():
+        raise ConfigError("--config", f"{args.config} does not exist; start from config/fly.yaml")
+    return fly(args.config)
 
 
 def cmd_report(args) -> int:

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import rclpy
 from rclpy.context import Context
+from rclpy.executors import ExternalShutdownException
 from rclpy.parameter import Parameter
 from rclpy.task import Future
 
@@ -128,9 +129,11 @@ def fly(config: Path, *, domain_id: int | None = None) -> int:
             executor.add_node(n)
         nodes[0].get_logger().info(f"flying with {config}: mocap_bridge, fault_observer, anftsm_controller "
                                    "in real time; Ctrl-C stops")
+        never = Future(executor=executor)
         try:
-            executor.spin()
-        except KeyboardInterrupt:
+            while context.ok():           # (EventsExecutor.spin() runs no timers; see launcher)
+                executor.spin_until_future_complete(never, timeout_sec=0.2)
+        except (KeyboardInterrupt, ExternalShutdownException):
             pass
         return 0
     finally:

@@ -9,7 +9,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
-EXECUTABLES = ("plant_simulator", "fault_observer", "anftsm_controller", "fault_injector", "recorder", "sim")
+EXECUTABLES = ("plant_simulator", "fault_observer", "anftsm_controller", "fault_injector", "recorder",
+               "mocap_bridge", "mocap_simulator", "sim")
 
 
 def test_colcon_build_installs_a_ros_package_whose_executables_start(tmp_path, domain_id):

@@ -166,3 +166,47 @@ def test_the_closed_loop_over_topics_reaches_the_band(domain_id):
     assert r.status is Status.OK and not r.metrics["mocap"]["failsafe"]
     assert max(r.metrics["settling_time_s"][c] for c in "xyz") <= 2.5
     assert 0.9 * 120 * 2.8 <= r.metrics["messages"]["command"] <= 1.05 * 120 * 2.8    # at the mocap rate
+
+
+def test_fly_runs_bridge_observer_and_controller_and_commands_the_motors(bench, domain_id, tmp_path):
+    """`aerial-ftc fly --config config/fly.yaml`, no plant: mocap poses and a gyro in, rotor
+    lifts and normalized motor commands out; stale mocap takes it to the failsafe; Ctrl-C."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id)}
+    proc = subprocess.Popen([sys.executable, "-m", "aerial_ftc", "fly", "--config", str(ROOT / "config" / "fly.yaml")],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        bench.listen(Float64MultiArray, "motor_commands")
+        bench.listen(JointState, "rotor_lifts")
+        poses = bench.publisher(PoseStamped, "mocap/pose", SENSOR_QOS)
+        imu = bench.publisher(Imu, "imu/data", SENSOR_QOS)
+        bench.connected(poses)
+        bench.connected(imu)
+        assert bench.spin_until(lambda: bench.probe.count_publishers("motor_commands") >= 1, timeout=15.0)
+        t0 = 1_700_000_000.0                  # wall-clock stamps, as a real mocap sends them
+        for k in range(120):
+            m = Imu()
+            m.header.stamp = convert.stamp(t0 + k / 120)
+            imu.publish(m)
+            poses.publish(pose_msg(t0 + k / 120, (0.0, 0.0, 0.3 + 0.001 * k), (0.0, 0.0, 0.0, 1.0)))
+            bench.spin_until(lambda: False, timeout=1 / 120)
+        assert bench.spin_until(lambda: len(bench.received["motor_commands"]) >= 60, timeout=5.0)
+        commands = [list(m.data) for m in bench.received["motor_commands"]]
+        assert all(len(c) == 4 and all(0.05 <= u <= 1.0 for u in c) for c in commands)
+        assert len(bench.received["rotor_lifts"]) == len(commands)
+        # the mocap stops: within the state timeout, equal lifts of the failsafe descent
+        n = len(bench.received["rotor_lifts"])
+        assert bench.spin_until(lambda: len(bench.received["rotor_lifts"]) > n + 5, timeout=2.0)
+        lifts = list(bench.received["rotor_lifts"][-1].effort)
+        assert max(lifts) - min(lifts) < 1e-12
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out = proc.communicate(timeout=30)[0]
+    assert proc.returncode == 0, out
+    assert "Traceback" not in out, out

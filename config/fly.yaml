@@ -1,0 +1,41 @@
+# ROS parameters for flying a real vehicle (docs/hardware.md): `aerial-ftc fly --config config/fly.yaml`
+# runs the three nodes in one process; or each on its own:
+#   ros2 run aerial_ftc mocap_bridge --ros-args --params-file config/fly.yaml -r mocap/pose:=/vrpn_mocap/qdrone/pose
+#   ros2 run aerial_ftc fault_observer --ros-args --params-file config/fly.yaml
+#   ros2 run aerial_ftc anftsm_controller --ros-args --params-file config/fly.yaml
+# `scenario` gives the vehicle (mass, inertia, arm length, c, lift limit) and the gains: edit a copy
+# of paper_controller.yaml for your vehicle first. Rates: control_period_s = 1 / the mocap rate.
+mocap_bridge:
+  ros__parameters:
+    frame: z_up                    # z_up (ENU stream) | y_up (Motive's default Y-up export)
+    use_imu: true                  # body rates from imu/data (the gyro); false: from the poses
+    latency_s: 0.005               # s, mocap capture to arrival; the state is predicted over it
+    timeout_s: 0.1                 # s without a pose -> stale: no state, the controller fails safe
+    position_noise_m: 0.001        # the mocap's noise (one sigma), for the filter and covariance
+    angle_noise_deg: 0.5
+    gyro_noise_rad_s: 0.01
+    accel_psd: 0.05                # velocity filter (docs/hardware.md: ~30 ms delay at 120 Hz)
+    jump_m: 0.15                   # a pose this far from the prediction is a jump (tracking swap)
+    jump_rad: 0.5
+    recover_samples: 10
+
+fault_observer:
+  ros__parameters:
+    scenario: paper_controller
+    observer: adaptive
+    control_period_s: 0.008333333  # 1 / 120 Hz
+
+anftsm_controller:
+  ros__parameters:
+    scenario: paper_controller
+    controller: anftsm
+    control_period_s: 0.008333333  # 1 / 120 Hz
+    time_origin: first_state       # the scenario's times count from the first state
+    reference_source: topic        # fly to the latest PoseStamped on `reference` (the scenario's until then)
+    state_timeout_s: 0.1           # s; no state for this long -> failsafe descent
+    failsafe_thrust_ratio: 0.95
+    motor_commands: true           # motor_commands: std_msgs/Float64MultiArray, rotor 1..4 in [0, 1]
+    thrust_curve:
+      lift_max: 7.0                # N of one rotor at command 1 (from a thrust stand)
+      factor: 0.8                  # L = lift_max (f u^2 + (1 - f) u), as PX4's THR_MDL_FAC
+      idle: 0.05                   # the least command of an armed rotor

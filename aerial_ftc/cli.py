@@ -34,7 +34,10 @@ DEFAULT_SCENARIO = config_dir() / "scenarios" / "paper_controller.yaml"
 
 def main(argv: list[str] | None = None) -> int:
     parser = _parser()
-    args = parser.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    ros_args = argv[argv.index("--ros-args"):] if "--ros-args" in argv else []
+    args = parser.parse_args(argv[:len(argv) - len(ros_args)])
+    args.ros_args = ros_args
     try:
         return args.func(args)
     except ConfigError as exc:
@@ -83,9 +86,12 @@ def _parser() -> argparse.ArgumentParser:
     sim.set_defaults(func=cmd_sim)
 
     fly = sub.add_parser("fly", help="on a real vehicle: mocap_bridge + fault_observer + anftsm_controller "
-                         "in real time (docs/hardware.md)")
+                         "in real time (docs/hardware.md)",
+                         epilog="ROS arguments for every node follow --ros-args, e.g. "
+                                "--ros-args -r mocap/pose:=/vrpn_mocap/qdrone/pose")
     fly.add_argument("--config", type=Path, default=config_dir() / "fly.yaml",
                      help="ROS parameters file of the three nodes (default config/fly.yaml)")
+    fly.add_argument("--bag", type=Path, help="record the flight to this bag (docs/recording.md)")
     fly.set_defaults(func=cmd_fly)
 
     report = sub.add_parser("report", help="metrics.json and figures from a recorded bag alone")
@@ -239,7 +245,7 @@ def cmd_fly(args) -> int:
     from .flight import fly
     if not args.config.exists():
         raise ConfigError("--config", f"{args.config} does not exist; start from config/fly.yaml")
-    return fly(args.config)
+    return fly(args.config, ros_args=args.ros_args, bag=args.bag)
 
 
 def cmd_report(args) -> int:

@@ -111,8 +111,10 @@ def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, us
         rclpy.try_shutdown(context=context)
 
 
-def fly(config: Path, *, domain_id: int | None = None) -> int:
-    """The bridge, the observer and the controller on a real vehicle, until Ctrl-C."""
+def fly(config: Path, *, ros_args: list[str] = (), bag: Path | None = None, domain_id: int | None = None) -> int:
+    """The bridge, the observer and the controller on a real vehicle, until Ctrl-C; every
+    node takes ``config`` and ``ros_args`` (remaps, e.g. ``-r mocap/pose:=/vrpn_mocap/qd/pose``);
+    ``bag``: record the flight there."""
     from .launcher import _executor
     from .nodes.anftsm_controller import ControllerNode
     from .nodes.fault_observer import FaultObserverNode
@@ -122,8 +124,12 @@ def fly(config: Path, *, domain_id: int | None = None) -> int:
     rclpy.init(context=context, domain_id=domain_id)
     nodes = []
     try:
+        cli = [*_params(config), *ros_args]
         for factory in (MocapBridgeNode, FaultObserverNode, ControllerNode):
-            nodes.append(factory(context=context, cli_args=_params(config)))
+            nodes.append(factory(context=context, cli_args=cli))
+        if bag is not None:
+            from .nodes.recorder import RecorderNode
+            nodes.append(RecorderNode(str(bag), context=context, cli_args=list(ros_args)))
         executor = _executor(context)
         for n in nodes:
             executor.add_node(n)

@@ -4,7 +4,9 @@ The bag may be MCAP or sqlite3, written by the recorder or by ``ros2 bag record`
 cleanly or cut short by a crash: an MCAP file without its index is read record by record, up
 to where it ends. The scenario comes from the bag's ``scenario`` topic, which the plant
 simulator publishes latched, unless ``--scenario`` names one. The run's outcome (status, steps,
-wall time) comes from the plant's last report on ``/diagnostics``. Every series is decoded
+wall time) comes from the plant's last report on ``/diagnostics``. A flight's bag (no
+``ground_truth/state``: the mocap bridge's ``state`` and the controller's lifts) is reported
+on the bridge's state, from its first stamp (docs/hardware.md). Every series is decoded
 from the bytes with the codecs the nodes use (``nodes/cdr.py``) and goes through
 :func:`aerial_ftc.runs.run_result`, as the launcher's does, so the metrics equal the run's to
 the last digit.
@@ -36,7 +38,10 @@ def read_run(path: Path, scenario_file: Path | None = None) -> RunResult:
     topics, messages = _read(Path(path))
     wanted = {topic: name for name, (topic, _, _) in SERIES.items()}
     found = _match(topics, [*wanted, "scenario", "diagnostics"])
-    missing = [SERIES[name][0] for name in REQUIRED if SERIES[name][0] not in found]
+    # a flight: the bridge's state and the controller's lifts, no simulator
+    flight = "ground_truth/state" not in found and "state" in found and "rotor_lifts" in found
+    needed = ("measured", "command") if flight else REQUIRED
+    missing = [SERIES[name][0] for name in needed if SERIES[name][0] not in found]
     if missing:
         raise BagError(f"{path}: no messages on {', '.join(missing)}, needed to rebuild the run "
                        f"(the bag has {', '.join(sorted(topics)) or 'no topics'}); record the topics "
@@ -52,9 +57,55 @@ def read_run(path: Path, scenario_file: Path | None = None) -> RunResult:
         except cdr.Malformed as exc:
             raise BagError(f"{path}: a malformed message on {found[topic]}: {exc}") from None
         counts[name] = len(series[name])
+    if flight:
+        return _flight(scenario, series, counts, found, messages)
     status, steps, wall, reason = _outcome(found, messages, series, scenario)
     _check_complete(path, series, steps, scenario.dt)
     return run_result(scenario, series, steps, status, wall, reason, counts)
+
+
+def _flight(scenario, series, counts, found, messages) -> RunResult:
+    """A flight's run (docs/hardware.md): the bridge's state is the best there is of the
+    truth; time counts from the first state (wall-clock stamps); every series holds its
+    value until the next message, as the vehicle holds its inputs; no injected fault is
+    known (rho = 0). Status failsafe if the controller's failsafe engaged."""
+    t0 = min(s + 1e-9 * ns for (s, ns), _ in series["measured"])
+
+    def shift(rows):
+        out = []
+        for (s, ns), values in rows:
+            t = s + 1e-9 * ns - t0
+            out.append(((int(t // 1), int(round((t % 1) * 1e9)) % 1_000_000_000), values))
+        return out
+    series = {k: shift(v) for k, v in series.items()}
+    series["state"] = series["measured"]
+    counts = {**counts, "state": counts["measured"]}
+    last = max(s + 1e-9 * ns for (s, ns), _ in series["measured"])
+    steps = int(round(last / scenario.dt)) + 1
+    status, reason = Status.OK, "a flight: metrics of the mocap bridge's state (no ground truth)"
+    failsafe = _failsafe(found, messages)
+    if failsafe is not None:
+        status, reason = Status.FAILSAFE, f"the controller's failsafe engaged: {failsafe}"
+    from .core.backend import SCALAR
+    from .core.model import PlantParams
+    hover = PlantParams.from_runs([scenario.plant], SCALAR).hover_lift
+    hold = {"state": [float("nan")] * 12, "measured": [float("nan")] * 12, "command": [hover] * 4,
+            "rho": [0.0] * 3, "rho_hat": [0.0] * 3, "d_hat": [0.0] * 3, "sliding_surface": [0.0] * 6,
+            "adaptive_gain": [0.0] * 6, "disturbance": [0.0] * 6}
+    return run_result(scenario, series, steps, status, None, reason, counts, backend="flight", hold=hold)
+
+
+def _failsafe(found, messages) -> str | None:
+    """The first failsafe report of the controller on /diagnostics, if any."""
+    if "diagnostics" not in found:
+        return None
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from rclpy.serialization import deserialize_message
+    for data in messages[found["diagnostics"]]:
+        for st in deserialize_message(data, DiagnosticArray).status:
+            if st.level == DiagnosticStatus.ERROR and "failsafe" in st.message and "controller" in st.name:
+                return st.message
+    return None
 
 
 def _check_complete(path, series, steps: int, dt: float):
@@ -161,8 +212,8 @@ def _scenario(path, found, messages, scenario_file) -> Scenario:
     if scenario_file is not None:
         return load_scenario(scenario_file)
     if "scenario" not in found:
-        raise BagError(f"{path}: no scenario topic in the bag (the plant simulator publishes it); "
-                       "give the scenario file with --scenario")
+        raise BagError(f"{path}: no scenario topic in the bag (the plant simulator, and the controller "
+                       "with publish_scenario, publish it); give the scenario file with --scenario")
     from rclpy.serialization import deserialize_message
     from std_msgs.msg import String
     text = deserialize_message(messages[found["scenario"]][-1], String).data

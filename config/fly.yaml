@@ -34,6 +34,7 @@ anftsm_controller:
     reference_source: topic        # fly to the latest PoseStamped on `reference` (the scenario's until then)
     state_timeout_s: 0.1           # s; no state for this long -> failsafe descent
     failsafe_thrust_ratio: 0.95
+    publish_scenario: true         # latched on `scenario`: a bag of the flight is self-contained
     motor_commands: true           # motor_commands: std_msgs/Float64MultiArray, rotor 1..4 in [0, 1]
     thrust_curve:
       lift_max: 7.0                # N of one rotor at command 1 (from a thrust stand)

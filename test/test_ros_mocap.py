@@ -179,15 +179,17 @@ def test_fly_runs_bridge_observer_and_controller_and_commands_the_motors(bench, 
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id)}
-    proc = subprocess.Popen([sys.executable, "-m", "aerial_ftc", "fly", "--config", str(ROOT / "config" / "fly.yaml")],
+    bag = tmp_path / "flight"
+    proc = subprocess.Popen([sys.executable, "-m", "aerial_ftc", "fly", "--config", str(ROOT / "config" / "fly.yaml"),
+                             "--bag", str(bag), "--ros-args", "-r", "mocap/pose:=/vrpn_mocap/qdrone/pose"],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         bench.listen(Float64MultiArray, "motor_commands")
         bench.listen(JointState, "rotor_lifts")
-        poses = bench.publisher(PoseStamped, "mocap/pose", SENSOR_QOS)
+        poses = bench.publisher(PoseStamped, "/vrpn_mocap/qdrone/pose", SENSOR_QOS)     # remapped
         imu = bench.publisher(Imu, "imu/data", SENSOR_QOS)
-        bench.connected(poses)
-        bench.connected(imu)
+        assert bench.spin_until(lambda: poses.get_subscription_count() >= 2 and imu.get_subscription_count() >= 2,
+                                timeout=20.0), "the bridge and the recorder never subscribed"
         assert bench.spin_until(lambda: bench.probe.count_publishers("motor_commands") >= 1, timeout=15.0)
         t0 = 1_700_000_000.0                  # wall-clock stamps, as a real mocap sends them
         for k in range(120):
@@ -210,3 +212,9 @@ def test_fly_runs_bridge_observer_and_controller_and_commands_the_motors(bench, 
         out = proc.communicate(timeout=30)[0]
     assert proc.returncode == 0, out
     assert "Traceback" not in out, out
+    # the flight's bag reports on the bridge's state: it ended in the failsafe
+    from aerial_ftc.report import read_run
+    run = read_run(bag)
+    assert run.status is Status.FAILSAFE and "state stale" in run.metrics["status_reason"]
+    assert run.metrics["backend"] == "flight" and 0.9 <= run.metrics["steps"] * run.scenario.dt <= 1.1
+    assert 100 <= run.metrics["messages"]["measured"] <= 120     # best effort: a pose may drop

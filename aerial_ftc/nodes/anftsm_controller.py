@@ -18,13 +18,14 @@ import copy
 import time
 
 import numpy as np
+import yaml
 from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
 
 from ..core.backend import SCALAR
 from ..core.config import ConfigError
@@ -87,6 +88,10 @@ class ControllerNode(Node):
                         "thrust (below 1: a controlled descent)", low=0.5, high=1.0)
         self.failsafe_lifts = [ratio * params.hover_lift] * 4
         self.failsafe = False
+        if declare(self, "publish_scenario", False, "publish the scenario, latched, on `scenario`, so a bag "
+                   "of the flight holds it (the plant simulator does this in simulation)", read_only=True):
+            self.scenario_pub = self.create_publisher(String, "scenario", convert.LATCHED_QOS)
+            self.scenario_pub.publish(String(data=yaml.safe_dump(s.raw, sort_keys=False)))
         # normalized motor commands for a flight controller's direct-actuator input (hardware)
         self.motors = None
         if declare(self, "motor_commands", False, "also publish motor_commands (std_msgs/Float64MultiArray, "

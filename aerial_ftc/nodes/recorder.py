@@ -1,6 +1,7 @@
 """``recorder``: the configured topics to a rosbag2 bag (version 9, MCAP or sqlite3), via rosbags.
 
-The default topics (those of DESIGN §4, plus ``ground_truth/state`` and ``scenario``) are
+The default topics (those of DESIGN §4, plus ``ground_truth/state``, ``scenario`` and, for
+flights, ``mocap/pose``, ``imu/data`` and ``motor_commands``) are
 subscribed raw at start, with the QoS the nodes offer, so a run started after the recorder is
 recorded from its first message; any other configured topic is subscribed as soon as a
 publisher of it appears, with a QoS that matches what its publishers offer. The serialized
@@ -44,7 +45,7 @@ from .params import declare, run_node
 DEFAULT_TOPICS = ["state", "reference", "rotor_lifts", "fault_estimate", "disturbance_estimate",
                   "fault/injected", "ground_truth/state", "ground_truth/disturbance",
                   "controller/sliding_surface", "controller/adaptive_gain", "/diagnostics", "/clock",
-                  "scenario"]
+                  "scenario", "mocap/pose", "imu/data", "motor_commands"]
 
 #: the types of the default topics: subscribed at start, before their publishers appear, so a
 #: run started after the recorder is recorded from its first message
@@ -56,9 +57,12 @@ KNOWN_TYPES = {"state": "nav_msgs/msg/Odometry", "reference": "geometry_msgs/msg
                "controller/sliding_surface": "geometry_msgs/msg/TwistStamped",
                "controller/adaptive_gain": "geometry_msgs/msg/AccelStamped",
                "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray", "/clock": "rosgraph_msgs/msg/Clock",
-               "scenario": "std_msgs/msg/String"}
-#: ... and the QoS their publishers offer (the latched ones transient local)
+               "scenario": "std_msgs/msg/String", "mocap/pose": "geometry_msgs/msg/PoseStamped",
+               "imu/data": "sensor_msgs/msg/Imu", "motor_commands": "std_msgs/msg/Float64MultiArray"}
+#: ... and the QoS their publishers offer: the latched ones transient local, the sensor
+#: streams (mocap drivers, IMUs) best effort, which a best-effort reader matches either way
 LATCHED = {"reference", "scenario"}
+SENSORS = {"mocap/pose", "imu/data"}
 
 #: message types that start with a std_msgs/Header (or, for Clock, a time at the same place)
 STAMPED = {"nav_msgs/msg/Odometry", "sensor_msgs/msg/JointState", "geometry_msgs/msg/Vector3Stamped",
@@ -143,9 +147,10 @@ class RecorderNode(Node):
         for name in self.topic_names:
             if name in self.topics:
                 continue
-            resolved = self.holder.resolve_topic_name(name)
+            resolved = self.resolve_topic_name(name)      # with the recorder's remaps
             if name in KNOWN_TYPES:
-                self._subscribe(name, resolved, KNOWN_TYPES[name], reliable=True, latched=name in LATCHED)
+                self._subscribe(name, resolved, KNOWN_TYPES[name], reliable=name not in SENSORS,
+                                latched=name in LATCHED)
                 continue
             infos = self.holder.get_publishers_info_by_topic(resolved)
             if not infos:

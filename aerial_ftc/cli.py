@@ -169,7 +169,8 @@ def cmd_sim(args) -> int:
             result = simulate_mocap(scenario, StreamConfig(mocap_hz=args.mocap_hz, gyro_hz=0.0 if args.no_imu else 500.0))
         else:
             result = run_mocap_loop(scenario, stream=StreamConfig(mocap_hz=args.mocap_hz), use_imu=not args.no_imu,
-                                    progress=_progress_bar(scenario.name))
+                                    progress=_progress_bar(scenario.name),
+                                    bag=None if args.no_record else out / "bag", force=args.force)
     elif args.backend == "ros":
         from .launcher import run_ros
         result = run_ros(scenario, progress=_progress_bar(scenario.name),

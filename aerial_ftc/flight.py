@@ -23,9 +23,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.parameter import Parameter
 from rclpy.task import Future
 
-from .core.backend import SCALAR
 from .core.mocap import StreamConfig
-from .core.model import PlantParams
 from .core.scenario import Scenario
 from .core.simulate import RunResult, Status
 
@@ -35,10 +33,11 @@ def _params(path: Path | None) -> list[str]:
 
 
 def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, use_imu: bool = True,
-                   frame: str = "z_up", domain_id: int | None = None, progress=None) -> RunResult:
+                   frame: str = "z_up", domain_id: int | None = None, progress=None,
+                   bag: Path | None = None, force: bool = False) -> RunResult:
     """Fly ``scenario`` in real time: plant (real-time mode, 1/dt Hz) -> mocap_simulator ->
-    mocap_bridge -> fault_observer + anftsm_controller -> plant. The metrics are those of the
-    true state against the scenario's reference."""
+    mocap_bridge -> fault_observer + anftsm_controller -> plant, recorded to ``bag`` unless it
+    is None. The metrics are those of the true state against the scenario's reference."""
     from .launcher import Collector, _executor, spin_until
     from .nodes.anftsm_controller import ControllerNode
     from .nodes.fault_injector import FaultInjectorNode
@@ -46,7 +45,7 @@ def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, us
     from .nodes.mocap_bridge import MocapBridgeNode
     from .nodes.mocap_simulator import MocapSimulatorNode
     from .nodes.plant_simulator import PlantSimulatorNode
-    from .runs import run_result
+    from .runs import held_start, run_result
 
     stream = stream or StreamConfig()
     period = 1.0 / stream.mocap_hz
@@ -67,7 +66,7 @@ def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, us
                                          ("gyro_hz", stream.gyro_hz if use_imu else 0.0),
                                          ("gyro_noise_rad_s", stream.gyro_noise_rad_s),
                                          ("seed", int(scenario.seed)), ("frame", frame)])
-        make(MocapBridgeNode, params=[("use_imu", use_imu), ("latency_s", stream.latency_s), ("frame", frame),
+        bridge = make(MocapBridgeNode, params=[("use_imu", use_imu), ("latency_s", stream.latency_s), ("frame", frame),
                                       ("position_noise_m", max(stream.position_noise_m, 1e-5)),
                                       ("angle_noise_deg", max(stream.angle_noise_rad * 57.29577951308232, 1e-3)),
                                       ("gyro_noise_rad_s", stream.gyro_noise_rad_s)])
@@ -75,7 +74,12 @@ def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, us
         named = {"plant": plant, "controller": controller, "injector": make(FaultInjectorNode, scenario)}
         if scenario.observer["type"] != "none":
             named["observer"] = make(FaultObserverNode, scenario, params=[("control_period_s", period)])
+        recorder = None
+        if bag is not None:
+            from .nodes.recorder import RecorderNode
+            recorder = make(RecorderNode, str(bag), params=[("force", bool(force))])
         collector = Collector(named)
+        bridge.log = collector.logs["measured"] = []      # what the controller saw: the bridge's state
         executor = _executor(context)
         for n in nodes:
             executor.add_node(n)
@@ -96,11 +100,13 @@ def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, us
         except KeyboardInterrupt:
             interrupted = True
             plant._finish("interrupted", f"stopped by the user at t = {plant.k * scenario.dt:.3f} s")
-        hover = PlantParams.from_runs([scenario.plant], SCALAR).hover_lift
-        hold = {"command": [hover] * 4, "rho_hat": [0.0] * 3, "d_hat": [0.0] * 3, "sliding_surface": [0.0] * 6,
-                "adaptive_gain": [0.0] * 6, "rho": [0.0] * 3}
+        if recorder is not None:
+            recorder.close()
+            result_bag = {"bag": str(recorder.path), "storage": "mcap", "messages": recorder.counts,
+                          "size_bytes": sum(f.stat().st_size for f in recorder.path.iterdir())}
         result = run_result(scenario, collector.logs, plant.steps_run, Status(plant.status), plant.wall,
-                            plant.reason, collector.count, backend="ros-mocap", hold=hold)
+                            plant.reason, collector.count, backend="ros-realtime", hold=held_start(scenario))
+        result.recording = result_bag if recorder is not None else None
         result.metrics["mocap"] = {"mocap_hz": stream.mocap_hz, "gyro_hz": stream.gyro_hz if use_imu else 0.0,
                                    "latency_s": stream.latency_s, "frame": frame,
                                    "failsafe": controller.failsafe, "interrupted": interrupted}

@@ -22,7 +22,7 @@ import yaml
 from .core.config import ConfigError
 from .core.scenario import Scenario, load_scenario, parse_scenario
 from .core.simulate import RunResult, Status
-from .runs import REQUIRED, SERIES, run_result
+from .runs import REQUIRED, SERIES, held_start, run_result
 
 PLANT_STATUS = "plant_simulator: simulation"
 
@@ -59,7 +59,10 @@ def read_run(path: Path, scenario_file: Path | None = None) -> RunResult:
         counts[name] = len(series[name])
     if flight:
         return _flight(scenario, series, counts, found, messages)
-    status, steps, wall, reason = _outcome(found, messages, series, scenario)
+    status, steps, wall, reason, mode = _outcome(found, messages, series, scenario)
+    if mode == "realtime":          # the controller's messages come at their own rate: held
+        return run_result(scenario, series, steps, status, wall, reason, counts, backend="ros-realtime",
+                          hold=held_start(scenario))
     _check_complete(path, series, steps, scenario.dt)
     return run_result(scenario, series, steps, status, wall, reason, counts)
 
@@ -86,12 +89,7 @@ def _flight(scenario, series, counts, found, messages) -> RunResult:
     failsafe = _failsafe(found, messages)
     if failsafe is not None:
         status, reason = Status.FAILSAFE, f"the controller's failsafe engaged: {failsafe}"
-    from .core.backend import SCALAR
-    from .core.model import PlantParams
-    hover = PlantParams.from_runs([scenario.plant], SCALAR).hover_lift
-    hold = {"state": [float("nan")] * 12, "measured": [float("nan")] * 12, "command": [hover] * 4,
-            "rho": [0.0] * 3, "rho_hat": [0.0] * 3, "d_hat": [0.0] * 3, "sliding_surface": [0.0] * 6,
-            "adaptive_gain": [0.0] * 6, "disturbance": [0.0] * 6}
+    hold = {**held_start(scenario), "state": [float("nan")] * 12}
     return run_result(scenario, series, steps, status, None, reason, counts, backend="flight", hold=hold)
 
 
@@ -224,8 +222,8 @@ def _scenario(path, found, messages, scenario_file) -> Scenario:
 
 
 def _outcome(found, messages, series, scenario):
-    """(status, steps, wall time, reason) from the plant's last outcome on /diagnostics, or,
-    without one, the steps the bag holds and status interrupted."""
+    """(status, steps, wall time, reason, plant mode) from the plant's last outcome on
+    /diagnostics, or, without one, the steps the bag holds and status interrupted."""
     if "diagnostics" in found:
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.serialization import deserialize_message
@@ -234,10 +232,10 @@ def _outcome(found, messages, series, scenario):
                 values = {kv.key: kv.value for kv in st.values}
                 if st.name.endswith(PLANT_STATUS) and "steps" in values:
                     return (Status(values["status"]), int(values["steps"]), float(values["wall_time_s"]),
-                            values.get("reason", ""))
+                            values.get("reason", ""), values.get("mode", "lockstep"))
     # the steps every required topic has (a recording cut short may hold a state unanswered)
     steps = min(scenario.steps, *(1 + max(round((s + 1e-9 * ns) / scenario.dt) for (s, ns), _ in series[name])
                                   for name in REQUIRED))
     return (Status.INTERRUPTED, steps, None,
             f"the bag ends at t = {steps * scenario.dt:.3f} s without the run's outcome "
-            "(the recording stopped before the run ended)")
+            "(the recording stopped before the run ended)", "lockstep")

@@ -62,3 +62,14 @@ def run_result(scenario: Scenario, messages: dict, steps: int, status: Status, w
     data = {k: table(k, messages.get(k, ()), scenario.dt, steps, hold.get(k)) for k in SERIES}
     data = {k: v for k, v in data.items() if k in REQUIRED or counts.get(k)}
     return result_from_series(scenario, data, steps, status, wall, reason, {"messages": dict(counts)}, backend)
+
+
+def held_start(scenario: Scenario) -> dict:
+    """What each series of a real-time run holds before its first message (``hold`` of
+    :func:`run_result`): the plant's initial hover lifts, zero estimates, no fault, and no
+    measured state yet."""
+    from .core.backend import SCALAR
+    from .core.model import PlantParams
+    hover = PlantParams.from_runs([scenario.plant], SCALAR).hover_lift
+    return {"measured": [float("nan")] * 12, "command": [hover] * 4, "rho": [0.0] * 3, "rho_hat": [0.0] * 3, "d_hat": [0.0] * 3,
+            "sliding_surface": [0.0] * 6, "adaptive_gain": [0.0] * 6, "disturbance": [0.0] * 6}

@@ -157,15 +157,20 @@ def test_y_up_poses_give_the_same_state_as_z_up(bench):
                                    [b.twist.twist.linear.x, b.twist.twist.angular.z], atol=1e-9)
 
 
-def test_the_closed_loop_over_topics_reaches_the_band(domain_id):
+def test_the_closed_loop_over_topics_reaches_the_band(domain_id, tmp_path):
     """plant (real time) -> mocap_simulator (120 Hz, 1 mm, 0.5 deg, 5 ms; gyro 500 Hz) ->
-    mocap_bridge -> fault_observer + anftsm_controller -> plant, on the wall clock."""
+    mocap_bridge -> fault_observer + anftsm_controller -> plant, on the wall clock; its bag
+    reports the same."""
     from aerial_ftc.flight import run_mocap_loop
+    from aerial_ftc.report import read_run
     s = load_scenario(CONTROLLER, duration=2.8)
-    r = run_mocap_loop(s, domain_id=domain_id)
+    r = run_mocap_loop(s, domain_id=domain_id, bag=tmp_path / "bag")
     assert r.status is Status.OK and not r.metrics["mocap"]["failsafe"]
     assert max(r.metrics["settling_time_s"][c] for c in "xyz") <= 2.5
     assert 0.9 * 120 * 2.8 <= r.metrics["messages"]["command"] <= 1.05 * 120 * 2.8    # at the mocap rate
+    assert r.recording["messages"]["/mocap/pose"] >= 0.9 * 120 * 2.8
+    reported = read_run(tmp_path / "bag").metrics
+    assert {k: v for k, v in reported.items() if k != "mocap"} == {k: v for k, v in r.metrics.items() if k != "mocap"}
 
 
 def test_fly_runs_bridge_observer_and_controller_and_commands_the_motors(bench, domain_id, tmp_path):
@@ -209,7 +214,11 @@ def test_fly_runs_bridge_observer_and_controller_and_commands_the_motors(bench, 
         assert max(lifts) - min(lifts) < 1e-12
     finally:
         proc.send_signal(signal.SIGINT)
-        out = proc.communicate(timeout=30)[0]
+        try:
+            out = proc.communicate(timeout=30)[0]
+        except subprocess.TimeoutExpired:
+            proc.kill()                     # never leave it running
+            raise
     assert proc.returncode == 0, out
     assert "Traceback" not in out, out
     # the flight's bag reports on the bridge's state: it ended in the failsafe

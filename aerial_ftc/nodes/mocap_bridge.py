@@ -87,6 +87,7 @@ class MocapBridgeNode(Node):
         self.create_subscription(PoseStamped, "mocap/pose", self.on_pose, SENSOR_QOS)
         if self.use_imu:
             self.create_subscription(Imu, "imu/data", self.on_imu, SENSOR_QOS)
+        self.log: list | None = None       # (stamp, Odometry numbers) of every state, when asked
         self.last_wall, self.last_stamp = None, 0.0
         self.stale = False
         self.published = 0
@@ -140,6 +141,9 @@ class MocapBridgeNode(Node):
         msg.twist.covariance = _diagonal(twist_var)
         self.state_pub.publish(msg)
         self.published += 1
+        if self.log is not None:
+            self.log.append(((msg.header.stamp.sec, msg.header.stamp.nanosec),
+                             (*position, *q, tw.linear.x, tw.linear.y, tw.linear.z, *rates)))
 
     def check_stale(self):
         if self.last_wall is None:

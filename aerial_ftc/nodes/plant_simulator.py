@@ -248,7 +248,8 @@ class PlantSimulatorNode(Node):
         self.wall = time.perf_counter() - self.wall_start
         t = self.k * self.dt
         # the run's outcome, also for a report built from a bag (docs/recording.md)
-        outcome = {"status": status, "reason": reason, "steps": self.steps_run, "wall_time_s": repr(self.wall)}
+        outcome = {"status": status, "reason": reason, "steps": self.steps_run, "wall_time_s": repr(self.wall),
+                   "mode": self.mode}
         if status == "ok":
             self.diag.report("ok", "run complete", t, **outcome)
         else:

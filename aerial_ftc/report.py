@@ -74,13 +74,8 @@ def _flight(scenario, series, counts, found, messages) -> RunResult:
     known (rho = 0). Status failsafe if the controller's failsafe engaged."""
     t0 = min(s + 1e-9 * ns for (s, ns), _ in series["measured"])
 
-    def shift(rows):
-        out = []
-        for (s, ns), values in rows:
-            t = s + 1e-9 * ns - t0
-            out.append(((int(t // 1), int(round((t % 1) * 1e9)) % 1_000_000_000), values))
-        return out
-    series = {k: shift(v) for k, v in series.items()}
+    from .nodes.convert import seconds, stamp_pair
+    series = {k: [(stamp_pair(seconds(stamp) - t0), values) for stamp, values in v] for k, v in series.items()}
     series["state"] = series["measured"]
     counts = {**counts, "state": counts["measured"]}
     last = max(s + 1e-9 * ns for (s, ns), _ in series["measured"])

@@ -7,10 +7,9 @@ import numpy as np
 import pytest
 
 from aerial_ftc.core.mocap import (EstimatorConfig, PoseEstimator, StreamConfig, ThrustCurve, qangle,
-                                   quaternion_from_euler, simulate_mocap, stream_errors, z_up)
+                                   quaternion_from_euler, simulate_mocap, stream_errors, y_up, z_up)
 from aerial_ftc.core.scenario import load_scenario
 from aerial_ftc.core.simulate import Status, simulate
-from aerial_ftc.nodes.mocap_simulator import y_up
 
 ROOT = Path(__file__).resolve().parent.parent
 CONTROLLER = ROOT / "config" / "scenarios" / "paper_controller.yaml"

@@ -12,12 +12,11 @@ from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu
 
-from aerial_ftc.core.mocap import quaternion_from_euler
+from aerial_ftc.core.mocap import quaternion_from_euler, y_up
 from aerial_ftc.core.scenario import load_scenario
 from aerial_ftc.core.simulate import Status
 from aerial_ftc.nodes import convert
 from aerial_ftc.nodes.mocap_bridge import SENSOR_QOS, MocapBridgeNode
-from aerial_ftc.nodes.mocap_simulator import y_up
 
 ROOT = Path(__file__).resolve().parent.parent
 CONTROLLER = ROOT / "config" / "scenarios" / "paper_controller.yaml"

@@ -45,13 +45,21 @@ def test_controller_answers_a_state_with_lifts_stamped_with_its_time(bench):
     assert all(0.0 <= v <= 7.0 and math.isfinite(v) for v in msg.effort)
 
 
-def test_a_nan_state_is_rejected_the_last_command_held_and_error_reported(bench):
+def controller_under_test(bench):
+    """A controller (no observer) with a probe on its lifts and /diagnostics; returns the
+    probe's state publisher and a function listing the ERROR statuses."""
     s = load_scenario(CONTROLLER, observer={"type": "none"})
     bench.add(ControllerNode(s, context=bench.context))
     bench.listen(JointState, "rotor_lifts")
     bench.listen(DiagnosticArray, "/diagnostics")
     pub = bench.publisher(Odometry, "state")
     bench.connected(pub)
+    return pub, lambda: [st for a in bench.received["/diagnostics"] for st in a.status
+                         if st.level == DiagnosticStatus.ERROR]
+
+
+def test_a_nan_state_is_rejected_the_last_command_held_and_error_reported(bench):
+    pub, errors = controller_under_test(bench)
     pub.publish(hover_state(0.0))
     assert bench.spin_until(lambda: len(bench.received["rotor_lifts"]) == 1)
     good = list(bench.received["rotor_lifts"][0].effort)
@@ -59,24 +67,15 @@ def test_a_nan_state_is_rejected_the_last_command_held_and_error_reported(bench)
     assert bench.spin_until(lambda: len(bench.received["rotor_lifts"]) == 2)
     held = bench.received["rotor_lifts"][1]
     assert list(held.effort) == good and convert.seconds(held.header.stamp) == pytest.approx(0.001)
-    errors = lambda: [st for a in bench.received["/diagnostics"] for st in a.status  # noqa: E731
-                      if st.level == DiagnosticStatus.ERROR]
     assert bench.spin_until(lambda: errors())
     assert "non-finite state" in errors()[0].message
 
 
 def test_a_malformed_state_is_dropped_and_reported(bench):
-    s = load_scenario(CONTROLLER, observer={"type": "none"})
-    bench.add(ControllerNode(s, context=bench.context))
-    bench.listen(JointState, "rotor_lifts")
-    bench.listen(DiagnosticArray, "/diagnostics")
-    pub = bench.publisher(Odometry, "state")
-    bench.connected(pub)
+    pub, errors = controller_under_test(bench)
     pub.publish(b"\x00\x01\x00\x00" + b"\x00" * 11)          # a header cut short: no Odometry
-    errors = lambda: [st.message for a in bench.received["/diagnostics"] for st in a.status  # noqa: E731
-                      if st.level == DiagnosticStatus.ERROR]
     assert bench.spin_until(lambda: errors())
-    assert "malformed Odometry on state dropped" in errors()[0]
+    assert "malformed Odometry on state dropped" in errors()[0].message
     pub.publish(hover_state(0.0))                              # and the node carries on
     assert bench.spin_until(lambda: bench.received["rotor_lifts"])
     assert not bench.received["rotor_lifts"][1:]

@@ -86,6 +86,13 @@ def z_up(position, quaternion):
     return (x, -z, y), (qx, -qz, qy, qw)
 
 
+def y_up(position, quaternion):
+    """Z-up -> Y-up, the inverse of :func:`z_up` (what Motive streams)."""
+    x, y, z = position
+    qx, qy, qz, qw = quaternion
+    return (x, z, -y), (qx, qz, -qy, qw)
+
+
 # --- the estimator ---------------------------------------------------------------------------
 
 @dataclass

@@ -18,17 +18,10 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
-from ..core.mocap import StreamConfig, SyntheticStreams
+from ..core.mocap import StreamConfig, SyntheticStreams, y_up
 from . import cdr, convert
 from .mocap_bridge import SENSOR_QOS
 from .params import declare, run_node
-
-
-def y_up(position, quaternion):
-    """Z-up -> Y-up, the inverse of core.mocap.z_up."""
-    x, y, z = position
-    qx, qy, qz, qw = quaternion
-    return (x, z, -y), (qx, qz, -qy, qw)
 
 
 class MocapSimulatorNode(Node):

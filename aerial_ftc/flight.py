@@ -38,7 +38,7 @@ def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, us
     """Fly ``scenario`` in real time: plant (real-time mode, 1/dt Hz) -> mocap_simulator ->
     mocap_bridge -> fault_observer + anftsm_controller -> plant, recorded to ``bag`` unless it
     is None. The metrics are those of the true state against the scenario's reference."""
-    from .launcher import Collector, _executor, spin_until
+    from .launcher import Collector, _executor, fly_plant
     from .nodes.anftsm_controller import ControllerNode
     from .nodes.fault_injector import FaultInjectorNode
     from .nodes.fault_observer import FaultObserverNode
@@ -89,27 +89,13 @@ def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, us
             executor.spin_once(timeout_sec=0.01)
             if time.monotonic() > deadline:
                 raise RuntimeError("ROS discovery did not connect the nodes within 10 s")
-        done = Future(executor=executor)
-        plant.on_done = lambda: done.done() or done.set_result(plant.status)
-        if progress is not None:
-            plant.on_step = lambda k: progress(k / scenario.steps)
-        plant.wall_start = time.perf_counter()
-        interrupted = False
-        try:
-            spin_until(executor, done)
-        except KeyboardInterrupt:
-            interrupted = True
-            plant._finish("interrupted", f"stopped by the user at t = {plant.k * scenario.dt:.3f} s")
-        if recorder is not None:
-            recorder.close()
-            result_bag = {"bag": str(recorder.path), "storage": "mcap", "messages": recorder.counts,
-                          "size_bytes": sum(f.stat().st_size for f in recorder.path.iterdir())}
+        fly_plant(executor, plant, progress)
         result = run_result(scenario, collector.logs, plant.steps_run, Status(plant.status), plant.wall,
                             plant.reason, collector.count, backend="ros-realtime", hold=held_start(scenario))
-        result.recording = result_bag if recorder is not None else None
+        result.recording = recorder.close() if recorder is not None else None
         result.metrics["mocap"] = {"mocap_hz": stream.mocap_hz, "gyro_hz": stream.gyro_hz if use_imu else 0.0,
                                    "latency_s": stream.latency_s, "frame": frame,
-                                   "failsafe": controller.failsafe, "interrupted": interrupted}
+                                   "failsafe": controller.failsafe}
         return result
     finally:
         for n in nodes:

@@ -99,37 +99,17 @@ def run_ros(scenario: Scenario, *, progress=None, step_timeout_s: float = 5.0,
         for n in nodes:
             executor.add_node(n)
         _wait_for_matching(named, executor)
-        finished = Future(executor=executor)
-        plant.on_done = lambda: finished.done() or finished.set_result(plant.status)
-        if progress is not None:
-            plant.on_step = lambda k: progress(k / scenario.steps)
         plant.start()
-        interrupted = False
         gc.collect()
         gc.disable()      # the run allocates only acyclic data; collections would cost ~30 %
         try:
-            # the executor's own loop, not a Python spin_once loop: twice the lockstep rate.
-            # With no timeout the EventsExecutor of rclpy 9.1 never runs a timer (measured: a
-            # real-time plant stops after one step), and the plant's step timeout is a timer
-            spin_until(executor, finished)
-        except KeyboardInterrupt:
-            interrupted = True
+            fly_plant(executor, plant, progress)
         finally:
             gc.enable()
-        if interrupted:
-            plant._finish("interrupted", f"stopped by the user at t = {plant.k * scenario.dt:.3f} s")
-        if progress is not None:
-            progress(1.0)
-        recording = None
-        if "recorder" in named:
-            recorder = named["recorder"]
-            recorder.close()
-            recording = {"bag": str(recorder.path), "storage": storage, "messages": recorder.counts,
-                         "size_bytes": sum(f.stat().st_size for f in recorder.path.iterdir())}
-        status = Status(plant.status)
-        result = run_result(scenario, collector.logs, plant.steps_run, status, plant.wall, plant.reason,
-                            collector.count)
-        result.recording = recording
+        recorder = named.get("recorder")
+        result = run_result(scenario, collector.logs, plant.steps_run, Status(plant.status), plant.wall,
+                            plant.reason, collector.count)
+        result.recording = recorder.close() if recorder is not None else None
     finally:
         for n in locals().get("nodes", []):
             n.destroy_node()
@@ -137,8 +117,26 @@ def run_ros(scenario: Scenario, *, progress=None, step_timeout_s: float = 5.0,
     return result
 
 
+def fly_plant(executor, plant, progress=None):
+    """Spin until the plant's run ends (the scenario's end, divergence, a timeout) or Ctrl-C,
+    which ends it as interrupted; ``progress(fraction)`` as it goes."""
+    finished = Future(executor=executor)
+    plant.on_done = lambda: finished.done() or finished.set_result(plant.status)
+    if progress is not None:
+        plant.on_step = lambda k: progress(k / plant.steps)
+    try:
+        # the executor's own loop, not a Python spin_once loop: twice the lockstep rate.
+        spin_until(executor, finished)
+    except KeyboardInterrupt:
+        plant._finish("interrupted", f"stopped by the user at t = {plant.k * plant.dt:.3f} s")
+    if progress is not None:
+        progress(1.0)
+
+
 def spin_until(executor, future, period: float = 0.5):
-    """Spin ``executor`` until ``future`` is done, timers included (see run_ros)."""
+    """Spin ``executor`` until ``future`` is done, timers included: with no timeout the
+    EventsExecutor of rclpy 9.1 never runs a timer (measured: a real-time plant stopped after
+    one step), and the plant's step timeout is a timer (docs/ros.md)."""
     while not future.done():
         executor.spin_until_future_complete(future, timeout_sec=period)
 

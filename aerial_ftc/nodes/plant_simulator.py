@@ -181,6 +181,7 @@ class PlantSimulatorNode(Node):
         last received (zero-order hold) and publishes the next state."""
         if not self.started:
             self.started = True
+            self.wall_start = time.perf_counter()
             self.publish_state()
         else:
             self.advance()

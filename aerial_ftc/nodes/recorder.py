@@ -233,10 +233,11 @@ class RecorderNode(Node):
         """Messages written per topic (resolved name), for the topics that had any."""
         return {t.name: t.count for t in self.topics.values() if t.count}
 
-    def close(self):
-        """Take what is left, write the index and metadata.yaml."""
+    def close(self) -> dict:
+        """Take what is left, write the index and metadata.yaml; returns the bag's path,
+        storage, messages per topic and size in bytes."""
         if self.closed:
-            return
+            return self.summary
         self.drain()
         self.closed = True
         self._send(bag_writer.CLOSE)
@@ -249,6 +250,9 @@ class RecorderNode(Node):
             raise RuntimeError(f"recorder: the bag writer wrote {written} of {sum(self.counts.values())} "
                                f"messages to {self.path} (exit code {self.writer.returncode})")
         self.get_logger().info(f"bag {self.path}: {written} messages")
+        self.summary = {"bag": str(self.path), "storage": self.storage, "messages": self.counts,
+                        "size_bytes": sum(f.stat().st_size for f in self.path.iterdir())}
+        return self.summary
 
     def destroy_node(self):
         self.close()

@@ -33,17 +33,15 @@ from ..core.control import make_controller, parse_controller
 from ..core.mocap import ThrustCurve
 from ..core.model import PlantParams, euler_from_quaternion
 from . import cdr, convert
-from .params import declare, run_node, scenario_of
+from .params import declare, declare_choice, run_node, scenario_of
 
 
 class ControllerNode(Node):
     def __init__(self, scenario=None, **kwargs):
         super().__init__("anftsm_controller", **kwargs)
         s = scenario or scenario_of(self)
-        kind = declare(self, "controller", s.controller["type"], "controller: anftsm, smc or pid",
-                       read_only=True)
-        if kind not in ("anftsm", "smc", "pid"):
-            raise ValueError(f"anftsm_controller: parameter 'controller' must be anftsm, smc or pid, got {kind!r}")
+        kind = declare_choice(self, "controller", s.controller["type"], ("anftsm", "smc", "pid"),
+                              "controller: anftsm, smc or pid")
         if kind != s.controller["type"]:
             s = s.with_overrides(controller={"type": kind})
         self.use_estimate = declare(self, "use_fault_estimate", s.observer["type"] != "none",
@@ -52,12 +50,9 @@ class ControllerNode(Node):
         self.period = declare(self, "control_period_s", s.dt, "the interval between two states, which the "
                               "control law integrates over (s): the scenario's dt in simulation, the mocap "
                               "period on hardware", low=1e-5, high=0.1, read_only=True)
-        self.time_origin = declare(self, "time_origin", "stamp", "stamp: state stamps are scenario time "
-                                   "(simulation); first_state: scenario time starts at the first state "
-                                   "(hardware, wall-clock stamps)", read_only=True)
-        if self.time_origin not in ("stamp", "first_state"):
-            raise ValueError(f"anftsm_controller: parameter 'time_origin' must be stamp or first_state, "
-                             f"got {self.time_origin!r}")
+        self.time_origin = declare_choice(self, "time_origin", "stamp", ("stamp", "first_state"),
+                                          "stamp: state stamps are scenario time (simulation); first_state: "
+                                          "scenario time starts at the first state (hardware, wall-clock stamps)")
         self.t0 = None if self.time_origin == "first_state" else 0.0
         params = PlantParams.from_runs([s.plant], SCALAR)
         self.controller = make_controller([s.controller], params, self.period, SCALAR, s.plant["model"])
@@ -72,12 +67,10 @@ class ControllerNode(Node):
         self.gain_out = convert.Topic(self, AccelStamped, "controller/adaptive_gain")
         convert.subscribe(self, Odometry, "state", cdr.odometry, self.on_state)
         convert.subscribe(self, Vector3Stamped, "fault_estimate", cdr.vector, self.on_estimate)
-        self.reference_source = declare(self, "reference_source", "scenario", "scenario: fly the scenario's "
-                                        "reference (setpoint, waypoints); topic: the latest PoseStamped on "
-                                        "`reference` (the scenario's until one arrives)", read_only=True)
-        if self.reference_source not in ("scenario", "topic"):
-            raise ValueError(f"anftsm_controller: parameter 'reference_source' must be scenario or topic, "
-                             f"got {self.reference_source!r}")
+        self.reference_source = declare_choice(self, "reference_source", "scenario", ("scenario", "topic"),
+                                               "scenario: fly the scenario's reference (setpoint, waypoints); "
+                                               "topic: the latest PoseStamped on `reference` (the scenario's "
+                                               "until one arrives)")
         self.setpoint = None
         if self.reference_source == "topic":
             self.create_subscription(PoseStamped, "reference", self.on_reference, convert.LATCHED_QOS)

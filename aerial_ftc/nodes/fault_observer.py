@@ -16,17 +16,15 @@ from ..core.backend import SCALAR
 from ..core.model import Mixer, PlantParams
 from ..core.observer import make_observer
 from . import cdr, convert
-from .params import declare, run_node, scenario_of
+from .params import declare, declare_choice, run_node, scenario_of
 
 
 class FaultObserverNode(Node):
     def __init__(self, scenario=None, **kwargs):
         super().__init__("fault_observer", **kwargs)
         s = scenario or scenario_of(self)
-        kind = declare(self, "observer", s.observer["type"] if s.observer["type"] != "none" else "adaptive",
-                       "observer: adaptive (eq. 7-10) or baseline ([40])", read_only=True)
-        if kind not in ("adaptive", "baseline"):
-            raise ValueError(f"fault_observer: parameter 'observer' must be adaptive or baseline, got {kind!r}")
+        kind = declare_choice(self, "observer", s.observer["type"] if s.observer["type"] != "none" else "adaptive",
+                              ("adaptive", "baseline"), "observer: adaptive (eq. 7-10) or baseline ([40])")
         if kind != s.observer["type"]:
             s = s.with_overrides(observer={"type": kind})
         params = PlantParams.from_runs([s.plant], SCALAR)

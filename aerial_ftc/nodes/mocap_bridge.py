@@ -37,7 +37,7 @@ from sensor_msgs.msg import Imu
 
 from ..core.mocap import EstimatorConfig, PoseEstimator, qconj, qrotate, z_up
 from . import convert
-from .params import declare, run_node
+from .params import declare, declare_choice, run_node
 
 #: best effort, shallow: what mocap drivers and IMUs publish (sensor data); it also matches a
 #: reliable publisher
@@ -48,10 +48,9 @@ class MocapBridgeNode(Node):
     def __init__(self, **kwargs):
         super().__init__("mocap_bridge", **kwargs)
         d = EstimatorConfig()
-        self.frame = declare(self, "frame", "z_up", "the mocap's world convention: z_up (ENU already) or y_up "
-                             "(Motive's default export: converted by a +90 deg rotation about x)", read_only=True)
-        if self.frame not in ("z_up", "y_up"):
-            raise ValueError(f"mocap_bridge: parameter 'frame' must be z_up or y_up, got {self.frame!r}")
+        self.frame = declare_choice(self, "frame", "z_up", ("z_up", "y_up"), "the mocap's world convention: "
+                                    "z_up (ENU already) or y_up (Motive's default export: converted by a +90 deg "
+                                    "rotation about x)")
         self.use_imu = declare(self, "use_imu", True, "body rates from imu/data (the gyro); false: from the "
                                "poses only", read_only=True)
         cfg = EstimatorConfig(

@@ -21,7 +21,7 @@ from sensor_msgs.msg import Imu
 from ..core.mocap import StreamConfig, SyntheticStreams, y_up
 from . import cdr, convert
 from .mocap_bridge import SENSOR_QOS
-from .params import declare, run_node
+from .params import declare, declare_choice, run_node
 
 
 class MocapSimulatorNode(Node):
@@ -41,9 +41,8 @@ class MocapSimulatorNode(Node):
                             read_only=True),
             gyro_noise_rad_s=declare(self, "gyro_noise_rad_s", d.gyro_noise_rad_s, "gyro noise, one sigma (rad/s)",
                                      low=0.0, high=1.0, read_only=True))
-        self.frame = declare(self, "frame", "z_up", "publish z_up (ENU) or y_up (as Motive exports)", read_only=True)
-        if self.frame not in ("z_up", "y_up"):
-            raise ValueError(f"mocap_simulator: parameter 'frame' must be z_up or y_up, got {self.frame!r}")
+        self.frame = declare_choice(self, "frame", "z_up", ("z_up", "y_up"),
+                                    "publish z_up (ENU) or y_up (as Motive exports)")
         self.streams = SyntheticStreams(self.cfg, declare(self, "seed", 1, "noise seed", low=0, high=2 ** 31 - 1,
                                                           read_only=True))
         self.pose_pub = self.create_publisher(PoseStamped, "mocap/pose", SENSOR_QOS)

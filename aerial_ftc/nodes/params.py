@@ -27,6 +27,16 @@ def declare(node, name: str, default, description: str, *, read_only: bool = Fal
     return node.declare_parameter(name, default, desc).value
 
 
+def declare_choice(node, name: str, default: str, options: tuple[str, ...], description: str) -> str:
+    """Declare a read-only string parameter that must be one of ``options``; any other value
+    is refused with the choices (a ValueError, which ``run_node`` turns into exit code 2)."""
+    value = declare(node, name, default, description, read_only=True)
+    if value not in options:
+        choices = f"{', '.join(options[:-1])} or {options[-1]}"
+        raise ValueError(f"{node.get_name()}: parameter '{name}' must be {choices}, got {value!r}")
+    return value
+
+
 def scenario_of(node, default: str = ""):
     """The node's ``scenario`` parameter (a scenario YAML file), read and validated."""
     path = declare(node, "scenario", default, "scenario YAML file (docs/scenarios.md) that configures "

@@ -31,7 +31,7 @@ from ..core.model import PlantParams, QuadrotorPlant
 from ..core.scenario import exogenous
 from ..core.simulate import healthy
 from . import cdr, convert
-from .params import declare, run_node, scenario_of
+from .params import declare, declare_choice, run_node, scenario_of
 
 #: participant -> the topic whose message answers a state
 PARTICIPANTS = {"controller": "rotor_lifts", "observer": "fault_estimate", "fault_injector": "fault/injected"}
@@ -47,10 +47,8 @@ class PlantSimulatorNode(Node):
         if s.plant["model"] != "quadrotor":
             raise ValueError("plant_simulator flies the quadrotor plant (rotor lifts in); "
                              "run the decoupled plant with --backend core")
-        self.mode = declare(self, "mode", "lockstep", "lockstep: step when every participant answered; "
-                            "realtime: step on a wall timer, inputs held", read_only=True)
-        if self.mode not in ("lockstep", "realtime"):
-            raise ValueError(f"plant_simulator: parameter 'mode' must be lockstep or realtime, got {self.mode!r}")
+        self.mode = declare_choice(self, "mode", "lockstep", ("lockstep", "realtime"), "lockstep: step when "
+                                   "every participant answered; realtime: step on a wall timer, inputs held")
         default = ["controller", "fault_injector"] + (["observer"] if s.observer["type"] != "none" else [])
         self.participants = declare(self, "participants", default, "lockstep participants that must "
                                     "answer every state: controller, observer, fault_injector", read_only=True)

@@ -39,7 +39,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from . import bag_writer, cdr
-from .params import declare, run_node
+from .params import declare, declare_choice, run_node
 
 #: the topics recorded by default: DESIGN §4, the true state and the scenario
 DEFAULT_TOPICS = ["state", "reference", "rotor_lifts", "fault_estimate", "disturbance_estimate",
@@ -101,10 +101,10 @@ class RecorderNode(Node):
         self.topic_names = declare(self, "topics", list(topics or DEFAULT_TOPICS),
                                    "topics to record (relative names resolve in the node's namespace)",
                                    read_only=True)
-        storage = declare(self, "storage", "mcap", "bag storage: mcap or sqlite3", read_only=True)
-        self.stamps = declare(self, "stamps", "header", "message timestamps: header (the message's own "
-                              "stamp; sim time in simulation) or receive (the middleware's receive time)",
-                              read_only=True)
+        storage = declare_choice(self, "storage", "mcap", ("mcap", "sqlite3"), "bag storage: mcap or sqlite3")
+        self.stamps = declare_choice(self, "stamps", "header", ("header", "receive"), "message timestamps: "
+                                     "header (the message's own stamp; sim time in simulation) or receive "
+                                     "(the middleware's receive time)")
         overwrite = declare(self, "force", bool(force), "replace an existing bag directory", read_only=True)
         compress = declare(self, "compress", True, "zstd-compress the MCAP chunks (as ros2 bag does)",
                            read_only=True)
@@ -112,10 +112,6 @@ class RecorderNode(Node):
                                     "the file; a crash loses at most this much (s)", low=0.01, high=600.0)
         drain = declare(self, "drain_period_s", 0.02, "wall time between two passes that take the "
                         "waiting messages (s)", low=0.001, high=1.0, read_only=True)
-        if storage not in ("mcap", "sqlite3"):
-            raise ValueError(f"recorder: parameter 'storage' must be mcap or sqlite3, got {storage!r}")
-        if self.stamps not in ("header", "receive"):
-            raise ValueError(f"recorder: parameter 'stamps' must be header or receive, got {self.stamps!r}")
         self.path = Path(path)
         if self.path.exists():
             if not overwrite:

@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from aerial_ftc.core.scenario import load_scenario
-from aerial_ftc.core.simulate import simulate_batch, simulate_many
+from aerial_ftc.core.sensors import MocapSensor, StreamConfig
+from aerial_ftc.core.simulate import simulate, simulate_batch, simulate_many
 from aerial_ftc.paths import config_dir
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -75,8 +76,6 @@ def _clean(metrics: dict) -> dict:
 
 def measure() -> dict:
     """Every case's numbers (a few minutes on two cores)."""
-    from aerial_ftc.core.mocap import StreamConfig, simulate_mocap
-
     cases = _scenarios()
     runs = simulate_many(list(cases.values()))
     out = {}
@@ -96,7 +95,7 @@ def measure() -> dict:
             "metrics": [_clean(m) for m in simulate_batch(batch, workers=1)]}
     for gyro in (500.0, 0.0):
         s = controller.with_overrides(duration=12.0)
-        run = simulate_mocap(s, StreamConfig(mocap_hz=120.0, gyro_hz=gyro))
+        run = simulate(s, sensor=MocapSensor(StreamConfig(mocap_hz=120.0, gyro_hz=gyro)), chunk=s.steps)
         out[f"mocap/gyro{gyro:g}"] = {"metrics": _clean(run.metrics),
                                       "series": {"state": _fingerprint(run.series["state"]),
                                                  "command": _fingerprint(run.series["command"])}}

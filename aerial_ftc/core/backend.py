@@ -153,6 +153,31 @@ SCALAR = _Scalar()
 ARRAY = _Array()
 
 
-def backend_for(n_runs: int | None):
-    """The scalar backend for a single run (``None``), the array backend for a batch."""
-    return SCALAR if n_runs is None else ARRAY
+def per_axis(xp, rows) -> tuple:
+    """Per-axis values of every run (``rows``: a sequence over runs of equal-length tuples) in
+    the backend's form: per axis a float where every run has the same value, else an ``(N,)``
+    array. (A shared exponent then takes numpy's scalar fast paths, e.g. x**0.5 = sqrt(x),
+    exactly as a single run does, so a batch stays bit-identical.)"""
+    values = np.array(rows, float)          # (N, axes)
+    return tuple(float(col[0]) if (col == col[0]).all() else xp.param(col) for col in values.T)
+
+
+class Component:
+    """A stateful part of the loop (controller, observer) built for one run, its numbers floats
+    (``Component(config, params, dt)``), or for N runs along the run axis, its numbers ``(N,)``
+    arrays (``Component.batch(configs, params, dt)``, ``params`` from ``PlantParams.batch``).
+    Both go through ``_build(configs, params, dt, xp, **options)``, one implementation."""
+
+    def __init__(self, config, params, dt: float, **options):
+        self._build([config], params, dt, SCALAR, **options)
+
+    @classmethod
+    def batch(cls, configs, params, dt: float, **options):
+        """The component of a batch of runs, one configuration per run."""
+        self = cls.__new__(cls)
+        self._build(list(configs), params, dt, ARRAY, **options)
+        return self
+
+    def _build(self, configs: list, params, dt: float, xp, **options) -> None:
+        raise NotImplementedError
+

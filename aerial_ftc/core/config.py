@@ -7,6 +7,7 @@ says what is wrong and what is accepted, e.g.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any, Iterable, Mapping, Sequence
 
@@ -94,12 +95,6 @@ def choice(value: Any, path: str, options: Sequence[str]) -> str:
     return value
 
 
-def boolean(value: Any, path: str) -> bool:
-    if not isinstance(value, bool):
-        raise ConfigError(path, f"must be true or false, got {value!r}")
-    return value
-
-
 def sequence(value: Any, path: str) -> list:
     """A list (``None`` reads as empty)."""
     if value is None:
@@ -107,3 +102,52 @@ def sequence(value: Any, path: str) -> list:
     if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, Sequence):
         raise ConfigError(path, f"must be a list, got {type(value).__name__}")
     return list(value)
+
+
+def fraction(value: Any, path: str) -> float:
+    """A number in [0, 1] (a loss of effectiveness)."""
+    return number(value, path, low=0.0, high=1.0)
+
+
+def time(value: Any, path: str) -> float:
+    """A time >= 0 (s)."""
+    return number(value, path, low=0.0, unit="s")
+
+
+def stop_after(value: Any, path: str, start: float) -> float:
+    """The end of a window that starts at ``start`` (s): a time > start."""
+    stop = number(value, path, unit="s")
+    if stop <= start:
+        raise ConfigError(path, f"must be > start ({start:g} s), got {stop:g}")
+    return stop
+
+
+def axes(value: Any, path: str, **limits: Any) -> tuple[float, float, float]:
+    """A gain per axis: a list of 3 numbers, or one number for all three, each checked as by
+    :func:`number`."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        value = [value] * 3
+    return tuple(vector(value, path, 3, **limits).tolist())
+
+
+def key(field: dataclasses.Field) -> str:
+    """The name of a configuration field in a file: the field's, or its ``key`` metadata where
+    the file's name is a Python keyword (``lambda`` is read into ``lambda_``)."""
+    return field.metadata.get("key", field.name)
+
+
+def as_mapping(section: Any) -> dict:
+    """A typed configuration section (a dataclass) as a scenario file writes it: ``type`` first
+    where the section has one, tuples as lists, nested sections as mappings."""
+    out = {"type": section.type} if hasattr(type(section), "type") else {}
+    for f in dataclasses.fields(section):
+        out[key(f)] = _plain(getattr(section, f.name))
+    return out
+
+
+def _plain(value: Any) -> Any:
+    if dataclasses.is_dataclass(value):
+        return as_mapping(value)
+    if isinstance(value, tuple):
+        return [_plain(v) for v in value]
+    return value

@@ -21,11 +21,14 @@ rotors 1 and 3 make negative yaw torque, 2 and 4 positive.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable, Protocol, Sequence
 
+import numpy as np
+
+from . import config as cfg
 from .backend import ARRAY, SCALAR
+from .rotations import body_rates, euler_rates
 
 #: Table 1 of the paper, plus the values the paper leaves open (docs/model.md says why).
 TABLE1 = {
@@ -36,15 +39,60 @@ TABLE1 = {
     "yaw_coefficient": 0.016,   # m, c of eq. (1): yaw torque per newton of lift (not in the paper)
     "lift_max": 7.0,            # N per rotor: thrust-to-weight 2.5 (not in the paper)
 }
+_UNITS = {"mass": "kg", "arm_length": "m", "inertia": "kg m^2", "gravity": "m/s^2",
+          "yaw_coefficient": "m", "lift_max": "N"}
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """The ``plant`` section of a scenario, validated: the model and its physical values.
+
+    model : a registered plant (:data:`PLANTS`: ``quadrotor``, ``decoupled``, or one added with
+    :func:`register_plant`). mass : m, kg, includes the arm. arm_length : l, m. inertia :
+    (Ix, Iy, Iz), kg m^2. gravity : g, m/s^2. yaw_coefficient : c of eq. (1), m. lift_max :
+    the largest lift of one rotor, N (the least is 0).
+    """
+
+    model: str = "quadrotor"
+    mass: float = TABLE1["mass"]
+    arm_length: float = TABLE1["arm_length"]
+    inertia: tuple[float, float, float] = tuple(TABLE1["inertia"])
+    gravity: float = TABLE1["gravity"]
+    yaw_coefficient: float = TABLE1["yaw_coefficient"]
+    lift_max: float = TABLE1["lift_max"]
+
+    @classmethod
+    def parse(cls, value: Any, path: str = "plant") -> PlantConfig:
+        """Validate a ``plant`` mapping (absent keys: Table 1); a :class:`ConfigError` names
+        the field."""
+        v = cfg.mapping(value, path, ("model", *TABLE1))
+        model = cfg.choice(v.get("model", "quadrotor"), cfg.join(path, "model"), tuple(PLANTS))
+        values: dict[str, Any] = {}
+        for key, default in TABLE1.items():
+            field_path, given = cfg.join(path, key), v.get(key, default)
+            if key == "inertia":
+                values[key] = tuple(cfg.vector(given, field_path, 3, low=0.0, low_open=True,
+                                               unit=_UNITS[key]).tolist())
+            else:
+                values[key] = cfg.number(given, field_path, low=0.0, low_open=key != "gravity",
+                                         unit=_UNITS[key])
+        plant = cls(model=model, **values)
+        if takes_lifts(model) and 4.0 * plant.lift_max <= plant.mass * plant.gravity:
+            raise cfg.ConfigError(cfg.join(path, "lift_max"),
+                                  f"4 x {plant.lift_max:g} N cannot lift {plant.mass:g} kg at "
+                                  f"g = {plant.gravity:g}; raise lift_max")
+        return plant
+
+    def as_mapping(self) -> dict:
+        """The section as a scenario file writes it (``metrics.json`` keeps it)."""
+        return {"model": self.model, **{k: list(getattr(self, k)) if k == "inertia"
+                                        else getattr(self, k) for k in TABLE1}}
 
 
 @dataclass(frozen=True)
 class PlantParams:
-    """Physical parameters of one vehicle (floats) or of a batch (``(N,)`` arrays).
-
-    mass : kg, includes the arm.  arm_length : l, m.  inertia : (Ix, Iy, Iz), kg m^2.
-    gravity : g, m/s^2.  yaw_coefficient : c of eq. (1), m.  lift_max : N per rotor (min 0).
-    """
+    """Physical parameters in the backend's form: floats for one vehicle (:meth:`of`), ``(N,)``
+    arrays for a batch of N (:meth:`batch`). Fields as in :class:`PlantConfig`."""
 
     mass: Any
     arm_length: Any
@@ -54,13 +102,27 @@ class PlantParams:
     lift_max: Any
 
     @classmethod
-    def from_runs(cls, runs: list[dict], xp) -> "PlantParams":
-        """Parameters of each run (validated mappings with the keys of :data:`TABLE1`)."""
-        get = lambda key: xp.param([r[key] for r in runs])  # noqa: E731
-        inertia = xp.param([r["inertia"] for r in runs])
-        return cls(mass=get("mass"), arm_length=get("arm_length"), inertia=tuple(inertia),
-                   gravity=get("gravity"), yaw_coefficient=get("yaw_coefficient"),
-                   lift_max=get("lift_max"))
+    def of(cls, plant: PlantConfig) -> PlantParams:
+        """The parameters of one vehicle, as floats."""
+        return cls._stacked([plant], SCALAR)
+
+    @classmethod
+    def batch(cls, plants: Sequence[PlantConfig]) -> PlantParams:
+        """The parameters of N vehicles, each an ``(N,)`` array (the inertia three of them)."""
+        return cls._stacked(list(plants), ARRAY)
+
+    @classmethod
+    def _stacked(cls, plants: list[PlantConfig], xp) -> PlantParams:
+        def per_run(name: str):
+            return xp.param([getattr(p, name) for p in plants])
+        return cls(mass=per_run("mass"), arm_length=per_run("arm_length"),
+                   inertia=tuple(per_run("inertia")), gravity=per_run("gravity"),
+                   yaw_coefficient=per_run("yaw_coefficient"), lift_max=per_run("lift_max"))
+
+    @property
+    def batched(self) -> bool:
+        """Whether these are the parameters of a batch (arrays), not of one run (floats)."""
+        return not isinstance(self.mass, float)
 
     @property
     def gyro(self) -> tuple:
@@ -73,30 +135,6 @@ class PlantParams:
     def hover_lift(self):
         """Lift of each rotor in hover, m g / 4 (N)."""
         return self.mass * self.gravity / 4.0
-
-
-# --- kinematics ---------------------------------------------------------------------------
-
-def body_rates(xp, phi, theta, dphi, dtheta, dpsi):
-    """Body rates (p, q, r) from ZYX Euler angles and their rates (exact)."""
-    sphi, cphi = xp.sin(phi), xp.cos(phi)
-    stheta, ctheta = xp.sin(theta), xp.cos(theta)
-    return (dphi - stheta * dpsi,
-            cphi * dtheta + sphi * ctheta * dpsi,
-            -sphi * dtheta + cphi * ctheta * dpsi)
-
-
-def euler_rates(xp, phi, theta, p, q, r):
-    """ZYX Euler-angle rates from body rates (exact; singular at pitch = +-90 deg)."""
-    sphi, cphi = xp.sin(phi), xp.cos(phi)
-    stheta, ctheta = xp.sin(theta), xp.cos(theta)
-    a = sphi * q + cphi * r
-    return (p + a * stheta / ctheta, cphi * q - sphi * r, a / ctheta)
-
-
-def wrap_angle(a):
-    """Angle wrapped into [-pi, pi) (floats or arrays)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 # --- mixer ----------------------------------------------------------------------------------
@@ -287,51 +325,57 @@ def rk4(f, xp, x, held, h: float):
     return xp.rk4_sum(x, h / 6.0, k1, k2, k3, k4)
 
 
-PLANTS = {"quadrotor": QuadrotorPlant, "decoupled": DecoupledPlant}
+class Plant(Protocol):
+    """What the closed loop (:class:`.loop.ClosedLoop`) needs of a plant: implement it, register
+    it with :func:`register_plant`, and ``plant.model: <name>`` in a scenario flies it with the
+    CLI, the metrics, the figures and (for a plant of rotor lifts) the ROS nodes.
 
-__all__ = ["TABLE1", "PlantParams", "Mixer", "QuadrotorPlant", "DecoupledPlant", "PLANTS",
-           "body_rates", "euler_rates", "wrap_angle", "rk4", "ARRAY", "SCALAR"]
+    A plant is built as ``factory(params, dt, xp)`` (:class:`PlantParams`, the step in s, the
+    backend of :mod:`.backend`). ``x`` is its own state, of any form the backend can hold;
+    ``y`` is the paper-convention state (12: x y z, roll pitch yaw, world velocity, Euler-angle
+    rates), which is all the controllers and metrics see.
+    """
 
+    #: 4: the command is the rotor lifts L1..L4 (N); 6: the virtual inputs u1..u6 of eq. (5)
+    n_inputs: int
 
-# --- attitude representations (for the ROS messages; REP 103, quaternion order x y z w) -----
+    def from_output(self, y) -> Any:
+        """The internal state of the paper-convention state ``y`` (the initial state)."""
 
-def quaternion_from_euler(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
-    """(x, y, z, w) of R = Rz(psi) Ry(theta) Rx(phi)."""
-    cr, sr = math.cos(0.5 * phi), math.sin(0.5 * phi)
-    cp, sp = math.cos(0.5 * theta), math.sin(0.5 * theta)
-    cy, sy = math.cos(0.5 * psi), math.sin(0.5 * psi)
-    return (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy)
+    def output(self, x) -> Any:
+        """The paper-convention state (12 components) of the internal state ``x``."""
 
+    def held_inputs(self, command, rho, disturbance, rotor_gain=None, rotor_stuck=None) -> Any:
+        """The inputs held over one step: the ``command``, the channel faults ``rho`` (3, eq. 5),
+        the disturbance tau + d (6: m/s^2, rad/s^2) and, where the scenario has rotor faults,
+        each rotor's lift gain and stuck lift (4, NaN: not stuck)."""
 
-def euler_from_quaternion(x: float, y: float, z: float, w: float) -> tuple[float, float, float]:
-    """ZYX Euler angles (roll, pitch, yaw in (-pi, pi]) of a unit quaternion (x, y, z, w)."""
-    phi = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    theta = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    psi = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return phi, theta, psi
-
-
-def rotation(phi: float, theta: float, psi: float) -> list[list[float]]:
-    """R = Rz(psi) Ry(theta) Rx(phi): body (FLU) vectors to world (ENU)."""
-    cf, sf, ct, st, cs, ss = (math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta),
-                              math.cos(psi), math.sin(psi))
-    return [[ct * cs, sf * st * cs - cf * ss, cf * st * cs + sf * ss],
-            [ct * ss, sf * st * ss + cf * cs, cf * st * ss - sf * cs],
-            [-st, sf * ct, cf * ct]]
+    def step(self, x, held) -> Any:
+        """The internal state one step ``dt`` later under ``held`` inputs."""
 
 
-def body_from_world(state) -> tuple[tuple, tuple]:
-    """Body-frame linear velocity and body rates of a paper-convention state."""
-    r = rotation(state[3], state[4], state[5])
-    vx, vy, vz = state[6], state[7], state[8]
-    v_body = tuple(r[0][i] * vx + r[1][i] * vy + r[2][i] * vz for i in range(3))
-    return v_body, body_rates(SCALAR, state[3], state[4], state[9], state[10], state[11])
+#: the plants a scenario can name in ``plant.model``
+PLANTS: dict[str, Callable[..., Plant]] = {"quadrotor": QuadrotorPlant, "decoupled": DecoupledPlant}
 
 
-def world_from_body(position, quaternion, v_body, rates) -> list[float]:
-    """Paper-convention state from a pose, a body-frame velocity and body rates (exact)."""
-    phi, theta, psi = euler_from_quaternion(*quaternion)
-    r = rotation(phi, theta, psi)
-    v_world = [sum(r[i][j] * v_body[j] for j in range(3)) for i in range(3)]
-    return [*position, phi, theta, psi, *v_world, *euler_rates(SCALAR, phi, theta, *rates)]
+def register_plant(name: str, factory: Callable[..., Plant]) -> None:
+    """Make ``factory(params, dt, xp)`` the plant of ``plant.model: name`` (docs/architecture.md).
+    The factory (a class) must say what it takes in ``n_inputs``: 4 rotor lifts or 6 virtual
+    inputs."""
+    if getattr(factory, "n_inputs", None) not in (4, 6):
+        raise ValueError(f"plant {name!r}: n_inputs must be 4 (rotor lifts) or 6 (u1..u6 of "
+                         f"eq. 5), got {getattr(factory, 'n_inputs', None)!r}")
+    PLANTS[name] = factory
+
+
+def takes_lifts(model: str) -> bool:
+    """Whether the plant ``model`` is commanded with rotor lifts (else with u1..u6 of eq. 5)."""
+    return PLANTS[model].n_inputs == 4
+
+
+def at_limit(lifts, lift_max, tolerance: float = 1e-9):
+    """Rotor saturation, the one definition every metric uses: any lift at 0 or at ``lift_max``
+    (within ``tolerance``, N), per sample. ``lifts`` (T, 4) for one run, (T, 4, N) for a batch
+    (``lift_max`` then a float or (N,)); returns (T,) or (T, N) bool."""
+    lifts = np.asarray(lifts)
+    return ((lifts <= tolerance) | (lifts >= lift_max - tolerance)).any(axis=1)

@@ -33,11 +33,15 @@ adapts on the innovation y_k - xhat_k.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
 import numpy as np
 
 from . import config as cfg
-from .control import stack_gains
-from .model import PlantParams, body_rates, euler_rates, wrap_angle
+from .backend import Component, per_axis
+from .model import Mixer, PlantParams, takes_lifts
+from .rotations import body_rates, euler_rates, wrap_angle
 
 #: Section 5.1 of the paper, plus the choices it leaves open (docs/method.md measures each).
 _PAPER = {
@@ -86,28 +90,86 @@ def eq8_residual(h: np.ndarray, p: float, q: float, o: float, chi: float) -> np.
     return acl.T @ pm + pm @ acl + pm @ pm / o + o * chi ** 2 * np.eye(6) + q * np.eye(6)
 
 
-def parse_observer(value: dict, path: str) -> dict:
-    """Validate an ``observer`` section (``type: none`` passes through); defaults filled in.
+Axes = tuple[float, float, float]
+Matrix6 = tuple[tuple[float, ...], ...]
+
+
+@dataclass(frozen=True)
+class NoObserverConfig:
+    """``observer: {type: none}``: the controller gets no fault estimate."""
+
+    type: ClassVar[str] = "none"
+
+
+@dataclass(frozen=True)
+class BaselineObserverConfig:
+    """The conventional adaptive fault estimator of [40] (``type: baseline``), validated."""
+
+    type: ClassVar[str] = "baseline"
+    #: no FAFE term in [40]
+    fafe: ClassVar[float] = 0.0
+    fafe_filter_hz: ClassVar[float] = 50.0
+    alpha: float            # learning rate of eq. (9)
+    P: float                # P = p I6 (eq. 8)
+    Q: float                # Q = q I6 (eq. 8)
+    o: float                # eq. (8)
+    chi: float              # eq. (8)
+    rho_max: float          # projection bound of rho-hat (< 1: eq. 23 divides by 1 - rho-hat)
+    normalization: float    # rad/s^2, u_n of the normalized gradient (0: off)
+    input_filter_hz: float  # Hz, low-pass on the measurement and on u (0: off)
+    u_min: Axes             # rad/s^2, rho-hat adapts only while |u_i| > u_min
+    H: Matrix6              # observer gain of eq. (7)
+
+
+@dataclass(frozen=True)
+class AdaptiveObserverConfig:
+    """The proposed adaptive fault observer (``type: adaptive``, eq. 7-10), validated."""
+
+    type: ClassVar[str] = "adaptive"
+    alpha: float
+    P: float
+    Q: float
+    o: float
+    chi: float
+    rho_max: float
+    normalization: float
+    input_filter_hz: float
+    u_min: Axes
+    nu: float               # alpha0 = kappa-hat + nu (eq. 10)
+    sigma: float            # kappa-hat' = sigma |e_d| (eq. 10)
+    delta: float            # the smoothed sign of eq. (10)
+    kappa_max: float        # rad/s^3, bound of kappa-hat
+    fafe_filter_hz: float   # Hz, low-pass of the FAFE derivative
+    kappa_dead_zone: float  # rad/s, |e_d| below this does not grow kappa-hat
+    fafe: float             # s, weight of the FAFE derivative term (0: eq. 9 alone)
+    H: Matrix6
+
+
+ObserverConfig = NoObserverConfig | BaselineObserverConfig | AdaptiveObserverConfig
+
+
+def parse_observer(value: Any, path: str) -> ObserverConfig:
+    """Validate an ``observer`` section (a mapping with ``type``); defaults filled in.
 
     ``baseline`` has no disturbance estimate and no FAFE term, so their keys are refused there.
     """
-    kind = value["type"]
+    v = dict(cfg.mapping(value, path))
+    kind = cfg.choice(v.get("type", "none"), cfg.join(path, "type"), ("none", *OBSERVER_KINDS))
     if kind == "none":
-        cfg.mapping(value, path, ("type",))
-        return {"type": "none"}
+        cfg.mapping(v, path, ("type",))
+        return NoObserverConfig()
     defaults = OBSERVER_DEFAULTS[kind]
-    v = cfg.mapping(value, path, ("type", *defaults))
-    get = lambda key, **limits: cfg.number(v.get(key, defaults[key]), cfg.join(path, key), **limits)  # noqa: E731
-    out = {"type": kind}
-    for key in ("alpha", "P", "Q", "o", "chi"):
-        out[key] = get(key, low=0.0, low_open=True)
+    v = cfg.mapping(v, path, ("type", *defaults))
+
+    def get(key: str, **limits: Any) -> float:
+        return cfg.number(v.get(key, defaults[key]), cfg.join(path, key), **limits)
+
+    out: dict[str, Any] = {key: get(key, low=0.0, low_open=True) for key in ("alpha", "P", "Q", "o", "chi")}
     out["rho_max"] = get("rho_max", low=0.0, high=1.0, high_open=True)
     out["normalization"] = get("normalization", low=0.0, unit="rad/s^2")
     out["input_filter_hz"] = get("input_filter_hz", low=0.0, unit="Hz")
-    u_min = v.get("u_min", defaults["u_min"])
-    if isinstance(u_min, (int, float)) and not isinstance(u_min, bool):
-        u_min = [u_min] * 3
-    out["u_min"] = cfg.vector(u_min, cfg.join(path, "u_min"), 3, low=0.0, unit="rad/s^2").tolist()
+    out["u_min"] = cfg.axes(v.get("u_min", defaults["u_min"]), cfg.join(path, "u_min"), low=0.0,
+                            unit="rad/s^2")
     if kind == "adaptive":
         for key in ("nu", "sigma", "delta", "kappa_max", "fafe_filter_hz"):
             out[key] = get(key, low=0.0, low_open=True)
@@ -128,46 +190,65 @@ def parse_observer(value: dict, path: str) -> dict:
     if np.linalg.eigvalsh(0.5 * (lhs + lhs.T)).max() >= 0.0:
         raise cfg.ConfigError(hpath, "with this P, o and chi, eq. (8) has no Q > 0: "
                               "(A - HC)^T P + P (A - HC) + PP/o + o chi^2 I must be negative definite")
-    out["H"] = h.tolist()
-    return out
+    out["H"] = tuple(tuple(row) for row in h.tolist())
+    return (AdaptiveObserverConfig if kind == "adaptive" else BaselineObserverConfig)(**out)
 
 
-class FaultObserver:
-    """Adaptive fault observer (eq. 7-10), or with ``estimate_disturbance=False`` the
-    conventional adaptive fault estimator of [40]: the same observer and fault law, without
-    the adaptive disturbance estimate (dhat = 0, no kappahat).
+class FaultObserver(Component):
+    """Adaptive fault observer (eq. 7-10, :class:`AdaptiveObserverConfig`), or the conventional
+    adaptive fault estimator of [40] (:class:`BaselineObserverConfig`): the same observer and
+    fault law, without the adaptive disturbance estimate (dhat = 0, no kappahat).
 
-    ``update(y, u)`` takes the measured state (paper convention, 12 components) and the
-    angular accelerations (u4, u5, u6) commanded over the last step; it returns
+    ``FaultObserver(config, params, dt, lifts=True)`` for one run, ``FaultObserver.batch(...)``
+    for a batch. ``update(y, command)`` takes the measured state (paper convention, 12
+    components) and the plant command that acted since the previous sample (rotor lifts, or
+    u1..u6 on the decoupled plant; None before the first): the input u of eq. (7) is the
+    angular accelerations (u4, u5, u6) it asks for, by eq. (1) on rotor lifts. It returns
     ``(rhohat (3), dhat (3))``.
     """
 
-    def __init__(self, runs: list[dict], params: PlantParams, dt: float, xp, plant_model: str):
+    def _build(self, configs: list, params: PlantParams, dt: float, xp, *, lifts: bool = True) -> None:
         self.xp, self.dt, self.params = xp, dt, params
-        self.quadrotor = plant_model == "quadrotor"
-        self.estimate_disturbance = runs[0]["type"] == "adaptive"
-        get = lambda key, default=0.0: xp.param([r.get(key, default) for r in runs])  # noqa: E731
-        self.rate_gain = get("alpha") * get("P") * 2.0       # 2 alpha g_i e_y = 2 alpha p e_rate
-        self.rho_max = get("rho_max")
-        self.u_min = stack_gains(xp, runs, "u_min")
-        norm = get("normalization")
+        self.quadrotor = lifts
+        self.mixer = Mixer(params, xp) if lifts else None
+        self.estimate_disturbance = isinstance(configs[0], AdaptiveObserverConfig)
+
+        def per_run(values):
+            return xp.param(list(values))
+        # 2 alpha g_i e_y = 2 alpha p e_rate (eq. 9 with G = B^T P)
+        self.rate_gain = per_run(c.alpha for c in configs) * per_run(c.P for c in configs) * 2.0
+        self.rho_max = per_run(c.rho_max for c in configs)
+        self.u_min = per_axis(xp, [c.u_min for c in configs])
+        norm = per_run(c.normalization for c in configs)
         self.inv_un2 = xp.where(norm > 0, 1.0 / xp.maximum(norm, 1e-12) ** 2, 0.0)
         if self.estimate_disturbance:
-            self.nu, self.sigma, self.delta = get("nu"), get("sigma"), get("delta")
-            self.kappa_dead_zone, self.kappa_max = get("kappa_dead_zone"), get("kappa_max")
-        self.fafe = get("fafe")
-        self.fafe_alpha = 1.0 - np.exp(-2.0 * np.pi * get("fafe_filter_hz", 50.0) * dt)
-        if any(r["input_filter_hz"] != runs[0]["input_filter_hz"] for r in runs):
+            self.nu, self.sigma = per_run(c.nu for c in configs), per_run(c.sigma for c in configs)
+            self.delta = per_run(c.delta for c in configs)
+            self.kappa_dead_zone = per_run(c.kappa_dead_zone for c in configs)
+            self.kappa_max = per_run(c.kappa_max for c in configs)
+        self.fafe = per_run(c.fafe for c in configs)
+        self.fafe_alpha = 1.0 - np.exp(-2.0 * np.pi * per_run(c.fafe_filter_hz for c in configs) * dt)
+        if any(c.input_filter_hz != configs[0].input_filter_hz for c in configs):
             raise cfg.ConfigError("observer.input_filter_hz", "must be the same for every run of a batch")
-        hz = runs[0]["input_filter_hz"]
+        hz = configs[0].input_filter_hz
         self.in_alpha = 1.0 if hz <= 0 else 1.0 - float(np.exp(-2.0 * np.pi * hz * dt))
         self.y_f = self.u_f = None
-        h = xp.param([np.array(r["H"]) for r in runs])       # (6, 6[, N])
+        h = xp.param([np.array(c.H) for c in configs])       # (6, 6[, N])
         self.h_aa = tuple(h[i][i] for i in range(3))
         self.h_ar = tuple(h[i][i + 3] for i in range(3))
         self.h_ra = tuple(h[i + 3][i] for i in range(3))
         self.h_rr = tuple(h[i + 3][i + 3] for i in range(3))
         self.reset()
+
+    def angular_input(self, command):
+        """The input u of eq. (7): (u4, u5, u6) that ``command`` asks of the plant, by eq. (1)
+        on rotor lifts; zero before the first command."""
+        if command is None:
+            zero = 0.0 * self.params.mass
+            return (zero, zero, zero)
+        if self.quadrotor:
+            return self.mixer.inputs(command)[1:]
+        return tuple(command[3:])
 
     def reset(self):
         zero = 0.0 * self.params.mass
@@ -185,8 +266,11 @@ class FaultObserver:
             return angles, body_rates(self.xp, y[3], y[4], y[9], y[10], y[11])
         return angles, (y[9], y[10], y[11])
 
-    def update(self, y, u):
+    def update(self, y, command):
+        """One sample: propagate x-hat by eq. (7) over the last step with the command that acted,
+        then adapt rho-hat by eq. (9) (gated, projected) and d-hat by eq. (10) on the innovation."""
         xp, dt = self.xp, self.dt
+        u = self.angular_input(command)
         angles, rates = self._measured(y)
         if self.in_alpha < 1.0:
             if self.y_f is None:
@@ -229,10 +313,14 @@ class FaultObserver:
         return self.rho_hat, self.d_hat
 
 
-def make_observer(runs: list[dict], params: PlantParams, dt: float, xp, plant_model: str):
-    """The observer of a batch of runs (one type for all), or None for ``type: none``."""
-    kinds = {r["type"] for r in runs}
+def make_observer(configs, params: PlantParams, dt: float, plant_model: str) -> FaultObserver | None:
+    """The observer of one run or of a batch (one type for all), or None for ``type: none``."""
+    kinds = {c.type for c in configs}
     if len(kinds) != 1:
         raise cfg.ConfigError("observer.type", f"a batch must use one observer type, got {sorted(kinds)}")
-    kind = kinds.pop()
-    return None if kind == "none" else FaultObserver(runs, params, dt, xp, plant_model)
+    if kinds.pop() == "none":
+        return None
+    lifts = takes_lifts(plant_model)
+    if not params.batched:
+        return FaultObserver(configs[0], params, dt, lifts=lifts)
+    return FaultObserver.batch(configs, params, dt, lifts=lifts)

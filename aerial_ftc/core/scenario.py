@@ -10,17 +10,17 @@ import copy
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import yaml
 
 from . import config as cfg
 from .config import ConfigError
-from .model import TABLE1
+from .controllers import CONTROLLERS, ControllerConfig, parse_controller
+from .exogenous import Exogenous
+from .model import PlantConfig, takes_lifts
+from .observer import ObserverConfig, parse_observer
 
-PLANT_MODELS = ("quadrotor", "decoupled")
-CONTROLLERS = ("pid", "anftsm", "smc")
 OBSERVERS = ("none", "adaptive", "baseline")
 
 TOP_KEYS = ("name", "description", "duration", "dt", "seed", "plant", "initial_state",
@@ -64,41 +64,51 @@ class Reference:
             yaw, yaw_rate = yaw + wave[:, 3], yaw_rate + dwave[:, 3]
         return {"position": pos, "yaw": yaw, "velocity": vel, "yaw_rate": yaw_rate}
 
+    def rows(self, t: np.ndarray) -> np.ndarray:
+        """The reference at times ``t`` as the controllers take it, one row per time:
+        x_d y_d z_d psi_d and their rates, (T, 8)."""
+        r = self.block(t)
+        return np.column_stack([r["position"], r["yaw"], r["velocity"], r["yaw_rate"]])
+
     def events(self) -> list[tuple[float, str]]:
         """Each waypoint after the first is an event (a new transient)."""
         return [(float(t), f"waypoint {i}") for i, t in enumerate(self.times) if i > 0]
 
 
-@dataclass
+@dataclass(frozen=True)
 class Scenario:
-    """A validated scenario. ``raw`` is the mapping it was read from (kept for provenance)."""
+    """A validated scenario, every section typed and built once (docs/scenarios.md). ``raw`` is
+    the mapping it was read from (kept for provenance, and written into a bag)."""
 
     name: str
     description: str
-    duration: float
-    dt: float
+    duration: float             # s
+    dt: float                   # s
     seed: int
-    plant: dict
+    plant: PlantConfig
     initial_state: np.ndarray   # (12,) paper convention
     reference: Reference
-    faults: list
-    arm: Any
-    disturbance: list
-    noise: Any
-    controller: dict
-    observer: dict
+    exogenous: Exogenous        # faults, arm motion, external disturbance, measurement noise
+    controller: ControllerConfig
+    observer: ObserverConfig
     raw: dict = field(repr=False, default_factory=dict)
 
     @property
     def steps(self) -> int:
         return int(round(self.duration / self.dt))
 
-    def with_overrides(self, **changes) -> "Scenario":
+    def with_overrides(self, **changes) -> Scenario:
         """A re-validated copy with top-level fields replaced, e.g. ``seed=3`` or
         ``controller={"type": "pid"}``."""
         raw = copy.deepcopy(self.raw)
         raw.update({k: v for k, v in changes.items() if v is not None})
         return parse_scenario(raw)
+
+    def sections(self) -> dict:
+        """The plant, controller and observer sections as they ran, defaults filled in (the
+        ``config`` of ``metrics.json``)."""
+        return {"plant": self.plant.as_mapping(), "controller": cfg.as_mapping(self.controller),
+                "observer": cfg.as_mapping(self.observer)}
 
 
 def load_scenario(path: str | Path, **overrides) -> Scenario:
@@ -125,64 +135,28 @@ def parse_scenario(raw: dict) -> Scenario:
     steps = duration / dt
     if abs(steps - round(steps)) > 1e-6 * steps:
         raise ConfigError("duration", f"must be a whole number of steps dt={dt:g} s, got {duration:g} s")
-    plant = _plant(raw.get("plant"))
-    scenario = Scenario(
-        name=str(raw.get("name", "scenario")),
-        description=str(raw.get("description", "")),
-        duration=duration, dt=dt,
-        seed=cfg.integer(raw.get("seed", 0), "seed", low=0),
-        plant=plant,
-        initial_state=_initial_state(raw.get("initial_state")),
-        reference=_reference(raw.get("reference"), duration),
-        faults=cfg.sequence(raw.get("faults"), "faults"),
-        arm=raw.get("arm"),
-        disturbance=cfg.sequence(raw.get("disturbance"), "disturbance"),
-        noise=raw.get("noise"),
-        controller=_choice_section(raw.get("controller"), "controller", CONTROLLERS, "pid"),
-        observer=_choice_section(raw.get("observer"), "observer", OBSERVERS, "none"),
-        raw=raw,
-    )
-    if plant["model"] == "decoupled" and any(
-            isinstance(f, dict) and str(f.get("channel", "")).startswith("rotor") for f in scenario.faults):
-        raise ConfigError("faults", "rotor faults need plant.model quadrotor "
-                          "(the decoupled plant of eq. 5 has no rotors)")
-    exogenous(scenario)  # validates faults, arm, disturbance and noise now, not mid-run
-    from .control import parse_controller
-    from .observer import parse_observer
-    scenario.controller = parse_controller(scenario.controller, "controller", plant["model"])
-    scenario.observer = parse_observer(scenario.observer, "observer")
-    return scenario
-
-
-def exogenous(scenario: Scenario):
-    """The fault, arm, disturbance and noise profiles of a scenario."""
-    from .faults import Exogenous
-
-    p = scenario.plant
-    return Exogenous.from_config(scenario.faults, scenario.arm, scenario.disturbance,
-                                 scenario.noise, seed=scenario.seed, duration=scenario.duration,
-                                 mass=p["mass"], inertia=np.asarray(p["inertia"]),
-                                 gravity=p["gravity"], lift_max=p["lift_max"])
-
-
-def _plant(value) -> dict:
-    v = cfg.mapping(value, "plant", ("model", *TABLE1))
-    plant = {"model": cfg.choice(v.get("model", "quadrotor"), "plant.model", PLANT_MODELS)}
-    units = {"mass": "kg", "arm_length": "m", "gravity": "m/s^2", "yaw_coefficient": "m",
-             "lift_max": "N"}
-    for key, default in TABLE1.items():
-        path = cfg.join("plant", key)
-        if key == "inertia":
-            plant[key] = cfg.vector(v.get(key, default), path, 3, low=0.0, low_open=True,
-                                    unit="kg m^2").tolist()
-        elif key == "gravity":
-            plant[key] = cfg.number(v.get(key, default), path, low=0.0, unit=units[key])
-        else:
-            plant[key] = cfg.number(v.get(key, default), path, low=0.0, low_open=True, unit=units[key])
-    if plant["model"] == "quadrotor" and 4.0 * plant["lift_max"] <= plant["mass"] * plant["gravity"]:
-        raise ConfigError("plant.lift_max", f"4 x {plant['lift_max']:g} N cannot lift "
-                          f"{plant['mass']:g} kg at g = {plant['gravity']:g}; raise lift_max")
-    return plant
+    plant = PlantConfig.parse(raw.get("plant"))
+    seed = cfg.integer(raw.get("seed", 0), "seed", low=0)
+    initial_state = _initial_state(raw.get("initial_state"))
+    reference = _reference(raw.get("reference"), duration)
+    faults = cfg.sequence(raw.get("faults"), "faults")
+    disturbance = cfg.sequence(raw.get("disturbance"), "disturbance")
+    controller = _choice_section(raw.get("controller"), "controller", CONTROLLERS, "pid")
+    observer = _choice_section(raw.get("observer"), "observer", OBSERVERS, "none")
+    if not takes_lifts(plant.model) and any(
+            isinstance(f, dict) and str(f.get("channel", "")).startswith("rotor") for f in faults):
+        raise ConfigError("faults", f"rotor faults need a plant of rotor lifts (the {plant.model} "
+                          "plant has no rotors)")
+    exogenous = Exogenous.from_config(faults, raw.get("arm"), disturbance, raw.get("noise"), seed=seed,
+                                      duration=duration, mass=plant.mass, inertia=np.asarray(plant.inertia),
+                                      gravity=plant.gravity, lift_max=plant.lift_max)
+    return Scenario(
+        name=str(raw.get("name", "scenario")), description=str(raw.get("description", "")),
+        duration=duration, dt=dt, seed=seed, plant=plant, initial_state=initial_state,
+        reference=reference, exogenous=exogenous,
+        controller=parse_controller(controller, "controller", plant.model),
+        observer=parse_observer(observer, "observer"),
+        raw=raw)
 
 
 def _initial_state(value) -> np.ndarray:

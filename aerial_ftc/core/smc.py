@@ -36,10 +36,16 @@ is applied as written to all six channels.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
 
 from . import config as cfg
-from .control import LowPass, attitude_from_force, body_acceleration, stack_gains
-from .model import Mixer, PlantParams, body_rates, wrap_angle
+from .backend import Component, per_axis
+from .cascade import LowPass, SecondOrderFilter, attitude_from_force, body_acceleration
+from .model import Mixer, PlantParams
+from .rotations import body_rates, wrap_angle
+
+Axes = tuple[float, float, float]
 
 LOOPS = ("position", "attitude")
 CHANNELS = ("x", "y", "z", "roll", "pitch", "yaw")
@@ -86,47 +92,113 @@ _RANGES = {
 }
 
 
-def _gains(value, path: str, defaults: dict) -> dict:
+
+
+@dataclass(frozen=True)
+class AnftsmGains:
+    """ANFTSM-FTC gains of one loop, per axis (x y z, or roll pitch yaw)."""
+
+    lambda_: Axes = field(metadata={"key": "lambda"})  # 1/s, lambda of eq. (17)
+    mu: Axes            # mu of eq. (17)
+    h: Axes             # h of eq. (17) (>= 1)
+    Gamma: Axes         # Gamma of the reaching law, eq. (20)
+    eta1: Axes          # eq. (26)
+    eta2: Axes          # eq. (26)
+    xi1: Axes           # eq. (26), 0 < xi1 < 1
+    xi2: Axes           # eq. (26), xi2 > 1
+    D_max: Axes         # bound of D-hat (adaptation: bounded)
+    D0: Axes            # what D-hat starts at and leaks towards
+    dead_zone: Axes     # |s| below this does not grow D-hat
+    leakage: Axes       # 1/s, the leakage towards D0
+    boundary: Axes      # phi of sat(s/phi) in place of sgn(s) in eq. (23); 0: sgn
+
+
+@dataclass(frozen=True)
+class SmcGains:
+    """SMC-FTC gains of one loop, per axis: s = e' + lambda e, a = -(... + k sat(s/phi))."""
+
+    lambda_: Axes = field(metadata={"key": "lambda"})  # 1/s
+    k: Axes             # fixed switching gain
+    boundary: Axes      # phi of sat(s/phi); 0: sgn
+
+
+@dataclass(frozen=True)
+class CommandFilterConfig:
+    """The second-order filter on the attitude references: natural frequency (rad/s), damping."""
+
+    omega_n: float
+    zeta: float
+
+
+@dataclass(frozen=True)
+class AnftsmConfig:
+    """The ``controller`` section of ``type: anftsm``, validated (defaults:
+    :data:`ANFTSM_DEFAULTS` of the plant model)."""
+
+    type: ClassVar[str] = "anftsm"
+    position: AnftsmGains
+    attitude: AnftsmGains
+    reaching: str                   # odd (default) or literal eq. (20)
+    adaptation: str                 # bounded (default) or pure eq. (26)
+    tilt_max_deg: float             # deg
+    filter_hz: float                # Hz, measurement low-pass (0: off)
+    command_filter: CommandFilterConfig
+
+
+@dataclass(frozen=True)
+class SmcConfig:
+    """The ``controller`` section of ``type: smc`` (the baseline of [41]), validated."""
+
+    type: ClassVar[str] = "smc"
+    position: SmcGains
+    attitude: SmcGains
+    tilt_max_deg: float
+    filter_hz: float
+    command_filter: CommandFilterConfig
+
+
+def _gains(cls, value, path: str, defaults: dict):
     given = cfg.mapping(value, path, defaults)
     out = {}
     for key, default in defaults.items():
         low, high, low_open, high_open, unit, why = _RANGES[key]
-        v = given.get(key, default)
-        if isinstance(v, (int, float)) and not isinstance(v, bool):
-            v = [v] * 3
         try:
-            out[key] = cfg.vector(v, cfg.join(path, key), 3, low=low, high=high, low_open=low_open,
-                                  high_open=high_open, unit=unit).tolist()
+            out[key] = cfg.axes(given.get(key, default), cfg.join(path, key), low=low, high=high,
+                                low_open=low_open, high_open=high_open, unit=unit)
         except cfg.ConfigError as exc:
             raise cfg.ConfigError(exc.field, str(exc).split(": ", 1)[1] + why) from None
-    return out
+    return cls(**{f.name: out[cfg.key(f)] for f in cls.__dataclass_fields__.values()})
 
 
-def parse_sliding_mode(value: dict, path: str, plant_model: str) -> dict:
-    """Validate an ``anftsm`` or ``smc`` controller section, defaults filled in."""
+def parse_sliding_mode(value: Any, path: str, plant_model: str) -> AnftsmConfig | SmcConfig:
+    """Validate an ``anftsm`` or ``smc`` controller section, defaults filled in (those of the
+    decoupled plant, Table 2, where ``plant_model`` is ``decoupled``)."""
     kind = value["type"]
-    defaults = (ANFTSM_DEFAULTS if kind == "anftsm" else SMC_DEFAULTS)[plant_model]
+    defaults = (ANFTSM_DEFAULTS if kind == "anftsm" else SMC_DEFAULTS)[
+        "decoupled" if plant_model == "decoupled" else "quadrotor"]
     extra = ("reaching", "adaptation") if kind == "anftsm" else ()
     v = cfg.mapping(value, path, ("type", *LOOPS, *COMMON_DEFAULTS, *extra))
-    out = {"type": kind}
-    for loop in LOOPS:
-        out[loop] = _gains(v.get(loop), cfg.join(path, loop), defaults[loop])
-    if kind == "anftsm":
-        out["reaching"] = cfg.choice(v.get("reaching", "odd"), cfg.join(path, "reaching"), ("odd", "literal"))
-        out["adaptation"] = cfg.choice(v.get("adaptation", "bounded"), cfg.join(path, "adaptation"),
-                                       ("bounded", "pure"))
-    out["tilt_max_deg"] = cfg.number(v.get("tilt_max_deg", COMMON_DEFAULTS["tilt_max_deg"]),
-                                     cfg.join(path, "tilt_max_deg"), low=1.0, high=80.0, unit="deg")
-    out["filter_hz"] = cfg.number(v.get("filter_hz", COMMON_DEFAULTS["filter_hz"]),
-                                  cfg.join(path, "filter_hz"), low=0.0, unit="Hz")
+    gains = AnftsmGains if kind == "anftsm" else SmcGains
+    loops = {loop: _gains(gains, v.get(loop), cfg.join(path, loop), defaults[loop]) for loop in LOOPS}
+    common = {
+        "tilt_max_deg": cfg.number(v.get("tilt_max_deg", COMMON_DEFAULTS["tilt_max_deg"]),
+                                   cfg.join(path, "tilt_max_deg"), low=1.0, high=80.0, unit="deg"),
+        "filter_hz": cfg.number(v.get("filter_hz", COMMON_DEFAULTS["filter_hz"]),
+                                cfg.join(path, "filter_hz"), low=0.0, unit="Hz")}
     cf_path = cfg.join(path, "command_filter")
     cf = cfg.mapping(v.get("command_filter"), cf_path, ("omega_n", "zeta"))
-    out["command_filter"] = {
-        "omega_n": cfg.number(cf.get("omega_n", COMMON_DEFAULTS["command_filter"]["omega_n"]),
-                              cfg.join(cf_path, "omega_n"), low=0.0,
-                              low_open=True, unit="rad/s"),
-        "zeta": cfg.number(cf.get("zeta", 1.0), cfg.join(cf_path, "zeta"), low=0.0, low_open=True)}
-    return out
+    common["command_filter"] = CommandFilterConfig(
+        omega_n=cfg.number(cf.get("omega_n", COMMON_DEFAULTS["command_filter"]["omega_n"]),
+                           cfg.join(cf_path, "omega_n"), low=0.0, low_open=True, unit="rad/s"),
+        zeta=cfg.number(cf.get("zeta", 1.0), cfg.join(cf_path, "zeta"), low=0.0, low_open=True))
+    if kind == "smc":
+        return SmcConfig(**loops, **common)
+    return AnftsmConfig(
+        **loops,
+        reaching=cfg.choice(v.get("reaching", "odd"), cfg.join(path, "reaching"), ("odd", "literal")),
+        adaptation=cfg.choice(v.get("adaptation", "bounded"), cfg.join(path, "adaptation"),
+                              ("bounded", "pure")),
+        **common)
 
 
 def reaching(xp, s, literal: bool):
@@ -142,69 +214,67 @@ def saturation(xp, s, width):
     return xp.where(width > 0.0, xp.clip(s / xp.maximum(width, 1e-300), -1.0, 1.0), xp.sign(s))
 
 
-class SecondOrderFilter:
-    """Critically damped (by default) command filter: c'' = wn^2 (r - c) - 2 zeta wn c'.
-    Gives the reference, its rate and acceleration; starts at rest on the first input."""
+class SlidingModeController(Component):
+    """ANFTSM-FTC (:class:`AnftsmConfig`) or the SMC-FTC baseline (:class:`SmcConfig`), see the
+    module docstring. After each update ``sliding_surface`` holds s (x y z roll pitch yaw) and
+    ``adaptive_gain`` D-hat (the fixed gain k for SMC).
 
-    def __init__(self, omega_n: float, zeta: float, dt: float):
-        self.wn2, self.damp, self.dt = omega_n ** 2, 2.0 * zeta * omega_n, dt
-        self.c = None
-
-    def reset(self):
-        self.c = None
-
-    def __call__(self, r):
-        if self.c is None:
-            self.c, self.dc = list(r), [0.0 * ri for ri in r]
-        dd = [self.wn2 * (ri - ci) - self.damp * di for ri, ci, di in zip(r, self.c, self.dc)]
-        # semi-implicit Euler: rate first, then position (stable for wn dt < 2)
-        self.dc = [di + self.dt * a for di, a in zip(self.dc, dd)]
-        self.c = [ci + self.dt * di for ci, di in zip(self.c, self.dc)]
-        return self.c, self.dc, dd
-
-
-class SlidingModeController:
-    """ANFTSM-FTC (``type: anftsm``) or the SMC-FTC baseline (``type: smc``), see the module
-    docstring. After each update ``sliding_surface`` holds s (x y z roll pitch yaw) and
-    ``adaptive_gain`` Dhat (the fixed gain k for SMC)."""
+    ``SlidingModeController(config, params, dt, lifts=True)`` for one run,
+    ``SlidingModeController.batch(configs, params, dt, lifts=True)`` for a batch; ``lifts``: the
+    plant takes rotor lifts (the cascade), else u1..u6 of eq. (5) (eq. 23 as written).
+    """
 
     internals = ("sliding_surface", "adaptive_gain")
 
-    def __init__(self, runs: list[dict], params: PlantParams, dt: float, xp, plant_model: str):
+    def _build(self, configs: list, params: PlantParams, dt: float, xp, *, lifts: bool = True) -> None:
         self.xp, self.dt, self.params = xp, dt, params
-        self.kind = runs[0]["type"]
-        self.quadrotor = plant_model == "quadrotor"
-        self.mixer = Mixer(params, xp) if self.quadrotor else None
-        first = runs[0]
-        for key in ("tilt_max_deg", "filter_hz", "command_filter", "reaching", "adaptation"):
-            if any(r.get(key) != first.get(key) for r in runs):
-                raise cfg.ConfigError(cfg.join("controller", key), "must be the same for every run of a batch")
-        self.terminal = self.kind == "anftsm"
-        self.literal = first.get("reaching") == "literal"
-        self.pure = first.get("adaptation") == "pure"
-        self.tilt_max = math.radians(first["tilt_max_deg"])
-        self.filter = LowPass(xp, first["filter_hz"], dt)
-        self.command_filter = SecondOrderFilter(first["command_filter"]["omega_n"],
-                                                first["command_filter"]["zeta"], dt)
+        first = configs[0]
+        self.kind = first.type
+        self.quadrotor = lifts
+        self.mixer = Mixer(params, xp) if lifts else None
+        self.terminal = isinstance(first, AnftsmConfig)
+        shared = [("tilt_max_deg", lambda c: c.tilt_max_deg), ("filter_hz", lambda c: c.filter_hz),
+                  ("command_filter", lambda c: c.command_filter), ("type", lambda c: c.type)]
+        if self.terminal:
+            shared += [("reaching", lambda c: c.reaching), ("adaptation", lambda c: c.adaptation)]
+        for name, get in shared:
+            if any(get(c) != get(first) for c in configs):
+                raise cfg.ConfigError(cfg.join("controller", name), "must be the same for every run of a batch")
+        self.literal = self.terminal and first.reaching == "literal"
+        self.pure = self.terminal and first.adaptation == "pure"
+        self.tilt_max = math.radians(first.tilt_max_deg)
+        self.filter = LowPass(xp, first.filter_hz, dt)
+        self.command_filter = SecondOrderFilter(first.command_filter.omega_n, first.command_filter.zeta, dt)
         inv_m = 1.0 / params.mass
         self.k_d = (inv_m, inv_m, inv_m, 1.0, 1.0, 1.0)          # the 1/m of eq. (26) on x y z
-        self.retune(runs)
+        self._set_gains(configs)
         self.reset()
 
-    def retune(self, runs: list[dict]):
-        """Take new gains (validated sections of the same type) and keep every state: D-hat
+    def retune(self, config) -> None:
+        """Take new gains (a validated section of the same type) and keep every state: D-hat
         (clipped into its new bounds), the filters, the surfaces. Safe between two steps."""
+        self._set_gains([config])
+
+    def _set_gains(self, configs: list) -> None:
         xp = self.xp
-        g = lambda key: stack_gains(xp, runs, "position", key) + stack_gains(xp, runs, "attitude", key)  # noqa: E731
-        self.lam, self.boundary = g("lambda"), g("boundary")    # x y z roll pitch yaw
+        self.lam = per_axis(xp, [c.position.lambda_ + c.attitude.lambda_ for c in configs])
+        self.boundary = per_axis(xp, [c.position.boundary + c.attitude.boundary for c in configs])
         if self.terminal:
-            self.mu, self.h, self.gamma = g("mu"), g("h"), g("Gamma")
-            self.eta1, self.eta2, self.xi1, self.xi2 = g("eta1"), g("eta2"), g("xi1"), g("xi2")
-            self.d_max, self.d0, self.dead_zone, self.leak = g("D_max"), g("D0"), g("dead_zone"), g("leakage")
+            self.mu = per_axis(xp, [c.position.mu + c.attitude.mu for c in configs])
+            self.h = per_axis(xp, [c.position.h + c.attitude.h for c in configs])
+            self.gamma = per_axis(xp, [c.position.Gamma + c.attitude.Gamma for c in configs])
+            self.eta1 = per_axis(xp, [c.position.eta1 + c.attitude.eta1 for c in configs])
+            self.eta2 = per_axis(xp, [c.position.eta2 + c.attitude.eta2 for c in configs])
+            self.xi1 = per_axis(xp, [c.position.xi1 + c.attitude.xi1 for c in configs])
+            self.xi2 = per_axis(xp, [c.position.xi2 + c.attitude.xi2 for c in configs])
+            self.d_max = per_axis(xp, [c.position.D_max + c.attitude.D_max for c in configs])
+            self.d0 = per_axis(xp, [c.position.D0 + c.attitude.D0 for c in configs])
+            self.dead_zone = per_axis(xp, [c.position.dead_zone + c.attitude.dead_zone for c in configs])
+            self.leak = per_axis(xp, [c.position.leakage + c.attitude.leakage for c in configs])
             if hasattr(self, "d_hat"):
                 self.d_hat = [xp.clip(d, 0.0, dm) for d, dm in zip(self.d_hat, self.d_max)]
         else:
-            self.k = g("k")
+            self.k = per_axis(xp, [c.position.k + c.attitude.k for c in configs])
             if hasattr(self, "d_hat"):
                 self.d_hat = list(self.k)
 
@@ -218,13 +288,7 @@ class SlidingModeController:
         self.adaptive_gain = tuple(self.d_hat)
         self.u = (zero,) * 6
         self.thrust = zero
-        self.saturated = zero > 0.0
-
-    def applied(self, command):
-        """(u4, u5, u6) the command asks of the plant (eq. 1 on the quadrotor's lifts)."""
-        if self.quadrotor:
-            return self.mixer.inputs(command)[1:]
-        return tuple(command[3:])
+        self.desaturated = zero > 0.0
 
     def _channel(self, i, e, de, drift, a_d):
         """Acceleration asked of channel i, and its s (eq. 17/23, or the SMC law)."""
@@ -252,6 +316,10 @@ class SlidingModeController:
         return a, s
 
     def update(self, t, y, ref, rho_hat=None):
+        """The plant's command answering the measured state ``y`` (paper convention, 12) and
+        the reference row ``ref``: the surfaces of eq. (17), the equivalent control of eq. (19),
+        the reaching law of eq. (20) and the adaptive gain of eq. (26) per channel, combined as
+        eq. (23), whose attitude inputs are divided by 1 - rho_hat (the fault estimate, 3)."""
         xp, p = self.xp, self.params
         x, yy, z, phi, theta, psi, vx, vy, vz, dphi, dtheta, dpsi = self.filter(y)
         xd, yd, zd, psid, vxd, vyd, vzd, dpsid = ref
@@ -288,7 +356,7 @@ class SlidingModeController:
         self.adaptive_gain = tuple(self.d_hat)
         self.u, self.thrust = (u1, u2, u3, a4, a5, a6), u0
         if self.quadrotor:
-            lifts, self.saturated = self.mixer.allocate(u0, a4, a5, a6)
+            lifts, self.desaturated = self.mixer.allocate(u0, a4, a5, a6)
             return lifts
-        self.saturated = u0 != u0
+        self.desaturated = u0 != u0
         return self.u

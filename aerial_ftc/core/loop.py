@@ -1,0 +1,313 @@
+"""The closed loop, one implementation for every runner: the plant, its exogenous inputs and a
+sensor, advanced one step at a time for one run or a batch of runs (docs/architecture.md).
+
+:class:`ClosedLoop` is what :func:`.simulate.simulate` and :func:`.simulate.simulate_batch` fly
+with the controller in the same process, what the ``plant_simulator`` node steps when the
+controller answers over ROS, and what the synthetic-mocap flight runs through a mocap sensor. At
+step k (t_k = k dt) it gives the true state, the sensor's measurement and the reference;
+:meth:`ClosedLoop.advance` holds the command over [t_k, t_k+1) (zero-order hold, as a digital
+controller holds it) while the plant integrates, then checks the runs for divergence. The
+time-only signals (faults, arm, disturbance, noise, reference) are evaluated ``chunk`` steps at
+a time, each distinct profile once for the runs that share it.
+
+A sensor (:class:`Sensor`) turns the true state into what the controller sees: the true state
+plus the scenario's noise (:class:`NoisySensor`, the default), or motion capture, a gyro and the
+bridge's estimator (:class:`.sensors.MocapSensor`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+from typing import Any, Protocol, Sequence
+
+import numpy as np
+
+from .backend import ARRAY, SCALAR
+from .config import ConfigError
+from .model import PLANTS, Plant, PlantParams
+from .scenario import Scenario
+
+#: Limits past which a run counts as diverged (the Euler angles are singular at 90 deg pitch).
+DIVERGED_PITCH = 1.5        # rad
+DIVERGED_DISTANCE = 100.0   # m from the reference
+DIVERGED_SPEED = 100.0      # m/s
+#: what float math raises when a run leaves every sensible range (one run of Python floats)
+FLOAT_ERRORS = (ValueError, OverflowError, ZeroDivisionError)
+
+
+class Status(str, Enum):
+    """Why a run ended."""
+
+    OK = "ok"
+    DIVERGED = "diverged"
+    FAILSAFE = "failsafe"
+    TIMEOUT = "timeout"
+    INTERRUPTED = "interrupted"     # stopped by the user (Ctrl-C); metrics cover what ran
+
+
+def healthy(state: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """Per step (and run): finite, upright, away from the Euler singularity, within
+    DIVERGED_DISTANCE of the reference and below DIVERGED_SPEED (docs/model.md). ``state``
+    (n, 12[, N]) in the paper's convention, ``ref`` (n, >=3[, N]) -> (n[, N]) bool."""
+    finite = np.isfinite(state).all(axis=1)
+    dist = np.linalg.norm(state[:, 0:3] - ref[:, 0:3], axis=1)
+    speed = np.linalg.norm(state[:, 6:9], axis=1)
+    upright = np.cos(state[:, 3]) * np.cos(state[:, 4]) > 0.0
+    return (finite & upright & (np.abs(state[:, 4]) < DIVERGED_PITCH)
+            & (dist < DIVERGED_DISTANCE) & (speed < DIVERGED_SPEED))
+
+
+@dataclass
+class Block:
+    """The time-only signals of ``n`` steps from step ``k0``, each with the run axis last:
+    ``t`` (n,) s; ``exo`` the exogenous inputs (:meth:`.exogenous.Exogenous.block`:
+    ``rho`` (n, 3, N), ``rotor_gain``, ``rotor_stuck`` (n, 4, N), ``arm``, ``external``
+    (n, 6, N), ``arm_angle`` (n, N)); ``disturbance`` = arm + external; ``reference`` (n, 8, N)
+    rows x_d y_d z_d psi_d and their rates. A single run has N = 1."""
+
+    k0: int
+    t: np.ndarray
+    exo: dict[str, np.ndarray]
+    disturbance: np.ndarray
+    reference: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return len(self.t)
+
+
+class Sensor(Protocol):
+    """What the controller sees of the true state."""
+
+    #: seconds between two measurements, the period the controller integrates over (None: dt)
+    period: float | None
+
+    def start(self, loop: ClosedLoop) -> None:
+        """Called once the loop is built, before the first measurement."""
+
+    def block(self, k0: int, n: int) -> None:
+        """Called at the start of every chunk of ``n`` steps from ``k0``."""
+
+    def measure(self, k: int, truth) -> Any:
+        """The measurement at step ``k`` of the true state ``truth`` (paper convention), or
+        None where no new measurement arrives at this step (the controller holds its command)."""
+
+
+class NoisySensor:
+    """The true state plus the scenario's measurement noise, every step; each run its own
+    noise stream, as when it runs alone."""
+
+    period = None
+
+    def start(self, loop: ClosedLoop) -> None:
+        self.xp = loop.xp
+        self.streams = [s.exogenous.noise.stream() for s in loop.scenarios]
+        self.rows = None
+
+    def block(self, k0: int, n: int) -> None:
+        runs = np.empty((len(self.streams), n, 12))
+        for j, stream in enumerate(self.streams):
+            runs[j] = stream.sample(n)
+        self.noise = np.ascontiguousarray(runs.transpose(1, 2, 0))      # (n, 12, N)
+        self.rows = self.noise[..., 0].tolist() if self.xp is SCALAR else self.noise
+        self.k0 = k0
+
+    def measure(self, k: int, truth):
+        return self.xp.axpy(truth, 1.0, self.rows[k - self.k0])
+
+
+class ClosedLoop:
+    """Plant + exogenous inputs + sensor of one run (``batch=False``: Python floats) or of N
+    runs along the run axis (``(N,)`` arrays), from their scenarios.
+
+    The runs of a batch share ``dt``, ``duration`` and the plant model (the code path); every
+    parameter, profile, seed and gain may differ. Per step k: :meth:`truth`, :meth:`measure`,
+    :meth:`reference`, then :meth:`advance` with the command. ``valid_until[j]`` is the first
+    step of run j that is not healthy (``steps`` while it is); every ``check_every`` steps (and
+    at the end of every chunk) the states since the last check are tested.
+    """
+
+    def __init__(self, scenarios: Sequence[Scenario], *, batch: bool = False,
+                 sensor: Sensor | None = None, chunk: int = 1000, check_every: int | None = None):
+        self.scenarios = list(scenarios)
+        check_batch(self.scenarios)
+        if not batch and len(self.scenarios) != 1:
+            raise ValueError("a loop of one run takes one scenario; pass batch=True for several")
+        first = self.scenarios[0]
+        self.xp = ARRAY if batch else SCALAR
+        self.dt, self.steps, self.model = first.dt, first.steps, first.plant.model
+        self.params = (PlantParams.batch([s.plant for s in self.scenarios]) if batch
+                       else PlantParams.of(first.plant))
+        self.plant: Plant = PLANTS[self.model](self.params, self.dt, self.xp)
+        self.chunk = chunk
+        self.check_every = check_every or chunk
+        self.rotor_faults = any(s.exogenous.has_rotor_faults for s in self.scenarios)
+        self._exo_groups = _Groups([_profile_key(s) for s in self.scenarios])
+        self._ref_groups = _Groups([repr(s.raw.get("reference")) + repr(s.duration) for s in self.scenarios])
+        self.events = [merge_events(s.exogenous.events() + s.reference.events()) for s in self.scenarios]
+        self.windows = [s.exogenous.windows() for s in self.scenarios]
+        y0 = np.stack([s.initial_state for s in self.scenarios], -1)
+        self.x = self.plant.from_output(y0 if batch else y0[:, 0])
+        self.k = 0
+        self.failed = False             # ended by float math out of range
+        self.valid_until = np.full(len(self.scenarios), self.steps)
+        self._checked = 0              # first step not yet checked for divergence
+        self._truths: list = []        # true states since the last check
+        self.sensor = sensor if sensor is not None else NoisySensor()
+        self.sensor.start(self)
+        self._load(0)
+
+    @property
+    def done(self) -> bool:
+        """Every step run, or every run diverged."""
+        return self.k >= self.steps or bool((self.valid_until < self.steps).all())
+
+    @property
+    def time(self) -> float:
+        return self.k * self.dt
+
+    # --- step k
+    def truth(self):
+        """The true state at step k (paper convention); it is kept for the divergence check."""
+        y = self.plant.output(self.x)
+        self._truths.append(y)
+        return y
+
+    def measure(self, truth):
+        """What the sensor gives the controller at step k (None: no new measurement)."""
+        return self.sensor.measure(self.k, truth)
+
+    def reference(self):
+        """The reference row at step k: x_d y_d z_d psi_d and their rates."""
+        return self._ref_rows[self.k - self.block.k0]
+
+    def disturbance(self):
+        """The true tau + d at step k (6: m/s^2, rad/s^2)."""
+        return self._dist_rows[self.k - self.block.k0]
+
+    def advance(self, command, rho=None) -> None:
+        """Hold ``command`` (and the channel faults ``rho``, default: the scenario's) over
+        [t_k, t_k+1), integrate the plant, and move to step k + 1. Float math out of range
+        (one run) ends the run as diverged at k."""
+        i = self.k - self.block.k0
+        rho = self._rho_rows[i] if rho is None else rho
+        try:
+            if self.rotor_faults:
+                held = self.plant.held_inputs(command, rho, self._dist_rows[i],
+                                              self._gain_rows[i], self._stuck_rows[i])
+            else:
+                held = self.plant.held_inputs(command, rho, self._dist_rows[i])
+            self.x = self.plant.step(self.x, held)
+        except FLOAT_ERRORS:
+            self.fail()
+            return
+        self.k += 1
+        at_chunk_end = self.k - self.block.k0 >= self.block.n
+        if self.k >= self.steps or at_chunk_end or self.k - self._checked >= self.check_every:
+            self.check()
+        if at_chunk_end and self.k < self.steps:
+            self._load(self.k)
+
+    def fail(self) -> None:
+        """End every run at step k as diverged (float math ran out of range there)."""
+        self.check()
+        self.valid_until = np.minimum(self.valid_until, self.k)
+        self.k, self.failed = self.steps, True
+
+    def check(self) -> None:
+        """Apply the divergence criteria (:func:`healthy`) to the true states since the last
+        check; a run's first unhealthy step ends it."""
+        n = len(self._truths)
+        if n == 0:
+            return
+        k0 = self._checked
+        states = np.array(self._truths) if self.xp is SCALAR else np.stack(self._truths)
+        ref = self._ref_position(k0, n)
+        ok = healthy(states if self.xp is ARRAY else states[..., None], ref)
+        bad = np.where(ok.all(axis=0), n, ok.argmin(axis=0))
+        self.valid_until = np.minimum(self.valid_until, np.where(bad < n, k0 + bad, self.steps))
+        self._truths, self._checked = [], k0 + n
+
+    # --- the time-only signals of a chunk
+    def _load(self, k0: int) -> None:
+        n = min(self.chunk, self.steps - k0)
+        t = (k0 + np.arange(n)) * self.dt
+        groups = self._exo_groups
+        blocks = [self.scenarios[j].exogenous.block(t) for j in groups.first]
+        exo = {k: groups.spread(np.stack([b[k] for b in blocks], -1)) for k in blocks[0]}
+        ref = self._ref_groups.spread(np.stack([self.scenarios[j].reference.rows(t)
+                                                for j in self._ref_groups.first], -1))   # (n, 8, N)
+        dist = exo["arm"] + exo["external"]
+        self.block = Block(k0, t, exo, dist, ref)
+        if self.xp is SCALAR:       # one run: the rows of each step as lists of floats
+            def rows(a):
+                return a[..., 0].tolist()
+        else:
+            def rows(a):
+                return a
+        self._ref_rows, self._dist_rows, self._rho_rows = rows(ref), rows(dist), rows(exo["rho"])
+        if self.rotor_faults:
+            self._gain_rows, self._stuck_rows = rows(exo["rotor_gain"]), rows(exo["rotor_stuck"])
+        self.sensor.block(k0, n)
+
+    def _ref_position(self, k0: int, n: int) -> np.ndarray:
+        """Reference rows (n, 8, N) of steps k0 .. k0 + n - 1, from the chunk that holds them."""
+        c0, ref = self.block.k0, self.block.reference
+        if c0 <= k0 and k0 + n <= c0 + len(ref):
+            return ref[k0 - c0:k0 - c0 + n]
+        t = (k0 + np.arange(n)) * self.dt          # a check across chunks (check_every > chunk)
+        return self._ref_groups.spread(np.stack([self.scenarios[j].reference.rows(t)
+                                                 for j in self._ref_groups.first], -1))
+
+
+def check_batch(scenarios: Sequence[Scenario]) -> None:
+    """The runs of one batch must share one code path and one time grid."""
+    first = scenarios[0]
+    for i, s in enumerate(scenarios[1:], 1):
+        for name, a, b in (("dt", s.dt, first.dt), ("duration", s.duration, first.duration),
+                           ("plant.model", s.plant.model, first.plant.model),
+                           ("controller.type", s.controller.type, first.controller.type),
+                           ("observer.type", s.observer.type, first.observer.type)):
+            if a != b:
+                raise ConfigError(name, f"scenario {i} has {a!r} but scenario 0 has {b!r}; "
+                                  "a batch runs one code path with one time grid")
+
+
+def merge_events(events: list[tuple[float, str]]) -> list[tuple[float, str]]:
+    """Events sorted by time, those at the same time joined into one ("roll ..., pitch ...")."""
+    merged: dict[float, list[str]] = {}
+    for t, label in sorted(events):
+        merged.setdefault(t, []).append(label)
+    return [(t, ", ".join(labels)) for t, labels in merged.items()]
+
+
+def target_pose(ref: np.ndarray) -> np.ndarray:
+    """Target pose (x, y, z, roll 0, pitch 0, yaw) from reference rows (n, 8[, N])."""
+    tgt = np.zeros((ref.shape[0], 6, *ref.shape[2:]))
+    tgt[:, 0:3] = ref[:, 0:3]
+    tgt[:, 5] = ref[:, 3]
+    return tgt
+
+
+class _Groups:
+    """Runs that share a key: ``first`` holds one run per key, ``spread`` copies per-key
+    values (last axis) back out to every run."""
+
+    def __init__(self, keys: list[str]):
+        index: dict[str, int] = {}
+        self.inverse = np.array([index.setdefault(k, len(index)) for k in keys])
+        self.first = [keys.index(k) for k in index]
+        self.identity = len(index) == len(keys)
+
+    def spread(self, per_key: np.ndarray) -> np.ndarray:
+        return per_key if self.identity else per_key[..., self.inverse]
+
+
+def _profile_key(s: Scenario) -> str:
+    """What the fault, arm and disturbance signals of a run depend on (the seed only through
+    intermittent faults)."""
+    faults = s.raw.get("faults") or []
+    random = any(isinstance(f, dict) and f.get("profile") == "intermittent" for f in faults)
+    return repr((faults, s.raw.get("arm"), s.raw.get("disturbance"), s.plant, s.duration,
+                 s.seed if random else None))

@@ -34,6 +34,7 @@ setup(
             "recorder = aerial_ftc.nodes.recorder:main",
             "mocap_bridge = aerial_ftc.nodes.mocap_bridge:main",
             "mocap_simulator = aerial_ftc.nodes.mocap_simulator:main",
+            "motor_commands = aerial_ftc.nodes.motor_commands:main",
         ],
     },
 )

@@ -17,17 +17,20 @@ import argparse
 import json
 import resource
 import sys
+import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
+from .compare import EXPERIMENTS, compare
 from .core.config import ConfigError
-from .core.scenario import CONTROLLERS, OBSERVERS, PLANT_MODELS, Scenario, load_scenario
-from .core.simulate import RunResult, Status, simulate, simulate_batch
-
+from .core.controllers import CONTROLLERS
+from .core.loop import Status
+from .core.model import PLANTS, takes_lifts
+from .core.scenario import OBSERVERS, Scenario, load_scenario
+from .core.sensors import MocapSensor, StreamConfig
+from .core.simulate import RunResult, simulate, simulate_batch
 from .paths import config_dir, scenario_path
-from .report import BagError
+from .runs import BagError, write_run
 
 DEFAULT_SCENARIO = config_dir() / "scenarios" / "paper_controller.yaml"
 
@@ -67,7 +70,7 @@ def _parser() -> argparse.ArgumentParser:
                           "core: the same math without ROS")
     sim.add_argument("--controller", choices=CONTROLLERS, help="override the scenario's controller")
     sim.add_argument("--observer", choices=OBSERVERS, help="override the scenario's observer")
-    sim.add_argument("--plant", choices=PLANT_MODELS, help="override the scenario's plant model")
+    sim.add_argument("--plant", choices=tuple(PLANTS), help="override the scenario's plant model")
     sim.add_argument("--seed", type=int, help="override the scenario's seed")
     sim.add_argument("--duration", type=float, help="override the scenario's duration (s)")
     sim.add_argument("--force", action="store_true", help="overwrite an existing output directory")
@@ -120,7 +123,7 @@ def _parser() -> argparse.ArgumentParser:
     comp.add_argument("--backend", choices=("core", "ros"), default="core",
                       help="core (default): the runs in parallel without ROS; ros: every run over "
                            "ROS topics in lockstep, one bag per run (quadrotor plant)")
-    comp.add_argument("--plant", choices=PLANT_MODELS, help="override the scenario's plant model")
+    comp.add_argument("--plant", choices=tuple(PLANTS), help="override the scenario's plant model")
     comp.add_argument("--seeds", type=_seeds, default=(1, 2, 3, 4, 5), help="e.g. 1-5 or 1,3,7 (default 1-5)")
     comp.add_argument("--force", action="store_true", help="overwrite an existing output directory")
     comp.set_defaults(func=cmd_compare)
@@ -146,7 +149,7 @@ def _scenario(args) -> Scenario:
     overrides = {"seed": args.seed, "duration": args.duration}
     scenario = load_scenario(scenario_path(args.scenario), **overrides)
     changes = {}
-    if args.controller and args.controller != scenario.controller["type"]:
+    if args.controller and args.controller != scenario.controller.type:
         changes["controller"] = {"type": args.controller}
     if args.observer:
         changes["observer"] = {"type": args.observer}
@@ -157,22 +160,21 @@ def _scenario(args) -> Scenario:
 
 def cmd_sim(args) -> int:
     scenario = _scenario(args)
-    if args.backend == "ros" and scenario.plant["model"] != "quadrotor":
-        raise ConfigError("plant.model", "the ROS system flies the quadrotor plant (rotor lifts on "
-                          "rotor_lifts); run the decoupled plant with --backend core")
+    if args.backend == "ros" and not takes_lifts(scenario.plant.model):
+        raise ConfigError("plant.model", f"the ROS system flies a plant of rotor lifts (on rotor_lifts); "
+                          f"run the {scenario.plant.model} plant with --backend core")
     out = _output_dir(args.out, args.force)
-    if args.mocap:
-        from .core.mocap import StreamConfig
-        from .flight import run_mocap_loop
-        if args.backend != "ros":
-            from .core.mocap import simulate_mocap
-            result = simulate_mocap(scenario, StreamConfig(mocap_hz=args.mocap_hz, gyro_hz=0.0 if args.no_imu else 500.0))
-        else:
-            result = run_mocap_loop(scenario, stream=StreamConfig(mocap_hz=args.mocap_hz), use_imu=not args.no_imu,
-                                    progress=_progress_bar(scenario.name),
-                                    bag=None if args.no_record else out / "bag", force=args.force)
+    if args.mocap and args.backend != "ros":
+        stream = StreamConfig(mocap_hz=args.mocap_hz, gyro_hz=0.0 if args.no_imu else 500.0)
+        # the whole run as one block: the mocap loop's metrics are summed over the whole series
+        result = simulate(scenario, sensor=MocapSensor(stream), chunk=scenario.steps)
+    elif args.mocap:
+        from .flight import run_mocap_loop          # rclpy only when a ROS backend runs: the core works without ROS
+        result = run_mocap_loop(scenario, stream=StreamConfig(mocap_hz=args.mocap_hz), use_imu=not args.no_imu,
+                                progress=_progress_bar(scenario.name),
+                                bag=None if args.no_record else out / "bag", force=args.force)
     elif args.backend == "ros":
-        from .launcher import run_ros
+        from .launcher import run_ros               # rclpy only when a ROS backend runs: the core works without ROS
         result = run_ros(scenario, progress=_progress_bar(scenario.name),
                          bag=None if args.no_record else out / "bag", force=args.force, storage=args.storage)
     else:
@@ -197,20 +199,6 @@ def _output_dir(out: Path, force: bool) -> Path:
         raise FileExistsError(f"{out} exists and is not empty; pass --force to overwrite it")
     out.mkdir(parents=True, exist_ok=True)
     return out
-
-
-def write_run(result: RunResult, out: Path, *, figures: bool = True, series: bool = False) -> None:
-    """metrics.json (and figures/, series.npz) of one run into ``out``."""
-    out.mkdir(parents=True, exist_ok=True)
-    metrics = dict(result.metrics)
-    metrics["config"] = {"plant": result.scenario.plant, "controller": result.scenario.controller,
-                         "observer": result.scenario.observer}
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
-    if series:
-        np.savez_compressed(out / "series.npz", t=result.t, **result.series)
-    if figures:
-        from .figures import write_run_figures
-        write_run_figures(result, out / "figures")
 
 
 def _progress_bar(name: str):
@@ -243,14 +231,14 @@ def _summary(result: RunResult, out: Path) -> None:
 
 
 def cmd_fly(args) -> int:
-    from .flight import fly
+    from .flight import fly                         # rclpy only when a ROS backend runs: the core works without ROS
     if not args.config.exists():
         raise ConfigError("--config", f"{args.config} does not exist; start from config/fly.yaml")
     return fly(args.config, ros_args=args.ros_args, bag=args.bag)
 
 
 def cmd_report(args) -> int:
-    from .report import read_run
+    from .report import read_run            # rclpy only when a bag is read: the core works without ROS
     result = read_run(args.bag, scenario_path(args.scenario) if args.scenario else None)
     out = _output_dir(args.out, args.force)
     write_run(result, out, figures=not args.no_figures)
@@ -293,8 +281,7 @@ def cmd_bench(args) -> int:
         print(f"batch       : {label}: {args.runs} runs x {base.steps} steps in {wall:.2f} s = "
               f"{rate:,.0f} scenario-steps/s")
     if args.ros:
-        import tempfile
-        from .launcher import run_ros
+        from .launcher import run_ros               # rclpy only when a ROS backend runs: the core works without ROS
         with tempfile.TemporaryDirectory() as tmp:
             for key, bag in (("ros", None), ("ros_recording", Path(tmp) / "bag")):
                 run = run_ros(scenario, bag=bag)
@@ -334,7 +321,6 @@ def _seeds(text: str) -> tuple[int, ...]:
 
 
 def cmd_compare(args) -> int:
-    from .compare import compare
     scenario = load_scenario(scenario_path(args.scenario))
     if args.plant:
         scenario = scenario.with_overrides(plant={**scenario.raw.get("plant", {}), "model": args.plant})
@@ -345,7 +331,6 @@ def cmd_compare(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
-    from .compare import EXPERIMENTS, compare
     names = sorted(EXPERIMENTS) if args.experiment == "all" else [args.experiment]
     out = _output_dir(args.out, args.force)
     failed = 0
@@ -366,8 +351,8 @@ def cmd_check(args) -> int:
     for path in args.files:
         try:
             s = load_scenario(scenario_path(path))
-            print(f"{path}: ok ({s.name}: {s.duration:g} s at dt {s.dt:g} s, {s.plant['model']}, "
-                  f"{s.controller['type']})")
+            print(f"{path}: ok ({s.name}: {s.duration:g} s at dt {s.dt:g} s, {s.plant.model}, "
+                  f"{s.controller.type})")
         except ConfigError as exc:
             failed += 1
             print(f"{path}: {exc}", file=sys.stderr)

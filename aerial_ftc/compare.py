@@ -16,8 +16,11 @@ import numpy as np
 
 from .core.config import ConfigError
 from .core.metrics import CHANNELS, estimation_after_steps
+from .core.model import takes_lifts
 from .core.scenario import Scenario
 from .core.simulate import RunResult, simulate_many
+from .figures import write_overlay_figures
+from .runs import write_run
 
 #: label -> the controller and observer it runs (its defaults, unless the scenario already
 #: configures that controller or observer type, whose gains are then kept)
@@ -56,18 +59,15 @@ def compare(scenario: Scenario, out: Path, *, seeds=(1, 2, 3, 4, 5), methods=Non
 
     ``backend`` core runs them in parallel without ROS; ros flies each over ROS topics in
     lockstep, one after the other, and records each to ``out/bags/<method>_seed<N>``."""
-    from .cli import write_run
-    from .figures import write_overlay_figures
-
     methods = methods or METHODS
-    if backend == "ros" and scenario.plant["model"] != "quadrotor":
-        raise ConfigError("plant.model", "the ROS system flies the quadrotor plant (rotor lifts); "
-                          "compare the decoupled plant with --backend core")
+    if backend == "ros" and not takes_lifts(scenario.plant.model):
+        raise ConfigError("plant.model", f"the ROS system flies a plant of rotor lifts; compare the "
+                          f"{scenario.plant.model} plant with --backend core")
     out.mkdir(parents=True, exist_ok=True)
     jobs = [(label, seed, method_scenario(scenario, c, o, seed))
             for label, (c, o) in methods.items() for seed in seeds]
     if backend == "ros":
-        from .launcher import run_ros
+        from .launcher import run_ros       # rclpy only when a ROS backend runs: the core works without ROS
         results = []
         for i, (label, seed, s) in enumerate(jobs):
             bag = out / "bags" / f"{slug(label)}_seed{seed}"
@@ -79,7 +79,7 @@ def compare(scenario: Scenario, out: Path, *, seeds=(1, 2, 3, 4, 5), methods=Non
     by_method: dict[str, list[RunResult]] = {}
     for (label, _, _), r in zip(jobs, results):
         by_method.setdefault(label, []).append(r)
-    table = {"scenario": scenario.name, "plant": scenario.plant["model"], "backend": backend, "seeds": list(seeds),
+    table = {"scenario": scenario.name, "plant": scenario.plant.model, "backend": backend, "seeds": list(seeds),
              "methods": {label: summarize(runs) for label, runs in by_method.items()}}
     (out / "compare.json").write_text(json.dumps(table, indent=2, allow_nan=False) + "\n")
     (out / "compare.md").write_text(markdown(table))

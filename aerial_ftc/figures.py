@@ -22,9 +22,10 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-#: Settling bands drawn around the target (the metrics' defaults, DESIGN.md §5).
-POSITION_BAND_M = 0.02
-ATTITUDE_BAND_RAD = 0.01
+from .core.metrics import ATTITUDE_BAND_RAD, POSITION_BAND_M
+from .core.model import PLANTS, takes_lifts
+from .core.rotations import wrap_angle
+
 #: Points per plotted line at most; longer series are min/max decimated.
 MAX_POINTS = 5000
 DPI = 150
@@ -33,7 +34,6 @@ SUMMARY_SIZE_IN = (11.0, 8.0)
 OVERLAY_SIZE_IN = (10.0, 6.0)
 RHO_OVERLAY_SIZE_IN = (10.0, 4.5)
 
-PLANTS = ("quadrotor", "decoupled")
 FAULT_CHANNELS = ("roll", "pitch", "yaw")
 # Shading of the windows by kind; the data lines avoid these colours.
 WINDOW_STYLE = {"fault": ("tab:red", 0.13), "arm": ("tab:green", 0.16),
@@ -76,7 +76,6 @@ _SERIES = {"state": (12, True), "measured": (12, True), "reference": (8, True),
            "arm_disturbance": (6, True), "external_disturbance": (6, True),
            "rho_hat": (3, False), "d_hat": (3, False), "sliding_surface": (6, False),
            "adaptive_gain": (6, False)}
-_INPUTS = {"quadrotor": 4, "decoupled": 6}
 
 
 @dataclass
@@ -98,6 +97,11 @@ class _Run:
     def span(self) -> tuple[float, float]:
         return float(self.t[0]), float(self.t[-1])
 
+    @property
+    def lifts(self) -> bool:
+        """The plant takes rotor lifts (its command is L1..L4, with limits to draw)."""
+        return self.lift_max is not None
+
     def settling(self, ch: str) -> float | None:
         return (self.metrics.get("settling_time_s") or {}).get(ch)
 
@@ -115,7 +119,7 @@ def write_run_figures(run, out_dir) -> list[pathlib.Path]:
         ``rho`` (T, 3), ``arm_disturbance``, ``external_disturbance`` (T, 6) and optionally
         ``rho_hat``, ``d_hat`` (T, 3), ``sliding_surface``, ``adaptive_gain`` (T, 6);
         ``windows`` [(t0, t1, kind, label)]; ``events`` [(t, label)]; ``metrics`` dict;
-        ``scenario.plant["lift_max"]`` (N, needed by the quadrotor plant).
+        ``scenario.plant.lift_max`` (N, needed by a plant of rotor lifts).
     out_dir : str or os.PathLike
 
     Returns
@@ -135,7 +139,7 @@ def write_run_figures(run, out_dir) -> list[pathlib.Path]:
     out.mkdir(parents=True, exist_ok=True)
     figures = [("position.png", _tracking_figure(view, ("x", "y", "z"), "Position")),
                ("attitude.png", _tracking_figure(view, ("roll", "pitch", "yaw"), "Attitude")),
-               ("lifts.png" if view.plant == "quadrotor" else "inputs.png", _inputs_figure(view)),
+               ("lifts.png" if view.lifts else "inputs.png", _inputs_figure(view)),
                ("faults.png", _faults_figure(view)),
                ("summary.png", _summary_figure(view))]
     if "sliding_surface" in view.series or "adaptive_gain" in view.series:
@@ -256,19 +260,20 @@ def _view(run, name: str = "run") -> _Run:
                                    f"(T = len(t)), got {a.shape}")
         series[key] = a
     plant = metrics.get("plant") or next(
-        (p for p, n in _INPUTS.items() if series["command"].shape[1:] == (n,)), None)
+        (p for p, factory in PLANTS.items() if series["command"].shape[1:] == (factory.n_inputs,)), None)
     if plant not in PLANTS:
-        raise FigureInputError(f"{name}.metrics['plant'] must be one of {PLANTS}, got {plant!r}")
-    if series["command"].shape[1:] != (_INPUTS[plant],):
-        raise FigureInputError(f"{name}.series['command'] must be (T, {_INPUTS[plant]}) on the "
+        raise FigureInputError(f"{name}.metrics['plant'] must be one of {tuple(PLANTS)}, got {plant!r}")
+    n_inputs = PLANTS[plant].n_inputs
+    if series["command"].shape[1:] != (n_inputs,):
+        raise FigureInputError(f"{name}.series['command'] must be (T, {n_inputs}) on the "
                                f"{plant} plant, got {series['command'].shape}")
     lift_max = None
-    if plant == "quadrotor":
+    if takes_lifts(plant):
         try:
-            lift_max = float(run.scenario.plant["lift_max"])
+            lift_max = float(run.scenario.plant.lift_max)
         except (AttributeError, KeyError, TypeError) as exc:
-            raise FigureInputError(f"{name}.scenario.plant['lift_max'] (N) is needed to draw "
-                                   "the rotor lift limits of the quadrotor plant") from exc
+            raise FigureInputError(f"{name}.scenario.plant.lift_max (N) is needed to draw "
+                                   f"the rotor lift limits of the {plant} plant") from exc
     target = np.zeros((len(t), 6))
     target[:, 0:3] = series["reference"][:, 0:3]
     target[:, 5] = series["reference"][:, 3]
@@ -279,7 +284,7 @@ def _view(run, name: str = "run") -> _Run:
 
 def _error(state: np.ndarray, target: np.ndarray) -> np.ndarray:
     e = state[:, :6] - target
-    e[:, 3:] = (e[:, 3:] + math.pi) % (2 * math.pi) - math.pi
+    e[:, 3:] = wrap_angle(e[:, 3:])
     return e
 
 
@@ -485,7 +490,7 @@ def _lift_limits(ax, view, lifts, headroom: float):
 
 def _inputs_axes(ax, view, k: int):
     """Command column k: a rotor lift with its limits, or a virtual input."""
-    if view.plant == "quadrotor":
+    if view.lifts:
         _line(ax, view.t, view.series["command"][:, k], color=LINE_COLORS[k], lw=0.9)
         _lift_limits(ax, view, view.series["command"][:, k], headroom=0.12)
         ax.set_ylabel(f"$L_{k + 1}$ (N)")
@@ -521,7 +526,7 @@ def _inputs_figure(view) -> Figure:
     for ax in axes[-1]:
         ax.set_xlabel("time (s)")
     m = view.metrics
-    what = "Rotor lifts" if view.plant == "quadrotor" else "Virtual inputs"
+    what = "Rotor lifts" if view.lifts else "Virtual inputs"
     numbers = [f"{text} {_fmt(value, spec, unit)}" for text, value, spec, unit in (
         ("chattering", m.get("chattering_N_per_s"), ".0f", " N/s"),
         ("saturated", _percent(m.get("saturation_fraction")), ".2g", " % of steps"))
@@ -612,10 +617,10 @@ def _summary_figure(view) -> Figure:
 
     n = view.series["command"].shape[1]
     for k in range(n):
-        name = f"$L_{k + 1}$" if view.plant == "quadrotor" else f"$u_{k + 1}$"
+        name = f"$L_{k + 1}$" if view.lifts else f"$u_{k + 1}$"
         _line(ax_in, view.t, view.series["command"][:, k], color=LINE_COLORS[k], lw=0.7,
               label=name)
-    if view.plant == "quadrotor":
+    if view.lifts:
         _lift_limits(ax_in, view, view.series["command"], headroom=0.45)
         ax_in.set_ylabel("rotor lift (N)")
         ax_in.set_title(f"rotor lifts (dashed: 0 and {view.lift_max:g} N)", fontsize=9)

@@ -18,14 +18,26 @@ import time
 from pathlib import Path
 
 import rclpy
+import yaml
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
 from rclpy.parameter import Parameter
 from rclpy.task import Future
 
-from .core.mocap import StreamConfig
+from .core.loop import Status
 from .core.scenario import Scenario
-from .core.simulate import RunResult, Status
+from .core.sensors import StreamConfig
+from .core.simulate import RunResult
+from .launcher import Collector, fly_plant, make_executor
+from .nodes.anftsm_controller import ControllerNode
+from .nodes.fault_injector import FaultInjectorNode
+from .nodes.fault_observer import FaultObserverNode
+from .nodes.mocap_bridge import MocapBridgeNode
+from .nodes.mocap_simulator import MocapSimulatorNode
+from .nodes.motor_commands import MotorCommandsNode
+from .nodes.plant_simulator import PlantSimulatorNode
+from .nodes.recorder import RecorderNode
+from .runs import held_start, run_result
 
 
 def _params(path: Path | None) -> list[str]:
@@ -38,14 +50,6 @@ def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, us
     """Fly ``scenario`` in real time: plant (real-time mode, 1/dt Hz) -> mocap_simulator ->
     mocap_bridge -> fault_observer + anftsm_controller -> plant, recorded to ``bag`` unless it
     is None. The metrics are those of the true state against the scenario's reference."""
-    from .launcher import Collector, _executor, fly_plant
-    from .nodes.anftsm_controller import ControllerNode
-    from .nodes.fault_injector import FaultInjectorNode
-    from .nodes.fault_observer import FaultObserverNode
-    from .nodes.mocap_bridge import MocapBridgeNode
-    from .nodes.mocap_simulator import MocapSimulatorNode
-    from .nodes.plant_simulator import PlantSimulatorNode
-    from .runs import held_start, run_result
 
     stream = stream or StreamConfig()
     period = 1.0 / stream.mocap_hz
@@ -72,15 +76,14 @@ def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, us
                                       ("gyro_noise_rad_s", stream.gyro_noise_rad_s)])
         controller = make(ControllerNode, scenario, params=[("control_period_s", period), ("state_timeout_s", 0.2)])
         named = {"plant": plant, "controller": controller, "injector": make(FaultInjectorNode, scenario)}
-        if scenario.observer["type"] != "none":
+        if scenario.observer.type != "none":
             named["observer"] = make(FaultObserverNode, scenario, params=[("control_period_s", period)])
         recorder = None
         if bag is not None:
-            from .nodes.recorder import RecorderNode
             recorder = make(RecorderNode, str(bag), params=[("force", bool(force))])
-        collector = Collector(named)
-        bridge.log = collector.logs["measured"] = []      # what the controller saw: the bridge's state
-        executor = _executor(context)
+        # what the controller saw: the bridge's state, not the plant's (on sim/state)
+        collector = Collector(named.values(), taps={"measured": bridge.outputs["state"]})
+        executor = make_executor(context)
         for n in nodes:
             executor.add_node(n)
         deadline = time.monotonic() + 10.0
@@ -104,28 +107,26 @@ def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, us
 
 
 def fly(config: Path, *, ros_args: list[str] = (), bag: Path | None = None, domain_id: int | None = None) -> int:
-    """The bridge, the observer and the controller on a real vehicle, until Ctrl-C; every
-    node takes ``config`` and ``ros_args`` (remaps, e.g. ``-r mocap/pose:=/vrpn_mocap/qd/pose``);
+    """The bridge, the observer and the controller on a real vehicle, until Ctrl-C, and the
+    motor-command stage where ``config`` has a ``motor_commands`` section; every node takes
+    ``config`` and ``ros_args`` (remaps, e.g. ``-r mocap/pose:=/vrpn_mocap/qd/pose``);
     ``bag``: record the flight there."""
-    from .launcher import _executor
-    from .nodes.anftsm_controller import ControllerNode
-    from .nodes.fault_observer import FaultObserverNode
-    from .nodes.mocap_bridge import MocapBridgeNode
-
+    stages = [MocapBridgeNode, FaultObserverNode, ControllerNode]
+    if "motor_commands" in (yaml.safe_load(config.read_text()) or {}):
+        stages.append(MotorCommandsNode)
     context = Context()
     rclpy.init(context=context, domain_id=domain_id)
     nodes = []
     try:
         cli = [*_params(config), *ros_args]
-        for factory in (MocapBridgeNode, FaultObserverNode, ControllerNode):
+        for factory in stages:
             nodes.append(factory(context=context, cli_args=cli))
         if bag is not None:
-            from .nodes.recorder import RecorderNode
             nodes.append(RecorderNode(str(bag), context=context, cli_args=list(ros_args)))
-        executor = _executor(context)
+        executor = make_executor(context)
         for n in nodes:
             executor.add_node(n)
-        nodes[0].get_logger().info(f"flying with {config}: mocap_bridge, fault_observer, anftsm_controller "
+        nodes[0].get_logger().info(f"flying with {config}: {', '.join(n.get_name() for n in nodes)} "
                                    "in real time; Ctrl-C stops")
         never = Future(executor=executor)
         try:

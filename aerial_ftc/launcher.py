@@ -1,4 +1,4 @@
-"""The in-process launcher: every node of DESIGN §4 in one process, one executor, lockstep.
+"""The in-process launcher: every node of the simulation in one process, one executor, lockstep.
 
 ``run_ros(scenario)`` composes plant_simulator, anftsm_controller, fault_observer (when the
 scenario has one) and fault_injector with a collector that subscribes to the topics, spins
@@ -15,55 +15,48 @@ from pathlib import Path
 
 import rclpy
 from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
 from rclpy.task import Future
 
+from .core.loop import Status
 from .core.scenario import Scenario
-from .core.simulate import RunResult, Status
+from .core.simulate import RunResult
 from .nodes.anftsm_controller import ControllerNode
 from .nodes.fault_injector import FaultInjectorNode
 from .nodes.fault_observer import FaultObserverNode
 from .nodes.plant_simulator import PlantSimulatorNode
 from .nodes.recorder import RecorderNode
-from .runs import run_result
-
-#: series (runs.SERIES) -> the node and its output that publishes it; every message the run
-#: sends on these topics is logged as it is published
-OUTPUTS = {
-    "state": ("plant", "truth_out"),              # ground_truth/state
-    "measured": ("plant", "state_out"),           # state
-    "disturbance": ("plant", "dist_out"),         # ground_truth/disturbance
-    "command": ("controller", "lifts_out"),       # rotor_lifts
-    "sliding_surface": ("controller", "surface_out"),
-    "adaptive_gain": ("controller", "gain_out"),
-    "rho": ("injector", "fault_out"),             # fault/injected
-    "rho_hat": ("observer", "rho_out"),           # fault_estimate
-    "d_hat": ("observer", "d_out"),               # disturbance_estimate
-}
+from .runs import SERIES, run_result
 
 
 class Collector:
-    """The numbers each topic carried during the run, as (stamp, numbers) per message."""
+    """The numbers each topic of :data:`runs.SERIES` carried during the run, as (stamp,
+    numbers) per message, tapped from the nodes that publish them (their ``outputs``)."""
 
-    def __init__(self, nodes: dict):
-        self.logs = {}
-        for name, (who, out) in OUTPUTS.items():
-            if who in nodes:
-                topic = getattr(nodes[who], out)
-                topic.log = []
-                self.logs[name] = topic.log
+    def __init__(self, nodes, taps: dict | None = None):
+        """``taps``: series -> the tap to read it from instead (the mocap loop's measured state
+        is the bridge's, not the plant's)."""
+        published = {name: tap for node in nodes for name, tap in getattr(node, "outputs", {}).items()}
+        published.update({SERIES[series][0]: tap for series, tap in (taps or {}).items()})
+        self.logs: dict[str, list] = {}
+        for series, (topic, _, _) in SERIES.items():
+            if topic in published:
+                self.logs[series] = []
+                published[topic].log_to(self.logs[series])
 
     @property
     def count(self) -> dict:
         return {name: len(log) for name, log in self.logs.items()}
 
 
-def _executor(context):
+def make_executor(context):
     """The EventsExecutor (about twice the SingleThreadedExecutor's lockstep rate here, see
     docs/ros.md), or the SingleThreadedExecutor where rclpy has none."""
     try:
-        from rclpy.experimental import EventsExecutor
-    except ImportError:       # older rclpy
-        return rclpy.executors.SingleThreadedExecutor(context=context)
+        from rclpy.experimental import EventsExecutor       # not in every rclpy
+    except ImportError:
+        return SingleThreadedExecutor(context=context)
     # it enables faulthandler on sys.stderr, which need not be a real file (pytest, notebooks)
     stderr, sys.stderr = sys.stderr, sys.__stderr__
     try:
@@ -82,20 +75,19 @@ def run_ros(scenario: Scenario, *, progress=None, step_timeout_s: float = 5.0,
     rclpy.init(context=context, domain_id=domain_id)
     kw = {"context": context, "parameter_overrides": []}
     try:
-        from rclpy.parameter import Parameter
         plant = PlantSimulatorNode(scenario, context=context, parameter_overrides=[
             Parameter("step_timeout_s", value=float(step_timeout_s))])
         controller = ControllerNode(scenario, context=context, parameter_overrides=[
             Parameter("state_timeout_s", value=0.0)])     # lockstep: the plant's timeout applies
         named = {"plant": plant, "controller": controller, "injector": FaultInjectorNode(scenario, **kw)}
-        if scenario.observer["type"] != "none":
+        if scenario.observer.type != "none":
             named["observer"] = FaultObserverNode(scenario, **kw)
         if bag is not None:
             named["recorder"] = RecorderNode(str(bag), context=context, parameter_overrides=[
                 Parameter("force", value=bool(force)), Parameter("storage", value=storage)])
         nodes = list(named.values())
-        collector = Collector(named)
-        executor = _executor(context)
+        collector = Collector(nodes)
+        executor = make_executor(context)
         for n in nodes:
             executor.add_node(n)
         _wait_for_matching(named, executor)
@@ -128,7 +120,7 @@ def fly_plant(executor, plant, progress=None):
         # the executor's own loop, not a Python spin_once loop: twice the lockstep rate.
         spin_until(executor, finished)
     except KeyboardInterrupt:
-        plant._finish("interrupted", f"stopped by the user at t = {plant.k * plant.dt:.3f} s")
+        plant.stop("interrupted", f"stopped by the user at t = {plant.k * plant.dt:.3f} s")
     if progress is not None:
         progress(1.0)
 
@@ -144,7 +136,7 @@ def spin_until(executor, future, period: float = 0.5):
 def _wait_for_matching(named: dict, executor, timeout: float = 10.0):
     """Discovery: wait until every publisher the lockstep needs reaches its subscribers."""
     observer = "observer" in named
-    expected = [(named["plant"].state_out.pub, 1 + observer), (named["plant"].clock_pub, 1),
+    expected = [(named["plant"].state_out.pub, 1 + observer), (named["plant"].clock_out.pub, 1),
                 (named["controller"].lifts_out.pub, 1 + observer), (named["injector"].fault_out.pub, 1)]
     if observer:
         expected.append((named["observer"].rho_out.pub, 2))

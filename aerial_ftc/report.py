@@ -18,22 +18,26 @@ from collections import defaultdict
 from pathlib import Path
 
 import yaml
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from mcap.exceptions import McapError
+from mcap.reader import NonSeekingReader
+from rclpy.serialization import deserialize_message
+from rosbags.rosbag2 import Reader, ReaderError
+from std_msgs.msg import String
 
 from .core.config import ConfigError
+from .core.loop import Status
 from .core.scenario import Scenario, load_scenario, parse_scenario
-from .core.simulate import RunResult, Status
-from .runs import REQUIRED, SERIES, held_start, run_result
+from .core.simulate import RunResult
+from .nodes import cdr
+from .nodes.convert import seconds, stamp_pair
+from .runs import REQUIRED, SERIES, BagError, held_start, run_result
 
 PLANT_STATUS = "plant_simulator: simulation"
 
 
-class BagError(ValueError):
-    """A bag that cannot be reported on, and why."""
-
-
 def read_run(path: Path, scenario_file: Path | None = None) -> RunResult:
     """The run recorded in the bag at ``path`` (a bag directory, or its .mcap / .db3 file)."""
-    from .nodes import cdr
 
     topics, messages = _read(Path(path))
     wanted = {topic: name for name, (topic, _, _) in SERIES.items()}
@@ -74,7 +78,6 @@ def _flight(scenario, series, counts, found, messages) -> RunResult:
     known (rho = 0). Status failsafe if the controller's failsafe engaged."""
     t0 = min(s + 1e-9 * ns for (s, ns), _ in series["measured"])
 
-    from .nodes.convert import seconds, stamp_pair
     series = {k: [(stamp_pair(seconds(stamp) - t0), values) for stamp, values in v] for k, v in series.items()}
     series["state"] = series["measured"]
     counts = {**counts, "state": counts["measured"]}
@@ -92,8 +95,6 @@ def _failsafe(found, messages) -> str | None:
     """The first failsafe report of the controller on /diagnostics, if any."""
     if "diagnostics" not in found:
         return None
-    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-    from rclpy.serialization import deserialize_message
     for data in messages[found["diagnostics"]]:
         for st in deserialize_message(data, DiagnosticArray).status:
             if st.level == DiagnosticStatus.ERROR and "failsafe" in st.message and "controller" in st.name:
@@ -145,7 +146,6 @@ def _read(path: Path) -> tuple[dict[str, str], dict[str, list[bytes]]]:
 
 
 def _read_rosbags(path: Path):
-    from rosbags.rosbag2 import Reader, ReaderError
     types, messages = {}, defaultdict(list)
     try:
         with Reader(path) as reader:
@@ -166,8 +166,6 @@ def _read_rosbags(path: Path):
 def _read_mcap(file: Path):
     """An MCAP file record by record, also one without its summary and footer (a recorder
     killed before it closed the bag): everything up to the last complete record."""
-    from mcap.exceptions import McapError
-    from mcap.reader import NonSeekingReader
     types, messages = {}, defaultdict(list)
     if file.stat().st_size == 0:
         raise BagError(f"{file}: the file is empty")
@@ -207,8 +205,6 @@ def _scenario(path, found, messages, scenario_file) -> Scenario:
     if "scenario" not in found:
         raise BagError(f"{path}: no scenario topic in the bag (the plant simulator, and the controller "
                        "with publish_scenario, publish it); give the scenario file with --scenario")
-    from rclpy.serialization import deserialize_message
-    from std_msgs.msg import String
     text = deserialize_message(messages[found["scenario"]][-1], String).data
     try:
         return parse_scenario(yaml.safe_load(text))
@@ -220,8 +216,6 @@ def _outcome(found, messages, series, scenario):
     """(status, steps, wall time, reason, plant mode) from the plant's last outcome on
     /diagnostics, or, without one, the steps the bag holds and status interrupted."""
     if "diagnostics" in found:
-        from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.serialization import deserialize_message
         for data in reversed(messages[found["diagnostics"]]):
             for st in deserialize_message(data, DiagnosticArray).status:
                 values = {kv.key: kv.value for kv in st.values}

@@ -1,4 +1,5 @@
-"""A run rebuilt from the numbers its topics carried.
+"""Runs as files and as topics: a run written to its directory (:func:`write_run`), and a run
+rebuilt from the numbers its topics carried (:func:`run_result`).
 
 The in-process launcher (from what each publisher logged as it sent it) and ``aerial-ftc
 report`` (from a bag) both call :func:`run_result`. Both start from the same message numbers,
@@ -8,11 +9,17 @@ so a report equals its run to the last digit. No ROS here: the numbers come in a
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 
-from .core.model import world_from_body
+from .core.loop import Status
+from .core.model import PlantParams
+from .core.rotations import world_from_body
 from .core.scenario import Scenario
-from .core.simulate import RunResult, Status, result_from_series
+from .core.simulate import RunResult, result_from_series
+from .figures import write_run_figures
 
 #: series -> (topic, numbers per message, values per sample): an Odometry's 13 numbers
 #: (position, quaternion, body velocity, body rates) become the paper's 12-value state
@@ -29,6 +36,10 @@ SERIES = {
 }
 #: what a run cannot be rebuilt without
 REQUIRED = ("state", "measured", "command", "rho")
+
+
+class BagError(ValueError):
+    """A bag that cannot be reported on, and why."""
 
 
 def table(name: str, messages, dt: float, steps: int, hold=None) -> np.ndarray:
@@ -68,8 +79,18 @@ def held_start(scenario: Scenario) -> dict:
     """What each series of a real-time run holds before its first message (``hold`` of
     :func:`run_result`): the plant's initial hover lifts, zero estimates, no fault, and no
     measured state yet."""
-    from .core.backend import SCALAR
-    from .core.model import PlantParams
-    hover = PlantParams.from_runs([scenario.plant], SCALAR).hover_lift
+    hover = PlantParams.of(scenario.plant).hover_lift
     return {"measured": [float("nan")] * 12, "command": [hover] * 4, "rho": [0.0] * 3, "rho_hat": [0.0] * 3, "d_hat": [0.0] * 3,
             "sliding_surface": [0.0] * 6, "adaptive_gain": [0.0] * 6, "disturbance": [0.0] * 6}
+
+
+def write_run(result: RunResult, out: Path, *, figures: bool = True, series: bool = False) -> None:
+    """metrics.json (and figures/, series.npz) of one run into ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    metrics = dict(result.metrics)
+    metrics["config"] = result.scenario.sections()
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
+    if series:
+        np.savez_compressed(out / "series.npz", t=result.t, **result.series)
+    if figures:
+        write_run_figures(result, out / "figures")

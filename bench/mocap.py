@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from aerial_ftc.core.mocap import EstimatorConfig, StreamConfig, stream_errors as evaluate
+from aerial_ftc.core.estimator import EstimatorConfig
+from aerial_ftc.core.sensors import MocapSensor, StreamConfig, stream_errors as evaluate
 from aerial_ftc.core.scenario import load_scenario
 from aerial_ftc.core.simulate import simulate
 
@@ -50,16 +51,13 @@ def main():
                   f"{1000 * worst['delay_s']:.0f} ms (worst over seeds {a}-{b})")
 
 
-
-
 def closed_loop(seeds, rates=(120.0,)):
     """paper_controller.yaml flown on the synthetic mocap (+ gyro) through the estimator."""
-    from aerial_ftc.core.mocap import simulate_mocap
     s = load_scenario(ROOT / "config" / "scenarios" / "paper_controller.yaml")
     for hz in rates:
         for gyro in (500.0, 0.0):
-            rows = [simulate_mocap(s.with_overrides(seed=seed), StreamConfig(mocap_hz=hz, gyro_hz=gyro)).metrics
-                    for seed in seeds]
+            rows = [simulate(s.with_overrides(seed=seed), sensor=MocapSensor(StreamConfig(mocap_hz=hz, gyro_hz=gyro)),
+                             chunk=s.steps).metrics for seed in seeds]
             status = sorted({m["status"] for m in rows})
             settle = [max(m["settling_time_s"][c] or math.inf for c in "xyz") for m in rows]
             dev = [max((d if d is not None else math.inf) for d in m["max_deviation_m"]) for m in rows]

@@ -1,8 +1,9 @@
 # ROS parameters for flying a real vehicle (docs/hardware.md): `aerial-ftc fly --config config/fly.yaml`
-# runs the three nodes in one process; or each on its own:
+# runs the four nodes in one process; or each on its own:
 #   ros2 run aerial_ftc mocap_bridge --ros-args --params-file config/fly.yaml -r mocap/pose:=/vrpn_mocap/qdrone/pose
 #   ros2 run aerial_ftc fault_observer --ros-args --params-file config/fly.yaml
 #   ros2 run aerial_ftc anftsm_controller --ros-args --params-file config/fly.yaml
+#   ros2 run aerial_ftc motor_commands --ros-args --params-file config/fly.yaml
 # `scenario` gives the vehicle (mass, inertia, arm length, c, lift limit) and the gains: edit a copy
 # of paper_controller.yaml for your vehicle first. Rates: control_period_s = 1 / the mocap rate.
 mocap_bridge:
@@ -35,7 +36,11 @@ anftsm_controller:
     state_timeout_s: 0.1           # s; no state for this long -> failsafe descent
     failsafe_thrust_ratio: 0.95
     publish_scenario: true         # latched on `scenario`: a bag of the flight is self-contained
-    motor_commands: true           # motor_commands: std_msgs/Float64MultiArray, rotor 1..4 in [0, 1]
+
+# rotor_lifts -> motor_commands (std_msgs/Float64MultiArray, rotor 1..4 in [idle, 1]) for the flight
+# controller's direct-actuator input; `fly` runs this stage when this section is here
+motor_commands:
+  ros__parameters:
     thrust_curve:
       lift_max: 7.0                # N of one rotor at command 1 (from a thrust stand)
       factor: 0.8                  # L = lift_max (f u^2 + (1 - f) u), as PX4's THR_MDL_FAC

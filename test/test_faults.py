@@ -1,4 +1,5 @@
-"""Tests of aerial_ftc.core.faults: fault, arm, disturbance and noise profiles."""
+"""Tests of the exogenous inputs: fault, arm, disturbance and noise profiles (core.faults, core.arm,
+core.disturbance, core.noise, bundled by core.exogenous)."""
 
 import math
 import pathlib
@@ -11,7 +12,10 @@ import numpy as np
 import pytest
 
 from aerial_ftc.core.config import ConfigError
-from aerial_ftc.core.faults import Exogenous, Intermittent, SwingingLink, rng_for
+from aerial_ftc.core.arm import SwingingLink
+from aerial_ftc.core.exogenous import Exogenous
+from aerial_ftc.core.faults import Intermittent
+from aerial_ftc.core.streams import rng_for
 
 MASS, INERTIA, GRAVITY, LIFT_MAX = 1.121, (0.010, 0.008, 0.015), 9.8, 15.0
 EQ32 = {"channel": "roll", "profile": "step", "schedule": [[0, 0], [5, 0.5], [10, 0.2], [15, 0.5]]}
@@ -188,27 +192,27 @@ def test_block_is_fast():
                                     {"type": "gaussian", "std": 0.01},
                                     {"type": "gaussian", "std": 0.01, "clip": 0.015}])
 def test_noise_is_chunk_invariant_and_seeded(config):
-    whole = build(noise=config).noise.sample(5000)
-    noise = build(noise=config).noise
+    whole = build(noise=config).noise.stream().sample(5000)
+    noise = build(noise=config).noise.stream()
     np.testing.assert_array_equal(np.vstack([noise.sample(n) for n in (1, 999, 0, 4000)]), whole)
-    assert not np.array_equal(build(noise=config, seed=8).noise.sample(5000), whole)
+    assert not np.array_equal(build(noise=config, seed=8).noise.stream().sample(5000), whole)
     assert whole.shape == (5000, 12)
 
 
 def test_uniform_noise_bounds():
     bound = np.array([0.01] * 6 + [0.02] * 6)
-    n = build(noise={"type": "uniform", "bound": bound.tolist()}).noise.sample(20000)
+    n = build(noise={"type": "uniform", "bound": bound.tolist()}).noise.stream().sample(20000)
     assert (np.abs(n) <= bound).all()
     np.testing.assert_allclose(np.abs(n).max(axis=0), bound, rtol=1e-2)
     np.testing.assert_allclose(n.std(axis=0), bound / math.sqrt(3), rtol=0.03)
-    scalar = build(noise={"type": "uniform", "bound": 0.015}).noise.sample(20000)
+    scalar = build(noise={"type": "uniform", "bound": 0.015}).noise.stream().sample(20000)
     assert np.abs(scalar).max() < 0.015  # the paper's |n| < 0.015
 
 
 def test_gaussian_noise_std_and_clip():
-    free = build(noise={"type": "gaussian", "std": 0.01}).noise.sample(50000)
+    free = build(noise={"type": "gaussian", "std": 0.01}).noise.stream().sample(50000)
     np.testing.assert_allclose(free.std(axis=0), 0.01, rtol=0.03)
-    clipped = build(noise={"type": "gaussian", "std": 0.01, "clip": 0.015}).noise.sample(50000)
+    clipped = build(noise={"type": "gaussian", "std": 0.01, "clip": 0.015}).noise.stream().sample(50000)
     assert np.abs(clipped).max() == 0.015
     np.testing.assert_array_equal(clipped, np.clip(free, -0.015, 0.015))
 
@@ -217,7 +221,7 @@ def test_gaussian_noise_std_and_clip():
 def test_no_noise(config):
     noise = build(noise=config).noise
     assert not noise.enabled
-    np.testing.assert_array_equal(noise.sample(3), np.zeros((3, 12)))
+    np.testing.assert_array_equal(noise.stream().sample(3), np.zeros((3, 12)))
 
 
 # -------------------------------------------------------------------------------------- arm

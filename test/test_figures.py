@@ -73,7 +73,7 @@ def make_run(plant="quadrotor", *, rho_hat=True, internals=False, windows=WINDOW
                "fault_estimation": ({ch: {"rmse": 0.02, "max_error": 0.15}
                                      for ch in ("roll", "pitch", "yaw")} if rho_hat else None)}
     scenario = types.SimpleNamespace(name="paper_controller",
-                                     plant={"model": plant, "lift_max": LIFT_MAX})
+                                     plant=types.SimpleNamespace(model=plant, lift_max=LIFT_MAX))
     return types.SimpleNamespace(t=t, series=series, windows=list(windows), events=events,
                                  metrics=metrics, scenario=scenario)
 
@@ -254,7 +254,7 @@ def test_wrong_shape_is_refused_with_the_expected_shape(tmp_path):
 
 def test_quadrotor_without_lift_limit_is_refused(tmp_path):
     run = make_run()
-    run.scenario = types.SimpleNamespace(plant={"model": "quadrotor"})
+    run.scenario = types.SimpleNamespace(plant=types.SimpleNamespace(model="quadrotor"))
     with pytest.raises(FigureInputError, match="lift_max"):
         write_run_figures(run, tmp_path)
 

@@ -6,10 +6,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aerial_ftc.core.mocap import (EstimatorConfig, PoseEstimator, StreamConfig, ThrustCurve, qangle,
-                                   quaternion_from_euler, simulate_mocap, stream_errors, y_up, z_up)
+from aerial_ftc.core.estimator import EstimatorConfig, PoseEstimator
+from aerial_ftc.core.loop import Status
+from aerial_ftc.core.motors import ThrustCurve
+from aerial_ftc.core.rotations import qangle, quaternion_from_euler, y_up, z_up
 from aerial_ftc.core.scenario import load_scenario
-from aerial_ftc.core.simulate import Status, simulate
+from aerial_ftc.core.sensors import MocapSensor, StreamConfig, stream_errors
+from aerial_ftc.core.simulate import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 CONTROLLER = ROOT / "config" / "scenarios" / "paper_controller.yaml"
@@ -122,7 +125,7 @@ def test_the_closed_loop_through_mocap_and_gyro_reaches_the_band():
     """plant -> 120 Hz mocap (1 mm, 0.5 deg, 5 ms) + 500 Hz gyro -> estimator -> observer +
     controller at 120 Hz: the 2 cm band within 2.5 s (the full run is in docs/hardware.md)."""
     s = load_scenario(CONTROLLER, duration=8.0)
-    r = simulate_mocap(s)
+    r = simulate(s, sensor=MocapSensor())
     assert r.status is Status.OK
     assert max(r.metrics["settling_time_s"][c] for c in "xyz") <= 2.5
     assert r.metrics["max_deviation_m"][0] < 0.02                # the 7 s fault

@@ -5,10 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from aerial_ftc.core.model import (ARRAY, SCALAR, TABLE1, DecoupledPlant, Mixer, PlantParams,
-                                   QuadrotorPlant, body_rates, euler_rates, wrap_angle)
+from aerial_ftc.core.backend import ARRAY, SCALAR
+from aerial_ftc.core.model import DecoupledPlant, Mixer, PlantConfig, PlantParams, QuadrotorPlant
+from aerial_ftc.core.rotations import (body_from_world, body_rates, euler_from_quaternion, euler_rates,
+                                       quaternion_from_euler, wrap_angle, world_from_body)
 
-P = PlantParams.from_runs([TABLE1], SCALAR)
+P = PlantParams.of(PlantConfig())
 M, L, (IX, IY, IZ), G, C, LMAX = 1.121, 0.54, (0.010, 0.008, 0.015), 9.8, 0.016, 7.0
 ZERO3, ZERO6 = [0.0] * 3, [0.0] * 6
 
@@ -166,7 +168,7 @@ def test_desaturation_order_thrust_then_yaw_then_roll_pitch():
 
 def test_desaturated_lifts_always_in_range():
     rng = np.random.default_rng(7)
-    params = PlantParams.from_runs([TABLE1] * 2000, ARRAY)
+    params = PlantParams.batch([PlantConfig()] * 2000)
     mixer = Mixer(params, ARRAY)
     u = rng.normal(size=(4, 2000)) * np.array([[10.0], [400.0], [400.0], [30.0]]) + np.array([[11.0], [0], [0], [0]])
     lifts, sat = mixer.allocate(*u)
@@ -182,7 +184,7 @@ def test_scalar_and_array_backends_agree_bit_for_bit():
     rng = np.random.default_rng(11)
     y0 = rng.normal(scale=0.3, size=(12, 5))
     lifts = rng.uniform(1.0, 5.0, size=(4, 5))
-    batch = QuadrotorPlant(PlantParams.from_runs([TABLE1] * 5, ARRAY), 0.001, ARRAY)
+    batch = QuadrotorPlant(PlantParams.batch([PlantConfig()] * 5), 0.001, ARRAY)
     xb = batch.from_output(y0)
     for _ in range(50):
         xb = batch.step(xb, batch.held_inputs(lifts, np.full((3, 5), 0.1), np.zeros((6, 5))))
@@ -200,7 +202,6 @@ def test_wrap_angle():
 
 
 def test_quaternion_and_frames_round_trip():
-    from aerial_ftc.core.model import body_from_world, euler_from_quaternion, quaternion_from_euler, world_from_body
     rng = np.random.default_rng(5)
     for _ in range(200):
         phi, theta, psi = rng.uniform(-3.0, 3.0), rng.uniform(-1.4, 1.4), rng.uniform(-3.1, 3.1)

@@ -7,11 +7,11 @@ import pytest
 
 from aerial_ftc.core.backend import SCALAR
 from aerial_ftc.core.config import ConfigError
-from aerial_ftc.core.model import TABLE1, Mixer, PlantParams, QuadrotorPlant
+from aerial_ftc.core.model import Mixer, PlantConfig, PlantParams, QuadrotorPlant
 from aerial_ftc.core.observer import OBSERVER_DEFAULTS, FaultObserver, eq8_residual, parse_observer
 
 H = np.array(OBSERVER_DEFAULTS["adaptive"]["H"], float)
-PARAMS = PlantParams.from_runs([TABLE1], SCALAR)
+PARAMS = PlantParams.of(PlantConfig())
 
 
 def test_eq8_holds_for_the_printed_numbers_within_5_percent():
@@ -32,21 +32,20 @@ def observe(kind, rho_true, seconds=6.0, noise=0.0, amplitude=6.0, seed=0, **ove
     plant = QuadrotorPlant(PARAMS, dt, SCALAR)
     mixer = Mixer(PARAMS, SCALAR)
     cfg = parse_observer({"type": kind, **overrides}, "observer")
-    obs = FaultObserver([cfg], PARAMS, dt, SCALAR, "quadrotor")
+    obs = FaultObserver(cfg, PARAMS, dt)
     rng = np.random.default_rng(seed)
     x = plant.from_output([0.0, 0.0, 1.0] + [0.0] * 9)
-    u_prev, hist = (0.0, 0.0, 0.0), []
+    lifts, hist = None, []
     for k in range(int(seconds / dt)):
         t = k * dt
         u = (amplitude * math.sin(2 * math.pi * 1.0 * t), amplitude * math.sin(2 * math.pi * 1.3 * t),
              0.5 * amplitude * math.sin(2 * math.pi * 0.7 * t))
         y = plant.output(x)
         y = [v + n for v, n in zip(y, rng.uniform(-noise, noise, 12))] if noise else y
-        rho_hat, d_hat = obs.update(y, u_prev)
+        rho_hat, d_hat = obs.update(y, lifts)      # the command that acted over the last step
         hist.append(list(rho_hat))
         lifts, _ = mixer.allocate(PARAMS.mass * PARAMS.gravity, *u)
         x = plant.step(x, plant.held_inputs(lifts, rho_true, [0.0] * 6))
-        u_prev = mixer.inputs(lifts)[1:]
     return np.array(hist)
 
 
@@ -68,7 +67,7 @@ def test_projection_keeps_one_over_one_minus_rho_hat_bounded():
     # a fault far beyond what the projection allows, and huge excitation: rho_hat stops at rho_max
     cfg = parse_observer({"type": "adaptive", "rho_max": 0.8}, "observer")
     hist = observe("adaptive", [0.97, 0.97, 0.97], amplitude=40.0, rho_max=0.8)
-    assert hist.max() <= cfg["rho_max"] and hist.min() >= 0.0
+    assert hist.max() <= cfg.rho_max and hist.min() >= 0.0
     assert (1.0 / (1.0 - hist)).max() <= 1.0 / (1.0 - 0.8) + 1e-12
     assert hist[-1].tolist() == pytest.approx([0.8, 0.8, 0.8])
 

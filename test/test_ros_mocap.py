@@ -12,7 +12,7 @@ from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu
 
-from aerial_ftc.core.mocap import quaternion_from_euler, y_up
+from aerial_ftc.core.rotations import quaternion_from_euler, y_up
 from aerial_ftc.core.scenario import load_scenario
 from aerial_ftc.core.simulate import Status
 from aerial_ftc.nodes import convert
@@ -64,7 +64,7 @@ def errors(states, t_end):
     msg = states[-1]
     tw = msg.twist.twist
     q = msg.pose.pose.orientation
-    from aerial_ftc.core.mocap import qrotate
+    from aerial_ftc.core.rotations import qrotate
     v_world = qrotate((q.x, q.y, q.z, q.w), (tw.linear.x, tw.linear.y, tw.linear.z))
     return np.subtract(v_world, V), tw.angular.z - YAW_RATE
 

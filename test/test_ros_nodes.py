@@ -122,7 +122,7 @@ def test_a_participant_that_never_answers_ends_the_run_with_timeout_naming_it(be
         Parameter("step_timeout_s", value=0.3)]))
     bench.add(FaultInjectorNode(s, context=bench.context))      # the controller never comes
     bench.listen(DiagnosticArray, "/diagnostics")
-    bench.connected(plant.clock_pub)
+    bench.connected(plant.clock_out.pub)
     t0 = time.monotonic()
     plant.start()
     assert bench.spin_until(lambda: plant.done, timeout=5.0)
@@ -141,7 +141,7 @@ def test_bad_rotor_lifts_are_rejected_and_reported(bench):
     bench.listen(DiagnosticArray, "/diagnostics")
     lifts = bench.publisher(JointState, "rotor_lifts")
     bench.connected(lifts)
-    bench.connected(plant.state_pub)
+    bench.connected(plant.state_out.pub)
     plant.start()
     assert bench.spin_until(lambda: bench.received["state"])
     lifts.publish(convert.lifts_msg(convert.stamp(0.0), [float("inf"), 1.0, 1.0, 1.0]))
@@ -188,7 +188,7 @@ def test_controller_gains_change_live_and_bad_ones_are_refused_with_a_reason(ben
 
 def test_controller_follows_a_setpoint_on_the_reference_topic(bench):
     from geometry_msgs.msg import PoseStamped
-    from aerial_ftc.core.model import quaternion_from_euler
+    from aerial_ftc.core.rotations import quaternion_from_euler
     s = load_scenario(CONTROLLER, observer={"type": "none"})
     node = bench.add(ControllerNode(s, context=bench.context, parameter_overrides=[
         Parameter("reference_source", value="topic")]))

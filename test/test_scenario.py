@@ -24,20 +24,19 @@ def test_paper_controller_is_section_5_2():
     np.testing.assert_array_equal(s.initial_state[:6], [0.4, 0.0, 0.6, -0.1, -0.2, 0.1])
     ref = s.reference.block(np.array([0.0, 29.0]))
     np.testing.assert_array_equal(ref["position"], [[-0.1, 0.5, 0.3]] * 2)
-    assert s.plant == {"model": "quadrotor", "mass": 1.121, "arm_length": 0.54,
-                       "inertia": [0.010, 0.008, 0.015], "gravity": 9.8,
-                       "yaw_coefficient": 0.016, "lift_max": 7.0}
-    assert s.noise == {"type": "uniform", "bound": 0.015}
-    assert (s.arm["start"], s.arm["stop"]) == (17.0, 21.0)
-    from aerial_ftc.core.scenario import exogenous
-    rho = exogenous(s).block(np.array([6.999, 7.0, 20.0]))["rho"]
+    assert s.plant.as_mapping() == {"model": "quadrotor", "mass": 1.121, "arm_length": 0.54,
+                                    "inertia": [0.010, 0.008, 0.015], "gravity": 9.8,
+                                    "yaw_coefficient": 0.016, "lift_max": 7.0}
+    noise = s.exogenous.noise
+    assert noise.kind == "uniform" and (noise.scale == 0.015).all() and len(noise.scale) == 12
+    assert (s.exogenous.arm.start, s.exogenous.arm.stop) == (17.0, 21.0)
+    rho = s.exogenous.block(np.array([6.999, 7.0, 20.0]))["rho"]
     np.testing.assert_array_equal(rho, [[0, 0, 0], [0.15] * 3, [0.15] * 3])
 
 
 def test_paper_observer_loads():
     s = load_scenario(OBSERVER)
-    from aerial_ftc.core.scenario import exogenous
-    rho = exogenous(s).block(np.array([4.0, 7.0, 12.0, 16.0]))["rho"]
+    rho = s.exogenous.block(np.array([4.0, 7.0, 12.0, 16.0]))["rho"]
     np.testing.assert_allclose(rho[:, 0], [0.0, 0.5, 0.2, 0.5])
     np.testing.assert_allclose(rho[1:, 2], 0.4 + 0.15 * np.cos(0.3 * np.pi * np.array([7.0, 12.0, 16.0])))
 
@@ -119,7 +118,7 @@ def test_rotor_fault_on_decoupled_plant_is_refused():
     r = raw()
     r["plant"]["model"] = "decoupled"
     r["faults"] = [{"channel": "rotor_1", "profile": "step", "schedule": [[1.0, 0.3]]}]
-    with pytest.raises(ConfigError, match="rotor faults need plant.model quadrotor"):
+    with pytest.raises(ConfigError, match="rotor faults need a plant of rotor lifts"):
         parse_scenario(r)
 
 

@@ -66,11 +66,10 @@ def test_batch_of_identical_scenarios_equals_the_single_run():
 
 
 def test_batch_trajectories_equal_the_single_run_bit_for_bit():
-    from aerial_ftc.core.backend import ARRAY
     from aerial_ftc.core.simulate import _run
     s = load_scenario(CONTROLLER, duration=1.0)
     single = simulate(s)
-    batch = _run([s, s, s], ARRAY, record=True, chunk=100)
+    batch = _run([s, s, s], batch=True, record=True, chunk=100)
     for r in batch:
         for key in ("state", "measured", "command", "u", "thrust", "saturated"):
             np.testing.assert_array_equal(r.series[key], single.series[key], err_msg=key)

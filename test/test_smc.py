@@ -84,7 +84,7 @@ def test_adaptive_gain_stays_bounded_under_noise_for_60s():
     s = load_scenario(CONTROLLER, duration=60.0, faults=[], arm=None, controller={"type": "anftsm"})
     r = simulate(s)
     d = r.series["adaptive_gain"]
-    limits = np.array(s.controller["position"]["D_max"] + s.controller["attitude"]["D_max"])
+    limits = np.array(s.controller.position.D_max + s.controller.attitude.D_max)
     assert r.status is Status.OK and np.isfinite(d).all()
     assert (d <= limits + 1e-12).all() and (d >= 0).all()
     # the leakage brings it back down once the transient is over: no drift under noise
@@ -103,15 +103,15 @@ def test_paper_controller_numbers_one_seed():
     assert all(m["fault_recovery_time_s"][c][fault] <= 1.0 for c in XYZ + ATT)
     assert m["max_deviation_m"][arm] <= 0.03
     assert m["saturation_fraction"] <= 0.02
-    limits = np.array(s.controller["position"]["D_max"] + s.controller["attitude"]["D_max"])
+    limits = np.array(s.controller.position.D_max + s.controller.attitude.D_max)
     assert (r.series["adaptive_gain"] <= limits).all()
-    assert r.series["rho_hat"].max() <= s.observer["rho_max"]
+    assert r.series["rho_hat"].max() <= s.observer.rho_max
 
 
 def test_paper_observer_numbers_one_seed():
     s = load_scenario(OBSERVER, seed=1)
     r = simulate(s)
-    assert r.status is Status.OK and s.observer["type"] == "adaptive" and s.controller["type"] == "anftsm"
+    assert r.status is Status.OK and s.observer.type == "adaptive" and s.controller.type == "anftsm"
     est = estimation_after_steps(s.dt, r.series["rho"], r.series["rho_hat"], rmse_from_s=6.0)
     assert est["roll"]["step_times_s"] == pytest.approx([5.0, 10.0, 15.0])
     assert est["roll"]["worst_after_settle"] <= 0.05           # within 0.05, 0.5 s after each step

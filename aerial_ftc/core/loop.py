@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import Enum
-from typing import Any, Protocol, Sequence
+from typing import Any, Callable, Protocol, Sequence
 
 import numpy as np
 
@@ -259,6 +259,26 @@ class ClosedLoop:
         t = (k0 + np.arange(n)) * self.dt          # a check across chunks (check_every > chunk)
         return self._ref_groups.spread(np.stack([self.scenarios[j].reference.rows(t)
                                                  for j in self._ref_groups.first], -1))
+
+
+class GridRows:
+    """Rows of a function of time, ``rows(t) -> (T, k)``, at any time on the grid k dt,
+    evaluated ``size`` steps at a time (one numpy call per sample would cost more than a control
+    law); a time off the grid is evaluated alone. For nodes that answer sim time: the
+    controller's reference, the fault injector's schedule."""
+
+    def __init__(self, rows: Callable[[np.ndarray], np.ndarray], dt: float, size: int = 1000):
+        self.rows, self.dt, self.size = rows, dt, size
+        self.k0, self.cache = 0, []
+
+    def __call__(self, t: float) -> list[float]:
+        k = int(round(t / self.dt))
+        if abs(t - k * self.dt) > 1e-9:
+            return self.rows(np.array([t]))[0].tolist()
+        if not self.k0 <= k < self.k0 + len(self.cache):
+            self.k0 = k
+            self.cache = self.rows((k + np.arange(self.size)) * self.dt).tolist()
+        return self.cache[k - self.k0]
 
 
 def check_batch(scenarios: Sequence[Scenario]) -> None:

@@ -38,6 +38,9 @@ from typing import Sequence
 import numpy as np
 
 CHANNELS = ("x", "y", "z", "roll", "pitch", "yaw")
+#: the settling bands of docs/metrics.md: |e| within these is "in the band"
+POSITION_BAND_M = 0.02
+ATTITUDE_BAND_RAD = 0.01
 FAULT_CHANNELS = ("roll", "pitch", "yaw")
 
 # update() feeds its block through in chunks of about this many error elements, so the
@@ -91,7 +94,7 @@ class MetricsAccumulator:
     """
 
     def __init__(self, dt: float, events: list[list[tuple[float, str]]], *,
-                 band_position: float = 0.02, band_angle: float = 0.01,
+                 band_position: float = POSITION_BAND_M, band_angle: float = ATTITUDE_BAND_RAD,
                  estimation_band: float = 0.05, step_threshold: float = 0.01):
         self.dt = _positive(dt, "dt", "s")
         self.band_position = _positive(band_position, "band_position", "m")

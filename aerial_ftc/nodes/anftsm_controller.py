@@ -1,4 +1,5 @@
-"""``anftsm_controller``: state (+ fault estimate) in, rotor lifts out.
+"""``anftsm_controller``: state (+ fault estimate) in, rotor lifts out (motor commands for a
+flight controller are the next stage's job: ``motor_commands``).
 
 Runs the controller the ``controller`` parameter selects (anftsm, smc or pid) with the gains
 of the scenario file. Answers every ``state`` with ``rotor_lifts`` stamped with that state's
@@ -14,10 +15,8 @@ and a controlled descent at (1 - ratio) g -- at 100 Hz, and reports ERROR until 
 
 from __future__ import annotations
 
-import copy
 import time
 
-import numpy as np
 import yaml
 from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
@@ -25,13 +24,14 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import String
 
-from ..core.backend import SCALAR
+from ..core import config as cfg
 from ..core.config import ConfigError
-from ..core.control import make_controller, parse_controller
-from ..core.mocap import ThrustCurve
-from ..core.model import PlantParams, euler_from_quaternion
+from ..core.controllers import CONTROLLERS, make_controller, parse_controller
+from ..core.loop import GridRows
+from ..core.model import PlantParams
+from ..core.rotations import euler_from_quaternion
 from . import cdr, convert
 from .params import declare, declare_choice, run_node, scenario_of
 
@@ -40,11 +40,11 @@ class ControllerNode(Node):
     def __init__(self, scenario=None, **kwargs):
         super().__init__("anftsm_controller", **kwargs)
         s = scenario or scenario_of(self)
-        kind = declare_choice(self, "controller", s.controller["type"], ("anftsm", "smc", "pid"),
+        kind = declare_choice(self, "controller", s.controller.type, CONTROLLERS,
                               "controller: anftsm, smc or pid")
-        if kind != s.controller["type"]:
+        if kind != s.controller.type:
             s = s.with_overrides(controller={"type": kind})
-        self.use_estimate = declare(self, "use_fault_estimate", s.observer["type"] != "none",
+        self.use_estimate = declare(self, "use_fault_estimate", s.observer.type != "none",
                                     "divide the attitude inputs by 1 - rho_hat from fault_estimate (eq. 23)")
         self.scenario, self.dt = s, s.dt
         self.period = declare(self, "control_period_s", s.dt, "the interval between two states, which the "
@@ -54,17 +54,18 @@ class ControllerNode(Node):
                                           "stamp: state stamps are scenario time (simulation); first_state: "
                                           "scenario time starts at the first state (hardware, wall-clock stamps)")
         self.t0 = None if self.time_origin == "first_state" else 0.0
-        params = PlantParams.from_runs([s.plant], SCALAR)
-        self.controller = make_controller([s.controller], params, self.period, SCALAR, s.plant["model"])
-        self.section = copy.deepcopy(s.controller)
+        params = PlantParams.of(s.plant)
+        self.controller = make_controller([s.controller], params, self.period, s.plant.model)
+        self.config = s.controller
         self._declare_gains()
         self.rho_hat = [0.0, 0.0, 0.0]
-        self._ref_k0, self._ref = 0, []
+        self.scenario_reference = GridRows(s.reference.rows, s.dt)
         self.last_lifts = [params.hover_lift] * 4        # safe until a first good state arrives
         self.diag = convert.Diagnostics(self, "control")
         self.lifts_out = convert.Topic(self, JointState, "rotor_lifts")
         self.surface_out = convert.Topic(self, TwistStamped, "controller/sliding_surface")
         self.gain_out = convert.Topic(self, AccelStamped, "controller/adaptive_gain")
+        self.outputs = convert.outputs(self.lifts_out, self.surface_out, self.gain_out)
         convert.subscribe(self, Odometry, "state", cdr.odometry, self.on_state)
         convert.subscribe(self, Vector3Stamped, "fault_estimate", cdr.vector, self.on_estimate)
         self.reference_source = declare_choice(self, "reference_source", "scenario", ("scenario", "topic"),
@@ -85,19 +86,6 @@ class ControllerNode(Node):
                    "of the flight holds it (the plant simulator does this in simulation)", read_only=True):
             self.scenario_pub = self.create_publisher(String, "scenario", convert.LATCHED_QOS)
             self.scenario_pub.publish(String(data=yaml.safe_dump(s.raw, sort_keys=False)))
-        # normalized motor commands for a flight controller's direct-actuator input (hardware)
-        self.motors = None
-        if declare(self, "motor_commands", False, "also publish motor_commands (std_msgs/Float64MultiArray, "
-                   "rotor 1..4 in [0, 1]) through the thrust curve", read_only=True):
-            self.curve = ThrustCurve(
-                lift_max=declare(self, "thrust_curve.lift_max", float(s.plant["lift_max"]), "lift of one rotor at "
-                                 "command 1 (N)", low=0.01, high=1000.0, read_only=True),
-                factor=declare(self, "thrust_curve.factor", ThrustCurve.factor, "L = lift_max (f u^2 + (1 - f) u) "
-                               "(PX4 THR_MDL_FAC)", low=0.0, high=1.0, read_only=True),
-                idle=declare(self, "thrust_curve.idle", ThrustCurve.idle, "the least command of an armed rotor",
-                             low=0.0, high=0.5, read_only=True))
-            self.curve.check()
-            self.motors = self.create_publisher(Float64MultiArray, "motor_commands", convert.DATA_QOS)
         self.last_state_wall = time.monotonic()
         if self.state_timeout > 0.0:
             self.create_timer(0.01, self.check_stale, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -105,37 +93,36 @@ class ControllerNode(Node):
     def _declare_gains(self):
         """Every per-axis gain of the controller as a live parameter ``<loop>.<gain>`` (three
         values: x y z or roll pitch yaw); structural options stay in the scenario."""
-        for loop, gains in self.section.items():
+        section = cfg.as_mapping(self.config)
+        for loop, gains in section.items():
             if not isinstance(gains, dict) or loop in ("command_filter",):
                 continue
             for gain, value in gains.items():
                 declare(self, f"{loop}.{gain}", [float(v) for v in value],
-                        f"{self.section['type']} {loop} gain {gain}, per axis (docs/method.md, "
+                        f"{self.config.type} {loop} gain {gain}, per axis (docs/method.md, "
                         "docs/baselines.md); changes apply at the next state")
         self.add_on_set_parameters_callback(self.on_parameters)
 
     def on_parameters(self, params):
         """Validate gain changes exactly as a scenario file is validated; apply them between two
         states, keeping the controller's state (adaptive gains, integrators, filters)."""
-        section = copy.deepcopy(self.section)
+        section = cfg.as_mapping(self.config)
         for p in params:
             loop, _, gain = p.name.partition(".")
             if gain and isinstance(section.get(loop), dict) and gain in section[loop]:
                 section[loop][gain] = list(p.value)
-        if section == self.section:
+        if section == cfg.as_mapping(self.config):
             return SetParametersResult(successful=True)
         try:
-            parsed = parse_controller(section, "controller", self.scenario.plant["model"])
+            parsed = parse_controller(section, "controller", self.scenario.plant.model)
         except ConfigError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
-        self.controller.retune([parsed])
-        self.section = parsed
+        self.controller.retune(parsed)
+        self.config = parsed
         return SetParametersResult(successful=True)
 
     def send_lifts(self, stamp, lifts):
         self.lifts_out.send(stamp, lifts)
-        if self.motors is not None:
-            self.motors.publish(Float64MultiArray(data=[self.curve.command(v) for v in lifts]))
 
     def check_stale(self):
         age = time.monotonic() - self.last_state_wall
@@ -171,8 +158,8 @@ class ControllerNode(Node):
         if surface is not None:
             self.surface_out.send(stamp, surface)
             self.gain_out.send(stamp, self.controller.adaptive_gain)
-        self.diag.report("warn" if self.controller.saturated else "ok",
-                         "mixer saturated" if self.controller.saturated else "tracking", t)
+        self.diag.report("warn" if self.controller.desaturated else "ok",
+                         "mixer saturated" if self.controller.desaturated else "tracking", t)
 
     def on_reference(self, msg: PoseStamped):
         p, o = msg.pose.position, msg.pose.orientation
@@ -185,22 +172,10 @@ class ControllerNode(Node):
         self.setpoint = (p.x, p.y, p.z, yaw, 0.0, 0.0, 0.0, 0.0)
 
     def reference(self, t: float):
+        """The setpoint from ``reference`` where one arrived, else the scenario's reference at t."""
         if self.setpoint is not None:
             return self.setpoint
-        """The scenario's reference at t, evaluated 1,000 steps at a time (a numpy call per
-        sample would cost more than the control law)."""
-        k = int(round(t / self.dt))
-        if not self._ref_k0 <= k < self._ref_k0 + len(self._ref):
-            times = (k + np.arange(1000)) * self.dt
-            r = self.scenario.reference.block(times)
-            self._ref_k0 = k
-            self._ref = np.column_stack([r["position"], r["yaw"], r["velocity"], r["yaw_rate"]]).tolist()
-        row = self._ref[k - self._ref_k0]
-        return row if abs(t - k * self.dt) < 1e-9 else self._exact_reference(t)
-
-    def _exact_reference(self, t: float):
-        r = self.scenario.reference.block(np.array([t]))
-        return (*r["position"][0], r["yaw"][0], *r["velocity"][0], r["yaw_rate"][0])
+        return self.scenario_reference(t)
 
 
 def main(args=None):

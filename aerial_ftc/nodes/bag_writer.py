@@ -27,6 +27,10 @@ import os
 import struct
 import sys
 
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
 OPEN, TOPIC, DATA, FLUSH, CLOSE = 1, 2, 3, 4, 5
 FRAME = struct.Struct("<BI")
 RECORD = struct.Struct("<HQI")
@@ -37,8 +41,6 @@ def frame(op: int, payload: bytes = b"") -> bytes:
 
 
 def _qos(row):
-    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
-
     def duration(ns):
         return QosTime(ns // 1_000_000_000, ns % 1_000_000_000)
     history, depth, reliability, durability, deadline, lifespan, liveliness, lease, avoid = row
@@ -50,8 +52,6 @@ class BagFile:
     """A rosbags Writer with the flush the recorder needs."""
 
     def __init__(self, path: str, storage: str, compress: bool):
-        from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
-        from rosbags.typesys import Stores, get_typestore
         self.typestore = get_typestore(Stores.ROS2_KILTED)
         self.writer = Writer(path, version=9, storage_plugin=StoragePlugin[storage.upper()])
         if compress and storage == "mcap":          # zstd chunks, as ros2 bag's MCAP writes them

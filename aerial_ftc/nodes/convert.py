@@ -6,12 +6,12 @@ import math
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import AccelStamped, TwistStamped, Vector3Stamped
+from geometry_msgs.msg import AccelStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-from ..core.model import body_from_world, quaternion_from_euler, world_from_body
+from ..core.rotations import body_from_world, quaternion_from_euler, world_from_body
 from . import cdr
 
 WORLD, BODY = "world", "base_link"
@@ -79,13 +79,6 @@ def odometry(time: Time, y, msg: Odometry | None = None) -> Odometry:
     return msg
 
 
-def state_of(msg: Odometry) -> list[float]:
-    """nav_msgs/Odometry -> the paper-convention state (exact conversions)."""
-    p, o, tw = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist
-    return world_from_body((p.x, p.y, p.z), (o.x, o.y, o.z, o.w),
-                           (tw.linear.x, tw.linear.y, tw.linear.z), (tw.angular.x, tw.angular.y, tw.angular.z))
-
-
 def finite(values) -> bool:
     return all(math.isfinite(v) for v in values)
 
@@ -99,39 +92,28 @@ def lifts_msg(time: Time, lifts, msg: JointState | None = None) -> JointState:
     return msg
 
 
-def vector3(time: Time, values, msg: Vector3Stamped | None = None, frame: str = BODY) -> Vector3Stamped:
-    msg = msg or Vector3Stamped()
-    msg.header.stamp, msg.header.frame_id = time, frame
-    msg.vector.x, msg.vector.y, msg.vector.z = (float(v) for v in values)
-    return msg
+class Tap:
+    """What a node sends on one topic, kept when asked: after :meth:`log_to` every message's
+    ``(stamp, numbers)`` goes into the list given."""
+
+    def __init__(self, name: str):
+        self.name = name
+        self.log: list | None = None
+
+    def log_to(self, log: list) -> None:
+        """Append ``(stamp, numbers)`` of every message sent from now on to ``log``."""
+        self.log = log
+
+    def record(self, stamp: tuple[int, int], numbers) -> None:
+        if self.log is not None:
+            self.log.append((stamp, tuple(numbers)))
 
 
-def _six(kind, field: str):
-    """Builder of six per-channel values (x y z, roll pitch yaw) as ``kind`` (AccelStamped or
-    TwistStamped), in ``msg.<field>.linear`` and ``.angular``."""
-    def build(time: Time, values, msg=None, frame: str = BODY):
-        msg = msg or kind()
-        msg.header.stamp, msg.header.frame_id = time, frame
-        body = getattr(msg, field)
-        body.linear.x, body.linear.y, body.linear.z = (float(v) for v in values[:3])
-        body.angular.x, body.angular.y, body.angular.z = (float(v) for v in values[3:6])
-        return msg
-    return build
-
-
-accel = _six(AccelStamped, "accel")
-twist = _six(TwistStamped, "twist")
-
-
-BUILDERS = {Odometry: odometry, JointState: lifts_msg, Vector3Stamped: vector3, AccelStamped: accel,
-            TwistStamped: twist}
-
-
-class Topic:
+class Topic(Tap):
     """A publisher of numbers: it packs them into the message's CDR bytes (:mod:`cdr`, a
-    seventh of the cost of an rclpy message object) and logs what it sends when the in-process
-    launcher asks (``log = []``): the launcher's metrics are built from exactly the numbers that
-    went over the topic, as a report reads them back from a bag, without receiving every
+    seventh of the cost of an rclpy message object) and, once :meth:`log_to` gave it a list,
+    appends what it sends: the in-process launcher builds its metrics from exactly the numbers
+    that went over the topic, as a report reads them back from a bag, without receiving every
     message a second time. An Odometry takes the paper-convention state (12 values) and
     carries it as REP 103 says (:func:`pose_twist`); its log holds those 13 numbers."""
 
@@ -142,7 +124,7 @@ class Topic:
         frame = WORLD if kind is Odometry else frame
         self.encode = cdr.Encoder(kind, frame, BODY).encode
         self.numbers = pose_twist if kind is Odometry else _same
-        self.log: list | None = None
+        super().__init__(name)
 
     def send(self, stamp: tuple[int, int], values):
         """Publish ``values`` stamped (sec, nanosec); the log holds the message's numbers."""
@@ -154,6 +136,12 @@ class Topic:
 
 def _same(values):
     return values
+
+
+def outputs(*topics: Tap) -> dict[str, Tap]:
+    """A node's published numbers by topic name (relative, as declared): the surface through
+    which the launcher and ``fly`` tap what went over a topic (:meth:`Topic.log_to`)."""
+    return {t.name: t for t in topics}
 
 
 def subscribe(node, kind, name: str, decode, callback, qos=None):
@@ -205,5 +193,3 @@ class Diagnostics:
         array.header.stamp = stamp(t)
         self.pub.publish(array)
 
-
-__all__ = ["AccelStamped", "TwistStamped", "Vector3Stamped", "Odometry", "JointState"]

@@ -16,7 +16,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
-from ..core.scenario import exogenous
+from ..core.loop import GridRows
 from . import cdr, convert
 from .params import declare, run_node, scenario_of
 
@@ -25,8 +25,8 @@ class FaultInjectorNode(Node):
     def __init__(self, scenario=None, **kwargs):
         super().__init__("fault_injector", **kwargs)
         s = scenario or scenario_of(self)
-        self.profiles = exogenous(s)
-        self.dt, self._k0, self._cache = s.dt, 0, []
+        self.profiles = s.exogenous
+        self.schedule = GridRows(lambda t: self.profiles.block(t)["rho"], s.dt)
         self.has_schedule = any(np.any(self.profiles.block(np.linspace(0, s.duration, 2001))["rho"] > 0, axis=0))
         self.rho = declare(self, "rho", [0.0, 0.0, 0.0], "constant loss of effectiveness of roll, pitch, "
                            "yaw applied by ~/inject when the scenario has no fault schedule (each in [0, 1])",
@@ -40,6 +40,7 @@ class FaultInjectorNode(Node):
         self._reported, self._status = None, ("ok", "")
         self.diag = convert.Diagnostics(self, "fault injection")
         self.fault_out = convert.Topic(self, Vector3Stamped, "fault/injected")
+        self.outputs = convert.outputs(self.fault_out)
         # it answers every sample of sim time: /clock, which the plant publishes with each state
         convert.subscribe(self, ClockMsg, "/clock", lambda data: (cdr.clock(data),), self.on_clock)
         self.create_service(Trigger, "~/inject", self.on_inject)
@@ -61,20 +62,10 @@ class FaultInjectorNode(Node):
 
     def value(self, t: float) -> list[float]:
         if self.mode == "schedule":
-            return self._scheduled(t - self.t0)
+            return self.schedule(t - self.t0)
         if self.mode == "constant":
             return list(self.rho)
         return [0.0, 0.0, 0.0]
-
-    def _scheduled(self, t: float) -> list[float]:
-        """The schedule at t, evaluated 1,000 steps at a time on the sim-time grid."""
-        k = int(round(t / self.dt))
-        if abs(t - k * self.dt) > 1e-9:                  # off the grid (a manual inject)
-            return self.profiles.block(np.array([t]))["rho"][0].tolist()
-        if not self._k0 <= k < self._k0 + len(self._cache):
-            self._k0 = k
-            self._cache = self.profiles.block((k + np.arange(1000)) * self.dt)["rho"].tolist()
-        return self._cache[k - self._k0]
 
     def on_clock(self, stamp):
         self.now = convert.seconds(stamp)

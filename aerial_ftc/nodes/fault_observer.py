@@ -2,7 +2,8 @@
 
 Answers every ``state`` with ``fault_estimate`` (rho_hat of roll, pitch, yaw) and
 ``disturbance_estimate`` (d_hat, rad/s^2), stamped with that state's time. The input u of
-eq. (7) is the angular acceleration the last ``rotor_lifts`` asked for (eq. 1).
+eq. (7) is the angular acceleration the last ``rotor_lifts`` asked for (eq. 1), as the core's
+observer computes it from the command.
 """
 
 from __future__ import annotations
@@ -12,8 +13,7 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from ..core.backend import SCALAR
-from ..core.model import Mixer, PlantParams
+from ..core.model import PlantParams
 from ..core.observer import make_observer
 from . import cdr, convert
 from .params import declare, declare_choice, run_node, scenario_of
@@ -23,26 +23,25 @@ class FaultObserverNode(Node):
     def __init__(self, scenario=None, **kwargs):
         super().__init__("fault_observer", **kwargs)
         s = scenario or scenario_of(self)
-        kind = declare_choice(self, "observer", s.observer["type"] if s.observer["type"] != "none" else "adaptive",
+        kind = declare_choice(self, "observer", s.observer.type if s.observer.type != "none" else "adaptive",
                               ("adaptive", "baseline"), "observer: adaptive (eq. 7-10) or baseline ([40])")
-        if kind != s.observer["type"]:
+        if kind != s.observer.type:
             s = s.with_overrides(observer={"type": kind})
-        params = PlantParams.from_runs([s.plant], SCALAR)
-        self.quadrotor = s.plant["model"] == "quadrotor"
-        self.mixer = Mixer(params, SCALAR)
+        params = PlantParams.of(s.plant)
         period = declare(self, "control_period_s", s.dt, "the interval between two states (s): the scenario's "
                          "dt in simulation, the mocap period on hardware", low=1e-5, high=0.1, read_only=True)
-        self.observer = make_observer([s.observer], params, period, SCALAR, s.plant["model"])
-        self.u = (0.0, 0.0, 0.0)
+        self.observer = make_observer([s.observer], params, period, s.plant.model)
+        self.command = None        # the last rotor_lifts: the command acting since the last state
         self.diag = convert.Diagnostics(self, "fault estimation")
         self.rho_out = convert.Topic(self, Vector3Stamped, "fault_estimate")
         self.d_out = convert.Topic(self, Vector3Stamped, "disturbance_estimate")
+        self.outputs = convert.outputs(self.rho_out, self.d_out)
         convert.subscribe(self, Odometry, "state", cdr.odometry, self.on_state)
         convert.subscribe(self, JointState, "rotor_lifts", cdr.efforts, self.on_lifts)
 
     def on_lifts(self, stamp, effort):
         if len(effort) == 4 and convert.finite(effort):
-            self.u = self.mixer.inputs(list(effort))[1:]
+            self.command = list(effort)
 
     def on_state(self, stamp, pose, twist):
         t = convert.seconds(stamp)
@@ -50,7 +49,7 @@ class FaultObserverNode(Node):
         if not convert.finite(y):
             self.diag.report("error", "non-finite state rejected; estimates held", t)
         else:
-            self.observer.update(y, self.u)
+            self.observer.update(y, self.command)
         rho_hat, d_hat = self.observer.rho_hat, self.observer.d_hat
         self.rho_out.send(stamp, rho_hat)
         self.d_out.send(stamp, d_hat)

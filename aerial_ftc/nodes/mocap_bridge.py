@@ -5,7 +5,7 @@ Subscribes ``mocap/pose`` (geometry_msgs/PoseStamped; remap it to what the drive
 a best-effort QoS, which matches reliable and best-effort drivers alike. ``imu/data``
 (sensor_msgs/Imu) gives the body rates when ``use_imu`` is true. Until the first gyro
 sample, or always when ``use_imu`` is false, the rates are estimated from the poses. The
-estimator is ``core.mocap.PoseEstimator``: a constant-velocity Kalman filter per axis for
+estimator is ``core.estimator.PoseEstimator``: a constant-velocity Kalman filter per axis for
 velocity, with its measured delay in docs/hardware.md.
 
 Publishes ``state`` (nav_msgs/Odometry, covariance filled from the filter) once per pose, at
@@ -35,7 +35,8 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 
-from ..core.mocap import EstimatorConfig, PoseEstimator, qconj, qrotate, z_up
+from ..core.estimator import EstimatorConfig, PoseEstimator
+from ..core.rotations import qconj, qrotate, z_up
 from . import convert
 from .params import declare, declare_choice, run_node
 
@@ -86,7 +87,8 @@ class MocapBridgeNode(Node):
         self.create_subscription(PoseStamped, "mocap/pose", self.on_pose, SENSOR_QOS)
         if self.use_imu:
             self.create_subscription(Imu, "imu/data", self.on_imu, SENSOR_QOS)
-        self.log: list | None = None       # (stamp, Odometry numbers) of every state, when asked
+        self.state_log = convert.Tap("state")      # (stamp, Odometry numbers) of every state, when asked
+        self.outputs = convert.outputs(self.state_log)
         self.last_wall, self.last_stamp = None, 0.0
         self.stale = False
         self.published = 0
@@ -140,9 +142,8 @@ class MocapBridgeNode(Node):
         msg.twist.covariance = _diagonal(twist_var)
         self.state_pub.publish(msg)
         self.published += 1
-        if self.log is not None:
-            self.log.append(((msg.header.stamp.sec, msg.header.stamp.nanosec),
-                             (*position, *q, tw.linear.x, tw.linear.y, tw.linear.z, *rates)))
+        self.state_log.record((msg.header.stamp.sec, msg.header.stamp.nanosec),
+                              (*position, *q, tw.linear.x, tw.linear.y, tw.linear.z, *rates))
 
     def check_stale(self):
         if self.last_wall is None:

@@ -18,7 +18,8 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
-from ..core.mocap import StreamConfig, SyntheticStreams, y_up
+from ..core.rotations import y_up
+from ..core.sensors import StreamConfig, SyntheticStreams
 from . import cdr, convert
 from .mocap_bridge import SENSOR_QOS
 from .params import declare, declare_choice, run_node

@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+import sys
 
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.executors import ExternalShutdownException
+
+from ..core.config import ConfigError
 from ..core.scenario import load_scenario
 from ..paths import scenario_path
 
@@ -50,13 +55,6 @@ def scenario_of(node, default: str = ""):
 def run_node(factory, args=None, *, spin=None) -> int:
     """``main()`` of a node: init, build it (a bad parameter or scenario exits with code 2 and a
     message saying what is wrong, no traceback), spin until Ctrl-C or shutdown, clean exit."""
-    import sys
-
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-
-    from ..core.config import ConfigError
-
     rclpy.init(args=args)
     try:
         node = factory()

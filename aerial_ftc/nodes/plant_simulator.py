@@ -5,7 +5,11 @@ Publishes ``state`` (measured: with the scenario's noise), ``ground_truth/state`
 and ``fault/injected`` (the attitude-channel faults; rotor faults, the arm motion, the external
 disturbance and the noise come from the scenario).
 
-Lockstep (DESIGN §4): state k goes out; the plant steps to k + 1 only when every configured
+The plant, its exogenous inputs, the noise and the divergence check are the core's
+:class:`~aerial_ftc.core.loop.ClosedLoop`, the one the ROS-free simulation flies; this node only
+moves its numbers over topics and keeps time.
+
+Lockstep (docs/ros.md): state k goes out; the plant steps to k + 1 only when every configured
 participant has answered with its message stamped t_k; a participant that has not answered
 within ``step_timeout_s`` (wall clock) ends the run with status ``timeout``, naming it.
 ``realtime``: the plant steps on a wall timer and holds the last inputs (zero-order hold).
@@ -15,7 +19,6 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
 import rclpy
 import yaml
 from geometry_msgs.msg import AccelStamped, Vector3Stamped
@@ -26,16 +29,13 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from ..core.backend import SCALAR
-from ..core.model import PlantParams, QuadrotorPlant
-from ..core.scenario import exogenous
-from ..core.simulate import healthy
+from ..core.loop import ClosedLoop
+from ..core.model import takes_lifts
 from . import cdr, convert
 from .params import declare, declare_choice, run_node, scenario_of
 
 #: participant -> the topic whose message answers a state
 PARTICIPANTS = {"controller": "rotor_lifts", "observer": "fault_estimate", "fault_injector": "fault/injected"}
-CHUNK = 1000
 #: steps between two divergence checks (the core's criteria, vectorized, on the states sent)
 CHECK = 100
 
@@ -44,12 +44,12 @@ class PlantSimulatorNode(Node):
     def __init__(self, scenario=None, **kwargs):
         super().__init__("plant_simulator", **kwargs)
         s = scenario or scenario_of(self)
-        if s.plant["model"] != "quadrotor":
-            raise ValueError("plant_simulator flies the quadrotor plant (rotor lifts in); "
-                             "run the decoupled plant with --backend core")
+        if not takes_lifts(s.plant.model):
+            raise ValueError(f"plant_simulator flies a plant of rotor lifts; the {s.plant.model} plant "
+                             "takes u1..u6: run it with --backend core")
         self.mode = declare_choice(self, "mode", "lockstep", ("lockstep", "realtime"), "lockstep: step when "
                                    "every participant answered; realtime: step on a wall timer, inputs held")
-        default = ["controller", "fault_injector"] + (["observer"] if s.observer["type"] != "none" else [])
+        default = ["controller", "fault_injector"] + (["observer"] if s.observer.type != "none" else [])
         self.participants = declare(self, "participants", default, "lockstep participants that must "
                                     "answer every state: controller, observer, fault_injector", read_only=True)
         unknown = sorted(set(self.participants) - set(PARTICIPANTS))
@@ -62,29 +62,22 @@ class PlantSimulatorNode(Node):
                                     "to answer a state before the run ends with status timeout (s)",
                                     low=0.001, high=3600.0)
         self.scenario, self.dt, self.steps = s, s.dt, s.steps
-        params = PlantParams.from_runs([s.plant], SCALAR)
-        self.plant = QuadrotorPlant(params, s.dt, SCALAR)
-        self.exo = exogenous(s)
-        self.x = self.plant.from_output(s.initial_state.tolist())
-        self.k = 0
-        self.lifts = [params.hover_lift] * 4
+        self.loop = ClosedLoop([s], check_every=CHECK)
+        self.lifts = [self.loop.params.hover_lift] * 4
         self.rho = [0.0, 0.0, 0.0]
         self.answered_for: dict[str, bool] = {}
         self.status, self.reason, self.done = "ok", "", False
-        self.sent: list = []       # the true states sent since the last divergence check
-        self.valid_steps = 0       # states sent and found healthy (the first unchecked one)
         self.on_done = None        # called once when the run ends (the in-process launcher)
         self.on_step = None        # called with k every 500 steps (progress)
         self.waiting_since = time.monotonic()
         self.wall_start, self.wall = time.perf_counter(), 0.0
         self.diag = convert.Diagnostics(self, "simulation")
         self.state_out = convert.Topic(self, Odometry, "state")
-        self.state_pub = self.state_out.pub
         self.truth_out = convert.Topic(self, Odometry, "ground_truth/state")
         self.dist_out = convert.Topic(self, AccelStamped, "ground_truth/disturbance")
         # sim time; reliable and deep as the data topics, since it also paces the fault injector
         self.clock_out = convert.Topic(self, ClockMsg, "/clock")
-        self.clock_pub = self.clock_out.pub
+        self.outputs = convert.outputs(self.state_out, self.truth_out, self.dist_out, self.clock_out)
         # the scenario itself, latched: a bag of the run holds everything needed to report on it
         self.scenario_pub = self.create_publisher(String, "scenario", convert.LATCHED_QOS)
         self.scenario_pub.publish(String(data=yaml.safe_dump(s.raw, sort_keys=False)))
@@ -97,26 +90,14 @@ class PlantSimulatorNode(Node):
         else:
             self.started = False
             self.create_timer(self.dt, self.tick, clock=steady)
-        self._chunk(0)
-
-    # --- time-only signals, a chunk of steps at a time (as the core loop does)
-    def _chunk(self, k0: int):
-        t = (k0 + np.arange(CHUNK)) * self.dt
-        block = self.exo.block(t)
-        self.c0 = k0
-        self.dist = (block["arm"] + block["external"]).tolist()
-        self.ref_position = self.scenario.reference.block(t)["position"]
-        self.gain = block["rotor_gain"].tolist() if self.exo.has_rotor_faults else None
-        self.stuck = block["rotor_stuck"].tolist() if self.exo.has_rotor_faults else None
-        self.noise = self.exo.noise.sample(CHUNK).tolist()
 
     def participants_listening(self) -> bool:
         """The controller and the observer read ``state``, the fault injector ``/clock``, and
         each recorder every topic of the plant."""
         on_state = sum(p in self.participants for p in ("controller", "observer")) + self.recorders
         on_clock = ("fault_injector" in self.participants) + self.recorders
-        return (self.state_pub.get_subscription_count() >= on_state
-                and self.clock_pub.get_subscription_count() >= on_clock
+        return (self.state_out.pub.get_subscription_count() >= on_state
+                and self.clock_out.pub.get_subscription_count() >= on_clock
                 and all(t.pub.get_subscription_count() >= self.recorders for t in (self.truth_out, self.dist_out)))
 
     def start(self):
@@ -125,18 +106,21 @@ class PlantSimulatorNode(Node):
         self.publish_state()
 
     def publish_state(self):
-        i = self.k - self.c0
-        t = self.k * self.dt
-        truth = self.plant.output(self.x)
-        self.sent.append(truth)
-        measured = SCALAR.axpy(truth, 1.0, self.noise[i])
-        stamp = convert.stamp_pair(t)
+        """Publish step k: /clock, the true and the measured state, the true disturbance."""
+        truth = self.loop.truth()
+        measured = self.loop.measure(truth)
+        stamp = convert.stamp_pair(self.loop.time)
         self.clock_out.send(stamp, ())
         self.truth_out.send(stamp, truth)
-        self.dist_out.send(stamp, self.dist[i])
+        self.dist_out.send(stamp, self.loop.disturbance())
         self.state_out.send(stamp, measured)
         self.answered_for = {}
         self.waiting_since = time.monotonic()
+
+    @property
+    def k(self) -> int:
+        """The step whose state was published last."""
+        return self.loop.k
 
     def _answer(self, who: str, stamp):
         if self.mode != "lockstep" or self.done:
@@ -188,42 +172,18 @@ class PlantSimulatorNode(Node):
         """Step the plant over [t_k, t_k+1) with the inputs held, then publish state k + 1."""
         if self.done:
             return
-        i = self.k - self.c0
-        rows = (self.gain[i], self.stuck[i]) if self.gain is not None else ()
-        held = self.plant.held_inputs(self.lifts, self.rho, self.dist[i], *rows)
-        try:
-            self.x = self.plant.step(self.x, held)
-        except (ValueError, OverflowError, ZeroDivisionError):     # float math out of range
-            if self._check():
-                self._diverged(self.k)
+        loop = self.loop
+        loop.advance(self.lifts, self.rho)
+        valid = int(loop.valid_until[0])
+        if valid < self.steps:
+            self.stop("diverged", f"the vehicle diverged at t = {valid * self.dt:.3f} s (docs/model.md)")
             return
-        self.k += 1
-        if (self.k % CHECK == 0 or self.k >= self.steps) and not self._check():
+        if loop.k >= self.steps:
+            self.stop("ok", "")
             return
-        if self.k >= self.steps:
-            self._finish("ok", "")
-            return
-        if self.on_step is not None and self.k % 500 == 0:
-            self.on_step(self.k)
-        if self.k - self.c0 >= CHUNK:
-            self._chunk(self.k)
+        if self.on_step is not None and loop.k % 500 == 0:
+            self.on_step(loop.k)
         self.publish_state()
-
-    def _check(self) -> bool:
-        """The core's divergence criteria (``core.simulate.healthy``) on the states sent since
-        the last check; on the first unhealthy one the run ends as diverged."""
-        k0, n = self.valid_steps, len(self.sent)
-        ok = healthy(np.array(self.sent), self.ref_position[k0 - self.c0:k0 + n - self.c0])
-        self.sent = []
-        if ok.all():
-            self.valid_steps = k0 + n
-            return True
-        self._diverged(k0 + int(ok.argmin()))
-        return False
-
-    def _diverged(self, k: int):
-        self.valid_steps = k
-        self._finish("diverged", f"the vehicle diverged at t = {k * self.dt:.3f} s (docs/model.md)")
 
     @property
     def steps_run(self) -> int:
@@ -231,7 +191,7 @@ class PlantSimulatorNode(Node):
         state (diverged), or up to where it stopped."""
         if self.status == "ok":
             return self.steps
-        return self.valid_steps if self.status == "diverged" else self.k
+        return int(self.loop.valid_until[0]) if self.status == "diverged" else self.k
 
     def check_timeout(self):
         if self.done or self.mode != "lockstep":
@@ -239,10 +199,14 @@ class PlantSimulatorNode(Node):
         waited = time.monotonic() - self.waiting_since
         if waited > self.step_timeout:
             missing = [p for p in self.participants if not self.answered_for.get(p)]
-            self._finish("timeout", f"step {self.k} (t = {self.k * self.dt:.3f} s): no answer from "
+            self.stop("timeout", f"step {self.k} (t = {self.k * self.dt:.3f} s): no answer from "
                          f"{', '.join(missing)} within {self.step_timeout:g} s")
 
-    def _finish(self, status: str, reason: str):
+    def stop(self, status: str, reason: str):
+        """End the run with ``status`` (ok, diverged, timeout, interrupted) and its reason: the
+        outcome goes to /diagnostics and ``on_done`` is called; nothing is published after."""
+        if self.done:
+            return
         self.status, self.reason, self.done = status, reason, True
         self.wall = time.perf_counter() - self.wall_start
         t = self.k * self.dt

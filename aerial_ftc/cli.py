@@ -169,12 +169,16 @@ def cmd_sim(args) -> int:
         # the whole run as one block: the mocap loop's metrics are summed over the whole series
         result = simulate(scenario, sensor=MocapSensor(stream), chunk=scenario.steps)
     elif args.mocap:
-        from .flight import run_mocap_loop          # rclpy only when a ROS backend runs: the core works without ROS
+        from .flight import (
+            run_mocap_loop,  # rclpy only when a ROS backend runs: the core works without ROS
+        )
         result = run_mocap_loop(scenario, stream=StreamConfig(mocap_hz=args.mocap_hz), use_imu=not args.no_imu,
                                 progress=_progress_bar(scenario.name),
                                 bag=None if args.no_record else out / "bag", force=args.force)
     elif args.backend == "ros":
-        from .launcher import run_ros               # rclpy only when a ROS backend runs: the core works without ROS
+        from .launcher import (
+            run_ros,  # rclpy only when a ROS backend runs: the core works without ROS
+        )
         result = run_ros(scenario, progress=_progress_bar(scenario.name),
                          bag=None if args.no_record else out / "bag", force=args.force, storage=args.storage)
     else:
@@ -231,14 +235,14 @@ def _summary(result: RunResult, out: Path) -> None:
 
 
 def cmd_fly(args) -> int:
-    from .flight import fly                         # rclpy only when a ROS backend runs: the core works without ROS
+    from .flight import fly  # rclpy only when a ROS backend runs: the core works without ROS
     if not args.config.exists():
         raise ConfigError("--config", f"{args.config} does not exist; start from config/fly.yaml")
     return fly(args.config, ros_args=args.ros_args, bag=args.bag)
 
 
 def cmd_report(args) -> int:
-    from .report import read_run            # rclpy only when a bag is read: the core works without ROS
+    from .report import read_run  # rclpy only when a bag is read: the core works without ROS
     result = read_run(args.bag, scenario_path(args.scenario) if args.scenario else None)
     out = _output_dir(args.out, args.force)
     write_run(result, out, figures=not args.no_figures)
@@ -281,7 +285,9 @@ def cmd_bench(args) -> int:
         print(f"batch       : {label}: {args.runs} runs x {base.steps} steps in {wall:.2f} s = "
               f"{rate:,.0f} scenario-steps/s")
     if args.ros:
-        from .launcher import run_ros               # rclpy only when a ROS backend runs: the core works without ROS
+        from .launcher import (
+            run_ros,  # rclpy only when a ROS backend runs: the core works without ROS
+        )
         with tempfile.TemporaryDirectory() as tmp:
             for key, bag in (("ros", None), ("ros_recording", Path(tmp) / "bag")):
                 run = run_ros(scenario, bag=bag)

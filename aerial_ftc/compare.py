@@ -67,7 +67,9 @@ def compare(scenario: Scenario, out: Path, *, seeds=(1, 2, 3, 4, 5), methods=Non
     jobs = [(label, seed, method_scenario(scenario, c, o, seed))
             for label, (c, o) in methods.items() for seed in seeds]
     if backend == "ros":
-        from .launcher import run_ros       # rclpy only when a ROS backend runs: the core works without ROS
+        from .launcher import (
+            run_ros,  # rclpy only when a ROS backend runs: the core works without ROS
+        )
         results = []
         for i, (label, seed, s) in enumerate(jobs):
             bag = out / "bags" / f"{slug(label)}_seed{seed}"

@@ -23,7 +23,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from .core.metrics import ATTITUDE_BAND_RAD, POSITION_BAND_M
-from .core.model import PLANTS, takes_lifts
+from .core.model import PLANTS, plant_factory, takes_lifts
 from .core.rotations import wrap_angle
 
 #: Points per plotted line at most; longer series are min/max decimated.
@@ -261,9 +261,11 @@ def _view(run, name: str = "run") -> _Run:
         series[key] = a
     plant = metrics.get("plant") or next(
         (p for p, factory in PLANTS.items() if series["command"].shape[1:] == (factory.n_inputs,)), None)
-    if plant not in PLANTS:
-        raise FigureInputError(f"{name}.metrics['plant'] must be one of {tuple(PLANTS)}, got {plant!r}")
-    n_inputs = PLANTS[plant].n_inputs
+    try:
+        n_inputs = plant_factory(plant).n_inputs
+    except (KeyError, LookupError, ValueError, AttributeError):
+        raise FigureInputError(f"{name}.metrics['plant'] must be one of {tuple(PLANTS)} or a plant's "
+                               f"module:Class, got {plant!r}") from None
     if series["command"].shape[1:] != (n_inputs,):
         raise FigureInputError(f"{name}.series['command'] must be (T, {n_inputs}) on the "
                                f"{plant} plant, got {series['command'].shape}")

@@ -54,7 +54,7 @@ def make_executor(context):
     """The EventsExecutor (about twice the SingleThreadedExecutor's lockstep rate here, see
     docs/ros.md), or the SingleThreadedExecutor where rclpy has none."""
     try:
-        from rclpy.experimental import EventsExecutor       # not in every rclpy
+        from rclpy.experimental import EventsExecutor  # not in every rclpy
     except ImportError:
         return SingleThreadedExecutor(context=context)
     # it enables faulthandler on sys.stderr, which need not be a real file (pytest, notebooks)

@@ -17,8 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from aerial_ftc.core.estimator import EstimatorConfig
-from aerial_ftc.core.sensors import MocapSensor, StreamConfig, stream_errors as evaluate
 from aerial_ftc.core.scenario import load_scenario
+from aerial_ftc.core.sensors import MocapSensor, StreamConfig
+from aerial_ftc.core.sensors import stream_errors as evaluate
 from aerial_ftc.core.simulate import simulate
 
 ROOT = Path(__file__).resolve().parent.parent

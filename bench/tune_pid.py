@@ -19,7 +19,7 @@ STEPS = [
 ]
 
 
-def main(seeds=range(1, 6)):
+def main(seeds=(1, 2, 3, 4, 5)):
     base = load_scenario(SCENARIO)
     print(f"{'step':44s} {'settle x/y/z worst (s)':>24s} {'fault dev (cm)':>15s} {'arm dev (cm)':>13s} "
           f"{'chatter (N/s)':>14s} {'sat %':>6s}")

@@ -11,8 +11,8 @@ import timeit
 import numpy as np
 import pytest
 
-from aerial_ftc.core.config import ConfigError
 from aerial_ftc.core.arm import SwingingLink
+from aerial_ftc.core.config import ConfigError
 from aerial_ftc.core.exogenous import Exogenous
 from aerial_ftc.core.faults import Intermittent
 from aerial_ftc.core.streams import rng_for

@@ -9,8 +9,14 @@ import pytest
 from matplotlib.colors import to_rgb
 from matplotlib.image import imread
 
-from aerial_ftc.figures import (FigureInputError, MAX_POINTS, WINDOW_STYLE, envelope,
-                                write_overlay_figures, write_run_figures)
+from aerial_ftc.figures import (
+    MAX_POINTS,
+    WINDOW_STYLE,
+    FigureInputError,
+    envelope,
+    write_overlay_figures,
+    write_run_figures,
+)
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 LIFT_MAX, HOVER = 7.0, 1.121 * 9.8 / 4
@@ -86,7 +92,10 @@ def png(path: pathlib.Path) -> np.ndarray:
     return image[..., :3]
 
 
-def tint(kind: str, under=np.ones(3)) -> np.ndarray:
+WHITE = np.ones(3)
+
+
+def tint(kind: str, under=WHITE) -> np.ndarray:
     """The colour of a ``kind`` window drawn over the colour ``under`` (white axes)."""
     color, alpha = WINDOW_STYLE[kind]
     return (1 - alpha) * under + alpha * np.array(to_rgb(color))

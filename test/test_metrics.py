@@ -6,8 +6,12 @@ import math
 import numpy as np
 import pytest
 
-from aerial_ftc.core.metrics import (CHANNELS, FAULT_CHANNELS, MetricsAccumulator,
-                                     metrics_from_series)
+from aerial_ftc.core.metrics import (
+    CHANNELS,
+    FAULT_CHANNELS,
+    MetricsAccumulator,
+    metrics_from_series,
+)
 
 DT = 0.001
 BANDS = np.array([0.02, 0.02, 0.02, 0.01, 0.01, 0.01])

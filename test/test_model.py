@@ -7,8 +7,15 @@ import pytest
 
 from aerial_ftc.core.backend import ARRAY, SCALAR
 from aerial_ftc.core.model import DecoupledPlant, Mixer, PlantConfig, PlantParams, QuadrotorPlant
-from aerial_ftc.core.rotations import (body_from_world, body_rates, euler_from_quaternion, euler_rates,
-                                       quaternion_from_euler, wrap_angle, world_from_body)
+from aerial_ftc.core.rotations import (
+    body_from_world,
+    body_rates,
+    euler_from_quaternion,
+    euler_rates,
+    quaternion_from_euler,
+    world_from_body,
+    wrap_angle,
+)
 
 P = PlantParams.of(PlantConfig())
 M, L, (IX, IY, IZ), G, C, LMAX = 1.121, 0.54, (0.010, 0.008, 0.015), 9.8, 0.016, 7.0

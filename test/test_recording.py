@@ -230,9 +230,10 @@ def test_an_existing_bag_or_report_is_never_overwritten_without_force(recorded, 
     assert main(["report", str(bag), "--out", str(out), "--no-figures"]) == 2
     assert "pass --force" in capsys.readouterr().err
     assert (out / "metrics.json").read_text() == before
-    from aerial_ftc.nodes.recorder import RecorderNode
     import rclpy
     from rclpy.context import Context
+
+    from aerial_ftc.nodes.recorder import RecorderNode
     context = Context()
     rclpy.init(context=context, domain_id=99)
     try:

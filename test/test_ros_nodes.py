@@ -188,6 +188,7 @@ def test_controller_gains_change_live_and_bad_ones_are_refused_with_a_reason(ben
 
 def test_controller_follows_a_setpoint_on_the_reference_topic(bench):
     from geometry_msgs.msg import PoseStamped
+
     from aerial_ftc.core.rotations import quaternion_from_euler
     s = load_scenario(CONTROLLER, observer={"type": "none"})
     node = bench.add(ControllerNode(s, context=bench.context, parameter_overrides=[

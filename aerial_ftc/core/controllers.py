@@ -12,7 +12,8 @@ had to give something up.
 
 from __future__ import annotations
 
-from typing import Any, Sequence, Union
+from collections.abc import Sequence
+from typing import Any
 
 from . import config as cfg
 from .model import PlantParams, takes_lifts
@@ -20,7 +21,7 @@ from .pid import CascadedPID, PidConfig
 from .smc import AnftsmConfig, SlidingModeController, SmcConfig, parse_sliding_mode
 
 CONTROLLERS = ("pid", "anftsm", "smc")
-ControllerConfig = Union[PidConfig, AnftsmConfig, SmcConfig]
+ControllerConfig = PidConfig | AnftsmConfig | SmcConfig
 
 
 def parse_controller(value: Any, path: str, plant_model: str) -> ControllerConfig:

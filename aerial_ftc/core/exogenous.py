@@ -8,7 +8,8 @@ deterministic function of time, and the noise gives each run a fresh stream
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -47,7 +48,7 @@ class Exogenous:
     @classmethod
     def from_config(cls, faults: Any, arm: Any, disturbance: Any, noise: Any, *, seed: int,
                     duration: float, mass: float, inertia: Sequence[float], gravity: float,
-                    lift_max: float, path: str = "") -> "Exogenous":
+                    lift_max: float, path: str = "") -> Exogenous:
         """Read and check the ``faults``, ``arm``, ``disturbance`` and ``noise`` sections.
 
         Parameters

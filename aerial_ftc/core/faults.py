@@ -10,7 +10,8 @@ channel's input is scaled by 1 - rho) and ``rotor_1`` .. ``rotor_4`` (the rotor'
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 

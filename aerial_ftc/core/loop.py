@@ -17,15 +17,16 @@ bridge's estimator (:class:`.sensors.MocapSensor`).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import Enum
-from typing import Any, Callable, Protocol, Sequence
+from typing import Any, Protocol
 
 import numpy as np
 
 from .backend import ARRAY, SCALAR
 from .config import ConfigError
-from .model import PLANTS, Plant, PlantParams
+from .model import Plant, PlantParams, plant_factory
 from .scenario import Scenario
 
 #: Limits past which a run counts as diverged (the Euler angles are singular at 90 deg pitch).
@@ -139,7 +140,7 @@ class ClosedLoop:
         self.dt, self.steps, self.model = first.dt, first.steps, first.plant.model
         self.params = (PlantParams.batch([s.plant for s in self.scenarios]) if batch
                        else PlantParams.of(first.plant))
-        self.plant: Plant = PLANTS[self.model](self.params, self.dt, self.xp)
+        self.plant: Plant = plant_factory(self.model)(self.params, self.dt, self.xp)
         self.chunk = chunk
         self.check_every = check_every or chunk
         self.rotor_faults = any(s.exogenous.has_rotor_faults for s in self.scenarios)

@@ -21,8 +21,10 @@ rotors 1 and 3 make negative yaw torque, 2 and 4 positive.
 
 from __future__ import annotations
 
+import importlib
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Protocol, Sequence
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -66,7 +68,14 @@ class PlantConfig:
         """Validate a ``plant`` mapping (absent keys: Table 1); a :class:`ConfigError` names
         the field."""
         v = cfg.mapping(value, path, ("model", *TABLE1))
-        model = cfg.choice(v.get("model", "quadrotor"), cfg.join(path, "model"), tuple(PLANTS))
+        model = v.get("model", "quadrotor")
+        if not isinstance(model, str) or (model not in PLANTS and ":" not in model):
+            cfg.choice(model, cfg.join(path, "model"), (*PLANTS, "or module:Class of your own plant"))
+        try:
+            plant_factory(model)
+        except (LookupError, ValueError) as exc:
+            raise cfg.ConfigError(cfg.join(path, "model"), f"{exc} (docs/architecture.md says how to "
+                                  "write a plant)") from None
         values: dict[str, Any] = {}
         for key, default in TABLE1.items():
             field_path, given = cfg.join(path, key), v.get(key, default)
@@ -150,10 +159,10 @@ class Mixer:
     def __init__(self, params: PlantParams, xp=SCALAR):
         self.xp = xp
         ix, iy, iz = params.inertia
-        l, c = params.arm_length, params.yaw_coefficient
+        arm, c = params.arm_length, params.yaw_coefficient         # l and c of eq. (1)
         self.lift_max = params.lift_max
-        self._roll, self._pitch, self._yaw = l / ix, l / iy, c / iz        # eq. (1) rows
-        self._to_a, self._to_b, self._to_y = ix / l, iy / l, iz / c       # their inverses
+        self._roll, self._pitch, self._yaw = arm / ix, arm / iy, c / iz    # eq. (1) rows
+        self._to_a, self._to_b, self._to_y = ix / arm, iy / arm, iz / c    # their inverses
 
     def inputs(self, lifts):
         """Eq. (1): lifts (L1..L4, N) -> (u0 in N, u4, u5, u6 in rad/s^2)."""
@@ -365,12 +374,33 @@ def register_plant(name: str, factory: Callable[..., Plant]) -> None:
     if getattr(factory, "n_inputs", None) not in (4, 6):
         raise ValueError(f"plant {name!r}: n_inputs must be 4 (rotor lifts) or 6 (u1..u6 of "
                          f"eq. 5), got {getattr(factory, 'n_inputs', None)!r}")
+    missing = [m for m in ("from_output", "output", "held_inputs", "step") if not callable(getattr(factory, m, None))]
+    if missing:
+        raise ValueError(f"plant {name!r} lacks {', '.join(missing)} (the Plant interface, docs/architecture.md)")
     PLANTS[name] = factory
+
+
+def plant_factory(model: str) -> Callable[..., Plant]:
+    """The factory of ``plant.model``: a registered name (:data:`PLANTS`), or ``module:Class``,
+    imported (from the Python path) and registered under that name on first use, so a scenario
+    file can fly a plant of the user's own package, in every process that reads it (the CLI, the
+    ROS nodes)."""
+    if model in PLANTS:
+        return PLANTS[model]
+    module_name, _, attribute = model.partition(":")
+    if not module_name or not attribute:
+        raise KeyError(model)
+    try:
+        factory = getattr(importlib.import_module(module_name), attribute)
+    except (ImportError, AttributeError) as exc:
+        raise LookupError(f"cannot load the plant {model!r}: {exc}") from None
+    register_plant(model, factory)
+    return factory
 
 
 def takes_lifts(model: str) -> bool:
     """Whether the plant ``model`` is commanded with rotor lifts (else with u1..u6 of eq. 5)."""
-    return PLANTS[model].n_inputs == 4
+    return plant_factory(model).n_inputs == 4
 
 
 def at_limit(lifts, lift_max, tolerance: float = 1e-9):

@@ -12,6 +12,7 @@ import math
 
 from .backend import SCALAR
 
+
 def body_rates(xp, phi, theta, dphi, dtheta, dpsi):
     """Body rates (p, q, r) from ZYX Euler angles and their rates (exact)."""
     sphi, cphi = xp.sin(phi), xp.cos(phi)

@@ -12,8 +12,16 @@ import numpy as np
 
 from .estimator import EstimatorConfig, PoseEstimator
 from .model import takes_lifts
-from .rotations import body_from_world, qconj, qmul, qnormalize, qrotate, quaternion_from_euler, \
-    rotvec_quaternion, world_from_body
+from .rotations import (
+    body_from_world,
+    qconj,
+    qmul,
+    qnormalize,
+    qrotate,
+    quaternion_from_euler,
+    rotvec_quaternion,
+    world_from_body,
+)
 
 
 @dataclass

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 from geometry_msgs.msg import Vector3Stamped
-from rosgraph_msgs.msg import Clock as ClockMsg
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
 from ..core.loop import GridRows

@@ -19,9 +19,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
 
-  <test_depend>ament_copyright</test_depend>
-  <test_depend>ament_flake8</test_depend>
-  <test_depend>ament_pep257</test_depend>
+  <!-- the suite runs pytest; its linter is ruff (ruff.toml), installed by requirements.txt -->
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -20,7 +20,8 @@ setup(
     zip_safe=True,
     maintainer="aerial_ftc maintainers",
     maintainer_email="maintainers@aerial-ftc.org",
-    description="Observer-based adaptive fault-tolerant flight control (ANFTSM-FTC) of an aerial robot",
+    description="Observer-based adaptive fault-tolerant flight control (ANFTSM-FTC) "
+                "of an aerial robot",
     license="Apache-2.0",
     python_requires=">=3.11",
     entry_points={

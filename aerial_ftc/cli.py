@@ -82,27 +82,32 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap",
                      help="bag storage of the recording (default mcap)")
     sim.add_argument("--mocap", action="store_true",
-                     help="fly as on hardware, in real time: the plant seen through a synthetic mocap "
-                          "(120 Hz, 1 mm, 0.5 deg, 5 ms) and gyro (500 Hz) by the mocap bridge")
+                     help="fly as on hardware, in real time: the plant seen through a synthetic "
+                          "mocap (120 Hz, 1 mm, 0.5 deg, 5 ms) and gyro (500 Hz) by the mocap "
+                          "bridge")
     sim.add_argument("--mocap-hz", type=float, default=120.0, help="--mocap: pose rate (Hz)")
-    sim.add_argument("--no-imu", action="store_true", help="--mocap: body rates from the poses only")
+    sim.add_argument("--no-imu", action="store_true",
+                     help="--mocap: body rates from the poses only")
     sim.set_defaults(func=cmd_sim)
 
-    fly = sub.add_parser("fly", help="on a real vehicle: mocap_bridge + fault_observer + anftsm_controller "
-                         "in real time (docs/hardware.md)",
+    fly = sub.add_parser("fly", help="on a real vehicle: mocap_bridge + fault_observer + "
+                         "anftsm_controller in real time (docs/hardware.md)",
                          epilog="ROS arguments for every node follow --ros-args, e.g. "
                                 "--ros-args -r mocap/pose:=/vrpn_mocap/qdrone/pose")
     fly.add_argument("--config", type=Path, default=config_dir() / "fly.yaml",
                      help="ROS parameters file of the three nodes (default config/fly.yaml)")
-    fly.add_argument("--bag", type=Path, help="record the flight to this bag (docs/recording.md)")
+    fly.add_argument("--bag", type=Path,
+                     help="record the flight to this bag (docs/recording.md)")
     fly.set_defaults(func=cmd_fly)
 
     report = sub.add_parser("report", help="metrics.json and figures from a recorded bag alone")
-    report.add_argument("bag", type=Path, help="a rosbag2 bag directory (MCAP or sqlite3), or its .mcap file")
+    report.add_argument("bag", type=Path,
+                        help="a rosbag2 bag directory (MCAP or sqlite3), or its .mcap file")
     report.add_argument("--out", type=Path, required=True, help="output directory")
     report.add_argument("--scenario", type=Path,
                         help="the scenario file, when the bag has no scenario topic")
-    report.add_argument("--force", action="store_true", help="overwrite an existing output directory")
+    report.add_argument("--force", action="store_true",
+                        help="overwrite an existing output directory")
     report.add_argument("--no-figures", action="store_true", help="write metrics.json only")
     report.set_defaults(func=cmd_report)
 
@@ -111,36 +116,42 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--runs", type=int, default=1000, help="batch size (default 1000)")
     bench.add_argument("--duration", type=float, default=3.0,
                        help="simulated seconds per batch run (default 3)")
-    bench.add_argument("--workers", type=int, help="worker processes of the batch (default: one per CPU)")
+    bench.add_argument("--workers", type=int,
+                       help="worker processes of the batch (default: one per CPU)")
     bench.add_argument("--json", type=Path, help="also write the numbers to this file")
     bench.add_argument("--ros", action="store_true",
-                       help="also run the scenario over ROS (lockstep, in-process) and report its real-time factor")
+                       help="also run the scenario over ROS (lockstep, in-process) and report its "
+                            "real-time factor")
     bench.set_defaults(func=cmd_bench)
 
-    comp = sub.add_parser("compare", help="the proposed method against the baselines on one scenario")
+    comp = sub.add_parser("compare",
+                          help="the proposed method against the baselines on one scenario")
     comp.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO)
     comp.add_argument("--out", type=Path, required=True, help="output directory")
     comp.add_argument("--backend", choices=("core", "ros"), default="core",
                       help="core (default): the runs in parallel without ROS; ros: every run over "
                            "ROS topics in lockstep, one bag per run (quadrotor plant)")
     comp.add_argument("--plant", choices=tuple(PLANTS), help="override the scenario's plant model")
-    comp.add_argument("--seeds", type=_seeds, default=(1, 2, 3, 4, 5), help="e.g. 1-5 or 1,3,7 (default 1-5)")
+    comp.add_argument("--seeds", type=_seeds, default=(1, 2, 3, 4, 5),
+                      help="e.g. 1-5 or 1,3,7 (default 1-5)")
     comp.add_argument("--force", action="store_true", help="overwrite an existing output directory")
     comp.set_defaults(func=cmd_compare)
 
     rep = sub.add_parser("reproduce", help="the paper's experiments: a (decoupled plant, Table 2), "
                          "b (quadrotor), c (observer, Figures 5-6), or all")
     rep.add_argument("experiment", choices=("a", "b", "c", "all"))
-    rep.add_argument("--out", type=Path, required=True, help="output directory (one folder per experiment)")
+    rep.add_argument("--out", type=Path, required=True,
+                     help="output directory (one folder per experiment)")
     rep.add_argument("--seeds", type=_seeds, default=(1, 2, 3, 4, 5))
     rep.add_argument("--backend", choices=("core", "ros"), default="core",
-                     help="ros: experiments b and c over ROS topics, a bag per run (a, on the decoupled "
-                          "plant, always runs on the core)")
+                     help="ros: experiments b and c over ROS topics, a bag per run (a, on the "
+                          "decoupled plant, always runs on the core)")
     rep.add_argument("--force", action="store_true")
     rep.set_defaults(func=cmd_reproduce)
 
     check = sub.add_parser("check", help="validate scenario files")
-    check.add_argument("files", type=Path, nargs="+", help="scenario files or shipped scenario names")
+    check.add_argument("files", type=Path, nargs="+",
+                       help="scenario files or shipped scenario names")
     check.set_defaults(func=cmd_check)
     return p
 
@@ -161,8 +172,8 @@ def _scenario(args) -> Scenario:
 def cmd_sim(args) -> int:
     scenario = _scenario(args)
     if args.backend == "ros" and not takes_lifts(scenario.plant.model):
-        raise ConfigError("plant.model", f"the ROS system flies a plant of rotor lifts (on rotor_lifts); "
-                          f"run the {scenario.plant.model} plant with --backend core")
+        raise ConfigError("plant.model", "the ROS system flies a plant of rotor lifts (on "
+                          f"rotor_lifts); run the {scenario.plant.model} plant with --backend core")
     out = _output_dir(args.out, args.force)
     if args.mocap and args.backend != "ros":
         stream = StreamConfig(mocap_hz=args.mocap_hz, gyro_hz=0.0 if args.no_imu else 500.0)
@@ -172,15 +183,16 @@ def cmd_sim(args) -> int:
         from .flight import (
             run_mocap_loop,  # rclpy only when a ROS backend runs: the core works without ROS
         )
-        result = run_mocap_loop(scenario, stream=StreamConfig(mocap_hz=args.mocap_hz), use_imu=not args.no_imu,
-                                progress=_progress_bar(scenario.name),
+        result = run_mocap_loop(scenario, stream=StreamConfig(mocap_hz=args.mocap_hz),
+                                use_imu=not args.no_imu, progress=_progress_bar(scenario.name),
                                 bag=None if args.no_record else out / "bag", force=args.force)
     elif args.backend == "ros":
         from .launcher import (
             run_ros,  # rclpy only when a ROS backend runs: the core works without ROS
         )
         result = run_ros(scenario, progress=_progress_bar(scenario.name),
-                         bag=None if args.no_record else out / "bag", force=args.force, storage=args.storage)
+                         bag=None if args.no_record else out / "bag", force=args.force,
+                         storage=args.storage)
     else:
         result = simulate(scenario, progress=_progress_bar(scenario.name))
     write_run(result, out, figures=not args.no_figures, series=args.save_series)
@@ -210,7 +222,8 @@ def _progress_bar(name: str):
         return None
     def show(fraction: float):
         filled = int(40 * fraction)
-        sys.stderr.write(f"\r{name} [{'#' * filled}{'.' * (40 - filled)}] {100 * fraction:5.1f} %")
+        sys.stderr.write(f"\r{name} [{'#' * filled}{'.' * (40 - filled)}] "
+                         f"{100 * fraction:5.1f} %")
         if fraction >= 1.0:
             sys.stderr.write("\n")
         sys.stderr.flush()
@@ -220,18 +233,21 @@ def _progress_bar(name: str):
 def _summary(result: RunResult, out: Path) -> None:
     m = result.metrics
     settle = ", ".join(f"{k} {_fmt(v)}" for k, v in m["settling_time_s"].items())
-    speed = (f"{m['steps']} steps in {m['wall_time_s']:.2f} s ({m['real_time_factor']:.1f}x real time)"
+    speed = (f"{m['steps']} steps in {m['wall_time_s']:.2f} s "
+             f"({m['real_time_factor']:.1f}x real time)"
              if m.get("wall_time_s") else f"{m['steps']} steps")
-    print(f"{m['scenario']}: {m['status']} | {m['controller']} on {m['plant']} | {m.get('backend', 'core')} backend | "
-          + speed)
+    print(f"{m['scenario']}: {m['status']} | {m['controller']} on {m['plant']} | "
+          f"{m.get('backend', 'core')} backend | " + speed)
     print(f"  settling (s): {settle}")
-    print(f"  chattering {_fmt(m['chattering_N_per_s'])} N/s, saturation {_fmt(m['saturation_fraction'])}, "
+    print(f"  chattering {_fmt(m['chattering_N_per_s'])} N/s, "
+          f"saturation {_fmt(m['saturation_fraction'])}, "
           f"max deviation per event (m): {[_fmt(v, 'n/a') for v in m['max_deviation_m']]}")
     if result.recording:
         r = result.recording
         print(f"  bag {r['bag']} ({r['storage']}): {sum(r['messages'].values())} messages on "
               f"{len(r['messages'])} topics, {r['size_bytes'] / 2**20:.1f} MiB")
-    print(f"  wrote {out}/metrics.json" + ("" if not (out / "figures").exists() else f" and {out}/figures/"))
+    print(f"  wrote {out}/metrics.json"
+          + ("" if not (out / "figures").exists() else f" and {out}/figures/"))
 
 
 def cmd_fly(args) -> int:
@@ -270,7 +286,8 @@ def cmd_bench(args) -> int:
         wall = time.perf_counter() - t0
         numbers["single"][label] = {"steps": s.steps, "wall_s": wall, "steps_per_s": s.steps / wall,
                                     "status": run.status.value}
-        print(f"single run  : {label}: {s.steps} steps in {wall:.2f} s = {s.steps / wall:,.0f} steps/s")
+        print(f"single run  : {label}: {s.steps} steps in {wall:.2f} s = "
+              f"{s.steps / wall:,.0f} steps/s")
     for label, controller, observer in BENCH_CASES:
         base = scenario.with_overrides(duration=args.duration, controller={"type": controller},
                                        observer={"type": observer})
@@ -279,8 +296,8 @@ def cmd_bench(args) -> int:
         metrics = simulate_batch(batch, workers=args.workers)
         wall = time.perf_counter() - t0
         rate = args.runs * base.steps / wall
-        numbers["batch"][label] = {"runs": args.runs, "steps_per_run": base.steps, "wall_s": wall,
-                                   "scenario_steps_per_s": rate,
+        numbers["batch"][label] = {"runs": args.runs, "steps_per_run": base.steps,
+                                   "wall_s": wall, "scenario_steps_per_s": rate,
                                    "diverged": sum(m["status"] != "ok" for m in metrics)}
         print(f"batch       : {label}: {args.runs} runs x {base.steps} steps in {wall:.2f} s = "
               f"{rate:,.0f} scenario-steps/s")
@@ -296,16 +313,18 @@ def cmd_bench(args) -> int:
                                 "real_time_factor": m["real_time_factor"],
                                 "steps_per_s": m["steps"] / m["wall_time_s"], "status": m["status"]}
                 what = "recording every topic (MCAP, zstd)" if bag else "not recording"
-                print(f"ROS lockstep: {scenario.name}, {m['controller']} + {m['observer']} observer, every node "
-                      f"in one process, {what}: {m['steps']} steps in {m['wall_time_s']:.2f} s = "
-                      f"{m['real_time_factor']:.2f}x real time")
+                print(f"ROS lockstep: {scenario.name}, {m['controller']} + {m['observer']} "
+                      f"observer, every node in one process, {what}: {m['steps']} steps in "
+                      f"{m['wall_time_s']:.2f} s = {m['real_time_factor']:.2f}x real time")
                 if bag:
                     r = run.recording
                     numbers[key]["bag_bytes"] = r["size_bytes"]
                     numbers[key]["bag_messages"] = sum(r["messages"].values())
-                    print(f"bag         : {sum(r['messages'].values())} messages, {r['size_bytes'] / 2**20:.1f} MiB")
+                    print(f"bag         : {sum(r['messages'].values())} messages, "
+                          f"{r['size_bytes'] / 2**20:.1f} MiB")
     numbers["peak_memory_MiB"] = max(resource.getrusage(who).ru_maxrss
-                                     for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)) / 1024
+                                     for who in (resource.RUSAGE_SELF,
+                                                 resource.RUSAGE_CHILDREN)) / 1024
     print(f"peak memory : {numbers['peak_memory_MiB']:.0f} MiB (largest process)")
     if args.json:
         args.json.write_text(json.dumps(numbers, indent=2) + "\n")
@@ -320,7 +339,8 @@ def _seeds(text: str) -> tuple[int, ...]:
         else:
             seeds = tuple(int(x) for x in text.split(","))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"seeds must look like 1-5 or 1,3,7; got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"seeds must look like 1-5 or 1,3,7; "
+                                         f"got {text!r}") from None
     if not seeds or min(seeds) < 0:
         raise argparse.ArgumentTypeError(f"seeds must be non-negative integers; got {text!r}")
     return seeds
@@ -329,7 +349,8 @@ def _seeds(text: str) -> tuple[int, ...]:
 def cmd_compare(args) -> int:
     scenario = load_scenario(scenario_path(args.scenario))
     if args.plant:
-        scenario = scenario.with_overrides(plant={**scenario.raw.get("plant", {}), "model": args.plant})
+        scenario = scenario.with_overrides(plant={**scenario.raw.get("plant", {}),
+                                                  "model": args.plant})
     out = _output_dir(args.out, args.force)
     table = compare(scenario, out, seeds=args.seeds, backend=args.backend)
     print((out / "compare.md").read_text())

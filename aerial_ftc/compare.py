@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import re
 import sys
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -41,8 +42,10 @@ EXPERIMENTS = {
 
 def method_scenario(scenario: Scenario, controller: str, observer: str, seed: int) -> Scenario:
     raw = scenario.raw
-    ctrl = raw.get("controller") if _type(raw.get("controller"), "pid") == controller else {"type": controller}
-    obs = raw.get("observer") if _type(raw.get("observer"), "none") == observer else {"type": observer}
+    ctrl = (raw.get("controller") if _type(raw.get("controller"), "pid") == controller
+            else {"type": controller})
+    obs = (raw.get("observer") if _type(raw.get("observer"), "none") == observer
+           else {"type": observer})
     return scenario.with_overrides(seed=seed, controller=ctrl, observer=obs)
 
 
@@ -52,8 +55,9 @@ def _type(section, default: str) -> str:
     return (section or {}).get("type", default)
 
 
-def compare(scenario: Scenario, out: Path, *, seeds=(1, 2, 3, 4, 5), methods=None,
-            workers: int | None = None, figures: bool = True, backend: str = "core") -> dict:
+def compare(scenario: Scenario, out: Path, *, seeds: Sequence[int] = (1, 2, 3, 4, 5),
+            methods: dict[str, tuple[str, str]] | None = None, workers: int | None = None,
+            figures: bool = True, backend: str = "core") -> dict:
     """Run every method on every seed; write the table, the overlays and each method's
     figures for the first seed into ``out``. Returns the table as a dict.
 
@@ -61,8 +65,8 @@ def compare(scenario: Scenario, out: Path, *, seeds=(1, 2, 3, 4, 5), methods=Non
     lockstep, one after the other, and records each to ``out/bags/<method>_seed<N>``."""
     methods = methods or METHODS
     if backend == "ros" and not takes_lifts(scenario.plant.model):
-        raise ConfigError("plant.model", f"the ROS system flies a plant of rotor lifts; compare the "
-                          f"{scenario.plant.model} plant with --backend core")
+        raise ConfigError("plant.model", "the ROS system flies a plant of rotor lifts; compare "
+                          f"the {scenario.plant.model} plant with --backend core")
     out.mkdir(parents=True, exist_ok=True)
     jobs = [(label, seed, method_scenario(scenario, c, o, seed))
             for label, (c, o) in methods.items() for seed in seeds]
@@ -75,13 +79,15 @@ def compare(scenario: Scenario, out: Path, *, seeds=(1, 2, 3, 4, 5), methods=Non
             bag = out / "bags" / f"{slug(label)}_seed{seed}"
             results.append(run_ros(s, bag=bag, force=True))
             print(f"[{i + 1}/{len(jobs)}] {label}, seed {seed}: {results[-1].status.value}, "
-                  f"{results[-1].metrics['real_time_factor']:.1f}x real time, bag {bag}", file=sys.stderr)
+                  f"{results[-1].metrics['real_time_factor']:.1f}x real time, bag {bag}",
+                  file=sys.stderr)
     else:
         results = simulate_many([s for _, _, s in jobs], workers=workers)
     by_method: dict[str, list[RunResult]] = {}
     for (label, _, _), r in zip(jobs, results):
         by_method.setdefault(label, []).append(r)
-    table = {"scenario": scenario.name, "plant": scenario.plant.model, "backend": backend, "seeds": list(seeds),
+    table = {"scenario": scenario.name, "plant": scenario.plant.model, "backend": backend,
+             "seeds": list(seeds),
              "methods": {label: summarize(runs) for label, runs in by_method.items()}}
     (out / "compare.json").write_text(json.dumps(table, indent=2, allow_nan=False) + "\n")
     (out / "compare.md").write_text(markdown(table))
@@ -106,9 +112,11 @@ def summarize(runs: list[RunResult]) -> dict:
         "settling_position_s": worst(m["settling_time_s"][c] for m in ms for c in CHANNELS[:3]),
         "settling_attitude_s": worst(m["settling_time_s"][c] for m in ms for c in CHANNELS[3:]),
         "events": events,
-        "recovery_position_s": [worst(m["fault_recovery_time_s"][c][i] for m in ms for c in CHANNELS[:3])
+        "recovery_position_s": [worst(m["fault_recovery_time_s"][c][i]
+                                      for m in ms for c in CHANNELS[:3])
                                 for i in range(len(events))],
-        "recovery_attitude_s": [worst(m["fault_recovery_time_s"][c][i] for m in ms for c in CHANNELS[3:])
+        "recovery_attitude_s": [worst(m["fault_recovery_time_s"][c][i]
+                                      for m in ms for c in CHANNELS[3:])
                                 for i in range(len(events))],
         "max_deviation_m": [worst(m["max_deviation_m"][i] for m in ms) for i in range(len(events))],
         "chattering_N_per_s": _mean(m["chattering_N_per_s"] for m in ms),
@@ -122,10 +130,12 @@ def summarize(runs: list[RunResult]) -> dict:
         est = [estimation_after_steps(r.scenario.dt, r.series["rho"], r.series["rho_hat"],
                                       rmse_from_s=_first_step(r) + 1.0) for r in runs]
         summary["estimation"] = {
-            ch: {"worst_after_0.5s": worst(e[ch]["worst_after_settle"] for e in est if e[ch]["step_times_s"]),
+            ch: {"worst_after_0.5s": worst(e[ch]["worst_after_settle"] for e in est
+                                           if e[ch]["step_times_s"]),
                  "rmse_from_1s_after_first_step": worst(e[ch]["rmse_from"] for e in est),
                  "max_error": worst(e[ch]["max_error"] for e in est),
-                 "delay_s": worst(d for m in ms for d in (m["fault_estimation"][ch]["delay_s"] or [])),
+                 "delay_s": worst(d for m in ms
+                                  for d in (m["fault_estimation"][ch]["delay_s"] or [])),
                  "faulted": bool(est[0][ch]["step_times_s"])}
             for ch in ("roll", "pitch", "yaw")}
     return summary
@@ -160,13 +170,13 @@ def _mean_list(rows):
     return None if any(r is None for r in rows) else np.mean(rows, axis=0).tolist()
 
 
-def worst(values):
+def worst(values: Iterable[float | None]) -> float | None:
     """The largest value, or None when there is none or any is None (never settled, ...)."""
     values = list(values)
     return None if not values or any(v is None for v in values) else max(values)
 
 
-def fmt(v, scale=1.0, digits=2, none="never"):
+def fmt(v: float | None, scale: float = 1.0, digits: int = 2, none: str = "never") -> str:
     """A number for a table, ``none`` for None."""
     if v is None:
         return none
@@ -186,7 +196,8 @@ def markdown(table: dict) -> str:
     head += ["chattering (N/s)", "saturation (%)"]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for label, s in table["methods"].items():
-        row = [label, "/".join(s["status"]), fmt(s["settling_position_s"]), fmt(s["settling_attitude_s"])]
+        row = [label, "/".join(s["status"]), fmt(s["settling_position_s"]),
+               fmt(s["settling_attitude_s"])]
         for i in range(len(events)):
             row += [fmt(s["recovery_position_s"][i]), fmt(s["recovery_attitude_s"][i]),
                     fmt(s["max_deviation_m"][i], 100.0)]
@@ -198,20 +209,21 @@ def markdown(table: dict) -> str:
               "| method | u1 | u2 | u3 | u4 | u5 | u6 |", "|---|---|---|---|---|---|---|"]
     for label, s in table["methods"].items():
         values = s["input_variation_per_s"]
-        cells = [f"{v:.0f}" for v in values] if values else ["n/a (not on the ROS topics)"] + [""] * 5
+        cells = ([f"{v:.0f}" for v in values] if values
+                 else ["n/a (not on the ROS topics)"] + [""] * 5)
         lines.append("| " + " | ".join([label] + cells) + " |")
     est = {label: s["estimation"] for label, s in table["methods"].items() if s["estimation"]}
     if est:
-        lines += ["", "Fault estimation (worst over the seeds): |rho_hat - rho| from 0.5 s after each "
-                  "step of the true rho to the next step; RMS error from 1 s after the first step; "
-                  "largest error over the run; delay until first within 0.05.", "",
-                  "| method | channel | faulted | worst after 0.5 s | RMSE | max error | delay (s) |",
-                  "|---|---|---|---|---|---|---|"]
+        lines += ["", "Fault estimation (worst over the seeds): |rho_hat - rho| from 0.5 s after "
+                  "each step of the true rho to the next step; RMS error from 1 s after the first "
+                  "step; largest error over the run; delay until first within 0.05.", "",
+                  "| method | channel | faulted | worst after 0.5 s | RMSE | max error "
+                  "| delay (s) |", "|---|---|---|---|---|---|---|"]
         for label, e in est.items():
             for ch, v in e.items():
                 steady = fmt(v["worst_after_0.5s"], digits=3) if v["faulted"] else "-"
                 delay = fmt(v["delay_s"], digits=3) if v["faulted"] else "-"
-                lines.append(f"| {label} | {ch} | {'yes' if v['faulted'] else 'no'} | {steady} | "
-                             f"{fmt(v['rmse_from_1s_after_first_step'], digits=3)} | "
+                lines.append(f"| {label} | {ch} | {'yes' if v['faulted'] else 'no'} | "
+                             f"{steady} | {fmt(v['rmse_from_1s_after_first_step'], digits=3)} | "
                              f"{fmt(v['max_error'], digits=3)} | {delay} |")
     return "\n".join(lines) + "\n"

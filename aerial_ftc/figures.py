@@ -260,12 +260,13 @@ def _view(run, name: str = "run") -> _Run:
                                    f"(T = len(t)), got {a.shape}")
         series[key] = a
     plant = metrics.get("plant") or next(
-        (p for p, factory in PLANTS.items() if series["command"].shape[1:] == (factory.n_inputs,)), None)
+        (p for p, factory in PLANTS.items() if series["command"].shape[1:] == (factory.n_inputs,)),
+        None)
     try:
         n_inputs = plant_factory(plant).n_inputs
     except (KeyError, LookupError, ValueError, AttributeError):
-        raise FigureInputError(f"{name}.metrics['plant'] must be one of {tuple(PLANTS)} or a plant's "
-                               f"module:Class, got {plant!r}") from None
+        raise FigureInputError(f"{name}.metrics['plant'] must be one of {tuple(PLANTS)} or a "
+                               f"plant's module:Class, got {plant!r}") from None
     if series["command"].shape[1:] != (n_inputs,):
         raise FigureInputError(f"{name}.series['command'] must be (T, {n_inputs}) on the "
                                f"{plant} plant, got {series['command'].shape}")

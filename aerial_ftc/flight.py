@@ -15,6 +15,7 @@ they fly on hardware, over topics, on the wall clock.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import rclpy
@@ -45,8 +46,9 @@ def _params(path: Path | None) -> list[str]:
 
 
 def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, use_imu: bool = True,
-                   frame: str = "z_up", domain_id: int | None = None, progress=None,
-                   bag: Path | None = None, force: bool = False) -> RunResult:
+                   frame: str = "z_up", domain_id: int | None = None,
+                   progress: Callable[[float], None] | None = None, bag: Path | None = None,
+                   force: bool = False) -> RunResult:
     """Fly ``scenario`` in real time: plant (real-time mode, 1/dt Hz) -> mocap_simulator ->
     mocap_bridge -> fault_observer + anftsm_controller -> plant, recorded to ``bag`` unless it
     is None. The metrics are those of the true state against the scenario's reference."""
@@ -63,21 +65,27 @@ def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, us
                            parameter_overrides=[Parameter(k, value=v) for k, v in params])
             nodes.append(node)
             return node
-        plant = make(PlantSimulatorNode, scenario, params=[("mode", "realtime")], remap=["state:=sim/state"])
-        make(MocapSimulatorNode, params=[("mocap_hz", stream.mocap_hz), ("latency_s", stream.latency_s),
-                                         ("position_noise_m", stream.position_noise_m),
-                                         ("angle_noise_deg", stream.angle_noise_rad * 57.29577951308232),
-                                         ("gyro_hz", stream.gyro_hz if use_imu else 0.0),
-                                         ("gyro_noise_rad_s", stream.gyro_noise_rad_s),
-                                         ("seed", int(scenario.seed)), ("frame", frame)])
-        bridge = make(MocapBridgeNode, params=[("use_imu", use_imu), ("latency_s", stream.latency_s), ("frame", frame),
-                                      ("position_noise_m", max(stream.position_noise_m, 1e-5)),
-                                      ("angle_noise_deg", max(stream.angle_noise_rad * 57.29577951308232, 1e-3)),
-                                      ("gyro_noise_rad_s", stream.gyro_noise_rad_s)])
-        controller = make(ControllerNode, scenario, params=[("control_period_s", period), ("state_timeout_s", 0.2)])
-        named = {"plant": plant, "controller": controller, "injector": make(FaultInjectorNode, scenario)}
+        plant = make(PlantSimulatorNode, scenario, params=[("mode", "realtime")],
+                     remap=["state:=sim/state"])
+        make(MocapSimulatorNode, params=[
+            ("mocap_hz", stream.mocap_hz), ("latency_s", stream.latency_s),
+            ("position_noise_m", stream.position_noise_m),
+            ("angle_noise_deg", stream.angle_noise_rad * 57.29577951308232),
+            ("gyro_hz", stream.gyro_hz if use_imu else 0.0),
+            ("gyro_noise_rad_s", stream.gyro_noise_rad_s),
+            ("seed", int(scenario.seed)), ("frame", frame)])
+        bridge = make(MocapBridgeNode, params=[
+            ("use_imu", use_imu), ("latency_s", stream.latency_s), ("frame", frame),
+            ("position_noise_m", max(stream.position_noise_m, 1e-5)),
+            ("angle_noise_deg", max(stream.angle_noise_rad * 57.29577951308232, 1e-3)),
+            ("gyro_noise_rad_s", stream.gyro_noise_rad_s)])
+        controller = make(ControllerNode, scenario, params=[("control_period_s", period),
+                                                            ("state_timeout_s", 0.2)])
+        named = {"plant": plant, "controller": controller,
+                 "injector": make(FaultInjectorNode, scenario)}
         if scenario.observer.type != "none":
-            named["observer"] = make(FaultObserverNode, scenario, params=[("control_period_s", period)])
+            named["observer"] = make(FaultObserverNode, scenario,
+                                     params=[("control_period_s", period)])
         recorder = None
         if bag is not None:
             recorder = make(RecorderNode, str(bag), params=[("force", bool(force))])
@@ -93,10 +101,12 @@ def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, us
             if time.monotonic() > deadline:
                 raise RuntimeError("ROS discovery did not connect the nodes within 10 s")
         fly_plant(executor, plant, progress)
-        result = run_result(scenario, collector.logs, plant.steps_run, Status(plant.status), plant.wall,
-                            plant.reason, collector.count, backend="ros-realtime", hold=held_start(scenario))
+        result = run_result(scenario, collector.logs, plant.steps_run, Status(plant.status),
+                            plant.wall, plant.reason, collector.count, backend="ros-realtime",
+                            hold=held_start(scenario))
         result.recording = recorder.close() if recorder is not None else None
-        result.metrics["mocap"] = {"mocap_hz": stream.mocap_hz, "gyro_hz": stream.gyro_hz if use_imu else 0.0,
+        result.metrics["mocap"] = {"mocap_hz": stream.mocap_hz,
+                                   "gyro_hz": stream.gyro_hz if use_imu else 0.0,
                                    "latency_s": stream.latency_s, "frame": frame,
                                    "failsafe": controller.failsafe}
         return result
@@ -106,7 +116,8 @@ def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, us
         rclpy.try_shutdown(context=context)
 
 
-def fly(config: Path, *, ros_args: list[str] = (), bag: Path | None = None, domain_id: int | None = None) -> int:
+def fly(config: Path, *, ros_args: Sequence[str] = (), bag: Path | None = None,
+        domain_id: int | None = None) -> int:
     """The bridge, the observer and the controller on a real vehicle, until Ctrl-C, and the
     motor-command stage where ``config`` has a ``motor_commands`` section; every node takes
     ``config`` and ``ros_args`` (remaps, e.g. ``-r mocap/pose:=/vrpn_mocap/qd/pose``);
@@ -126,8 +137,9 @@ def fly(config: Path, *, ros_args: list[str] = (), bag: Path | None = None, doma
         executor = make_executor(context)
         for n in nodes:
             executor.add_node(n)
-        nodes[0].get_logger().info(f"flying with {config}: {', '.join(n.get_name() for n in nodes)} "
-                                   "in real time; Ctrl-C stops")
+        nodes[0].get_logger().info(f"flying with {config}: "
+                                   f"{', '.join(n.get_name() for n in nodes)} in real time; "
+                                   "Ctrl-C stops")
         never = Future(executor=executor)
         try:
             while context.ok():           # (EventsExecutor.spin() runs no timers; see launcher)

@@ -11,11 +11,13 @@ from __future__ import annotations
 import gc
 import sys
 import time
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import Executor, SingleThreadedExecutor
+from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
 
@@ -23,34 +25,36 @@ from .core.loop import Status
 from .core.scenario import Scenario
 from .core.simulate import RunResult
 from .nodes.anftsm_controller import ControllerNode
+from .nodes.convert import Tap
 from .nodes.fault_injector import FaultInjectorNode
 from .nodes.fault_observer import FaultObserverNode
 from .nodes.plant_simulator import PlantSimulatorNode
 from .nodes.recorder import RecorderNode
-from .runs import SERIES, run_result
+from .runs import SERIES, Sample, run_result
 
 
 class Collector:
     """The numbers each topic of :data:`runs.SERIES` carried during the run, as (stamp,
     numbers) per message, tapped from the nodes that publish them (their ``outputs``)."""
 
-    def __init__(self, nodes, taps: dict | None = None):
+    def __init__(self, nodes: Iterable[Node], taps: dict[str, Tap] | None = None) -> None:
         """``taps``: series -> the tap to read it from instead (the mocap loop's measured state
         is the bridge's, not the plant's)."""
-        published = {name: tap for node in nodes for name, tap in getattr(node, "outputs", {}).items()}
+        published = {name: tap for node in nodes
+                     for name, tap in getattr(node, "outputs", {}).items()}
         published.update({SERIES[series][0]: tap for series, tap in (taps or {}).items()})
-        self.logs: dict[str, list] = {}
+        self.logs: dict[str, list[Sample]] = {}
         for series, (topic, _, _) in SERIES.items():
             if topic in published:
                 self.logs[series] = []
                 published[topic].log_to(self.logs[series])
 
     @property
-    def count(self) -> dict:
+    def count(self) -> dict[str, int]:
         return {name: len(log) for name, log in self.logs.items()}
 
 
-def make_executor(context):
+def make_executor(context: Context) -> Executor:
     """The EventsExecutor (about twice the SingleThreadedExecutor's lockstep rate here, see
     docs/ros.md), or the SingleThreadedExecutor where rclpy has none."""
     try:
@@ -65,9 +69,9 @@ def make_executor(context):
         sys.stderr = stderr
 
 
-def run_ros(scenario: Scenario, *, progress=None, step_timeout_s: float = 5.0,
-            domain_id: int | None = None, bag: Path | None = None, force: bool = False,
-            storage: str = "mcap") -> RunResult:
+def run_ros(scenario: Scenario, *, progress: Callable[[float], None] | None = None,
+            step_timeout_s: float = 5.0, domain_id: int | None = None, bag: Path | None = None,
+            force: bool = False, storage: str = "mcap") -> RunResult:
     """Fly ``scenario`` over ROS topics in lockstep, all nodes in this process (ROS domain
     ``domain_id``, default: ROS_DOMAIN_ID); record every topic to ``bag`` (rosbag2, ``storage``
     mcap or sqlite3) unless it is None. ``result.recording`` holds the bag's path and counts."""
@@ -79,7 +83,8 @@ def run_ros(scenario: Scenario, *, progress=None, step_timeout_s: float = 5.0,
             Parameter("step_timeout_s", value=float(step_timeout_s))])
         controller = ControllerNode(scenario, context=context, parameter_overrides=[
             Parameter("state_timeout_s", value=0.0)])     # lockstep: the plant's timeout applies
-        named = {"plant": plant, "controller": controller, "injector": FaultInjectorNode(scenario, **kw)}
+        named = {"plant": plant, "controller": controller,
+                 "injector": FaultInjectorNode(scenario, **kw)}
         if scenario.observer.type != "none":
             named["observer"] = FaultObserverNode(scenario, **kw)
         if bag is not None:
@@ -99,8 +104,8 @@ def run_ros(scenario: Scenario, *, progress=None, step_timeout_s: float = 5.0,
         finally:
             gc.enable()
         recorder = named.get("recorder")
-        result = run_result(scenario, collector.logs, plant.steps_run, Status(plant.status), plant.wall,
-                            plant.reason, collector.count)
+        result = run_result(scenario, collector.logs, plant.steps_run, Status(plant.status),
+                            plant.wall, plant.reason, collector.count)
         result.recording = recorder.close() if recorder is not None else None
     finally:
         for n in locals().get("nodes", []):
@@ -109,7 +114,8 @@ def run_ros(scenario: Scenario, *, progress=None, step_timeout_s: float = 5.0,
     return result
 
 
-def fly_plant(executor, plant, progress=None):
+def fly_plant(executor: Executor, plant: PlantSimulatorNode,
+              progress: Callable[[float], None] | None = None) -> None:
     """Spin until the plant's run ends (the scenario's end, divergence, a timeout) or Ctrl-C,
     which ends it as interrupted; ``progress(fraction)`` as it goes."""
     finished = Future(executor=executor)
@@ -125,7 +131,7 @@ def fly_plant(executor, plant, progress=None):
         progress(1.0)
 
 
-def spin_until(executor, future, period: float = 0.5):
+def spin_until(executor: Executor, future: Future, period: float = 0.5) -> None:
     """Spin ``executor`` until ``future`` is done, timers included: with no timeout the
     EventsExecutor of rclpy 9.1 never runs a timer (measured: a real-time plant stopped after
     one step), and the plant's step timeout is a timer (docs/ros.md)."""
@@ -137,7 +143,8 @@ def _wait_for_matching(named: dict, executor, timeout: float = 10.0):
     """Discovery: wait until every publisher the lockstep needs reaches its subscribers."""
     observer = "observer" in named
     expected = [(named["plant"].state_out.pub, 1 + observer), (named["plant"].clock_out.pub, 1),
-                (named["controller"].lifts_out.pub, 1 + observer), (named["injector"].fault_out.pub, 1)]
+                (named["controller"].lifts_out.pub, 1 + observer),
+                (named["injector"].fault_out.pub, 1)]
     if observer:
         expected.append((named["observer"].rho_out.pub, 2))
     recorder = named.get("recorder")

@@ -48,8 +48,8 @@ def read_run(path: Path, scenario_file: Path | None = None) -> RunResult:
     missing = [SERIES[name][0] for name in needed if SERIES[name][0] not in found]
     if missing:
         raise BagError(f"{path}: no messages on {', '.join(missing)}, needed to rebuild the run "
-                       f"(the bag has {', '.join(sorted(topics)) or 'no topics'}); record the topics "
-                       "of DESIGN §4 (aerial-ftc sim records them all)")
+                       f"(the bag has {', '.join(sorted(topics)) or 'no topics'}); record the "
+                       "topics of DESIGN §4 (aerial-ftc sim records them all)")
     scenario = _scenario(path, found, messages, scenario_file)
     series, counts = {}, {}
     for topic, name in wanted.items():
@@ -65,8 +65,8 @@ def read_run(path: Path, scenario_file: Path | None = None) -> RunResult:
         return _flight(scenario, series, counts, found, messages)
     status, steps, wall, reason, mode = _outcome(found, messages, series, scenario)
     if mode == "realtime":          # the controller's messages come at their own rate: held
-        return run_result(scenario, series, steps, status, wall, reason, counts, backend="ros-realtime",
-                          hold=held_start(scenario))
+        return run_result(scenario, series, steps, status, wall, reason, counts,
+                          backend="ros-realtime", hold=held_start(scenario))
     _check_complete(path, series, steps, scenario.dt)
     return run_result(scenario, series, steps, status, wall, reason, counts)
 
@@ -78,7 +78,8 @@ def _flight(scenario, series, counts, found, messages) -> RunResult:
     known (rho = 0). Status failsafe if the controller's failsafe engaged."""
     t0 = min(s + 1e-9 * ns for (s, ns), _ in series["measured"])
 
-    series = {k: [(stamp_pair(seconds(stamp) - t0), values) for stamp, values in v] for k, v in series.items()}
+    series = {k: [(stamp_pair(seconds(stamp) - t0), values) for stamp, values in v]
+              for k, v in series.items()}
     series["state"] = series["measured"]
     counts = {**counts, "state": counts["measured"]}
     last = max(s + 1e-9 * ns for (s, ns), _ in series["measured"])
@@ -88,7 +89,8 @@ def _flight(scenario, series, counts, found, messages) -> RunResult:
     if failsafe is not None:
         status, reason = Status.FAILSAFE, f"the controller's failsafe engaged: {failsafe}"
     hold = {**held_start(scenario), "state": [float("nan")] * 12}
-    return run_result(scenario, series, steps, status, None, reason, counts, backend="flight", hold=hold)
+    return run_result(scenario, series, steps, status, None, reason, counts, backend="flight",
+                      hold=hold)
 
 
 def _failsafe(found, messages) -> str | None:
@@ -97,7 +99,8 @@ def _failsafe(found, messages) -> str | None:
         return None
     for data in messages[found["diagnostics"]]:
         for st in deserialize_message(data, DiagnosticArray).status:
-            if st.level == DiagnosticStatus.ERROR and "failsafe" in st.message and "controller" in st.name:
+            if (st.level == DiagnosticStatus.ERROR and "failsafe" in st.message
+                    and "controller" in st.name):
                 return st.message
     return None
 
@@ -111,9 +114,9 @@ def _check_complete(path, series, steps: int, dt: float):
         seen = {round((s + 1e-9 * ns) / dt) for (s, ns), _ in series[name]}
         missing = [k for k in range(steps) if k not in seen]
         if missing:
-            raise BagError(f"{path}: {SERIES[name][0]} misses {len(missing)} of the run's {steps} steps "
-                           f"(the first at t = {missing[0] * dt:.3f} s): the recording did not hold the whole "
-                           "run; metrics need every step (docs/recording.md)")
+            raise BagError(f"{path}: {SERIES[name][0]} misses {len(missing)} of the run's {steps} "
+                           f"steps (the first at t = {missing[0] * dt:.3f} s): the recording did "
+                           "not hold the whole run; metrics need every step (docs/recording.md)")
 
 
 def _decoder(numbers: int, cdr):
@@ -140,8 +143,8 @@ def _read(path: Path) -> tuple[dict[str, str], dict[str, list[bytes]]]:
     if not files:
         raise BagError(f"{path}: holds no bag (no metadata.yaml and no .mcap file)")
     if files[0].suffix != ".mcap":
-        raise BagError(f"{path}: a {files[0].suffix or 'plain'} file without the bag's metadata.yaml; "
-                       "give the bag directory")
+        raise BagError(f"{path}: a {files[0].suffix or 'plain'} file without the bag's "
+                       "metadata.yaml; give the bag directory")
     return _read_mcap(files[0])
 
 
@@ -176,7 +179,8 @@ def _read_mcap(file: Path):
                 messages[channel.topic].append(message.data)
         except (McapError, EOFError, ValueError) as exc:
             if not any(messages.values()):
-                raise BagError(f"{file}: not a readable MCAP bag ({type(exc).__name__}: {exc})") from None
+                raise BagError(f"{file}: not a readable MCAP bag "
+                               f"({type(exc).__name__}: {exc})") from None
             # the end of a file cut short by a crash: keep what came before it
     if not any(messages.values()):
         raise BagError(f"{file}: the bag holds no messages")
@@ -203,8 +207,9 @@ def _scenario(path, found, messages, scenario_file) -> Scenario:
     if scenario_file is not None:
         return load_scenario(scenario_file)
     if "scenario" not in found:
-        raise BagError(f"{path}: no scenario topic in the bag (the plant simulator, and the controller "
-                       "with publish_scenario, publish it); give the scenario file with --scenario")
+        raise BagError(f"{path}: no scenario topic in the bag (the plant simulator, and the "
+                       "controller with publish_scenario, publish it); give the scenario file with "
+                       "--scenario")
     text = deserialize_message(messages[found["scenario"]][-1], String).data
     try:
         return parse_scenario(yaml.safe_load(text))
@@ -220,10 +225,12 @@ def _outcome(found, messages, series, scenario):
             for st in deserialize_message(data, DiagnosticArray).status:
                 values = {kv.key: kv.value for kv in st.values}
                 if st.name.endswith(PLANT_STATUS) and "steps" in values:
-                    return (Status(values["status"]), int(values["steps"]), float(values["wall_time_s"]),
-                            values.get("reason", ""), values.get("mode", "lockstep"))
+                    return (Status(values["status"]), int(values["steps"]),
+                            float(values["wall_time_s"]), values.get("reason", ""),
+                            values.get("mode", "lockstep"))
     # the steps every required topic has (a recording cut short may hold a state unanswered)
-    steps = min(scenario.steps, *(1 + max(round((s + 1e-9 * ns) / scenario.dt) for (s, ns), _ in series[name])
+    steps = min(scenario.steps, *(1 + max(round((s + 1e-9 * ns) / scenario.dt)
+                                          for (s, ns), _ in series[name])
                                   for name in REQUIRED))
     return (Status.INTERRUPTED, steps, None,
             f"the bag ends at t = {steps * scenario.dt:.3f} s without the run's outcome "

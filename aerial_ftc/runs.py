@@ -10,6 +10,7 @@ so a report equals its run to the last digit. No ROS here: the numbers come in a
 from __future__ import annotations
 
 import json
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -36,13 +37,16 @@ SERIES = {
 }
 #: what a run cannot be rebuilt without
 REQUIRED = ("state", "measured", "command", "rho")
+#: one message as its topic carried it: ((sec, nanosec), numbers)
+Sample = tuple[tuple[int, int], Sequence[float]]
 
 
 class BagError(ValueError):
     """A bag that cannot be reported on, and why."""
 
 
-def table(name: str, messages, dt: float, steps: int, hold=None) -> np.ndarray:
+def table(name: str, messages: Iterable[Sample], dt: float, steps: int,
+          hold: Sequence[float] | None = None) -> np.ndarray:
     """(steps, n) values of series ``name`` indexed by the step of each message's stamp (NaN
     where no message came). ``hold`` (n values): a real-time run, whose messages come at
     their own rate: each value holds until the next, as the plant holds its inputs, from
@@ -64,24 +68,27 @@ def table(name: str, messages, dt: float, steps: int, hold=None) -> np.ndarray:
     return out
 
 
-def run_result(scenario: Scenario, messages: dict, steps: int, status: Status, wall: float | None,
-               reason: str, counts: dict, backend: str = "ros", hold: dict | None = None) -> RunResult:
+def run_result(scenario: Scenario, messages: dict[str, list[Sample]], steps: int, status: Status,
+               wall: float | None, reason: str, counts: dict[str, int], backend: str = "ros",
+               hold: dict[str, Sequence[float]] | None = None) -> RunResult:
     """The run of ``scenario`` whose topics carried ``messages`` (series -> [(stamp, numbers)])
     over its first ``steps`` steps, with the core's metrics. ``hold``: series -> initial
     values, for the series of a real-time run that arrive at their own rate (see table)."""
     hold = hold or {}
     data = {k: table(k, messages.get(k, ()), scenario.dt, steps, hold.get(k)) for k in SERIES}
     data = {k: v for k, v in data.items() if k in REQUIRED or counts.get(k)}
-    return result_from_series(scenario, data, steps, status, wall, reason, {"messages": dict(counts)}, backend)
+    return result_from_series(scenario, data, steps, status, wall, reason,
+                              {"messages": dict(counts)}, backend)
 
 
-def held_start(scenario: Scenario) -> dict:
+def held_start(scenario: Scenario) -> dict[str, list[float]]:
     """What each series of a real-time run holds before its first message (``hold`` of
     :func:`run_result`): the plant's initial hover lifts, zero estimates, no fault, and no
     measured state yet."""
     hover = PlantParams.of(scenario.plant).hover_lift
-    return {"measured": [float("nan")] * 12, "command": [hover] * 4, "rho": [0.0] * 3, "rho_hat": [0.0] * 3, "d_hat": [0.0] * 3,
-            "sliding_surface": [0.0] * 6, "adaptive_gain": [0.0] * 6, "disturbance": [0.0] * 6}
+    return {"measured": [float("nan")] * 12, "command": [hover] * 4, "rho": [0.0] * 3,
+            "rho_hat": [0.0] * 3, "d_hat": [0.0] * 3, "sliding_surface": [0.0] * 6,
+            "adaptive_gain": [0.0] * 6, "disturbance": [0.0] * 6}
 
 
 def write_run(result: RunResult, out: Path, *, figures: bool = True, series: bool = False) -> None:

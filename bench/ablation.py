@@ -16,8 +16,9 @@ from aerial_ftc.core.simulate import simulate_batch, simulate_many
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "config" / "scenarios"
 SEEDS = range(1, 6)
-TABLE2_BOTH_LOOPS = {loop: {"lambda": 10, "mu": 50, "h": 1.4, "Gamma": 0.6, "eta1": 0.5, "eta2": 0.5,
-                            "xi1": 0.5, "xi2": 2.0} for loop in ("position", "attitude")}
+TABLE2_BOTH_LOOPS = {loop: {"lambda": 10, "mu": 50, "h": 1.4, "Gamma": 0.6, "eta1": 0.5,
+                            "eta2": 0.5, "xi1": 0.5, "xi2": 2.0}
+                     for loop in ("position", "attitude")}
 
 CONTROLLER_CASES = [
     ("default (odd reaching law, boundary layers, bounded D-hat, filters)", {}),
@@ -43,7 +44,8 @@ OBSERVER_CASES = [
 def controllers():
     base = load_scenario(SCENARIOS / "paper_controller.yaml")
     print("| ANFTSM-FTC on the quadrotor, paper_controller.yaml | status | settle x y z (s) | "
-          "att. recovery after fault (s) | arm dev. (cm) | chattering (N/s) | saturation (%) | peak D-hat |")
+          "att. recovery after fault (s) | arm dev. (cm) | chattering (N/s) | saturation (%) | "
+          "peak D-hat |")
     print("|---|---|---|---|---|---|---|---|")
     for label, change in CONTROLLER_CASES:
         runs = [base.with_overrides(seed=k, controller={"type": "anftsm", **change}) for k in SEEDS]
@@ -51,7 +53,8 @@ def controllers():
         status = sorted({m["status"] for m in ms})
         ok = [m for m in ms if m["status"] == "ok"]
         settle = worst(m["settling_time_s"][c] for m in ok for c in "xyz") if ok else None
-        rec = worst(m["fault_recovery_time_s"][c][0] for m in ok for c in ("roll", "pitch", "yaw")) if ok else None
+        rec = worst(m["fault_recovery_time_s"][c][0] for m in ok
+                    for c in ("roll", "pitch", "yaw")) if ok else None
         arm = max((m["max_deviation_m"][1] or 0) for m in ok) if ok else None
         chat = np.mean([m["chattering_N_per_s"] for m in ok]) if ok else None
         sat = max(m["saturation_fraction"] for m in ok) if ok else None
@@ -68,12 +71,14 @@ def observers():
     for label, change in OBSERVER_CASES:
         runs = simulate_many([base.with_overrides(seed=k, observer={"type": "adaptive", **change})
                               for k in SEEDS])
-        est = [estimation_after_steps(r.scenario.dt, r.series["rho"], r.series["rho_hat"], rmse_from_s=6.0)
+        est = [estimation_after_steps(r.scenario.dt, r.series["rho"], r.series["rho_hat"],
+                                      rmse_from_s=6.0)
                for r in runs]
         delay = worst(d for r in runs for d in r.metrics["fault_estimation"]["roll"]["delay_s"])
         print(f"| {label} | {fmt(max(e['roll']['worst_after_settle'] for e in est), digits=3)} | "
               f"{fmt(max(e['yaw']['rmse_from'] for e in est), digits=3)} | "
-              f"{fmt(max(e['pitch']['max_error'] for e in est), digits=3)} | {fmt(delay, digits=3)} |")
+              f"{fmt(max(e['pitch']['max_error'] for e in est), digits=3)} | "
+              f"{fmt(delay, digits=3)} |")
 
 
 if __name__ == "__main__":

@@ -62,7 +62,8 @@ def _scenarios() -> dict:
         plant={"model": "decoupled"}, controller={"type": "anftsm"}, observer={"type": "adaptive"})
     for controller_type, observer in (("anftsm", "adaptive"), ("pid", "none")):
         cases[f"extra-profiles/{controller_type}+{observer}"] = controller.with_overrides(
-            duration=6.0, controller={"type": controller_type}, observer={"type": observer}, **EXTRA)
+            duration=6.0, controller={"type": controller_type}, observer={"type": observer},
+            **EXTRA)
     return cases
 
 
@@ -86,7 +87,8 @@ def measure() -> dict:
                                           "sliding_surface", "adaptive_gain")
                                 if k in run.series}}
     controller = load_scenario(config_dir() / "scenarios" / "paper_controller.yaml")
-    for controller_type, observer in (("pid", "none"), ("anftsm", "adaptive"), ("smc", "baseline")):
+    for controller_type, observer in (("pid", "none"), ("anftsm", "adaptive"),
+                                      ("smc", "baseline")):
         base = controller.with_overrides(duration=3.0, controller={"type": controller_type},
                                          observer={"type": observer})
         batch = [base.with_overrides(seed=k, noise={"type": "uniform", "bound": 0.005 * k})
@@ -95,7 +97,8 @@ def measure() -> dict:
             "metrics": [_clean(m) for m in simulate_batch(batch, workers=1)]}
     for gyro in (500.0, 0.0):
         s = controller.with_overrides(duration=12.0)
-        run = simulate(s, sensor=MocapSensor(StreamConfig(mocap_hz=120.0, gyro_hz=gyro)), chunk=s.steps)
+        run = simulate(s, sensor=MocapSensor(StreamConfig(mocap_hz=120.0, gyro_hz=gyro)),
+                       chunk=s.steps)
         out[f"mocap/gyro{gyro:g}"] = {"metrics": _clean(run.metrics),
                                       "series": {"state": _fingerprint(run.series["state"]),
                                                  "command": _fingerprint(run.series["command"])}}

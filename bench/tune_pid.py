@@ -11,8 +11,10 @@ from aerial_ftc.core.simulate import simulate_batch
 SCENARIO = Path(__file__).resolve().parent.parent / "config" / "scenarios" / "paper_controller.yaml"
 
 STEPS = [
-    ("1 pole placement, no integral, no filter", {"position": {"ki": 0}, "rate": {"ki": 0}, "filter_hz": 0}),
-    ("2 + integrals (position ki [1.5 1.5 3])", {"position": {"ki": [1.5, 1.5, 3.0], "i_zone": 10.0}, "filter_hz": 0}),
+    ("1 pole placement, no integral, no filter",
+     {"position": {"ki": 0}, "rate": {"ki": 0}, "filter_hz": 0}),
+    ("2 + integrals (position ki [1.5 1.5 3])",
+     {"position": {"ki": [1.5, 1.5, 3.0], "i_zone": 10.0}, "filter_hz": 0}),
     ("3 + integral zone 5 cm, ki [1 1 2]", {"filter_hz": 0}),
     ("4 + 40 Hz measurement filter (default)", {}),
     ("5   20 Hz filter instead", {"filter_hz": 20.0}),
@@ -21,8 +23,8 @@ STEPS = [
 
 def main(seeds=(1, 2, 3, 4, 5)):
     base = load_scenario(SCENARIO)
-    print(f"{'step':44s} {'settle x/y/z worst (s)':>24s} {'fault dev (cm)':>15s} {'arm dev (cm)':>13s} "
-          f"{'chatter (N/s)':>14s} {'sat %':>6s}")
+    print(f"{'step':44s} {'settle x/y/z worst (s)':>24s} {'fault dev (cm)':>15s} "
+          f"{'arm dev (cm)':>13s} {'chatter (N/s)':>14s} {'sat %':>6s}")
     for label, gains in STEPS:
         runs = [base.with_overrides(seed=k, controller={"type": "pid", **gains}) for k in seeds]
         ms = simulate_batch(runs)

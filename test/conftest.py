@@ -38,7 +38,8 @@ class Bench:
     def listen(self, kind, topic, qos=None):
         from aerial_ftc.nodes import convert
         self.received[topic] = []
-        self.probe.create_subscription(kind, topic, self.received[topic].append, qos or convert.DATA_QOS)
+        self.probe.create_subscription(kind, topic, self.received[topic].append,
+                                       qos or convert.DATA_QOS)
 
     def publisher(self, kind, topic, qos=None):
         from aerial_ftc.nodes import convert

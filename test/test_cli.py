@@ -73,10 +73,12 @@ def test_diverged_run_still_writes_metrics(tmp_path):
 
 
 def test_bench_prints_its_numbers(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "aerial_ftc", "bench", "--runs", "4", "--duration", "0.2",
-                          "--json", str(tmp_path / "b.json")], capture_output=True, text=True, cwd=ROOT)
+    out = subprocess.run([sys.executable, "-m", "aerial_ftc", "bench", "--runs", "4",
+                          "--duration", "0.2", "--json", str(tmp_path / "b.json")],
+                         capture_output=True, text=True, cwd=ROOT)
     assert out.returncode == 0, out.stderr
-    assert "steps/s" in out.stdout and "scenario-steps/s" in out.stdout and "peak memory" in out.stdout
+    assert ("steps/s" in out.stdout and "scenario-steps/s" in out.stdout
+            and "peak memory" in out.stdout)
     numbers = json.loads((tmp_path / "b.json").read_text())
     assert len(numbers["single"]) == 2 and len(numbers["batch"]) == 2
     for case in numbers["single"].values():

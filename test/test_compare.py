@@ -30,7 +30,8 @@ def test_worst_and_fmt():
     assert fmt(None) == "never" and fmt(0.0123, 100) == "1.23" and fmt(None, none="n/a") == "n/a"
 
 
-def test_compare_over_ros_records_a_bag_per_run_and_equals_the_core(tmp_path, domain_id, monkeypatch):
+def test_compare_over_ros_records_a_bag_per_run_and_equals_the_core(tmp_path, domain_id,
+                                                                     monkeypatch):
     monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id))
     s = load_scenario(ROOT / "config" / "scenarios" / "paper_controller.yaml", duration=2.5)
     methods = {k: METHODS[k] for k in ("ANFTSM-FTC + adaptive observer (proposed)", "cascaded PID")}

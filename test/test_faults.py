@@ -212,7 +212,8 @@ def test_uniform_noise_bounds():
 def test_gaussian_noise_std_and_clip():
     free = build(noise={"type": "gaussian", "std": 0.01}).noise.stream().sample(50000)
     np.testing.assert_allclose(free.std(axis=0), 0.01, rtol=0.03)
-    clipped = build(noise={"type": "gaussian", "std": 0.01, "clip": 0.015}).noise.stream().sample(50000)
+    clipped = build(noise={"type": "gaussian", "std": 0.01,
+                           "clip": 0.015}).noise.stream().sample(50000)
     assert np.abs(clipped).max() == 0.015
     np.testing.assert_array_equal(clipped, np.clip(free, -0.015, 0.015))
 

@@ -44,7 +44,8 @@ def test_estimates_on_noisy_streams_are_within_the_stated_errors(manoeuvre, hz):
 
 def _track(e, t0, n, v, dt=1 / 120, start=(0.0, 0.0, 1.0), q=(0.0, 0.0, 0.0, 1.0)):
     """n samples of a constant-velocity track; returns the statuses."""
-    return [e.pose(t0 + i * dt, [s + (t0 + i * dt) * vi for s, vi in zip(start, v)], q) for i in range(n)]
+    return [e.pose(t0 + i * dt, [s + (t0 + i * dt) * vi for s, vi in zip(start, v)], q)
+            for i in range(n)]
 
 
 def test_a_pose_jump_is_flagged_not_differentiated_and_recovered_from():

@@ -34,7 +34,8 @@ def test_eq1_rows_by_hand():
     assert u6 == pytest.approx(C / IZ * (-1.0 + 2.0 - 3.0 + 4.0))
 
 
-@pytest.mark.parametrize("u", [(11.0, 0.0, 0.0, 0.0), (12.3, 40.0, -25.0, 3.0), (5.0, -80.0, 60.0, -9.0)])
+@pytest.mark.parametrize("u", [(11.0, 0.0, 0.0, 0.0), (12.3, 40.0, -25.0, 3.0),
+                               (5.0, -80.0, 60.0, -9.0)])
 def test_mixer_inverse_is_exact(u):
     mixer = Mixer(P)
     np.testing.assert_allclose(mixer.inputs(mixer.lifts(*u)), u, rtol=1e-13, atol=1e-12)
@@ -77,8 +78,8 @@ def test_gyroscopic_terms_hand_computed():
     dec = DecoupledPlant(P, 0.001, SCALAR)
     y = [0.0, 0.0, 0.0, 0.4, -0.3, 1.0, 0.0, 0.0, 0.0, p, q, r]
     dy = dec.derivative(y, dec.held_inputs([0.0, 0.0, M * G, 0.0, 0.0, 0.0], ZERO3, ZERO6))
-    np.testing.assert_allclose(dy[9:12], [(IY - IZ) / IX * q * r, (IZ - IX) / IY * p * r, (IX - IY) / IZ * p * q],
-                               rtol=1e-14)
+    np.testing.assert_allclose(dy[9:12], [(IY - IZ) / IX * q * r, (IZ - IX) / IY * p * r,
+                                          (IX - IY) / IZ * p * q], rtol=1e-14)
 
 
 def test_euler_body_rate_round_trip():
@@ -111,7 +112,8 @@ def test_fault_scales_the_angular_acceleration_by_one_minus_rho(rho):
 def test_rotor_fault_gain_and_stuck():
     plant = quad()
     lifts = [3.0, 3.0, 3.0, 3.0]
-    out = plant.applied_lifts(lifts, [1.0, 0.5, 1.0, 1.0], [float("nan"), float("nan"), 1.2, float("nan")])
+    out = plant.applied_lifts(lifts, [1.0, 0.5, 1.0, 1.0],
+                              [float("nan"), float("nan"), 1.2, float("nan")])
     assert out == [3.0, 1.5, 1.2, 3.0]
     assert plant.applied_lifts([9.0, -1.0, 3.0, 3.0]) == [LMAX, 0.0, 3.0, 3.0]   # rotors saturate
 
@@ -177,7 +179,8 @@ def test_desaturated_lifts_always_in_range():
     rng = np.random.default_rng(7)
     params = PlantParams.batch([PlantConfig()] * 2000)
     mixer = Mixer(params, ARRAY)
-    u = rng.normal(size=(4, 2000)) * np.array([[10.0], [400.0], [400.0], [30.0]]) + np.array([[11.0], [0], [0], [0]])
+    u = (rng.normal(size=(4, 2000)) * np.array([[10.0], [400.0], [400.0], [30.0]])
+         + np.array([[11.0], [0], [0], [0]]))
     lifts, sat = mixer.allocate(*u)
     lifts = np.array(lifts)
     assert lifts.min() >= -1e-12 and lifts.max() <= LMAX + 1e-12

@@ -22,7 +22,8 @@ def test_eq8_holds_for_the_printed_numbers_within_5_percent():
     # and G = B^T P: g_i e_y = 15.07 * (rate error of channel i)
     b = np.zeros((6, 3))
     b[3:] = np.eye(3)
-    np.testing.assert_array_equal(b.T @ (15.07 * np.eye(6)), np.hstack([np.zeros((3, 3)), 15.07 * np.eye(3)]))
+    np.testing.assert_array_equal(b.T @ (15.07 * np.eye(6)),
+                                  np.hstack([np.zeros((3, 3)), 15.07 * np.eye(3)]))
 
 
 def observe(kind, rho_true, seconds=6.0, noise=0.0, amplitude=6.0, seed=0, **overrides):
@@ -38,7 +39,8 @@ def observe(kind, rho_true, seconds=6.0, noise=0.0, amplitude=6.0, seed=0, **ove
     lifts, hist = None, []
     for k in range(int(seconds / dt)):
         t = k * dt
-        u = (amplitude * math.sin(2 * math.pi * 1.0 * t), amplitude * math.sin(2 * math.pi * 1.3 * t),
+        u = (amplitude * math.sin(2 * math.pi * 1.0 * t),
+             amplitude * math.sin(2 * math.pi * 1.3 * t),
              0.5 * amplitude * math.sin(2 * math.pi * 0.7 * t))
         y = plant.output(x)
         y = [v + n for v, n in zip(y, rng.uniform(-noise, noise, 12))] if noise else y

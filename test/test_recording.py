@@ -25,13 +25,14 @@ CONTROLLER = ROOT / "config" / "scenarios" / "paper_controller.yaml"
 #: every topic a run with the observer records, and its type
 TOPICS = {"/state": "nav_msgs/msg/Odometry", "/ground_truth/state": "nav_msgs/msg/Odometry",
           "/ground_truth/disturbance": "geometry_msgs/msg/AccelStamped",
-          "/rotor_lifts": "sensor_msgs/msg/JointState", "/fault_estimate": "geometry_msgs/msg/Vector3Stamped",
+          "/rotor_lifts": "sensor_msgs/msg/JointState",
+          "/fault_estimate": "geometry_msgs/msg/Vector3Stamped",
           "/disturbance_estimate": "geometry_msgs/msg/Vector3Stamped",
           "/fault/injected": "geometry_msgs/msg/Vector3Stamped",
           "/controller/sliding_surface": "geometry_msgs/msg/TwistStamped",
           "/controller/adaptive_gain": "geometry_msgs/msg/AccelStamped",
-          "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray", "/clock": "rosgraph_msgs/msg/Clock",
-          "/scenario": "std_msgs/msg/String"}
+          "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+          "/clock": "rosgraph_msgs/msg/Clock", "/scenario": "std_msgs/msg/String"}
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +61,8 @@ def test_the_bag_opens_with_an_independent_reader_and_holds_every_message(record
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         summary = reader.get_summary()
         types = {ch.topic: summary.schemas[ch.schema_id].name for ch in summary.channels.values()}
-        qos = {ch.topic: yaml.safe_load(ch.metadata["offered_qos_profiles"]) for ch in summary.channels.values()}
+        qos = {ch.topic: yaml.safe_load(ch.metadata["offered_qos_profiles"])
+               for ch in summary.channels.values()}
         for _, channel, _, msg in reader.iter_decoded_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
             decoded.setdefault(channel.topic, msg)
@@ -69,13 +71,16 @@ def test_the_bag_opens_with_an_independent_reader_and_holds_every_message(record
         assert counts[topic] == n == result.metrics["steps"], topic
     assert counts["/scenario"] == 1 and counts["/diagnostics"] >= 4
     for topic, profiles in qos.items():             # the publishers' real offered QoS
-        assert profiles and all(p["reliability"] in ("reliable", "best_effort") for p in profiles), topic
+        assert profiles and all(p["reliability"] in ("reliable", "best_effort")
+                                for p in profiles), topic
     assert qos["/scenario"][0]["durability"] == "transient_local"
     assert decoded["/rotor_lifts"].name == ["rotor_1", "rotor_2", "rotor_3", "rotor_4"]
-    assert decoded["/state"].header.frame_id == "world" and decoded["/state"].child_frame_id == "base_link"
+    assert (decoded["/state"].header.frame_id == "world"
+            and decoded["/state"].child_frame_id == "base_link")
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"
-    assert {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]} == counts
+    assert {t["topic_metadata"]["name"]: t["message_count"]
+            for t in meta["topics_with_message_count"]} == counts
 
 
 def test_bag_timestamps_are_the_sim_time_of_each_message(recorded):
@@ -105,7 +110,8 @@ def _rewrite(src: Path, dst: Path, storage: str, reserialize: bool):
 
     from aerial_ftc.nodes.recorder import _message_class
     typestore = get_typestore(Stores.ROS2_KILTED)
-    with Reader(src) as reader, Writer(dst, version=9, storage_plugin=StoragePlugin[storage.upper()]) as writer:
+    with Reader(src) as reader, Writer(dst, version=9,
+                                       storage_plugin=StoragePlugin[storage.upper()]) as writer:
         for c in reader.connections:
             out = writer.add_connection(c.topic, c.msgtype, typestore=typestore,
                                         offered_qos_profiles=c.ext.offered_qos_profiles)
@@ -116,8 +122,10 @@ def _rewrite(src: Path, dst: Path, storage: str, reserialize: bool):
                 writer.write(out, 1_700_000_000_000_000_000 + 1_000_000 * i + 7, data)
 
 
-@pytest.mark.parametrize("storage, reserialize", [("sqlite3", False), ("sqlite3", True), ("mcap", True)])
-def test_a_bag_written_by_another_recorder_reports_the_same(recorded, tmp_path, storage, reserialize):
+@pytest.mark.parametrize("storage, reserialize",
+                         [("sqlite3", False), ("sqlite3", True), ("mcap", True)])
+def test_a_bag_written_by_another_recorder_reports_the_same(recorded, tmp_path, storage,
+                                                            reserialize):
     result, bag = recorded
     other = tmp_path / "other"
     _rewrite(bag, other, storage, reserialize)
@@ -133,10 +141,11 @@ def test_the_recorder_writes_sqlite3_bags_too(tmp_path, domain_id):
 
 def _start_run(tmp_path, domain_id, duration=20.0, **env):
     out = tmp_path / "run"
-    environment = {**os.environ, "ROS_DOMAIN_ID": str(domain_id), "AERIAL_FTC_BAG_WRITER_LOG": "1", **env}
+    environment = {**os.environ, "ROS_DOMAIN_ID": str(domain_id), "AERIAL_FTC_BAG_WRITER_LOG": "1",
+                   **env}
     proc = subprocess.Popen([sys.executable, "-m", "aerial_ftc", "sim", "--duration", str(duration),
-                             "--out", str(out), "--no-figures"], env=environment, start_new_session=True,
-                            stderr=subprocess.PIPE, text=True)
+                             "--out", str(out), "--no-figures"], env=environment,
+                            start_new_session=True, stderr=subprocess.PIPE, text=True)
     flushed = []
     deadline = time.monotonic() + 60
     while len(flushed) < 2 and time.monotonic() < deadline:   # two flushes: well into the run
@@ -158,7 +167,8 @@ def test_a_run_killed_mid_way_leaves_a_complete_bag(tmp_path, domain_id):
     while not (bag / "metadata.yaml").exists() and time.monotonic() < deadline:
         time.sleep(0.1)
     run = read_run(bag)
-    assert run.status is Status.INTERRUPTED and "without the run's outcome" in run.metrics["status_reason"]
+    assert (run.status is Status.INTERRUPTED
+            and "without the run's outcome" in run.metrics["status_reason"])
     total = sum(t["message_count"] for t in yaml.safe_load((bag / "metadata.yaml").read_text())
                 ["rosbag2_bagfile_information"]["topics_with_message_count"])
     assert total >= flushed[-1]
@@ -213,9 +223,11 @@ def test_report_says_what_is_wrong_with_a_bag(recorded, tmp_path, capsys):
     from rosbags.rosbag2 import Writer
     from rosbags.typesys import Stores, get_typestore
     with Writer(tmp_path / "clock_only", version=9) as w:
-        c = w.add_connection("/clock", "rosgraph_msgs/msg/Clock", typestore=get_typestore(Stores.ROS2_KILTED))
+        c = w.add_connection("/clock", "rosgraph_msgs/msg/Clock",
+                             typestore=get_typestore(Stores.ROS2_KILTED))
         w.write(c, 0, b"\x00\x01\x00\x00" + bytes(8))
-    with pytest.raises(BagError, match="no messages on ground_truth/state, state, rotor_lifts, fault/injected"):
+    with pytest.raises(BagError, match="no messages on ground_truth/state, state, rotor_lifts, "
+                                       "fault/injected"):
         read_run(tmp_path / "clock_only")
     # the CLI: exit code 2 and the reason, no traceback
     assert main(["report", str(tmp_path / "clock_only"), "--out", str(tmp_path / "r")]) == 2
@@ -257,5 +269,6 @@ def test_a_bag_that_misses_steps_is_refused_with_what_is_missing(recorded, tmp_p
             for i, (_, t, data) in enumerate(reader.messages(connections=[c])):
                 if c.topic != "/rotor_lifts" or not 100 <= i < 110:
                     writer.write(out, t, data)
-    with pytest.raises(BagError, match=r"rotor_lifts misses 10 of the run's 600 steps \(the first at t = 0.100 s\)"):
+    with pytest.raises(BagError, match=r"rotor_lifts misses 10 of the run's 600 steps "
+                                       r"\(the first at t = 0.100 s\)"):
         read_run(tmp_path / "gaps")

@@ -39,8 +39,9 @@ def pose_msg(t, p, q):
 
 
 def start_bridge(bench, namespace="", **params):
-    node = bench.add(MocapBridgeNode(context=bench.context, namespace=namespace, parameter_overrides=[
-        Parameter(k, value=v) for k, v in params.items()]))
+    node = bench.add(MocapBridgeNode(context=bench.context, namespace=namespace,
+                                     parameter_overrides=[Parameter(k, value=v)
+                                                          for k, v in params.items()]))
     prefix = f"/{namespace}/" if namespace else ""
     bench.listen(Odometry, f"{prefix}state")
     poses = bench.publisher(PoseStamped, f"{prefix}mocap/pose", SENSOR_QOS)
@@ -98,8 +99,8 @@ def test_the_bridge_turns_a_noisy_stream_into_state_at_the_mocap_rate(bench, hz)
 
 
 def _diagnostics(bench, level):
-    return [(time.monotonic(), st.message) for a in bench.received["/diagnostics"] for st in a.status
-            if st.level == level and st.name.startswith("mocap_bridge")]
+    return [(time.monotonic(), st.message) for a in bench.received["/diagnostics"]
+            for st in a.status if st.level == level and st.name.startswith("mocap_bridge")]
 
 
 def test_a_dropout_longer_than_the_timeout_is_reported_stale_within_one_timeout(bench):
@@ -110,13 +111,15 @@ def test_a_dropout_longer_than_the_timeout_is_reported_stale_within_one_timeout(
         assert feed(bench, poses, pose_msg(k / 100, *truth(k / 100)))
     bench.received["/diagnostics"].clear()
     last_pose = time.monotonic()
-    assert bench.spin_until(lambda: _diagnostics(bench, DiagnosticStatus.STALE), timeout=3 * timeout)
+    assert bench.spin_until(lambda: _diagnostics(bench, DiagnosticStatus.STALE),
+                            timeout=3 * timeout)
     when, message = _diagnostics(bench, DiagnosticStatus.STALE)[0]
     assert timeout <= when - last_pose <= 2 * timeout + 0.05
     assert "mocap stale" in message
     n = len(bench.received["state"])
     bench.spin_until(lambda: False, timeout=0.2)
-    assert len(bench.received["state"]) == n          # stale: no state, so the controller fails safe
+    # stale: no state, so the controller fails safe
+    assert len(bench.received["state"]) == n
 
 
 def test_a_pose_jump_is_flagged_and_not_differentiated(bench):
@@ -132,7 +135,8 @@ def test_a_pose_jump_is_flagged_and_not_differentiated(bench):
     assert len(bench.received["state"]) == 100        # the jump made no state
     for k in range(101, 110):                          # the true track goes on
         assert feed(bench, poses, pose_msg(k / 100, *truth(k / 100)))
-    speeds = [math.hypot(m.twist.twist.linear.x, m.twist.twist.linear.y) for m in bench.received["state"]]
+    speeds = [math.hypot(m.twist.twist.linear.x, m.twist.twist.linear.y)
+              for m in bench.received["state"]]
     assert max(speeds[50:]) < 1.0                      # never 1 m / 10 ms = 100 m/s
     assert node.estimator.counts["jump"] == 1
 
@@ -149,9 +153,10 @@ def test_y_up_poses_give_the_same_state_as_z_up(bench):
         assert feed(bench, y_poses, pose_msg(t, *y_up(p, q)), "/motive/state")
     for a, b in zip(bench.received["/enu/state"], bench.received["/motive/state"]):
         pa, pb = a.pose.pose, b.pose.pose
-        np.testing.assert_allclose([pa.position.x, pa.position.y, pa.position.z, pa.orientation.z, pa.orientation.w],
-                                   [pb.position.x, pb.position.y, pb.position.z, pb.orientation.z, pb.orientation.w],
-                                   atol=1e-9)
+        np.testing.assert_allclose([pa.position.x, pa.position.y, pa.position.z,
+                                    pa.orientation.z, pa.orientation.w],
+                                   [pb.position.x, pb.position.y, pb.position.z,
+                                    pb.orientation.z, pb.orientation.w], atol=1e-9)
         np.testing.assert_allclose([a.twist.twist.linear.x, a.twist.twist.angular.z],
                                    [b.twist.twist.linear.x, b.twist.twist.angular.z], atol=1e-9)
 
@@ -166,13 +171,16 @@ def test_the_closed_loop_over_topics_reaches_the_band(domain_id, tmp_path):
     r = run_mocap_loop(s, domain_id=domain_id, bag=tmp_path / "bag")
     assert r.status is Status.OK and not r.metrics["mocap"]["failsafe"]
     assert max(r.metrics["settling_time_s"][c] for c in "xyz") <= 2.5
-    assert 0.9 * 120 * 2.8 <= r.metrics["messages"]["command"] <= 1.05 * 120 * 2.8    # at the mocap rate
+    # at the mocap rate
+    assert 0.9 * 120 * 2.8 <= r.metrics["messages"]["command"] <= 1.05 * 120 * 2.8
     assert r.recording["messages"]["/mocap/pose"] >= 0.9 * 120 * 2.8
     reported = read_run(tmp_path / "bag").metrics
-    assert {k: v for k, v in reported.items() if k != "mocap"} == {k: v for k, v in r.metrics.items() if k != "mocap"}
+    assert ({k: v for k, v in reported.items() if k != "mocap"}
+            == {k: v for k, v in r.metrics.items() if k != "mocap"})
 
 
-def test_fly_runs_bridge_observer_and_controller_and_commands_the_motors(bench, domain_id, tmp_path):
+def test_fly_runs_bridge_observer_and_controller_and_commands_the_motors(bench, domain_id,
+                                                                          tmp_path):
     """`aerial-ftc fly --config config/fly.yaml`, no plant: mocap poses and a gyro in, rotor
     lifts and normalized motor commands out; stale mocap takes it to the failsafe; Ctrl-C."""
     import os
@@ -184,17 +192,20 @@ def test_fly_runs_bridge_observer_and_controller_and_commands_the_motors(bench, 
     from std_msgs.msg import Float64MultiArray
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id)}
     bag = tmp_path / "flight"
-    proc = subprocess.Popen([sys.executable, "-m", "aerial_ftc", "fly", "--config", str(ROOT / "config" / "fly.yaml"),
-                             "--bag", str(bag), "--ros-args", "-r", "mocap/pose:=/vrpn_mocap/qdrone/pose"],
+    proc = subprocess.Popen([sys.executable, "-m", "aerial_ftc", "fly",
+                             "--config", str(ROOT / "config" / "fly.yaml"), "--bag", str(bag),
+                             "--ros-args", "-r", "mocap/pose:=/vrpn_mocap/qdrone/pose"],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         bench.listen(Float64MultiArray, "motor_commands")
         bench.listen(JointState, "rotor_lifts")
         poses = bench.publisher(PoseStamped, "/vrpn_mocap/qdrone/pose", SENSOR_QOS)     # remapped
         imu = bench.publisher(Imu, "imu/data", SENSOR_QOS)
-        assert bench.spin_until(lambda: poses.get_subscription_count() >= 2 and imu.get_subscription_count() >= 2,
+        assert bench.spin_until(lambda: (poses.get_subscription_count() >= 2
+                                         and imu.get_subscription_count() >= 2),
                                 timeout=20.0), "the bridge and the recorder never subscribed"
-        assert bench.spin_until(lambda: bench.probe.count_publishers("motor_commands") >= 1, timeout=15.0)
+        assert bench.spin_until(lambda: bench.probe.count_publishers("motor_commands") >= 1,
+                                timeout=15.0)
         t0 = 1_700_000_000.0                  # wall-clock stamps, as a real mocap sends them
         for k in range(120):
             m = Imu()
@@ -224,5 +235,6 @@ def test_fly_runs_bridge_observer_and_controller_and_commands_the_motors(bench, 
     from aerial_ftc.report import read_run
     run = read_run(bag)
     assert run.status is Status.FAILSAFE and "state stale" in run.metrics["status_reason"]
-    assert run.metrics["backend"] == "flight" and 0.9 <= run.metrics["steps"] * run.scenario.dt <= 1.1
+    assert (run.metrics["backend"] == "flight"
+            and 0.9 <= run.metrics["steps"] * run.scenario.dt <= 1.1)
     assert 100 <= run.metrics["messages"]["measured"] <= 120     # best effort: a pose may drop

@@ -1,4 +1,5 @@
-"""Each node alone, over real topics in its own ROS domain: publish its inputs, assert its outputs."""
+"""Each node alone, over real topics in its own ROS domain: publish its inputs, assert its
+outputs."""
 
 import math
 import time
@@ -83,8 +84,8 @@ def test_a_malformed_state_is_dropped_and_reported(bench):
 
 def test_injector_services_change_the_injected_fault(bench):
     s = load_scenario(CONTROLLER, faults=[])       # no schedule: ~/inject applies the rho parameter
-    node = bench.add(FaultInjectorNode(s, context=bench.context,
-                                       parameter_overrides=[Parameter("rho", value=[0.2, 0.0, 0.4])]))
+    node = bench.add(FaultInjectorNode(s, context=bench.context, parameter_overrides=[
+        Parameter("rho", value=[0.2, 0.0, 0.4])]))
     bench.listen(Vector3Stamped, "fault/injected")
     pub = bench.publisher(ClockMsg, "/clock")          # it answers every sample of sim time
     bench.connected(pub)
@@ -129,7 +130,8 @@ def test_a_participant_that_never_answers_ends_the_run_with_timeout_naming_it(be
     assert time.monotonic() - t0 < 3.0
     assert plant.status == "timeout" and plant.k == 0
     assert "controller" in plant.reason and "fault_injector" not in plant.reason
-    assert bench.spin_until(lambda: any("lockstep timeout" in st.message for a in bench.received["/diagnostics"]
+    assert bench.spin_until(lambda: any("lockstep timeout" in st.message
+                                        for a in bench.received["/diagnostics"]
                                         for st in a.status))
 
 
@@ -165,7 +167,8 @@ def test_stale_state_triggers_the_failsafe_descent(bench):
     assert bench.spin_until(lambda: node.failsafe, timeout=1.0)
     assert bench.spin_until(lambda: len(bench.received["rotor_lifts"]) >= 3)
     assert list(bench.received["rotor_lifts"][-1].effort) == pytest.approx([0.95 * HOVER] * 4)
-    assert bench.spin_until(lambda: any("failsafe" in st.message for a in bench.received["/diagnostics"]
+    assert bench.spin_until(lambda: any("failsafe" in st.message
+                                        for a in bench.received["/diagnostics"]
                                         for st in a.status))
     pub.publish(hover_state(0.5))                             # states return: control resumes
     assert bench.spin_until(lambda: not node.failsafe)
@@ -195,7 +198,8 @@ def test_controller_follows_a_setpoint_on_the_reference_topic(bench):
         Parameter("reference_source", value="topic")]))
     ref = bench.probe.create_publisher(PoseStamped, "reference", convert.LATCHED_QOS)
     bench.connected(ref)
-    assert node.reference(0.0)[:3] == pytest.approx([-0.1, 0.5, 0.3])        # the scenario's until one arrives
+    # the scenario's until one arrives
+    assert node.reference(0.0)[:3] == pytest.approx([-0.1, 0.5, 0.3])
     msg = PoseStamped()
     msg.header.frame_id = "world"
     msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = 1.0, 2.0, 1.5
@@ -210,7 +214,8 @@ def test_realtime_mode_steps_on_the_wall_clock_with_the_inputs_held(bench):
     s = load_scenario(CONTROLLER, duration=0.4, observer={"type": "none"})
     plant = bench.add(PlantSimulatorNode(s, context=bench.context, parameter_overrides=[
         Parameter("mode", value="realtime")]))
-    bench.add(ControllerNode(s, context=bench.context, parameter_overrides=[Parameter("state_timeout_s", value=0.0)]))
+    bench.add(ControllerNode(s, context=bench.context, parameter_overrides=[
+        Parameter("state_timeout_s", value=0.0)]))
     bench.add(FaultInjectorNode(s, context=bench.context))
     bench.listen(Odometry, "state")
     t0 = time.monotonic()
@@ -219,5 +224,7 @@ def test_realtime_mode_steps_on_the_wall_clock_with_the_inputs_held(bench):
     assert plant.status == "ok" and plant.k == s.steps
     # a wall timer, not lockstep: it cannot run ahead of real time (400 steps of 1 ms)
     assert wall >= 0.5 * s.duration
-    assert len(bench.received["state"]) >= s.steps - 2      # volatile QoS: discovery may miss the first
-    assert plant.lifts != [HOVER] * 4          # the controller's commands reached the plant and were held
+    # volatile QoS: discovery may miss the first
+    assert len(bench.received["state"]) >= s.steps - 2
+    # the controller's commands reached the plant and were held
+    assert plant.lifts != [HOVER] * 4

@@ -19,7 +19,8 @@ def test_short_run_reaches_the_target_and_equals_the_core(domain_id):
     core = simulate(s)
     assert ros.status is Status.OK
     assert all(ros.metrics["settling_time_s"][c] <= 2.0 for c in "xyz")
-    assert ros.metrics["messages"]["command"] == s.steps and ros.metrics["messages"]["state"] == s.steps
+    assert (ros.metrics["messages"]["command"] == s.steps
+            and ros.metrics["messages"]["state"] == s.steps)
     # the same trajectory: the Odometry round trip rounds the last bits, nothing more
     np.testing.assert_allclose(ros.series["state"], core.series["state"], rtol=0, atol=1e-9)
     np.testing.assert_allclose(ros.series["rho_hat"], core.series["rho_hat"], rtol=0, atol=1e-9)
@@ -53,7 +54,8 @@ def test_divergence_over_ros_is_reported_where_the_core_reports_it(domain_id):
     assert len(ros.t) == round(core.metrics["diverged_at_s"] / s.dt)
 
 
-def test_a_participant_that_never_answers_ends_the_launcher_run_with_timeout(domain_id, monkeypatch):
+def test_a_participant_that_never_answers_ends_the_launcher_run_with_timeout(domain_id,
+                                                                             monkeypatch):
     """The plant's step timeout is a timer: the launcher's executor must run it."""
     from aerial_ftc.nodes.fault_injector import FaultInjectorNode
     monkeypatch.setattr(FaultInjectorNode, "on_clock", lambda self, stamp: None)

@@ -19,16 +19,18 @@ def test_every_node_runs_as_its_own_process_with_the_params_file(tmp_path, domai
     raw["duration"] = 0.3
     scenario = tmp_path / "short.yaml"
     scenario.write_text(yaml.safe_dump(raw))
-    env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    args = ["--ros-args", "--params-file", str(ROOT / "config" / "sim.yaml"), "-p", f"scenario:={scenario}"]
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id),
+           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    args = ["--ros-args", "--params-file", str(ROOT / "config" / "sim.yaml"),
+            "-p", f"scenario:={scenario}"]
     bag = tmp_path / "bag"
     recorder = subprocess.Popen([str(BIN / "recorder"), "--ros-args", "-p", f"bag:={bag}"], env=env,
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    others = [subprocess.Popen([str(BIN / n), *args], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                               text=True) for n in NODES] + [recorder]
+    others = [subprocess.Popen([str(BIN / n), *args], env=env, stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True) for n in NODES] + [recorder]
     try:
-        plant = subprocess.run([str(BIN / "plant_simulator"), *args, "-p", "recorders:=1"], env=env, capture_output=True, text=True,
-                               timeout=120)
+        plant = subprocess.run([str(BIN / "plant_simulator"), *args, "-p", "recorders:=1"],
+                               env=env, capture_output=True, text=True, timeout=120)
         assert plant.returncode == 0, plant.stdout + plant.stderr
         assert "run ended: ok" in plant.stdout + plant.stderr
     finally:
@@ -47,8 +49,9 @@ def test_every_node_runs_as_its_own_process_with_the_params_file(tmp_path, domai
 
 def test_a_node_without_its_scenario_says_what_to_do(domain_id):
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id)}
-    out = subprocess.run([str(BIN / "anftsm_controller"), "--ros-args", "-p", "scenario:=/nonexistent.yaml"],
-                         env=env, capture_output=True, text=True, timeout=60)
+    out = subprocess.run([str(BIN / "anftsm_controller"), "--ros-args", "-p",
+                          "scenario:=/nonexistent.yaml"], env=env, capture_output=True, text=True,
+                         timeout=60)
     assert out.returncode == 2
     assert "error: scenario file /nonexistent.yaml does not exist" in out.stderr
     assert "Traceback" not in out.stderr

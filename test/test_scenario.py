@@ -38,12 +38,14 @@ def test_paper_observer_loads():
     s = load_scenario(OBSERVER)
     rho = s.exogenous.block(np.array([4.0, 7.0, 12.0, 16.0]))["rho"]
     np.testing.assert_allclose(rho[:, 0], [0.0, 0.5, 0.2, 0.5])
-    np.testing.assert_allclose(rho[1:, 2], 0.4 + 0.15 * np.cos(0.3 * np.pi * np.array([7.0, 12.0, 16.0])))
+    np.testing.assert_allclose(rho[1:, 2],
+                               0.4 + 0.15 * np.cos(0.3 * np.pi * np.array([7.0, 12.0, 16.0])))
 
 
 def test_waypoints_step_and_linear():
     r = raw()
-    r["reference"] = {"waypoints": [{"t": 0, "position": [0, 0, 1]}, {"t": 10, "position": [1, 0, 1], "yaw": 0.5}],
+    r["reference"] = {"waypoints": [{"t": 0, "position": [0, 0, 1]},
+                                    {"t": 10, "position": [1, 0, 1], "yaw": 0.5}],
                       "interpolation": "linear"}
     ref = parse_scenario(r).reference.block(np.array([0.0, 5.0, 12.0]))
     np.testing.assert_allclose(ref["position"][:, 0], [0.0, 0.5, 1.0])
@@ -51,7 +53,8 @@ def test_waypoints_step_and_linear():
     np.testing.assert_allclose(ref["yaw"], [0.0, 0.25, 0.5])
     r["reference"]["interpolation"] = "step"
     s = parse_scenario(r)
-    np.testing.assert_allclose(s.reference.block(np.array([9.9, 10.0]))["position"][:, 0], [0.0, 1.0])
+    np.testing.assert_allclose(s.reference.block(np.array([9.9, 10.0]))["position"][:, 0],
+                               [0.0, 1.0])
     assert s.reference.events() == [(10.0, "waypoint 1")]
 
 
@@ -86,10 +89,14 @@ def _set(r, dotted, value):
     ("faults.0.channel", "thrust", r"faults\[0\]\.channel"),
     ("noise.bound", math.nan, r"noise\.bound: must be finite"),
     ("controller.type", "lqr", r"controller\.type: must be one of"),
-    ("controller", {"type": "pid", "position": {"kp": [1, 1, -1]}}, r"controller\.position\.kp\[2\]: must be >= 0"),
-    ("controller", {"type": "pid", "position": {"kq": 1}}, r"controller\.position\.kq: unknown key"),
-    ("controller", {"type": "pid", "rate": {"kp": 0}}, r"controller\.rate\.kp: must be > 0 on every axis"),
-    ("controller", {"type": "anftsm", "attitude": {"xi2": 0.5}}, r"controller\.attitude\.xi2\[0\]: must be > 1"),
+    ("controller", {"type": "pid", "position": {"kp": [1, 1, -1]}},
+     r"controller\.position\.kp\[2\]: must be >= 0"),
+    ("controller", {"type": "pid", "position": {"kq": 1}},
+     r"controller\.position\.kq: unknown key"),
+    ("controller", {"type": "pid", "rate": {"kp": 0}},
+     r"controller\.rate\.kp: must be > 0 on every axis"),
+    ("controller", {"type": "anftsm", "attitude": {"xi2": 0.5}},
+     r"controller\.attitude\.xi2\[0\]: must be > 1"),
     ("observer", {"type": "adaptive", "rho_max": 1.2}, r"observer\.rho_max: must be < 1"),
     ("seed", 1.5, r"seed: must be an integer"),
     ("speed", 3, r"speed: unknown key"),

@@ -19,14 +19,16 @@ CHANNELS = ("x", "y", "z")
 @pytest.fixture(scope="module")
 def paper_pid():
     """The paper's controller scenario, 30 s with noise, cascaded PID, seed 1."""
-    return simulate(load_scenario(CONTROLLER, controller={"type": "pid"}, observer={"type": "none"}))
+    return simulate(load_scenario(CONTROLLER, controller={"type": "pid"},
+                                  observer={"type": "none"}))
 
 
 def test_pid_reaches_the_target_within_2cm_in_3s(paper_pid):
     m = paper_pid.metrics
     assert paper_pid.status is Status.OK and m["status"] == "ok"
     for ch in CHANNELS:
-        assert m["settling_time_s"][ch] is not None and m["settling_time_s"][ch] <= 3.0, m["settling_time_s"]
+        assert m["settling_time_s"][ch] is not None and m["settling_time_s"][ch] <= 3.0, \
+            m["settling_time_s"]
     # and stays there until the fault: checked on the raw series, not only the metric
     t, err = paper_pid.t, paper_pid.series["state"][:, :3] - paper_pid.series["reference"][:, :3]
     assert np.abs(err[(t >= 3.0) & (t < 7.0)]).max() < 0.02
@@ -60,7 +62,8 @@ def test_batch_of_identical_scenarios_equals_the_single_run():
         for key in ("settling_time_s", "fault_recovery_time_s", "max_deviation_m",
                     "saturation_fraction", "status", "steps"):
             assert m[key] == single.metrics[key], key
-        np.testing.assert_allclose(m["chattering_N_per_s"], single.metrics["chattering_N_per_s"], rtol=1e-12)
+        np.testing.assert_allclose(m["chattering_N_per_s"], single.metrics["chattering_N_per_s"],
+                                   rtol=1e-12)
         for ch in m["rmse"]:
             np.testing.assert_allclose(m["rmse"][ch], single.metrics["rmse"][ch], rtol=1e-12)
 
@@ -117,7 +120,8 @@ def test_core_imports_without_ros():
 import importlib.abc, pkgutil, sys
 class NoRos(importlib.abc.MetaPathFinder):
     def find_spec(self, name, path, target=None):
-        if name.split('.')[0] in ('rclpy', 'rosbags', 'rosidl_runtime_py') or name.split('.')[0].endswith('_msgs'):
+        if (name.split('.')[0] in ('rclpy', 'rosbags', 'rosidl_runtime_py')
+                or name.split('.')[0].endswith('_msgs')):
             raise ImportError('ROS is unimportable in this test: ' + name)
 sys.meta_path.insert(0, NoRos())
 import aerial_ftc.core
@@ -127,6 +131,7 @@ from aerial_ftc.core.scenario import load_scenario
 from aerial_ftc.core.simulate import simulate
 print(simulate(load_scenario(sys.argv[1], duration=0.5)).status.value)
 """
-    out = subprocess.run([sys.executable, "-c", code, str(CONTROLLER)], capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-c", code, str(CONTROLLER)], capture_output=True,
+                         text=True)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "ok"

@@ -21,14 +21,16 @@ XYZ, ATT = ("x", "y", "z"), ("roll", "pitch", "yaw")
 
 @pytest.mark.parametrize("literal", [False, True])
 def test_reaching_laws_stay_finite_up_to_1e3(literal):
-    s = np.concatenate([-np.logspace(-6, 3, 400)[::-1], [0.0], np.logspace(-6, 3, 400)])   # symmetric
+    # symmetric
+    s = np.concatenate([-np.logspace(-6, 3, 400)[::-1], [0.0], np.logspace(-6, 3, 400)])
     with np.errstate(over="raise", invalid="raise", divide="raise"):
         values = reaching(ARRAY, s, literal)
         scalar = [reaching(SCALAR, float(v), literal) for v in s]
     assert np.isfinite(values).all()
     np.testing.assert_array_equal(values, scalar)
     positive = s >= 0
-    np.testing.assert_allclose(values[positive], 1.0 - np.exp(-s[positive]))    # eq. (20) for s >= 0
+    # eq. (20) for s >= 0
+    np.testing.assert_allclose(values[positive], 1.0 - np.exp(-s[positive]))
     if literal:
         assert values[0] < -1e300          # 1 - e^700 at s = -1e3: enormous, finite (unusable)
     else:
@@ -51,11 +53,13 @@ def test_literal_reaching_law_is_unusable_as_the_paper_prints_it():
 
 def test_sliding_variable_reaches_zero_in_finite_time_then_the_error_converges():
     """Nominal decoupled plant, no noise, the pure eq. (23)/(26) with Table 2 gains and sgn(s)."""
-    s = load_scenario(CONTROLLER, duration=4.0, noise={"type": "none"}, faults=[], arm=None).with_overrides(
-        plant={"model": "decoupled"}, controller={"type": "anftsm", "adaptation": "pure"})
+    s = load_scenario(CONTROLLER, duration=4.0, noise={"type": "none"}, faults=[],
+                      arm=None).with_overrides(plant={"model": "decoupled"},
+                                               controller={"type": "anftsm", "adaptation": "pure"})
     r = simulate(s)
     sig, t = r.series["sliding_surface"], r.t
-    err = r.series["state"][:, :6] - np.column_stack([r.series["reference"][:, :3], np.zeros((len(t), 2)),
+    err = r.series["state"][:, :6] - np.column_stack([r.series["reference"][:, :3],
+                                                      np.zeros((len(t), 2)),
                                                       r.series["reference"][:, 3]])
     assert np.abs(sig[0]).min() > 1.0                       # starts off the surface
     for i in range(6):
@@ -93,7 +97,8 @@ def test_adaptive_gain_stays_bounded_under_noise_for_60s():
 
 def test_paper_controller_numbers_one_seed():
     """The issue's numbers on the quadrotor plant, seed 1, observer in the loop."""
-    s = load_scenario(CONTROLLER, seed=1, controller={"type": "anftsm"}, observer={"type": "adaptive"})
+    s = load_scenario(CONTROLLER, seed=1, controller={"type": "anftsm"},
+                      observer={"type": "adaptive"})
     r = simulate(s)
     m = r.metrics
     assert r.status is Status.OK

@@ -63,7 +63,7 @@ class SwingingLink:
     def __init__(self, vehicle_mass: float, inertia: Sequence[float], gravity: float, *,
                  mass: float = 0.08, link_length: float = 0.16, joint_offset: float = 0.08,
                  azimuth_deg: float = 45.0, amplitude_deg: float = 30.0,
-                 frequency_hz: float = 1.0, start: float = 17.0, stop: float = 21.0):
+                 frequency_hz: float = 1.0, start: float = 17.0, stop: float = 21.0) -> None:
         self.vehicle_mass = vehicle_mass
         self.inertia = np.asarray(inertia, dtype=float)
         self.gravity = gravity
@@ -186,6 +186,6 @@ def read_arm(value: Any, path: str, *, vehicle_mass: float, inertia: Sequence[fl
     swings = args["frequency_hz"] * (args["stop"] - start)
     if abs(swings - round(swings)) > 1e-9 * max(1.0, swings):
         raise cfg.ConfigError(cfg.join(path, "frequency_hz"),
-                          "frequency_hz·(stop − start) must be a whole number of swings, so q "
-                          f"and q̇ are back at 0 at stop; got {swings:g}")
+                              "frequency_hz·(stop − start) must be a whole number of swings, so q "
+                              f"and q̇ are back at 0 at stop; got {swings:g}")
     return SwingingLink(vehicle_mass, inertia, gravity, **args)

@@ -12,13 +12,25 @@ component as the paper writes its equations, against a backend ``xp``:
 Both give bit-identical results for the same inputs: the scalar functions are numpy's own
 where ``math`` differs from numpy in the last bit (exp, pow, atan2, asin), and ``math`` where
 they agree (sin, cos, sqrt), so a batch of N identical scenarios equals the single run exactly.
+
+Type hints name these forms: :data:`Value` (one component), :data:`Vector` (a vector of them)
+and :data:`Backend` (``xp``).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
+from typing import Any, Self
 
 import numpy as np
+
+#: One component of the backend's numbers: a float (one run) or an ``(N,)`` ndarray (batch).
+#: Deliberately ``Any``: a tighter type would be wrong for one of the two backends.
+Value = Any
+#: A vector of k components: a list (or tuple) of k floats (one run); a ``(k, N)`` ndarray,
+#: or a list (or tuple) of k components, each an ``(N,)`` ndarray or a float (batch).
+Vector = Any
 
 
 class _Scalar:
@@ -31,11 +43,11 @@ class _Scalar:
     maximum = staticmethod(max)
 
     @staticmethod
-    def exp(x):
+    def exp(x: float) -> float:
         return float(np.exp(x))
 
     @staticmethod
-    def power(x, y):
+    def power(x: float, y: float) -> float:
         # numpy's own fast paths for these exponents, which math reproduces exactly
         if y == 2.0:
             return x * x
@@ -44,57 +56,58 @@ class _Scalar:
         return float(np.power(x, y))
 
     @staticmethod
-    def arctan2(y, x):
+    def arctan2(y: float, x: float) -> float:
         return float(np.arctan2(y, x))
 
     @staticmethod
-    def arcsin(x):
+    def arcsin(x: float) -> float:
         return float(np.arcsin(x))
 
     @staticmethod
-    def tanh(x):
+    def tanh(x: float) -> float:
         return float(np.tanh(x))
 
     @staticmethod
-    def sign(x):
+    def sign(x: float) -> float:
         return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0 * x)
 
     @staticmethod
-    def clip(x, lo, hi):
+    def clip(x: float, lo: float, hi: float) -> float:
         # min(max(x, lo), hi) as numpy computes it (also when lo > hi, and NaN passes through)
         x = lo if x < lo else x
         return hi if x > hi else x
 
     @staticmethod
-    def where(cond, a, b):
+    def where(cond: bool, a: float, b: float) -> float:
         return a if cond else b
 
     @staticmethod
-    def vector(rows):
+    def vector(rows: Iterable[float]) -> list[float]:
         """Components -> a vector (here a list of floats)."""
         return list(rows)
 
     @staticmethod
-    def rows(vec):
+    def rows(vec: list[float] | np.ndarray) -> list[float]:
         """A vector (or an array row of a recorded block) -> its components."""
         return vec.tolist() if isinstance(vec, np.ndarray) else vec
 
     @staticmethod
-    def axpy(x, a, y):
+    def axpy(x: Sequence[float], a: float, y: Sequence[float]) -> list[float]:
         """x + a*y, component-wise."""
         return [xi + a * yi for xi, yi in zip(x, y)]
 
     @staticmethod
-    def rk4_sum(x, h, k1, k2, k3, k4):
+    def rk4_sum(x: Sequence[float], h: float, k1: Sequence[float], k2: Sequence[float],
+                k3: Sequence[float], k4: Sequence[float]) -> list[float]:
         """x + h*(k1 + 2 k2 + 2 k3 + k4), component-wise."""
         return [xi + h * (a + d + 2.0 * (b + c)) for xi, a, b, c, d in zip(x, k1, k2, k3, k4)]
 
     @staticmethod
-    def isfinite_all(vec):
+    def isfinite_all(vec: Iterable[float]) -> bool:
         return all(math.isfinite(v) for v in vec)
 
     @staticmethod
-    def param(values):
+    def param(values: Sequence[Any]) -> Any:
         """Per-run parameter values (a sequence over runs) -> the backend's form."""
         (v,) = values
         return np.asarray(v, float).tolist()
@@ -117,43 +130,47 @@ class _Array:
     where = staticmethod(np.where)
 
     @staticmethod
-    def clip(x, lo, hi):
+    def clip(x: Value, lo: Value, hi: Value) -> np.ndarray:
         return np.minimum(np.maximum(x, lo), hi)
 
     @staticmethod
-    def vector(rows):
+    def vector(rows: Sequence[Value]) -> np.ndarray:
         try:
             return np.array(rows)
         except ValueError:    # some components are floats (constants): broadcast them
             return np.stack(np.broadcast_arrays(*rows))
 
     @staticmethod
-    def rows(vec):
+    def rows(vec: np.ndarray) -> np.ndarray:
         return vec
 
     @staticmethod
-    def axpy(x, a, y):
+    def axpy(x: np.ndarray, a: Value, y: np.ndarray) -> np.ndarray:
         return x + a * y
 
     @staticmethod
-    def rk4_sum(x, h, k1, k2, k3, k4):
+    def rk4_sum(x: np.ndarray, h: float, k1: np.ndarray, k2: np.ndarray, k3: np.ndarray,
+                k4: np.ndarray) -> np.ndarray:
         return x + h * (k1 + k4 + 2.0 * (k2 + k3))
 
     @staticmethod
-    def isfinite_all(vec):
+    def isfinite_all(vec: np.ndarray) -> np.ndarray:
         return np.isfinite(vec).all(axis=0)
 
     @staticmethod
-    def param(values):
+    def param(values: Sequence[Any]) -> np.ndarray:
         a = np.asarray(values, float)
         return np.moveaxis(a, 0, -1).copy()
 
+
+#: a backend: :data:`SCALAR` or :data:`ARRAY`
+Backend = _Scalar | _Array
 
 SCALAR = _Scalar()
 ARRAY = _Array()
 
 
-def per_axis(xp, rows) -> tuple:
+def per_axis(xp: Backend, rows: Sequence[Sequence[float]]) -> tuple[Value, ...]:
     """Per-axis values of every run (``rows``: a sequence over runs of equal-length tuples) in
     the backend's form: per axis a float where every run has the same value, else an ``(N,)``
     array. (A shared exponent then takes numpy's scalar fast paths, e.g. x**0.5 = sqrt(x),
@@ -168,16 +185,17 @@ class Component:
     arrays (``Component.batch(configs, params, dt)``, ``params`` from ``PlantParams.batch``).
     Both go through ``_build(configs, params, dt, xp, **options)``, one implementation."""
 
-    def __init__(self, config, params, dt: float, **options):
+    def __init__(self, config: Any, params: Any, dt: float, **options: Any) -> None:
         self._build([config], params, dt, SCALAR, **options)
 
     @classmethod
-    def batch(cls, configs, params, dt: float, **options):
+    def batch(cls, configs: Iterable[Any], params: Any, dt: float, **options: Any) -> Self:
         """The component of a batch of runs, one configuration per run."""
         self = cls.__new__(cls)
         self._build(list(configs), params, dt, ARRAY, **options)
         return self
 
-    def _build(self, configs: list, params, dt: float, xp, **options) -> None:
+    def _build(self, configs: list[Any], params: Any, dt: float, xp: Backend,
+               **options: Any) -> None:
         raise NotImplementedError
 

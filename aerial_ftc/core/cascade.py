@@ -8,9 +8,13 @@ Written once against a backend ``xp`` (:mod:`.backend`), like the plant.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+
+from .backend import Backend, Value, Vector
 
 
-def attitude_from_force(xp, u1, u2, u3, psi, tilt_max: float, u3_min):
+def attitude_from_force(xp: Backend, u1: Value, u2: Value, u3: Value, psi: Value,
+                        tilt_max: float, u3_min: Value) -> tuple[Value, Value, Value, Value]:
     """Thrust magnitude and roll/pitch references from the virtual inputs, inverse of eq. (4).
 
     Eq. (4): u1 = u0 (c_phi s_theta c_psi + s_phi s_psi), u2 = u0 (c_phi s_theta s_psi -
@@ -31,7 +35,9 @@ def attitude_from_force(xp, u1, u2, u3, psi, tilt_max: float, u3_min):
     return u0, phi_d, theta_d, scale < 1.0
 
 
-def body_acceleration(xp, phi, theta, dphi, dtheta, dpsi, ddphi, ddtheta, ddpsi):
+def body_acceleration(xp: Backend, phi: Value, theta: Value, dphi: Value, dtheta: Value,
+                      dpsi: Value, ddphi: Value, ddtheta: Value,
+                      ddpsi: Value) -> tuple[Value, Value, Value]:
     """Body angular acceleration that gives the Euler-angle accelerations (dd*), exact.
 
     Derivative of w = W(eta) eta': w' = W eta'' + W' eta'. The controllers work on the Euler
@@ -51,15 +57,15 @@ class LowPass:
     measurement filter every flight controller runs in front of its loops. Starts at the
     first sample."""
 
-    def __init__(self, xp, hz: float, dt: float):
+    def __init__(self, xp: Backend, hz: float, dt: float) -> None:
         self.xp = xp
         self.alpha = 1.0 if hz <= 0.0 else 1.0 - math.exp(-2.0 * math.pi * hz * dt)
         self.value = None
 
-    def reset(self):
+    def reset(self) -> None:
         self.value = None
 
-    def __call__(self, y):
+    def __call__(self, y: Vector) -> Vector:
         if self.value is None or self.alpha == 1.0:
             self.value = y
         else:
@@ -71,14 +77,14 @@ class SecondOrderFilter:
     """Critically damped (by default) command filter: c'' = wn^2 (r - c) - 2 zeta wn c'.
     Gives the reference, its rate and acceleration; starts at rest on the first input."""
 
-    def __init__(self, omega_n: float, zeta: float, dt: float):
+    def __init__(self, omega_n: float, zeta: float, dt: float) -> None:
         self.wn2, self.damp, self.dt = omega_n ** 2, 2.0 * zeta * omega_n, dt
         self.c = None
 
-    def reset(self):
+    def reset(self) -> None:
         self.c = None
 
-    def __call__(self, r):
+    def __call__(self, r: Sequence[Value]) -> tuple[list[Value], list[Value], list[Value]]:
         if self.c is None:
             self.c, self.dc = list(r), [0.0 * ri for ri in r]
         dd = [self.wn2 * (ri - ci) - self.damp * di for ri, ci, di in zip(r, self.c, self.dc)]

@@ -21,7 +21,7 @@ class ConfigError(ValueError):
     ``field`` is the dotted path of the offending field (``faults[1].schedule``).
     """
 
-    def __init__(self, field: str, message: str):
+    def __init__(self, field: str, message: str) -> None:
         self.field = field
         super().__init__(f"{field}: {message}" if field else message)
 
@@ -35,7 +35,8 @@ def join(path: str, key: str | int) -> str:
 
 def mapping(value: Any, path: str, allowed: Iterable[str] | None = None,
             required: Iterable[str] = ()) -> Mapping[str, Any]:
-    """``value`` as a mapping; unknown keys (outside ``allowed``) and missing required keys are errors."""
+    """``value`` as a mapping; unknown keys (outside ``allowed``) and missing required keys are
+    errors."""
     if value is None:
         value = {}
     if not isinstance(value, Mapping):
@@ -62,9 +63,11 @@ def number(value: Any, path: str, *, low: float | None = None, high: float | Non
         raise ConfigError(path, f"must be finite, got {value}")
     suffix = f" ({unit})" if unit else ""
     if low is not None and (value <= low if low_open else value < low):
-        raise ConfigError(path, f"must be {'>' if low_open else '>='} {low:g}{suffix}, got {value:g}")
+        raise ConfigError(path, f"must be {'>' if low_open else '>='} {low:g}{suffix}, "
+                          f"got {value:g}")
     if high is not None and (value >= high if high_open else value > high):
-        raise ConfigError(path, f"must be {'<' if high_open else '<='} {high:g}{suffix}, got {value:g}")
+        raise ConfigError(path, f"must be {'<' if high_open else '<='} {high:g}{suffix}, "
+                          f"got {value:g}")
     return value
 
 
@@ -83,7 +86,8 @@ def integer(value: Any, path: str, *, low: int | None = None, high: int | None =
 def vector(value: Any, path: str, length: int, **limits: Any) -> np.ndarray:
     """A list of ``length`` numbers, each checked as by :func:`number`. A scalar is refused."""
     if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, (Sequence, np.ndarray)):
-        raise ConfigError(path, f"must be a list of {length} numbers, got {type(value).__name__} {value!r}")
+        raise ConfigError(path, f"must be a list of {length} numbers, "
+                          f"got {type(value).__name__} {value!r}")
     if len(value) != length:
         raise ConfigError(path, f"must have {length} elements, got {len(value)}")
     return np.array([number(v, join(path, i), **limits) for i, v in enumerate(value)])
@@ -96,7 +100,7 @@ def choice(value: Any, path: str, options: Sequence[str]) -> str:
     return value
 
 
-def sequence(value: Any, path: str) -> list:
+def sequence(value: Any, path: str) -> list[Any]:
     """A list (``None`` reads as empty)."""
     if value is None:
         return []
@@ -131,13 +135,13 @@ def axes(value: Any, path: str, **limits: Any) -> tuple[float, float, float]:
     return tuple(vector(value, path, 3, **limits).tolist())
 
 
-def key(field: dataclasses.Field) -> str:
+def key(field: dataclasses.Field[Any]) -> str:
     """The name of a configuration field in a file: the field's, or its ``key`` metadata where
     the file's name is a Python keyword (``lambda`` is read into ``lambda_``)."""
     return field.metadata.get("key", field.name)
 
 
-def as_mapping(section: Any) -> dict:
+def as_mapping(section: Any) -> dict[str, Any]:
     """A typed configuration section (a dataclass) as a scenario file writes it: ``type`` first
     where the section has one, tuples as lists, nested sections as mappings."""
     out = {"type": section.type} if hasattr(type(section), "type") else {}

@@ -22,6 +22,8 @@ from .smc import AnftsmConfig, SlidingModeController, SmcConfig, parse_sliding_m
 
 CONTROLLERS = ("pid", "anftsm", "smc")
 ControllerConfig = PidConfig | AnftsmConfig | SmcConfig
+#: what :func:`make_controller` builds
+Controller = CascadedPID | SlidingModeController
 
 
 def parse_controller(value: Any, path: str, plant_model: str) -> ControllerConfig:
@@ -35,12 +37,13 @@ def parse_controller(value: Any, path: str, plant_model: str) -> ControllerConfi
 
 
 def make_controller(configs: Sequence[ControllerConfig], params: PlantParams, dt: float,
-                    plant_model: str):
+                    plant_model: str) -> Controller:
     """The controller of one run (``configs`` of one, ``params`` of ``PlantParams.of``) or of a
     batch (``PlantParams.batch``); every run of a batch has the same controller type."""
     kinds = {c.type for c in configs}
     if len(kinds) != 1:
-        raise cfg.ConfigError("controller.type", f"a batch must use one controller type, got {sorted(kinds)}")
+        raise cfg.ConfigError("controller.type",
+                              f"a batch must use one controller type, got {sorted(kinds)}")
     cls = CascadedPID if kinds.pop() == "pid" else SlidingModeController
     lifts = takes_lifts(plant_model)
     if not params.batched:

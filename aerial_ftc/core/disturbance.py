@@ -30,7 +30,7 @@ class Disturbance:
     """
 
     def __init__(self, kind: str, amplitude: Sequence[float], start: float,
-                 stop: float | None = None, frequency_hz: float = 0.0, phase: float = 0.0):
+                 stop: float | None = None, frequency_hz: float = 0.0, phase: float = 0.0) -> None:
         self.kind, self.start, self.stop = kind, start, stop
         self.amplitude = np.asarray(amplitude, dtype=float)
         self.frequency_hz, self.phase = frequency_hz, phase
@@ -86,7 +86,7 @@ def read_disturbance(item: Any, path: str) -> Disturbance:
     start = cfg.time(item.get("start", 0.0), cfg.join(path, "start"))
     if kind == "gust":
         duration = cfg.number(item["duration"], cfg.join(path, "duration"), low=0.0, low_open=True,
-                          unit="s")
+                              unit="s")
         return Disturbance(kind, amplitude, start, start + duration)
     stop = item.get("stop")
     stop = None if stop is None else cfg.stop_after(stop, cfg.join(path, "stop"), start)
@@ -94,5 +94,6 @@ def read_disturbance(item: Any, path: str) -> Disturbance:
         return Disturbance(kind, amplitude, start, stop)
     return Disturbance(kind, amplitude, start, stop,
                        frequency_hz=cfg.number(item["frequency_hz"], cfg.join(path, "frequency_hz"),
-                                           low=0.0, low_open=True, unit="Hz"),
-                       phase=cfg.number(item.get("phase", 0.0), cfg.join(path, "phase"), unit="rad"))
+                                               low=0.0, low_open=True, unit="Hz"),
+                       phase=cfg.number(item.get("phase", 0.0), cfg.join(path, "phase"),
+                                        unit="rad"))

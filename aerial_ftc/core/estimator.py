@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .rotations import qangle, qconj, qmul, qnormalize, rotvec_quaternion
+from .rotations import Floats, qangle, qconj, qmul, qnormalize, rotvec_quaternion
 
 
 @dataclass
@@ -50,7 +50,7 @@ class EstimatorConfig:
     recover_samples: int = 10
     latency_s: float = 0.0
 
-    def check(self):
+    def check(self) -> None:
         for name, low in (("accel_psd", 0.0), ("position_noise_m", 0.0), ("angle_noise_rad", 0.0),
                           ("jump_m", 0.0), ("jump_rad", 0.0)):
             if not getattr(self, name) > low:
@@ -67,7 +67,7 @@ class EstimatorConfig:
 class PoseEstimator:
     """The state of the vehicle from pose samples (and, optionally, gyro samples)."""
 
-    def __init__(self, config: EstimatorConfig | None = None):
+    def __init__(self, config: EstimatorConfig | None = None) -> None:
         self.cfg = config or EstimatorConfig()
         self.cfg.check()
         self.t = None                          # stamp of the last accepted pose
@@ -86,7 +86,7 @@ class PoseEstimator:
         return self.t is not None
 
     # --- inputs
-    def pose(self, t: float, position, quaternion) -> str:
+    def pose(self, t: float, position: Floats, quaternion: Floats) -> str:
         """One pose sample captured at t. Returns what became of it: ``init``, ``ok``,
         ``out_of_order``, ``jump`` (held back), or ``recovered`` (the filter restarted at the
         place the jump led to)."""
@@ -103,14 +103,15 @@ class PoseEstimator:
         if off > self.cfg.jump_m or qangle(q, self.q) > self.cfg.jump_rad:
             return self._jump(t, position, q)
         self.held = []
-        self.x, self.P = _cv_step(self.x, self.P, dt, self.cfg.accel_psd, position, self.cfg.position_noise_m)
+        self.x, self.P = _cv_step(self.x, self.P, dt, self.cfg.accel_psd, position,
+                                  self.cfg.position_noise_m)
         if self.gyro_t is None:          # no gyro: the rates come from the orientations
             self._rates_from_pose(dt, q)
         self.q, self.t = q, t
         self.counts["accepted"] += 1
         return "ok"
 
-    def gyro(self, t: float, rates):
+    def gyro(self, t: float, rates: Floats) -> None:
         """One gyro sample (body rates, rad/s) at t; from the first one on, the body rates
         come from the gyro."""
         if self.gyro_t is not None and t <= self.gyro_t:
@@ -124,7 +125,8 @@ class PoseEstimator:
         self.gyro_t = t
 
     # --- output
-    def state(self):
+    def state(self) -> tuple[float, tuple[float, ...], tuple[float, ...], tuple[float, ...],
+                             tuple[float, ...], list[float], list[float]]:
         """(stamp, position, quaternion, world velocity, body rates, pose variances (6),
         twist variances (6)) at the last pose's capture time + latency_s."""
         lat = self.cfg.latency_s
@@ -134,15 +136,17 @@ class PoseEstimator:
         q = self.q
         if lat > 0.0:
             q = qnormalize(qmul(q, rotvec_quaternion([lat * v for v in w])))
-        pvar = [float(self.P[i, 0, 0] + lat * (2 * self.P[i, 0, 1] + lat * self.P[i, 1, 1])) for i in range(3)]
+        pvar = [float(self.P[i, 0, 0] + lat * (2 * self.P[i, 0, 1] + lat * self.P[i, 1, 1]))
+                for i in range(3)]
         avar = [self.cfg.angle_noise_rad ** 2] * 3
         vvar = [float(self.P[i, 1, 1]) for i in range(3)]
-        rvar = [self.cfg.gyro_noise_rad_s ** 2 if self.gyro_t is not None else self._pose_rate_var()] * 3
+        rvar = [self.cfg.gyro_noise_rad_s ** 2 if self.gyro_t is not None
+                else self._pose_rate_var()] * 3
         return (self.t + lat, tuple(position.tolist()), q, tuple(velocity.tolist()), w, pvar + avar,
                 vvar + rvar)
 
     # --- internals
-    def _start(self, t, position, q):
+    def _start(self, t: float, position: Floats, q: tuple[float, ...]) -> None:
         self.t, self.q = t, q
         self.x[:, 0], self.x[:, 1] = position, 0.0
         r2 = self.cfg.position_noise_m ** 2
@@ -152,7 +156,7 @@ class PoseEstimator:
         self.Pa[:] = np.array([[self.cfg.angle_noise_rad ** 2, 0.0], [0.0, 1.0]])
         self.held = []
 
-    def _rates_from_pose(self, dt, q):
+    def _rates_from_pose(self, dt: float, q: tuple[float, ...]) -> None:
         """Body rates without a gyro: the same constant-rate filter as the position's, per body
         axis, on the angle accumulated from the rotation between consecutive samples (for
         the small rotations between two samples, its noise is that of one orientation)."""
@@ -160,14 +164,14 @@ class PoseEstimator:
         sign = 1.0 if rel[3] >= 0 else -1.0
         increment = np.array([2.0 * sign * v for v in rel[:3]])
         self.angle_measured = self.angle_measured + increment
-        self.a, self.Pa = _cv_step(self.a, self.Pa, dt, self.cfg.angular_accel_psd, self.angle_measured,
-                                   self.cfg.angle_noise_rad)
+        self.a, self.Pa = _cv_step(self.a, self.Pa, dt, self.cfg.angular_accel_psd,
+                                   self.angle_measured, self.cfg.angle_noise_rad)
         self.rates = tuple(self.a[:, 1].tolist())
 
     def _pose_rate_var(self) -> float:
         return float(self.Pa[:, 1, 1].mean())
 
-    def _jump(self, t, position, q) -> str:
+    def _jump(self, t: float, position: Floats, q: tuple[float, ...]) -> str:
         """Hold the sample back; restart where the samples agree, after recover_samples."""
         self.counts["jump"] += 1
         if self.held:
@@ -186,7 +190,8 @@ class PoseEstimator:
         return "jump"
 
 
-def _cv_step(x, P, dt, psd, z, sigma):
+def _cv_step(x: np.ndarray, P: np.ndarray, dt: float, psd: float, z: Floats,
+             sigma: float) -> tuple[np.ndarray, np.ndarray]:
     """One predict + correct of a constant-velocity Kalman filter, three axes at once:
     x (3, 2) value and rate, P (3, 2, 2), white-acceleration spectral density psd,
     measurement z (3) of the value with standard deviation sigma."""

@@ -35,7 +35,7 @@ class Exogenous:
     """
 
     def __init__(self, faults: Sequence[Fault], arm: SwingingLink | None,
-                 disturbances: Sequence[Disturbance], noise: Noise, duration: float):
+                 disturbances: Sequence[Disturbance], noise: Noise, duration: float) -> None:
         self.faults = list(faults)
         self.arm = arm
         self.disturbances = list(disturbances)
@@ -84,8 +84,9 @@ class Exogenous:
             if isinstance(fault.profile, Stuck):
                 if fault.channel in seen:
                     raise cfg.ConfigError(cfg.join(cfg.join(fpath, i), "profile"),
-                                      f"{fault.channel} is already stuck by "
-                                      f"{cfg.join(fpath, seen[fault.channel])}; a rotor sticks once")
+                                          f"{fault.channel} is already stuck by "
+                                          f"{cfg.join(fpath, seen[fault.channel])}; "
+                                          "a rotor sticks once")
                 seen[fault.channel] = i
         dpath = cfg.join(path, "disturbance")
         return cls(items,

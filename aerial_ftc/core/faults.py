@@ -35,7 +35,7 @@ class Step:
 
     name = "step"
 
-    def __init__(self, times: Sequence[float], values: Sequence[float]):
+    def __init__(self, times: Sequence[float], values: Sequence[float]) -> None:
         self.times = np.asarray(times, dtype=float)
         # Index 0 is the healthy value before the first switching time.
         self._levels = np.concatenate([[0.0], np.asarray(values, dtype=float)])
@@ -86,7 +86,7 @@ class OffsetCosine:
     name = "offset_cosine"
 
     def __init__(self, start: float, offset: float, amplitude: float, frequency_hz: float,
-                 phase: float = 0.0):
+                 phase: float = 0.0) -> None:
         self.start, self.offset, self.amplitude = start, offset, amplitude
         self.frequency_hz, self.phase = frequency_hz, phase
 
@@ -116,7 +116,7 @@ class Ramp:
 
     name = "ramp"
 
-    def __init__(self, start: float, stop: float, to: float, from_: float = 0.0):
+    def __init__(self, start: float, stop: float, to: float, from_: float = 0.0) -> None:
         self.start, self.stop, self.from_, self.to = start, stop, from_, to
 
     def __call__(self, t: np.ndarray) -> np.ndarray:
@@ -155,7 +155,7 @@ class Intermittent:
     name = "intermittent"
 
     def __init__(self, start: float, value: float, mean_on: float, mean_off: float, *,
-                 stop: float | None, horizon: float, rng: np.random.Generator):
+                 stop: float | None, horizon: float, rng: np.random.Generator) -> None:
         self.start, self.value, self.stop = start, value, stop
         end = horizon if stop is None else stop
         # Batches of whole on/off pairs keep the alternation aligned; the stream is
@@ -188,7 +188,7 @@ class Stuck:
 
     name = "stuck"
 
-    def __init__(self, start: float, lift: float):
+    def __init__(self, start: float, lift: float) -> None:
         self.start, self.lift = start, lift
 
     def __call__(self, t: np.ndarray) -> np.ndarray:
@@ -200,6 +200,10 @@ class Stuck:
 
     def span(self) -> tuple[float, float | None]:
         return self.start, None
+
+
+#: the time profile of a fault (:attr:`Fault.profile`)
+Profile = Step | OffsetCosine | Ramp | Intermittent | Stuck
 
 
 class Fault:
@@ -214,7 +218,7 @@ class Fault:
         ρ(t), or for :class:`Stuck` (rotors only) the stuck lift.
     """
 
-    def __init__(self, channel: str, profile):
+    def __init__(self, channel: str, profile: Profile) -> None:
         self.channel = channel
         self.index = CHANNELS.index(channel)
         self.profile = profile
@@ -244,7 +248,7 @@ def _read_step(item: Mapping, path: str, **_) -> Step:
         time = cfg.time(pair[0], cfg.join(ppath, 0))
         if times and time < times[-1]:
             raise cfg.ConfigError(cfg.join(ppath, 0), "schedule times must be non-decreasing, "
-                                              f"got {time:g} after {times[-1]:g}")
+                                  f"got {time:g} after {times[-1]:g}")
         times.append(time)
         values.append(cfg.fraction(pair[1], cfg.join(ppath, 1)))
     return Step(times, values)
@@ -256,10 +260,10 @@ def _read_offset_cosine(item: Mapping, path: str, **_) -> OffsetCosine:
     low, high = offset - abs(amplitude), offset + abs(amplitude)
     if low < 0.0 or high > 1.0:
         raise cfg.ConfigError(cfg.join(path, "amplitude"),
-                          f"offset ± |amplitude| must stay in [0, 1], got [{low:g}, {high:g}]")
+                              f"offset ± |amplitude| must stay in [0, 1], got [{low:g}, {high:g}]")
     return OffsetCosine(cfg.time(item["start"], cfg.join(path, "start")), offset, amplitude,
                         cfg.number(item["frequency_hz"], cfg.join(path, "frequency_hz"), low=0.0,
-                               unit="Hz"),
+                                   unit="Hz"),
                         cfg.number(item.get("phase", 0.0), cfg.join(path, "phase"), unit="rad"))
 
 
@@ -325,8 +329,8 @@ def read_fault(item: Any, path: str, *, rng: np.random.Generator, horizon: float
     profile = cfg.choice(item["profile"], cfg.join(path, "profile"), tuple(_FAULT_PROFILES))
     if profile == "stuck" and channel in ATTITUDE_CHANNELS:
         raise cfg.ConfigError(cfg.join(path, "profile"),
-                          f"stuck applies to rotors only: {channel} is a mix of all four rotors "
-                          "and has no single lift to stick at; use rotor_1 … rotor_4")
+                              f"stuck applies to rotors only: {channel} is a mix of all four "
+                              "rotors and has no single lift to stick at; use rotor_1 … rotor_4")
     reader, required, optional = _FAULT_PROFILES[profile]
     cfg.mapping(item, path, allowed=("channel", "profile") + required + optional, required=required)
     return Fault(channel, reader(item, path, rng=rng, horizon=horizon, lift_max=lift_max))

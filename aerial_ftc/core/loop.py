@@ -20,11 +20,11 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import Enum
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 
-from .backend import ARRAY, SCALAR
+from .backend import ARRAY, SCALAR, Vector
 from .config import ConfigError
 from .model import Plant, PlantParams, plant_factory
 from .scenario import Scenario
@@ -90,7 +90,7 @@ class Sensor(Protocol):
     def block(self, k0: int, n: int) -> None:
         """Called at the start of every chunk of ``n`` steps from ``k0``."""
 
-    def measure(self, k: int, truth) -> Any:
+    def measure(self, k: int, truth: Vector) -> Vector | None:
         """The measurement at step ``k`` of the true state ``truth`` (paper convention), or
         None where no new measurement arrives at this step (the controller holds its command)."""
 
@@ -114,7 +114,7 @@ class NoisySensor:
         self.rows = self.noise[..., 0].tolist() if self.xp is SCALAR else self.noise
         self.k0 = k0
 
-    def measure(self, k: int, truth):
+    def measure(self, k: int, truth: Vector) -> Vector:
         return self.xp.axpy(truth, 1.0, self.rows[k - self.k0])
 
 
@@ -130,7 +130,8 @@ class ClosedLoop:
     """
 
     def __init__(self, scenarios: Sequence[Scenario], *, batch: bool = False,
-                 sensor: Sensor | None = None, chunk: int = 1000, check_every: int | None = None):
+                 sensor: Sensor | None = None, chunk: int = 1000,
+                 check_every: int | None = None) -> None:
         self.scenarios = list(scenarios)
         check_batch(self.scenarios)
         if not batch and len(self.scenarios) != 1:
@@ -145,8 +146,10 @@ class ClosedLoop:
         self.check_every = check_every or chunk
         self.rotor_faults = any(s.exogenous.has_rotor_faults for s in self.scenarios)
         self._exo_groups = _Groups([_profile_key(s) for s in self.scenarios])
-        self._ref_groups = _Groups([repr(s.raw.get("reference")) + repr(s.duration) for s in self.scenarios])
-        self.events = [merge_events(s.exogenous.events() + s.reference.events()) for s in self.scenarios]
+        self._ref_groups = _Groups([repr(s.raw.get("reference")) + repr(s.duration)
+                                    for s in self.scenarios])
+        self.events = [merge_events(s.exogenous.events() + s.reference.events())
+                       for s in self.scenarios]
         self.windows = [s.exogenous.windows() for s in self.scenarios]
         y0 = np.stack([s.initial_state for s in self.scenarios], -1)
         self.x = self.plant.from_output(y0 if batch else y0[:, 0])
@@ -169,25 +172,25 @@ class ClosedLoop:
         return self.k * self.dt
 
     # --- step k
-    def truth(self):
+    def truth(self) -> Vector:
         """The true state at step k (paper convention); it is kept for the divergence check."""
         y = self.plant.output(self.x)
         self._truths.append(y)
         return y
 
-    def measure(self, truth):
+    def measure(self, truth: Vector) -> Vector | None:
         """What the sensor gives the controller at step k (None: no new measurement)."""
         return self.sensor.measure(self.k, truth)
 
-    def reference(self):
+    def reference(self) -> Vector:
         """The reference row at step k: x_d y_d z_d psi_d and their rates."""
         return self._ref_rows[self.k - self.block.k0]
 
-    def disturbance(self):
+    def disturbance(self) -> Vector:
         """The true tau + d at step k (6: m/s^2, rad/s^2)."""
         return self._dist_rows[self.k - self.block.k0]
 
-    def advance(self, command, rho=None) -> None:
+    def advance(self, command: Vector, rho: Vector | None = None) -> None:
         """Hold ``command`` (and the channel faults ``rho``, default: the scenario's) over
         [t_k, t_k+1), integrate the plant, and move to step k + 1. Float math out of range
         (one run) ends the run as diverged at k."""
@@ -268,7 +271,8 @@ class GridRows:
     law); a time off the grid is evaluated alone. For nodes that answer sim time: the
     controller's reference, the fault injector's schedule."""
 
-    def __init__(self, rows: Callable[[np.ndarray], np.ndarray], dt: float, size: int = 1000):
+    def __init__(self, rows: Callable[[np.ndarray], np.ndarray], dt: float,
+                 size: int = 1000) -> None:
         self.rows, self.dt, self.size = rows, dt, size
         self.k0, self.cache = 0, []
 
@@ -315,7 +319,7 @@ class _Groups:
     """Runs that share a key: ``first`` holds one run per key, ``spread`` copies per-key
     values (last axis) back out to every run."""
 
-    def __init__(self, keys: list[str]):
+    def __init__(self, keys: list[str]) -> None:
         index: dict[str, int] = {}
         self.inverse = np.array([index.setdefault(k, len(index)) for k in keys])
         self.first = [keys.index(k) for k in index]

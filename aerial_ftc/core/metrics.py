@@ -34,8 +34,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike, DTypeLike
 
 CHANNELS = ("x", "y", "z", "roll", "pitch", "yaw")
 #: the settling bands of docs/metrics.md: |e| within these is "in the band"
@@ -95,7 +97,7 @@ class MetricsAccumulator:
 
     def __init__(self, dt: float, events: list[list[tuple[float, str]]], *,
                  band_position: float = POSITION_BAND_M, band_angle: float = ATTITUDE_BAND_RAD,
-                 estimation_band: float = 0.05, step_threshold: float = 0.01):
+                 estimation_band: float = 0.05, step_threshold: float = 0.01) -> None:
         self.dt = _positive(dt, "dt", "s")
         self.band_position = _positive(band_position, "band_position", "m")
         self.band_angle = _positive(band_angle, "band_angle", "rad")
@@ -148,8 +150,9 @@ class MetricsAccumulator:
         self._pending = np.full(3 * n, -1, dtype=np.int64)
         self._steps: list[np.ndarray] = []
 
-    def update(self, k0: int, error, lifts=None, saturated=None, rho=None, rho_hat=None,
-               valid=None) -> None:
+    def update(self, k0: int, error: ArrayLike, lifts: ArrayLike | None = None,
+               saturated: ArrayLike | None = None, rho: ArrayLike | None = None,
+               rho_hat: ArrayLike | None = None, valid: ArrayLike | None = None) -> None:
         """Add the samples ``k0 .. k0 + Tb - 1`` of every run.
 
         Blocks arrive in order without gaps; an optional input is given in every block or
@@ -347,7 +350,7 @@ class MetricsAccumulator:
         self._pending[col] = -1
         self._pending[col[~closed]] = k_step[~closed]
 
-    def result(self) -> list[dict]:
+    def result(self) -> list[dict[str, Any]]:
         """Metrics of every run so far, one JSON-ready dict per run.
 
         Returns
@@ -420,8 +423,10 @@ class MetricsAccumulator:
                 for i, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:]))}
 
 
-def metrics_from_series(dt: float, events: list[tuple[float, str]], error, lifts=None,
-                        saturated=None, rho=None, rho_hat=None) -> dict:
+def metrics_from_series(dt: float, events: list[tuple[float, str]], error: ArrayLike,
+                        lifts: ArrayLike | None = None, saturated: ArrayLike | None = None,
+                        rho: ArrayLike | None = None,
+                        rho_hat: ArrayLike | None = None) -> dict[str, Any]:
     """Metrics of one run from its whole series.
 
     Parameters
@@ -451,7 +456,7 @@ def metrics_from_series(dt: float, events: list[tuple[float, str]], error, lifts
     return accumulator.result()[0]
 
 
-def _positive(value, name: str, unit: str) -> float:
+def _positive(value: Any, name: str, unit: str) -> float:
     """``value`` as a finite float > 0, else ValueError naming the parameter."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ValueError(f"{name}: must be a number, got {type(value).__name__} {value!r}")
@@ -461,7 +466,7 @@ def _positive(value, name: str, unit: str) -> float:
     return float(value)
 
 
-def _checked_events(events) -> list[list[tuple[float, str]]]:
+def _checked_events(events: Any) -> list[list[tuple[float, str]]]:
     """The per-run event lists as lists of (float, str), checked to be sorted and >= 0."""
     if isinstance(events, (str, bytes)) or not isinstance(events, Sequence) or not events:
         raise ValueError("events: must be a non-empty list with one event list per run")
@@ -485,8 +490,8 @@ def _checked_events(events) -> list[list[tuple[float, str]]]:
     return checked
 
 
-def _block(value, name: str, middle: tuple[int, ...], n_runs: int, tb: int | None = None,
-           dtype=float):
+def _block(value: ArrayLike | None, name: str, middle: tuple[int, ...], n_runs: int,
+           tb: int | None = None, dtype: DTypeLike = float) -> np.ndarray | None:
     """``value`` as an array of shape (Tb, *middle, N), or None; ValueError on a wrong shape."""
     if value is None:
         return None
@@ -498,13 +503,14 @@ def _block(value, name: str, middle: tuple[int, ...], n_runs: int, tb: int | Non
     return array
 
 
-def _number(value) -> float | None:
+def _number(value: float) -> float | None:
     """A metric as a JSON number, None where it is undefined (NaN)."""
     return None if np.isnan(value) else float(value)
 
 
-def estimation_after_steps(dt: float, rho, rho_hat, *, settle_s: float = 0.5,
-                           step_threshold: float = 0.01, rmse_from_s: float | None = None) -> dict:
+def estimation_after_steps(dt: float, rho: ArrayLike, rho_hat: ArrayLike, *,
+                           settle_s: float = 0.5, step_threshold: float = 0.01,
+                           rmse_from_s: float | None = None) -> dict[str, dict[str, Any]]:
     """How well a fault estimate holds once it has had time to converge, per channel.
 
     For every step change of the true ρ (a sample with ``|Δρ| > step_threshold``), the largest
@@ -529,7 +535,8 @@ def estimation_after_steps(dt: float, rho, rho_hat, *, settle_s: float = 0.5,
         bounds = steps + [len(rho)]
         per_step = [float(err[a + settle:b, c].max()) if a + settle < b else None
                     for a, b in zip(bounds[:-1], bounds[1:])]
-        start = int(round(rmse_from_s / dt)) if rmse_from_s is not None else (steps[0] if steps else 0)
+        start = (int(round(rmse_from_s / dt)) if rmse_from_s is not None
+                 else (steps[0] if steps else 0))
         out[name] = {
             "step_times_s": [k * dt for k in steps],
             "per_step": per_step,

@@ -27,9 +27,10 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import config as cfg
-from .backend import ARRAY, SCALAR
+from .backend import ARRAY, SCALAR, Backend, Value, Vector
 from .rotations import body_rates, euler_rates
 
 #: Table 1 of the paper, plus the values the paper leaves open (docs/model.md says why).
@@ -70,12 +71,13 @@ class PlantConfig:
         v = cfg.mapping(value, path, ("model", *TABLE1))
         model = v.get("model", "quadrotor")
         if not isinstance(model, str) or (model not in PLANTS and ":" not in model):
-            cfg.choice(model, cfg.join(path, "model"), (*PLANTS, "or module:Class of your own plant"))
+            cfg.choice(model, cfg.join(path, "model"),
+                       (*PLANTS, "or module:Class of your own plant"))
         try:
             plant_factory(model)
         except (LookupError, ValueError) as exc:
-            raise cfg.ConfigError(cfg.join(path, "model"), f"{exc} (docs/architecture.md says how to "
-                                  "write a plant)") from None
+            raise cfg.ConfigError(cfg.join(path, "model"), f"{exc} (docs/architecture.md says "
+                                  "how to write a plant)") from None
         values: dict[str, Any] = {}
         for key, default in TABLE1.items():
             field_path, given = cfg.join(path, key), v.get(key, default)
@@ -92,7 +94,7 @@ class PlantConfig:
                                   f"g = {plant.gravity:g}; raise lift_max")
         return plant
 
-    def as_mapping(self) -> dict:
+    def as_mapping(self) -> dict[str, Any]:
         """The section as a scenario file writes it (``metrics.json`` keeps it)."""
         return {"model": self.model, **{k: list(getattr(self, k)) if k == "inertia"
                                         else getattr(self, k) for k in TABLE1}}
@@ -103,12 +105,12 @@ class PlantParams:
     """Physical parameters in the backend's form: floats for one vehicle (:meth:`of`), ``(N,)``
     arrays for a batch of N (:meth:`batch`). Fields as in :class:`PlantConfig`."""
 
-    mass: Any
-    arm_length: Any
-    inertia: tuple
-    gravity: Any
-    yaw_coefficient: Any
-    lift_max: Any
+    mass: Value
+    arm_length: Value
+    inertia: tuple[Value, Value, Value]
+    gravity: Value
+    yaw_coefficient: Value
+    lift_max: Value
 
     @classmethod
     def of(cls, plant: PlantConfig) -> PlantParams:
@@ -121,8 +123,8 @@ class PlantParams:
         return cls._stacked(list(plants), ARRAY)
 
     @classmethod
-    def _stacked(cls, plants: list[PlantConfig], xp) -> PlantParams:
-        def per_run(name: str):
+    def _stacked(cls, plants: list[PlantConfig], xp: Backend) -> PlantParams:
+        def per_run(name: str) -> Value:
             return xp.param([getattr(p, name) for p in plants])
         return cls(mass=per_run("mass"), arm_length=per_run("arm_length"),
                    inertia=tuple(per_run("inertia")), gravity=per_run("gravity"),
@@ -134,14 +136,14 @@ class PlantParams:
         return not isinstance(self.mass, float)
 
     @property
-    def gyro(self) -> tuple:
+    def gyro(self) -> tuple[Value, Value, Value]:
         """Coefficients of the gyroscopic terms of eq. (2):
         ((Iy - Iz)/Ix, (Iz - Ix)/Iy, (Ix - Iy)/Iz)."""
         ix, iy, iz = self.inertia
         return ((iy - iz) / ix, (iz - ix) / iy, (ix - iy) / iz)
 
     @property
-    def hover_lift(self):
+    def hover_lift(self) -> Value:
         """Lift of each rotor in hover, m g / 4 (N)."""
         return self.mass * self.gravity / 4.0
 
@@ -156,7 +158,7 @@ class Mixer:
     roll/pitch (the priority of PX4 and ArduPilot: attitude control is kept longest).
     """
 
-    def __init__(self, params: PlantParams, xp=SCALAR):
+    def __init__(self, params: PlantParams, xp: Backend = SCALAR) -> None:
         self.xp = xp
         ix, iy, iz = params.inertia
         arm, c = params.arm_length, params.yaw_coefficient         # l and c of eq. (1)
@@ -164,19 +166,21 @@ class Mixer:
         self._roll, self._pitch, self._yaw = arm / ix, arm / iy, c / iz    # eq. (1) rows
         self._to_a, self._to_b, self._to_y = ix / arm, iy / arm, iz / c    # their inverses
 
-    def inputs(self, lifts):
+    def inputs(self, lifts: Vector) -> tuple[Value, Value, Value, Value]:
         """Eq. (1): lifts (L1..L4, N) -> (u0 in N, u4, u5, u6 in rad/s^2)."""
         l1, l2, l3, l4 = lifts
         return (l1 + l2 + l3 + l4, self._roll * (l4 - l2), self._pitch * (l3 - l1),
                 self._yaw * (l2 + l4 - l1 - l3))
 
-    def lifts(self, u0, u4, u5, u6):
+    def lifts(self, u0: Value, u4: Value, u5: Value,
+              u6: Value) -> tuple[Value, Value, Value, Value]:
         """Exact inverse of eq. (1), no limits: (L1, L2, L3, L4) in N."""
         a, b, y = self._to_a * u4, self._to_b * u5, self._to_y * u6
         return (0.25 * (u0 - y) - 0.5 * b, 0.25 * (u0 + y) - 0.5 * a,
                 0.25 * (u0 - y) + 0.5 * b, 0.25 * (u0 + y) + 0.5 * a)
 
-    def allocate(self, u0, u4, u5, u6):
+    def allocate(self, u0: Value, u4: Value, u5: Value, u6: Value
+                 ) -> tuple[tuple[Value, Value, Value, Value], Value]:
         """Lifts for the commanded (u0, u4, u5, u6), each kept in [0, lift_max].
 
         Returns ``((L1, L2, L3, L4), saturated)``; ``saturated`` is true where thrust, yaw or
@@ -196,7 +200,8 @@ class Mixer:
         k_y = xp.clip((lmax - 0.5 * (xp.abs(a) + xp.abs(b))) / xp.maximum(0.5 * xp.abs(y), 1e-12),
                       0.0, 1.0)
         y = k_y * y
-        v1, v2, v3, v4 = -0.5 * b - 0.25 * y, -0.5 * a + 0.25 * y, 0.5 * b - 0.25 * y, 0.5 * a + 0.25 * y
+        v1, v2, v3, v4 = (-0.5 * b - 0.25 * y, -0.5 * a + 0.25 * y,
+                          0.5 * b - 0.25 * y, 0.5 * a + 0.25 * y)
         # 3. Thrust takes what is left: the common offset that keeps every rotor in range.
         lo = -xp.minimum(xp.minimum(v1, v2), xp.minimum(v3, v4))
         hi = lmax - xp.maximum(xp.maximum(v1, v2), xp.maximum(v3, v4))
@@ -223,21 +228,22 @@ class QuadrotorPlant:
 
     n_inputs = 4
 
-    def __init__(self, params: PlantParams, dt: float, xp=SCALAR):
+    def __init__(self, params: PlantParams, dt: float, xp: Backend = SCALAR) -> None:
         self.params, self.dt, self.xp = params, dt, xp
         self.mixer = Mixer(params, xp)
         self._gyro = params.gyro
 
-    def from_output(self, y):
+    def from_output(self, y: Vector) -> Vector:
         """Internal state from the paper-convention state."""
         y = self.xp.rows(y)
         return self.xp.vector([*y[:9], *body_rates(self.xp, y[3], y[4], *y[9:12])])
 
-    def output(self, x):
+    def output(self, x: Vector) -> Vector:
         """Paper-convention state (Euler-angle rates in place of body rates)."""
         return self.xp.vector([*x[:9], *euler_rates(self.xp, x[3], x[4], *x[9:12])])
 
-    def applied_lifts(self, lifts, rotor_gain=None, rotor_stuck=None):
+    def applied_lifts(self, lifts: Vector, rotor_gain: Vector | None = None,
+                      rotor_stuck: Vector | None = None) -> list[Value]:
         """Lifts the rotors deliver: the command clipped to [0, lift_max], times the rotor's
         gain, or its stuck value where it is stuck (NaN = not stuck)."""
         xp, lmax = self.xp, self.params.lift_max
@@ -248,7 +254,9 @@ class QuadrotorPlant:
             out = [xp.where(s == s, s, li) for li, s in zip(out, rotor_stuck)]
         return out
 
-    def held_inputs(self, lifts, rho, disturbance, rotor_gain=None, rotor_stuck=None):
+    def held_inputs(self, lifts: Vector, rho: Vector, disturbance: Vector,
+                    rotor_gain: Vector | None = None, rotor_stuck: Vector | None = None
+                    ) -> tuple[Value, tuple[Value, Value, Value], tuple[Value, Value, Value]]:
         """Inputs held over one step: (u0/m, linear acceleration offset (3), angular input (3)).
 
         rho : (rho4, rho5, rho6) of eq. (5). disturbance : tau + d per channel (6), m/s^2 and
@@ -258,9 +266,10 @@ class QuadrotorPlant:
         p = self.params
         d = disturbance
         return (u0 / p.mass, (d[0], d[1], d[2] - p.gravity),
-                ((1.0 - rho[0]) * u4 + d[3], (1.0 - rho[1]) * u5 + d[4], (1.0 - rho[2]) * u6 + d[5]))
+                ((1.0 - rho[0]) * u4 + d[3], (1.0 - rho[1]) * u5 + d[4],
+                 (1.0 - rho[2]) * u6 + d[5]))
 
-    def derivative(self, x, held):
+    def derivative(self, x: Vector, held: tuple[Any, ...]) -> Vector:
         """Time derivative of the internal state under held inputs."""
         xp = self.xp
         _, _, _, phi, theta, psi, vx, vy, vz, p, q, r = x
@@ -280,7 +289,7 @@ class QuadrotorPlant:
             g1 * q * r + a4, g2 * p * r + a5, g3 * p * q + a6,          # Euler's equations
         ])
 
-    def step(self, x, held):
+    def step(self, x: Vector, held: tuple[Any, ...]) -> Vector:
         """One RK4 step of ``dt`` under held inputs."""
         return rk4(self.derivative, self.xp, x, held, self.dt)
 
@@ -295,24 +304,26 @@ class DecoupledPlant:
 
     n_inputs = 6
 
-    def __init__(self, params: PlantParams, dt: float, xp=SCALAR):
+    def __init__(self, params: PlantParams, dt: float, xp: Backend = SCALAR) -> None:
         self.params, self.dt, self.xp = params, dt, xp
         self._gyro = params.gyro
 
-    def from_output(self, y):
+    def from_output(self, y: Vector) -> Vector:
         return self.xp.vector(self.xp.rows(y))
 
-    def output(self, x):
+    def output(self, x: Vector) -> Vector:
         return x
 
-    def held_inputs(self, u, rho, disturbance, rotor_gain=None, rotor_stuck=None):
+    def held_inputs(self, u: Vector, rho: Vector, disturbance: Vector,
+                    rotor_gain: Vector | None = None, rotor_stuck: Vector | None = None
+                    ) -> tuple[tuple[Value, Value, Value], tuple[Value, Value, Value]]:
         """Held inputs of eq. (5): (linear acceleration (3), angular acceleration (3))."""
         p, d = self.params, disturbance
         return ((u[0] / p.mass + d[0], u[1] / p.mass + d[1], u[2] / p.mass - p.gravity + d[2]),
                 ((1.0 - rho[0]) * u[3] + d[3], (1.0 - rho[1]) * u[4] + d[4],
                  (1.0 - rho[2]) * u[5] + d[5]))
 
-    def derivative(self, x, held):
+    def derivative(self, x: Vector, held: tuple[Any, ...]) -> Vector:
         _, _, _, _, _, _, vx, vy, vz, dphi, dtheta, dpsi = x
         (lx, ly, lz), (a4, a5, a6) = held
         g1, g2, g3 = self._gyro
@@ -321,11 +332,12 @@ class DecoupledPlant:
                                g2 * dphi * dpsi + a5,
                                g3 * dphi * dtheta + a6])
 
-    def step(self, x, held):
+    def step(self, x: Vector, held: tuple[Any, ...]) -> Vector:
         return rk4(self.derivative, self.xp, x, held, self.dt)
 
 
-def rk4(f, xp, x, held, h: float):
+def rk4(f: Callable[[Vector, Any], Vector], xp: Backend, x: Vector, held: Any,
+        h: float) -> Vector:
     """Classical fourth-order Runge-Kutta step of ``x' = f(x, held)``."""
     k1 = f(x, held)
     k2 = f(xp.axpy(x, 0.5 * h, k1), held)
@@ -348,23 +360,25 @@ class Plant(Protocol):
     #: 4: the command is the rotor lifts L1..L4 (N); 6: the virtual inputs u1..u6 of eq. (5)
     n_inputs: int
 
-    def from_output(self, y) -> Any:
+    def from_output(self, y: Vector) -> Any:
         """The internal state of the paper-convention state ``y`` (the initial state)."""
 
-    def output(self, x) -> Any:
+    def output(self, x: Any) -> Vector:
         """The paper-convention state (12 components) of the internal state ``x``."""
 
-    def held_inputs(self, command, rho, disturbance, rotor_gain=None, rotor_stuck=None) -> Any:
+    def held_inputs(self, command: Vector, rho: Vector, disturbance: Vector,
+                    rotor_gain: Vector | None = None, rotor_stuck: Vector | None = None) -> Any:
         """The inputs held over one step: the ``command``, the channel faults ``rho`` (3, eq. 5),
         the disturbance tau + d (6: m/s^2, rad/s^2) and, where the scenario has rotor faults,
         each rotor's lift gain and stuck lift (4, NaN: not stuck)."""
 
-    def step(self, x, held) -> Any:
+    def step(self, x: Any, held: Any) -> Any:
         """The internal state one step ``dt`` later under ``held`` inputs."""
 
 
 #: the plants a scenario can name in ``plant.model``
-PLANTS: dict[str, Callable[..., Plant]] = {"quadrotor": QuadrotorPlant, "decoupled": DecoupledPlant}
+PLANTS: dict[str, Callable[..., Plant]] = {"quadrotor": QuadrotorPlant,
+                                           "decoupled": DecoupledPlant}
 
 
 def register_plant(name: str, factory: Callable[..., Plant]) -> None:
@@ -374,9 +388,11 @@ def register_plant(name: str, factory: Callable[..., Plant]) -> None:
     if getattr(factory, "n_inputs", None) not in (4, 6):
         raise ValueError(f"plant {name!r}: n_inputs must be 4 (rotor lifts) or 6 (u1..u6 of "
                          f"eq. 5), got {getattr(factory, 'n_inputs', None)!r}")
-    missing = [m for m in ("from_output", "output", "held_inputs", "step") if not callable(getattr(factory, m, None))]
+    missing = [m for m in ("from_output", "output", "held_inputs", "step")
+               if not callable(getattr(factory, m, None))]
     if missing:
-        raise ValueError(f"plant {name!r} lacks {', '.join(missing)} (the Plant interface, docs/architecture.md)")
+        raise ValueError(f"plant {name!r} lacks {', '.join(missing)} (the Plant interface, "
+                         "docs/architecture.md)")
     PLANTS[name] = factory
 
 
@@ -403,7 +419,7 @@ def takes_lifts(model: str) -> bool:
     return plant_factory(model).n_inputs == 4
 
 
-def at_limit(lifts, lift_max, tolerance: float = 1e-9):
+def at_limit(lifts: ArrayLike, lift_max: Value, tolerance: float = 1e-9) -> np.ndarray:
     """Rotor saturation, the one definition every metric uses: any lift at 0 or at ``lift_max``
     (within ``tolerance``, N), per sample. ``lifts`` (T, 4) for one run, (T, 4, N) for a batch
     (``lift_max`` then a float or (N,)); returns (T,) or (T, N) bool."""

@@ -1,4 +1,5 @@
-"""Rotor lifts to normalized motor commands: the static thrust curve of a rotor (docs/hardware.md)."""
+"""Rotor lifts to normalized motor commands: the static thrust curve of a rotor
+(docs/hardware.md)."""
 
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ class ThrustCurve:
     factor: float = 0.8
     idle: float = 0.05
 
-    def check(self):
+    def check(self) -> None:
         if not self.lift_max > 0.0:
             raise ValueError(f"thrust_curve.lift_max must be > 0 N, got {self.lift_max}")
         if not 0.0 <= self.factor <= 1.0:

@@ -32,7 +32,8 @@ class Noise:
         Gaussian only: samples clipped to [-clip, clip] (units of the state).
     """
 
-    def __init__(self, kind: str, scale: Sequence[float], seed: int, clip: float | None = None):
+    def __init__(self, kind: str, scale: Sequence[float], seed: int,
+                 clip: float | None = None) -> None:
         self.kind, self.clip, self.seed = kind, clip, seed
         self.scale = np.asarray(scale, dtype=float)
 
@@ -49,7 +50,7 @@ class NoiseStream:
     """One run's noise samples, drawn in sequence: ``sample(a)`` then ``sample(b)`` gives the
     same numbers as ``sample(a + b)``."""
 
-    def __init__(self, noise: Noise, rng: np.random.Generator):
+    def __init__(self, noise: Noise, rng: np.random.Generator) -> None:
         self.noise, self.rng = noise, rng
 
     def sample(self, n: int) -> np.ndarray:

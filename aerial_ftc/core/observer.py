@@ -33,13 +33,14 @@ adapts on the innovation y_k - xhat_k.
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 
 from . import config as cfg
-from .backend import Component, per_axis
+from .backend import Backend, Component, Value, Vector, per_axis
 from .model import Mixer, PlantParams, takes_lifts
 from .rotations import body_rates, euler_rates, wrap_angle
 
@@ -58,7 +59,7 @@ _PAPER = {
 OBSERVER_DEFAULTS = {
     "adaptive": {
         **_PAPER,
-        "delta": 0.1,                   # smoothed sign of eq. (10); the paper's 0.001 is below the noise
+        "delta": 0.1,                   # smoothed sign of eq. (10); paper: 0.001, below the noise
         "rho_max": 0.9,                 # projection bound (< 1)
         "u_min": [2.0, 2.0, 2.0],       # rad/s^2, adaptation gate on |u_i|
         "normalization": 2.0,           # rad/s^2, u_n of the normalized gradient (0: off)
@@ -164,7 +165,8 @@ def parse_observer(value: Any, path: str) -> ObserverConfig:
     def get(key: str, **limits: Any) -> float:
         return cfg.number(v.get(key, defaults[key]), cfg.join(path, key), **limits)
 
-    out: dict[str, Any] = {key: get(key, low=0.0, low_open=True) for key in ("alpha", "P", "Q", "o", "chi")}
+    out: dict[str, Any] = {key: get(key, low=0.0, low_open=True)
+                           for key in ("alpha", "P", "Q", "o", "chi")}
     out["rho_max"] = get("rho_max", low=0.0, high=1.0, high_open=True)
     out["normalization"] = get("normalization", low=0.0, unit="rad/s^2")
     out["input_filter_hz"] = get("input_filter_hz", low=0.0, unit="Hz")
@@ -185,11 +187,13 @@ def parse_observer(value: Any, path: str) -> ObserverConfig:
         mask[[i, i, i + 3, i + 3], [i, i + 3, i, i + 3]] = True
     if np.any(h[~mask] != 0.0):
         raise cfg.ConfigError(hpath, "may couple a channel's angle and rate only (entries (i, i), "
-                              "(i, i+3), (i+3, i), (i+3, i+3)); cross-channel gains are not supported")
+                              "(i, i+3), (i+3, i), (i+3, i+3)); cross-channel gains are not "
+                              "supported")
     lhs = eq8_residual(h, out["P"], 0.0, out["o"], out["chi"])
     if np.linalg.eigvalsh(0.5 * (lhs + lhs.T)).max() >= 0.0:
         raise cfg.ConfigError(hpath, "with this P, o and chi, eq. (8) has no Q > 0: "
-                              "(A - HC)^T P + P (A - HC) + PP/o + o chi^2 I must be negative definite")
+                              "(A - HC)^T P + P (A - HC) + PP/o + o chi^2 I must be negative "
+                              "definite")
     out["H"] = tuple(tuple(row) for row in h.tolist())
     return (AdaptiveObserverConfig if kind == "adaptive" else BaselineObserverConfig)(**out)
 
@@ -207,13 +211,14 @@ class FaultObserver(Component):
     ``(rhohat (3), dhat (3))``.
     """
 
-    def _build(self, configs: list, params: PlantParams, dt: float, xp, *, lifts: bool = True) -> None:
+    def _build(self, configs: list[BaselineObserverConfig | AdaptiveObserverConfig],
+               params: PlantParams, dt: float, xp: Backend, *, lifts: bool = True) -> None:
         self.xp, self.dt, self.params = xp, dt, params
         self.quadrotor = lifts
         self.mixer = Mixer(params, xp) if lifts else None
         self.estimate_disturbance = isinstance(configs[0], AdaptiveObserverConfig)
 
-        def per_run(values):
+        def per_run(values: Iterable[float]) -> Value:
             return xp.param(list(values))
         # 2 alpha g_i e_y = 2 alpha p e_rate (eq. 9 with G = B^T P)
         self.rate_gain = per_run(c.alpha for c in configs) * per_run(c.P for c in configs) * 2.0
@@ -227,9 +232,11 @@ class FaultObserver(Component):
             self.kappa_dead_zone = per_run(c.kappa_dead_zone for c in configs)
             self.kappa_max = per_run(c.kappa_max for c in configs)
         self.fafe = per_run(c.fafe for c in configs)
-        self.fafe_alpha = 1.0 - np.exp(-2.0 * np.pi * per_run(c.fafe_filter_hz for c in configs) * dt)
+        self.fafe_alpha = 1.0 - np.exp(-2.0 * np.pi * per_run(c.fafe_filter_hz for c in configs)
+                                       * dt)
         if any(c.input_filter_hz != configs[0].input_filter_hz for c in configs):
-            raise cfg.ConfigError("observer.input_filter_hz", "must be the same for every run of a batch")
+            raise cfg.ConfigError("observer.input_filter_hz",
+                                  "must be the same for every run of a batch")
         hz = configs[0].input_filter_hz
         self.in_alpha = 1.0 if hz <= 0 else 1.0 - float(np.exp(-2.0 * np.pi * hz * dt))
         self.y_f = self.u_f = None
@@ -240,7 +247,7 @@ class FaultObserver(Component):
         self.h_rr = tuple(h[i + 3][i + 3] for i in range(3))
         self.reset()
 
-    def angular_input(self, command):
+    def angular_input(self, command: Vector | None) -> tuple[Value, Value, Value]:
         """The input u of eq. (7): (u4, u5, u6) that ``command`` asks of the plant, by eq. (1)
         on rotor lifts; zero before the first command."""
         if command is None:
@@ -250,7 +257,7 @@ class FaultObserver(Component):
             return self.mixer.inputs(command)[1:]
         return tuple(command[3:])
 
-    def reset(self):
+    def reset(self) -> None:
         zero = 0.0 * self.params.mass
         self.rho_hat = [zero, zero, zero]
         self.d_hat = [zero, zero, zero]
@@ -259,16 +266,18 @@ class FaultObserver(Component):
         self.de_w = [zero, zero, zero]   # filtered derivative of the rate innovation (FAFE)
         self.innovation = None  # y - yhat at the previous step
 
-    def _measured(self, y):
+    def _measured(self, y: Vector) -> tuple[tuple[Value, Value, Value], tuple[Value, Value, Value]]:
         """(angles, rates) of the attitude subsystem: body rates on the quadrotor."""
         angles = (y[3], y[4], y[5])
         if self.quadrotor:
             return angles, body_rates(self.xp, y[3], y[4], y[9], y[10], y[11])
         return angles, (y[9], y[10], y[11])
 
-    def update(self, y, command):
-        """One sample: propagate x-hat by eq. (7) over the last step with the command that acted,
-        then adapt rho-hat by eq. (9) (gated, projected) and d-hat by eq. (10) on the innovation."""
+    def update(self, y: Vector, command: Vector | None) -> tuple[list[Value], list[Value]]:
+        """One sample: propagate x-hat by eq. (7) (eps(x-hat) of eq. 6) over the last step with
+        the command that acted (its input u by eq. 1 on rotor lifts), then adapt rho-hat by
+        eq. (9) (gated, projected) and d-hat by eq. (10) on the innovation. Returns
+        ``(rho_hat (3), d_hat (3))``."""
         xp, dt = self.xp, self.dt
         u = self.angular_input(command)
         angles, rates = self._measured(y)
@@ -298,14 +307,18 @@ class FaultObserver(Component):
         e_w = [m - w for m, w in zip(rates, w_new)]
         prev_e_w = self.innovation[1]
         self.x_hat, self.innovation = (a_new, w_new), (e_a, e_w)
-        self.de_w = [d + self.fafe_alpha * ((ew - pw) / dt - d) for d, ew, pw in zip(self.de_w, e_w, prev_e_w)]
+        self.de_w = [d + self.fafe_alpha * ((ew - pw) / dt - d)
+                     for d, ew, pw in zip(self.de_w, e_w, prev_e_w)]
         # eq. (9) (+ FAFE term) with the gate on |u_i| and the projection into [0, rho_max]
         self.rho_hat = [xp.clip(rh - dt * xp.where(xp.abs(ui) > umin, 1.0, 0.0) * self.rate_gain
-                                * (ew + self.fafe * dew) * ui / (1.0 + self.inv_un2 * ui * ui), 0.0, self.rho_max)
-                        for rh, ui, umin, ew, dew in zip(self.rho_hat, u, self.u_min, e_w, self.de_w)]
+                                * (ew + self.fafe * dew) * ui / (1.0 + self.inv_un2 * ui * ui),
+                                0.0, self.rho_max)
+                        for rh, ui, umin, ew, dew in
+                        zip(self.rho_hat, u, self.u_min, e_w, self.de_w)]
         if self.estimate_disturbance:
             # eq. (10), e_d approximated by the rate innovation; kappahat with a dead zone
-            self.kappa_hat = [xp.minimum(k + dt * self.sigma * xp.maximum(xp.abs(ed) - self.kappa_dead_zone, 0.0),
+            self.kappa_hat = [xp.minimum(k + dt * self.sigma
+                                         * xp.maximum(xp.abs(ed) - self.kappa_dead_zone, 0.0),
                                          self.kappa_max)
                               for k, ed in zip(self.kappa_hat, e_w)]
             self.d_hat = [dh + dt * (k + self.nu) * ed / (xp.abs(ed) + self.delta)
@@ -313,11 +326,13 @@ class FaultObserver(Component):
         return self.rho_hat, self.d_hat
 
 
-def make_observer(configs, params: PlantParams, dt: float, plant_model: str) -> FaultObserver | None:
+def make_observer(configs: Sequence[ObserverConfig], params: PlantParams, dt: float,
+                  plant_model: str) -> FaultObserver | None:
     """The observer of one run or of a batch (one type for all), or None for ``type: none``."""
     kinds = {c.type for c in configs}
     if len(kinds) != 1:
-        raise cfg.ConfigError("observer.type", f"a batch must use one observer type, got {sorted(kinds)}")
+        raise cfg.ConfigError("observer.type",
+                              f"a batch must use one observer type, got {sorted(kinds)}")
     if kinds.pop() == "none":
         return None
     lifts = takes_lifts(plant_model)

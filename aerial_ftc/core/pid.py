@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 from . import config as cfg
-from .backend import Component, per_axis
+from .backend import Backend, Component, Value, Vector, per_axis
 from .cascade import LowPass, attitude_from_force, body_acceleration
 from .model import Mixer, PlantParams
 from .rotations import wrap_angle
@@ -78,7 +78,8 @@ class PidConfig:
         for loop in ("position", "attitude", "rate"):
             lp = cfg.join(path, loop)
             given = cfg.mapping(v.get(loop), lp, PID_DEFAULTS[loop])
-            loops[loop] = {k: cfg.axes(given.get(k, d), cfg.join(lp, k), low=0.0, unit=_UNITS[loop, k])
+            loops[loop] = {k: cfg.axes(given.get(k, d), cfg.join(lp, k), low=0.0,
+                                       unit=_UNITS[loop, k])
                            for k, d in PID_DEFAULTS[loop].items()}
             if not all(loops[loop]["kp"]):
                 raise cfg.ConfigError(cfg.join(lp, "kp"), "must be > 0 on every axis (a zero "
@@ -90,7 +91,8 @@ class PidConfig:
         if not all(r > 0 for r in rate_max):
             raise cfg.ConfigError(cfg.join(path, "rate_max"), "must be > 0 on every axis")
         return cls(position=PidPositionGains(**loops["position"]),
-                   attitude=PidAttitudeGains(**loops["attitude"]), rate=PidRateGains(**loops["rate"]),
+                   attitude=PidAttitudeGains(**loops["attitude"]),
+                   rate=PidRateGains(**loops["rate"]),
                    tilt_max_deg=tilt, rate_max=rate_max,
                    filter_hz=cfg.number(v.get("filter_hz", PID_DEFAULTS["filter_hz"]),
                                         cfg.join(path, "filter_hz"), low=0.0, unit="Hz"))
@@ -113,13 +115,14 @@ class CascadedPID(Component):
     params, dt, lifts=True)`` for a batch; ``lifts``: the plant takes rotor lifts.
     """
 
-    def _build(self, configs: list[PidConfig], params: PlantParams, dt: float, xp, *,
+    def _build(self, configs: list[PidConfig], params: PlantParams, dt: float, xp: Backend, *,
                lifts: bool = True) -> None:
         self.xp, self.dt, self.params = xp, dt, params
         self.quadrotor = lifts
         self.mixer = Mixer(params, xp) if lifts else None
         first = configs[0]
-        for name, same in (("tilt_max_deg", all(c.tilt_max_deg == first.tilt_max_deg for c in configs)),
+        for name, same in (("tilt_max_deg",
+                            all(c.tilt_max_deg == first.tilt_max_deg for c in configs)),
                            ("filter_hz", all(c.filter_hz == first.filter_hz for c in configs))):
             if not same:
                 raise cfg.ConfigError(cfg.join("controller", name),
@@ -156,10 +159,13 @@ class CascadedPID(Component):
         self.thrust = zero
         self.desaturated = self.limited
 
-    def update(self, t, y, ref, rho_hat=None):
+    def update(self, t: float, y: Vector, ref: Vector, rho_hat: Vector | None = None
+               ) -> tuple[Value, ...]:
         """The plant's command answering the measured state ``y`` (paper convention, 12) and the
         reference row ``ref`` (x_d y_d z_d psi_d and their rates); ``rho_hat`` is not used (the
-        PID does not compensate faults)."""
+        PID does not compensate faults). On a plant of rotor lifts the force becomes thrust and
+        attitude references by the inverse of eq. (4), and the lifts come from the inverse of
+        eq. (1), with desaturation."""
         xp, dt, p = self.xp, self.dt, self.params
         x, yy, z, phi, theta, psi, vx, vy, vz, dphi, dtheta, dpsi = self.filter(y)
         xd, yd, zd, psid, vxd, vyd, vzd, dpsid = ref
@@ -170,8 +176,10 @@ class CascadedPID(Component):
         # (arm weight, faults), not for the transient it would otherwise overshoot after
         run = xp.where(self.limited, 0.0, 1.0)
         self.i_pos = [xp.clip(i + xp.where(xp.abs(ei) < zone, run, 0.0) * ki * ei * dt, -lim, lim)
-                      for i, ki, ei, lim, zone in zip(self.i_pos, self.ki, e, self.i_limit, self.i_zone)]
-        acc = [kp * ei + kd * evi + i for kp, kd, ei, evi, i in zip(self.kp, self.kd, e, ev, self.i_pos)]
+                      for i, ki, ei, lim, zone in
+                      zip(self.i_pos, self.ki, e, self.i_limit, self.i_zone)]
+        acc = [kp * ei + kd * evi + i
+               for kp, kd, ei, evi, i in zip(self.kp, self.kd, e, ev, self.i_pos)]
         m, g = p.mass, p.gravity
         u1, u2, u3 = m * acc[0], m * acc[1], m * (acc[2] + g)
         if self.quadrotor:
@@ -181,11 +189,13 @@ class CascadedPID(Component):
             u0, phi_d, theta_d, tilt_limited = u3, 0.0 * u3, 0.0 * u3, u3 != u3
         # attitude P -> Euler-rate command -> rate PI -> Euler accelerations
         ang_err = (phi_d - phi, theta_d - theta, wrap_angle(psid - psi))
-        rate_cmd = [xp.clip(k * a, -rmax, rmax) for k, a, rmax in zip(self.k_att, ang_err, self.rate_max)]
+        rate_cmd = [xp.clip(k * a, -rmax, rmax)
+                    for k, a, rmax in zip(self.k_att, ang_err, self.rate_max)]
         rate_cmd[2] = rate_cmd[2] + dpsid   # yaw-rate feedforward of a moving yaw reference
         rate_err = [rc - r for rc, r in zip(rate_cmd, (dphi, dtheta, dpsi))]
         self.i_rate = [xp.clip(i + ki * er * dt, -lim, lim)
-                       for i, ki, er, lim in zip(self.i_rate, self.ki_rate, rate_err, self.i_rate_limit)]
+                       for i, ki, er, lim in
+                       zip(self.i_rate, self.ki_rate, rate_err, self.i_rate_limit)]
         dd = [k * er + i for k, er, i in zip(self.k_rate, rate_err, self.i_rate)]
         if self.quadrotor:
             u4, u5, u6 = body_acceleration(xp, phi, theta, dphi, dtheta, dpsi, *dd)

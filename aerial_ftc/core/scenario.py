@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
@@ -36,7 +38,8 @@ class Reference:
     positions: np.ndarray      # (W, 3) m
     yaws: np.ndarray           # (W,) rad
     interpolation: str = "step"
-    #: optional excitation added on top: amplitude (4,) of x y z (m) and yaw (rad), frequency (4,) Hz
+    #: optional excitation added on top: amplitude (4,) of x y z (m) and yaw (rad),
+    #: frequency (4,) Hz
     oscillation_amplitude: np.ndarray = field(default_factory=lambda: np.zeros(4))
     oscillation_frequency: np.ndarray = field(default_factory=lambda: np.zeros(4))
 
@@ -50,7 +53,8 @@ class Reference:
             seg = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.times) - 2)
             span = self.times[seg + 1] - self.times[seg]
             inside = (t < self.times[-1])[:, None]
-            vel = np.where(inside, (self.positions[seg + 1] - self.positions[seg]) / span[:, None], 0.0)
+            vel = np.where(inside, (self.positions[seg + 1] - self.positions[seg]) / span[:, None],
+                           0.0)
             yaw_rate = np.where(inside[:, 0], (self.yaws[seg + 1] - self.yaws[seg]) / span, 0.0)
         else:
             idx = np.searchsorted(self.times, t, side="right") - 1
@@ -59,7 +63,8 @@ class Reference:
         if self.oscillation_amplitude.any():
             w = 2.0 * np.pi * self.oscillation_frequency
             phase = np.outer(t, w)
-            wave, dwave = self.oscillation_amplitude * np.sin(phase), self.oscillation_amplitude * w * np.cos(phase)
+            wave, dwave = (self.oscillation_amplitude * np.sin(phase),
+                           self.oscillation_amplitude * w * np.cos(phase))
             pos, vel = pos + wave[:, :3], vel + dwave[:, :3]
             yaw, yaw_rate = yaw + wave[:, 3], yaw_rate + dwave[:, 3]
         return {"position": pos, "yaw": yaw, "velocity": vel, "yaw_rate": yaw_rate}
@@ -91,27 +96,27 @@ class Scenario:
     exogenous: Exogenous        # faults, arm motion, external disturbance, measurement noise
     controller: ControllerConfig
     observer: ObserverConfig
-    raw: dict = field(repr=False, default_factory=dict)
+    raw: dict[str, Any] = field(repr=False, default_factory=dict)
 
     @property
     def steps(self) -> int:
         return int(round(self.duration / self.dt))
 
-    def with_overrides(self, **changes) -> Scenario:
+    def with_overrides(self, **changes: Any) -> Scenario:
         """A re-validated copy with top-level fields replaced, e.g. ``seed=3`` or
         ``controller={"type": "pid"}``."""
         raw = copy.deepcopy(self.raw)
         raw.update({k: v for k, v in changes.items() if v is not None})
         return parse_scenario(raw)
 
-    def sections(self) -> dict:
+    def sections(self) -> dict[str, dict[str, Any]]:
         """The plant, controller and observer sections as they ran, defaults filled in (the
         ``config`` of ``metrics.json``)."""
         return {"plant": self.plant.as_mapping(), "controller": cfg.as_mapping(self.controller),
                 "observer": cfg.as_mapping(self.observer)}
 
 
-def load_scenario(path: str | Path, **overrides) -> Scenario:
+def load_scenario(path: str | Path, **overrides: Any) -> Scenario:
     """Read and validate a scenario YAML file; ``overrides`` replace top-level fields."""
     path = Path(path)
     if not path.is_file():
@@ -126,7 +131,7 @@ def load_scenario(path: str | Path, **overrides) -> Scenario:
     return parse_scenario(raw)
 
 
-def parse_scenario(raw: dict) -> Scenario:
+def parse_scenario(raw: dict[str, Any]) -> Scenario:
     """Validate a scenario mapping (see docs/scenarios.md)."""
     raw = copy.deepcopy(raw)
     cfg.mapping(raw, "", TOP_KEYS, required=("duration",))
@@ -134,7 +139,8 @@ def parse_scenario(raw: dict) -> Scenario:
     dt = cfg.number(raw.get("dt", 0.001), "dt", low=0.0, high=0.1, low_open=True, unit="s")
     steps = duration / dt
     if abs(steps - round(steps)) > 1e-6 * steps:
-        raise ConfigError("duration", f"must be a whole number of steps dt={dt:g} s, got {duration:g} s")
+        raise ConfigError("duration", f"must be a whole number of steps dt={dt:g} s, "
+                          f"got {duration:g} s")
     plant = PlantConfig.parse(raw.get("plant"))
     seed = cfg.integer(raw.get("seed", 0), "seed", low=0)
     initial_state = _initial_state(raw.get("initial_state"))
@@ -147,9 +153,10 @@ def parse_scenario(raw: dict) -> Scenario:
             isinstance(f, dict) and str(f.get("channel", "")).startswith("rotor") for f in faults):
         raise ConfigError("faults", f"rotor faults need a plant of rotor lifts (the {plant.model} "
                           "plant has no rotors)")
-    exogenous = Exogenous.from_config(faults, raw.get("arm"), disturbance, raw.get("noise"), seed=seed,
-                                      duration=duration, mass=plant.mass, inertia=np.asarray(plant.inertia),
-                                      gravity=plant.gravity, lift_max=plant.lift_max)
+    exogenous = Exogenous.from_config(faults, raw.get("arm"), disturbance, raw.get("noise"),
+                                      seed=seed, duration=duration, mass=plant.mass,
+                                      inertia=np.asarray(plant.inertia), gravity=plant.gravity,
+                                      lift_max=plant.lift_max)
     return Scenario(
         name=str(raw.get("name", "scenario")), description=str(raw.get("description", "")),
         duration=duration, dt=dt, seed=seed, plant=plant, initial_state=initial_state,
@@ -159,7 +166,7 @@ def parse_scenario(raw: dict) -> Scenario:
         raw=raw)
 
 
-def _initial_state(value) -> np.ndarray:
+def _initial_state(value: Any) -> np.ndarray:
     v = cfg.mapping(value, "initial_state", ("position", "attitude", "velocity", "attitude_rate"))
     zeros = [0.0, 0.0, 0.0]
     att = cfg.vector(v.get("attitude", zeros), "initial_state.attitude", 3, unit="rad")
@@ -172,8 +179,9 @@ def _initial_state(value) -> np.ndarray:
         cfg.vector(v.get("attitude_rate", zeros), "initial_state.attitude_rate", 3, unit="rad/s")])
 
 
-def _reference(value, duration: float) -> Reference:
-    v = cfg.mapping(value, "reference", ("position", "yaw", "waypoints", "interpolation", "oscillation"))
+def _reference(value: Any, duration: float) -> Reference:
+    v = cfg.mapping(value, "reference",
+                    ("position", "yaw", "waypoints", "interpolation", "oscillation"))
     interpolation = cfg.choice(v.get("interpolation", "step"), "reference.interpolation",
                                ("step", "linear"))
     if "waypoints" in v:
@@ -190,10 +198,12 @@ def _reference(value, duration: float) -> Reference:
             if i == 0 and t != 0.0:
                 raise ConfigError(cfg.join(path, "t"), "the first waypoint must be at t = 0")
             if times and t <= times[-1]:
-                raise ConfigError(cfg.join(path, "t"), f"must be after the previous waypoint ({times[-1]:g} s)")
+                raise ConfigError(cfg.join(path, "t"),
+                                  f"must be after the previous waypoint ({times[-1]:g} s)")
             times.append(t)
             positions.append(cfg.vector(w["position"], cfg.join(path, "position"), 3, unit="m"))
-            yaws.append(cfg.number(w.get("yaw", yaws[-1] if yaws else 0.0), cfg.join(path, "yaw"), unit="rad"))
+            yaws.append(cfg.number(w.get("yaw", yaws[-1] if yaws else 0.0), cfg.join(path, "yaw"),
+                                   unit="rad"))
     else:
         if "position" not in v:
             raise ConfigError("reference.position", "is required (or give reference.waypoints)")
@@ -208,7 +218,7 @@ def _reference(value, duration: float) -> Reference:
                      amplitude, frequency)
 
 
-def _choice_section(value, path: str, options, default: str) -> dict:
+def _choice_section(value: Any, path: str, options: Sequence[str], default: str) -> dict[str, Any]:
     if value is None:
         value = {"type": default}
     if isinstance(value, str):

@@ -6,13 +6,17 @@ the tools that measure the estimator on such streams.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from .estimator import EstimatorConfig, PoseEstimator
+from .loop import ClosedLoop
 from .model import takes_lifts
 from .rotations import (
+    Floats,
     body_from_world,
     qconj,
     qmul,
@@ -40,11 +44,11 @@ class SyntheticStreams:
     """Mocap pose and gyro samples of a true trajectory (paper-convention states), with
     Gaussian noise, each delivered ``latency_s`` after its capture (gyro: no latency)."""
 
-    def __init__(self, config: StreamConfig, seed: int = 0):
+    def __init__(self, config: StreamConfig, seed: int = 0) -> None:
         self.cfg = config
         self.rng = np.random.default_rng(seed)
 
-    def pose(self, y):
+    def pose(self, y: Floats) -> tuple[list[float], tuple[float, ...]]:
         """(position, quaternion) measured from the true state y."""
         c = self.cfg
         p = [y[i] + c.position_noise_m * self.rng.standard_normal() for i in range(3)]
@@ -52,7 +56,7 @@ class SyntheticStreams:
         noise = rotvec_quaternion((c.angle_noise_rad * self.rng.standard_normal(3)).tolist())
         return p, qnormalize(qmul(q, noise))
 
-    def gyro(self, y):
+    def gyro(self, y: Floats) -> list[float]:
         _, rates = body_from_world(y)
         return [r + self.cfg.gyro_noise_rad_s * self.rng.standard_normal() for r in rates]
 
@@ -62,11 +66,12 @@ def sample_times(rate_hz: float, duration: float, dt: float) -> list[int]:
     if rate_hz <= 0.0:
         return []
     n = int(math.floor(duration * rate_hz + 1e-9))
-    return sorted({int(round(k / rate_hz / dt)) for k in range(n + 1) if round(k / rate_hz / dt) * dt < duration})
+    return sorted({int(round(k / rate_hz / dt)) for k in range(n + 1)
+                   if round(k / rate_hz / dt) * dt < duration})
 
 
-def stream_errors(truth: np.ndarray, dt: float, stream: StreamConfig, est: EstimatorConfig, seed: int,
-             use_gyro: bool, until_s: float | None = None) -> dict:
+def stream_errors(truth: np.ndarray, dt: float, stream: StreamConfig, est: EstimatorConfig,
+                  seed: int, use_gyro: bool, until_s: float | None = None) -> dict[str, Any]:
     """The estimator's errors on a synthetic stream of the true states ``truth`` (T, 12, paper
     convention, every dt): each estimate, made when a pose arrives and predicted over the
     latency, against the true state at that moment. RMSEs are of the 3-D error vector (and
@@ -75,7 +80,8 @@ def stream_errors(truth: np.ndarray, dt: float, stream: StreamConfig, est: Estim
     streams = SyntheticStreams(stream, seed)
     T = len(truth) if until_s is None else int(until_s / dt)
     lat = int(round(stream.latency_s / dt))
-    poses = {k + lat: k for k in sample_times(stream.mocap_hz, T * dt, dt)}     # arrival step -> capture
+    # arrival step -> capture step
+    poses = {k + lat: k for k in sample_times(stream.mocap_hz, T * dt, dt)}
     gyros = set(sample_times(stream.gyro_hz, T * dt, dt)) if use_gyro else set()
     e = PoseEstimator(est)
     v_err, w_err, p_err, lag_rows = [], [], [], []
@@ -96,12 +102,14 @@ def stream_errors(truth: np.ndarray, dt: float, stream: StreamConfig, est: Estim
     v, w, p = np.array(v_err), np.array(w_err), np.array(p_err)
     skip = max(1, len(v) // 100)          # the first samples: the filter starting
     rms = lambda a: float(np.sqrt(np.mean(np.sum(a[skip:] ** 2, axis=1))))  # noqa: E731
-    return {"velocity_rmse": rms(v), "velocity_rmse_axis": np.sqrt(np.mean(v[skip:] ** 2, axis=0)).tolist(),
+    return {"velocity_rmse": rms(v),
+            "velocity_rmse_axis": np.sqrt(np.mean(v[skip:] ** 2, axis=0)).tolist(),
             "rate_rmse": rms(w), "rate_rmse_axis": np.sqrt(np.mean(w[skip:] ** 2, axis=0)).tolist(),
             "position_rmse": rms(p), "delay_s": _velocity_delay(truth, lag_rows, dt)}
 
 
-def _velocity_delay(truth, rows, dt) -> float:
+def _velocity_delay(truth: np.ndarray, rows: list[tuple[int, Sequence[float]]],
+                    dt: float) -> float:
     """The lag that best aligns the estimated velocity with the true one (s)."""
     js = np.array([j for j, _ in rows])
     est = np.array([v for _, v in rows])
@@ -125,16 +133,17 @@ class MocapSensor:
     ``estimator`` defaults to one matched to the stream (its noise figures and latency)."""
 
     def __init__(self, stream: StreamConfig | None = None, estimator: EstimatorConfig | None = None,
-                 *, seed: int | None = None):
+                 *, seed: int | None = None) -> None:
         self.stream = stream or StreamConfig()
         s = self.stream
         self.estimator_config = estimator or EstimatorConfig(
-            position_noise_m=max(s.position_noise_m, 1e-4), angle_noise_rad=max(s.angle_noise_rad, 1e-4),
+            position_noise_m=max(s.position_noise_m, 1e-4),
+            angle_noise_rad=max(s.angle_noise_rad, 1e-4),
             gyro_noise_rad_s=s.gyro_noise_rad_s, latency_s=s.latency_s)
         self.seed = seed
         self.period = 1.0 / s.mocap_hz
 
-    def start(self, loop) -> None:
+    def start(self, loop: ClosedLoop) -> None:
         if loop.params.batched or not takes_lifts(loop.model):
             raise ValueError("a mocap sensor flies one run of a plant of rotor lifts")
         scenario = loop.scenarios[0]
@@ -150,7 +159,7 @@ class MocapSensor:
     def block(self, k0: int, n: int) -> None:
         pass
 
-    def measure(self, k: int, truth):
+    def measure(self, k: int, truth: Floats) -> list[float] | None:
         if k in self.gyros:
             self.bridge.gyro(k * self.dt, self.streams.gyro(truth))
         if k in self.captures:
@@ -163,7 +172,7 @@ class MocapSensor:
             measured = world_from_body(position, quat, qrotate(qconj(quat), v_world), rates)
         return measured
 
-    def summary(self) -> dict:
+    def summary(self) -> dict[str, Any]:
         """What the run's metrics record of the stream and the estimator."""
         s = self.stream
         return {"mocap_hz": s.mocap_hz, "gyro_hz": s.gyro_hz, "latency_s": s.latency_s,

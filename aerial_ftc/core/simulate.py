@@ -16,13 +16,15 @@ import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-from .controllers import make_controller
+from .backend import Value, Vector
+from .controllers import Controller, make_controller
 from .loop import FLOAT_ERRORS, ClosedLoop, Sensor, Status, check_batch, merge_events, target_pose
 from .metrics import MetricsAccumulator, metrics_from_series
-from .model import at_limit, takes_lifts
+from .model import PlantParams, at_limit, takes_lifts
 from .observer import FaultObserver, make_observer
 from .rotations import wrap_angle
 from .scenario import Scenario
@@ -39,9 +41,9 @@ class RunResult:
     series: dict[str, np.ndarray]
     events: list[tuple[float, str]]
     windows: list[tuple[float, float, str, str]]
-    metrics: dict = field(default_factory=dict)
+    metrics: dict[str, Any] = field(default_factory=dict)
     #: the bag of a recorded ROS run: path, storage, messages per topic, size_bytes
-    recording: dict | None = None
+    recording: dict[str, Any] | None = None
 
 
 class FlightStack:
@@ -50,18 +52,20 @@ class FlightStack:
     (as over ROS, where both answer the same state at once), then the observer takes the
     measurement and the command that acted since the previous one."""
 
-    def __init__(self, controller, observer: FaultObserver | None):
+    def __init__(self, controller: Controller, observer: FaultObserver | None) -> None:
         self.controller, self.observer = controller, observer
         self.last_command = None
 
     @classmethod
-    def of(cls, scenarios: Sequence[Scenario], params, dt: float) -> FlightStack:
+    def of(cls, scenarios: Sequence[Scenario], params: PlantParams, dt: float) -> FlightStack:
         model = scenarios[0].plant.model
         return cls(make_controller([s.controller for s in scenarios], params, dt, model),
                    make_observer([s.observer for s in scenarios], params, dt, model))
 
-    def update(self, t: float, y, ref):
-        """The plant's command answering the measured state ``y`` at ``t`` with ``ref``."""
+    def update(self, t: float, y: Vector, ref: Vector) -> tuple[Value, ...]:
+        """The plant's command answering the measured state ``y`` at ``t`` with ``ref``: the
+        controller's update, given the observer's rho-hat of the previous sample (the one eq. 23
+        divides by), then the observer's update (eq. 7-10)."""
         observer = self.observer
         if observer is None:
             return self.controller.update(t, y, ref)
@@ -76,10 +80,12 @@ def simulate(scenario: Scenario, *, sensor: Sensor | None = None, chunk: int = 1
     """Run one scenario and keep its whole time series. ``sensor``: what the controller sees
     (default: the true state plus the scenario's noise; :class:`.sensors.MocapSensor` flies it
     through motion capture and the bridge's estimator)."""
-    return _run([scenario], batch=False, record=True, chunk=chunk, progress=progress, sensor=sensor)[0]
+    return _run([scenario], batch=False, record=True, chunk=chunk, progress=progress,
+                sensor=sensor)[0]
 
 
-def simulate_batch(scenarios: list[Scenario], *, chunk: int = 100, workers: int | None = None) -> list[dict]:
+def simulate_batch(scenarios: list[Scenario], *, chunk: int = 100,
+                   workers: int | None = None) -> list[dict[str, Any]]:
     """Run N scenarios at once along the run axis; returns each run's metrics.
 
     The runs must share ``dt``, ``duration``, plant model and controller type (the code path);
@@ -113,12 +119,13 @@ def simulate_many(scenarios: list[Scenario], *, workers: int | None = None) -> l
         return list(pool.map(simulate, scenarios))
 
 
-def _batch_share(job) -> list[dict]:
+def _batch_share(job: tuple[list[Scenario], int]) -> list[dict[str, Any]]:
     scenarios, chunk = job
     return [r.metrics for r in _run(scenarios, batch=True, record=False, chunk=chunk)]
 
 
-def _run(scenarios: list[Scenario], *, batch: bool, record: bool, chunk: int, progress=None,
+def _run(scenarios: list[Scenario], *, batch: bool, record: bool, chunk: int,
+         progress: Callable[[float], None] | None = None,
          sensor: Sensor | None = None) -> list[RunResult]:
     loop = ClosedLoop(scenarios, batch=batch, sensor=sensor, chunk=chunk)
     xp, dt, steps, n_runs = loop.xp, loop.dt, loop.steps, len(scenarios)
@@ -126,7 +133,8 @@ def _run(scenarios: list[Scenario], *, batch: bool, record: bool, chunk: int, pr
     controller, observer = stack.controller, stack.observer
     lifts = takes_lifts(loop.model)
     acc = MetricsAccumulator(dt, loop.events)
-    shapes = {"state": (12,), "measured": (12,), "command": (loop.plant.n_inputs,), "u": (6,), "thrust": ()}
+    shapes = {"state": (12,), "measured": (12,), "command": (loop.plant.n_inputs,), "u": (6,),
+              "thrust": ()}
     if observer is not None:
         shapes.update(rho_hat=(3,), d_hat=(3,))
     internals = getattr(controller, "internals", ())
@@ -150,7 +158,8 @@ def _run(scenarios: list[Scenario], *, batch: bool, record: bool, chunk: int, pr
                     if fresh is not None:
                         measured = fresh
                         command = stack.update(block.t[i], measured, loop.reference())
-                    elif command is None:          # nothing measured yet: hover, as the plant starts
+                    elif command is None:
+                        # nothing measured yet: hover, as the plant starts
                         command = [loop.params.hover_lift] * 4
                     b["state"][i] = truth
                     b["measured"][i] = truth if measured is None else measured
@@ -182,8 +191,9 @@ def _run(scenarios: list[Scenario], *, batch: bool, record: bool, chunk: int, pr
                     kept[k].append(buf[k].copy())
                 kept["saturated"].append(saturated)
                 for k, v in (("rho", exo["rho"]), ("arm_disturbance", exo["arm"]),
-                             ("external_disturbance", exo["external"]), ("arm_angle", exo["arm_angle"]),
-                             ("reference", block.reference), ("noise", getattr(loop.sensor, "noise", None))):
+                             ("external_disturbance", exo["external"]),
+                             ("arm_angle", exo["arm_angle"]), ("reference", block.reference),
+                             ("noise", getattr(loop.sensor, "noise", None))):
                     if v is not None:
                         kept.setdefault(k, []).append(v[:done])
             if progress is not None:
@@ -197,7 +207,8 @@ def _run(scenarios: list[Scenario], *, batch: bool, record: bool, chunk: int, pr
         if extra is None:
             head = run_head(s, status, valid_steps, steps=steps, wall=wall, batch_size=n_runs)
         else:      # as the real-time flights report: the steps that ran, no wall clock
-            reason = None if status is Status.OK else f"the vehicle diverged at t = {valid_steps * dt:.3f} s"
+            reason = (None if status is Status.OK
+                      else f"the vehicle diverged at t = {valid_steps * dt:.3f} s")
             head = run_head(s, status, valid_steps, steps=valid_steps, wall=None, backend="mocap",
                             reason=reason, extra={"mocap": extra})
         head.update(m)
@@ -211,9 +222,9 @@ def _run(scenarios: list[Scenario], *, batch: bool, record: bool, chunk: int, pr
     return results
 
 
-def run_head(scenario: Scenario, status: Status, valid_steps: int, *, steps: int, wall: float | None,
-             backend: str | None = None, reason: str | None = None, extra: dict | None = None,
-             batch_size: int | None = None) -> dict:
+def run_head(scenario: Scenario, status: Status, valid_steps: int, *, steps: int,
+             wall: float | None, backend: str | None = None, reason: str | None = None,
+             extra: dict[str, Any] | None = None, batch_size: int | None = None) -> dict[str, Any]:
     """The first keys of ``metrics.json``: what ran and how it ended (docs/metrics.md)."""
     head = {"scenario": scenario.name}
     if backend is not None:
@@ -223,7 +234,8 @@ def run_head(scenario: Scenario, status: Status, valid_steps: int, *, steps: int
     if backend is not None:
         head["status_reason"] = reason or None
     head.update({"diverged_at_s": valid_steps * scenario.dt if status is Status.DIVERGED else None,
-                 "duration_s": scenario.duration, "dt_s": scenario.dt, "steps": steps, "wall_time_s": wall,
+                 "duration_s": scenario.duration, "dt_s": scenario.dt, "steps": steps,
+                 "wall_time_s": wall,
                  "real_time_factor": steps * scenario.dt / wall if wall else None})
     if batch_size is not None:
         head["batch_size"] = batch_size
@@ -231,8 +243,9 @@ def run_head(scenario: Scenario, status: Status, valid_steps: int, *, steps: int
     return head
 
 
-def result_from_series(scenario: Scenario, data: dict, steps: int, status: Status, wall: float | None,
-                       reason: str, extra: dict | None = None, backend: str = "ros") -> RunResult:
+def result_from_series(scenario: Scenario, data: dict[str, np.ndarray], steps: int,
+                       status: Status, wall: float | None, reason: str,
+                       extra: dict[str, Any] | None = None, backend: str = "ros") -> RunResult:
     """A run from its sampled series (``data``: ``state`` (steps, 12) true, ``measured``,
     ``command`` (steps, 4) lifts, ``rho`` and optionally ``rho_hat``, ``d_hat``,
     ``sliding_surface``, ``adaptive_gain``) on a plant of rotor lifts, with the core's metrics:
@@ -244,8 +257,9 @@ def result_from_series(scenario: Scenario, data: dict, steps: int, status: Statu
     error[:, 3:6] = wrap_angle(error[:, 3:6])
     saturated = at_limit(data["command"], scenario.plant.lift_max)
     events = merge_events(exo.events() + scenario.reference.events())
-    metrics = metrics_from_series(scenario.dt, events, error, lifts=data["command"], saturated=saturated,
-                                  rho=data["rho"], rho_hat=data.get("rho_hat"))
+    metrics = metrics_from_series(scenario.dt, events, error, lifts=data["command"],
+                                  saturated=saturated, rho=data["rho"],
+                                  rho_hat=data.get("rho_hat"))
     head = run_head(scenario, status, steps, steps=steps, wall=wall, backend=backend, reason=reason,
                     extra=extra)
     head.update(metrics)

@@ -4,7 +4,8 @@ Both share one channel law. Per channel, with e = state - desired (eq. 18):
 
 * ANFTSM, surface eq. (17):  s = e' + lambda e + mu |e|^h sgn(e)
   reaching law eq. (20):     s' = -Gamma R(s) - Dhat sat(s / phi)
-  control eq. (23):          a = -(lambda e' + mu h |e|^(h-1) e' + f - a_d + Gamma R(s) + Dhat sat(s/phi))
+  control eq. (23):          a = -(lambda e' + mu h |e|^(h-1) e' + f - a_d + Gamma R(s)
+                                   + Dhat sat(s/phi))
   adaptive gain eq. (26):    Dhat' = k_D (eta1 |s|^xi1 + eta2 |s|^xi2)   (k_D = 1/m on x y z)
 * SMC [41]:                  s = e' + lambda e,   a = -(lambda e' + f - a_d + k sat(s/phi))
   (a linear surface, a constant-rate reaching law and a fixed switching gain).
@@ -40,7 +41,7 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 from . import config as cfg
-from .backend import Component, per_axis
+from .backend import Backend, Component, Value, Vector, per_axis
 from .cascade import LowPass, SecondOrderFilter, attitude_from_force, body_acceleration
 from .model import Mixer, PlantParams
 from .rotations import body_rates, wrap_angle
@@ -67,13 +68,15 @@ ANFTSM_DEFAULTS = {
                      "D0": [0.0] * 3, "dead_zone": [1.0] * 3, "leakage": [0.05] * 3,
                      "boundary": [1.5] * 3},
     },
-    "decoupled": {loop: {k: [v] * 3 for k, v in {**TABLE2, **_UNBOUNDED}.items()} for loop in LOOPS},
+    "decoupled": {loop: {k: [v] * 3 for k, v in {**TABLE2, **_UNBOUNDED}.items()}
+                  for loop in LOOPS},
 }
 SMC_DEFAULTS = {
     "quadrotor": {"position": {"lambda": [3.5] * 3, "k": [5.0] * 3, "boundary": [1.0] * 3},
                   "attitude": {"lambda": [30.0, 30.0, 15.0], "k": [20.0, 20.0, 8.0],
                                "boundary": [1.5] * 3}},
-    "decoupled": {loop: {"lambda": [10.0] * 3, "k": [5.0] * 3, "boundary": [0.0] * 3} for loop in LOOPS},
+    "decoupled": {loop: {"lambda": [10.0] * 3, "k": [5.0] * 3, "boundary": [0.0] * 3}
+                  for loop in LOOPS},
 }
 COMMON_DEFAULTS = {"tilt_max_deg": 35.0, "filter_hz": 40.0,
                    "command_filter": {"omega_n": 20.0, "zeta": 1.0}}
@@ -157,7 +160,7 @@ class SmcConfig:
     command_filter: CommandFilterConfig
 
 
-def _gains(cls, value, path: str, defaults: dict):
+def _gains(cls: type, value: Any, path: str, defaults: dict[str, Any]) -> Any:
     given = cfg.mapping(value, path, defaults)
     out = {}
     for key, default in defaults.items():
@@ -179,7 +182,8 @@ def parse_sliding_mode(value: Any, path: str, plant_model: str) -> AnftsmConfig 
     extra = ("reaching", "adaptation") if kind == "anftsm" else ()
     v = cfg.mapping(value, path, ("type", *LOOPS, *COMMON_DEFAULTS, *extra))
     gains = AnftsmGains if kind == "anftsm" else SmcGains
-    loops = {loop: _gains(gains, v.get(loop), cfg.join(path, loop), defaults[loop]) for loop in LOOPS}
+    loops = {loop: _gains(gains, v.get(loop), cfg.join(path, loop), defaults[loop])
+             for loop in LOOPS}
     common = {
         "tilt_max_deg": cfg.number(v.get("tilt_max_deg", COMMON_DEFAULTS["tilt_max_deg"]),
                                    cfg.join(path, "tilt_max_deg"), low=1.0, high=80.0, unit="deg"),
@@ -195,13 +199,14 @@ def parse_sliding_mode(value: Any, path: str, plant_model: str) -> AnftsmConfig 
         return SmcConfig(**loops, **common)
     return AnftsmConfig(
         **loops,
-        reaching=cfg.choice(v.get("reaching", "odd"), cfg.join(path, "reaching"), ("odd", "literal")),
+        reaching=cfg.choice(v.get("reaching", "odd"), cfg.join(path, "reaching"),
+                            ("odd", "literal")),
         adaptation=cfg.choice(v.get("adaptation", "bounded"), cfg.join(path, "adaptation"),
                               ("bounded", "pure")),
         **common)
 
 
-def reaching(xp, s, literal: bool):
+def reaching(xp: Backend, s: Value, literal: bool) -> Value:
     """R(s) of eq. (20): the odd extension sgn(s)(1 - e^-|s|), or the literal 1 - e^-s with
     the exponent clipped at 700 (finite, if enormous, for s < -700)."""
     if literal:
@@ -209,7 +214,7 @@ def reaching(xp, s, literal: bool):
     return xp.sign(s) * (1.0 - xp.exp(-xp.abs(s)))
 
 
-def saturation(xp, s, width):
+def saturation(xp: Backend, s: Value, width: Value) -> Value:
     """sat(s / width), the boundary-layer sign; the plain sign where width = 0."""
     return xp.where(width > 0.0, xp.clip(s / xp.maximum(width, 1e-300), -1.0, 1.0), xp.sign(s))
 
@@ -226,7 +231,8 @@ class SlidingModeController(Component):
 
     internals = ("sliding_surface", "adaptive_gain")
 
-    def _build(self, configs: list, params: PlantParams, dt: float, xp, *, lifts: bool = True) -> None:
+    def _build(self, configs: list[AnftsmConfig | SmcConfig], params: PlantParams, dt: float,
+               xp: Backend, *, lifts: bool = True) -> None:
         self.xp, self.dt, self.params = xp, dt, params
         first = configs[0]
         self.kind = first.type
@@ -239,23 +245,25 @@ class SlidingModeController(Component):
             shared += [("reaching", lambda c: c.reaching), ("adaptation", lambda c: c.adaptation)]
         for name, get in shared:
             if any(get(c) != get(first) for c in configs):
-                raise cfg.ConfigError(cfg.join("controller", name), "must be the same for every run of a batch")
+                raise cfg.ConfigError(cfg.join("controller", name),
+                                      "must be the same for every run of a batch")
         self.literal = self.terminal and first.reaching == "literal"
         self.pure = self.terminal and first.adaptation == "pure"
         self.tilt_max = math.radians(first.tilt_max_deg)
         self.filter = LowPass(xp, first.filter_hz, dt)
-        self.command_filter = SecondOrderFilter(first.command_filter.omega_n, first.command_filter.zeta, dt)
+        self.command_filter = SecondOrderFilter(first.command_filter.omega_n,
+                                                first.command_filter.zeta, dt)
         inv_m = 1.0 / params.mass
         self.k_d = (inv_m, inv_m, inv_m, 1.0, 1.0, 1.0)          # the 1/m of eq. (26) on x y z
         self._set_gains(configs)
         self.reset()
 
-    def retune(self, config) -> None:
+    def retune(self, config: AnftsmConfig | SmcConfig) -> None:
         """Take new gains (a validated section of the same type) and keep every state: D-hat
         (clipped into its new bounds), the filters, the surfaces. Safe between two steps."""
         self._set_gains([config])
 
-    def _set_gains(self, configs: list) -> None:
+    def _set_gains(self, configs: list[AnftsmConfig | SmcConfig]) -> None:
         xp = self.xp
         self.lam = per_axis(xp, [c.position.lambda_ + c.attitude.lambda_ for c in configs])
         self.boundary = per_axis(xp, [c.position.boundary + c.attitude.boundary for c in configs])
@@ -269,7 +277,8 @@ class SlidingModeController(Component):
             self.xi2 = per_axis(xp, [c.position.xi2 + c.attitude.xi2 for c in configs])
             self.d_max = per_axis(xp, [c.position.D_max + c.attitude.D_max for c in configs])
             self.d0 = per_axis(xp, [c.position.D0 + c.attitude.D0 for c in configs])
-            self.dead_zone = per_axis(xp, [c.position.dead_zone + c.attitude.dead_zone for c in configs])
+            self.dead_zone = per_axis(xp, [c.position.dead_zone + c.attitude.dead_zone
+                                           for c in configs])
             self.leak = per_axis(xp, [c.position.leakage + c.attitude.leakage for c in configs])
             if hasattr(self, "d_hat"):
                 self.d_hat = [xp.clip(d, 0.0, dm) for d, dm in zip(self.d_hat, self.d_max)]
@@ -278,7 +287,7 @@ class SlidingModeController(Component):
             if hasattr(self, "d_hat"):
                 self.d_hat = list(self.k)
 
-    def reset(self):
+    def reset(self) -> None:
         self.filter.reset()
         self.command_filter.reset()
         zero = 0.0 * self.params.mass
@@ -290,7 +299,8 @@ class SlidingModeController(Component):
         self.thrust = zero
         self.desaturated = zero > 0.0
 
-    def _channel(self, i, e, de, drift, a_d):
+    def _channel(self, i: int, e: Value, de: Value, drift: Value,
+                 a_d: Value) -> tuple[Value, Value]:
         """Acceleration asked of channel i, and its s (eq. 17/23, or the SMC law)."""
         xp = self.xp
         lam, width = self.lam[i], self.boundary[i]
@@ -311,15 +321,20 @@ class SlidingModeController(Component):
         if self.pure:
             self.d_hat[i] = self.d_hat[i] + self.dt * rate
         else:
-            rate = xp.where(abs_s > self.dead_zone[i], rate, 0.0) - self.leak[i] * (self.d_hat[i] - self.d0[i])
+            rate = (xp.where(abs_s > self.dead_zone[i], rate, 0.0)
+                    - self.leak[i] * (self.d_hat[i] - self.d0[i]))
             self.d_hat[i] = xp.clip(self.d_hat[i] + self.dt * rate, 0.0, self.d_max[i])
         return a, s
 
-    def update(self, t, y, ref, rho_hat=None):
+    def update(self, t: float, y: Vector, ref: Vector, rho_hat: Vector | None = None
+               ) -> tuple[Value, ...]:
         """The plant's command answering the measured state ``y`` (paper convention, 12) and
-        the reference row ``ref``: the surfaces of eq. (17), the equivalent control of eq. (19),
-        the reaching law of eq. (20) and the adaptive gain of eq. (26) per channel, combined as
-        eq. (23), whose attitude inputs are divided by 1 - rho_hat (the fault estimate, 3)."""
+        the reference row ``ref``: per channel the error of eq. (18), the surface of eq. (17),
+        the equivalent control of eq. (19), the reaching law of eq. (20) and the adaptive gain
+        of eq. (26), combined as eq. (23), whose attitude inputs are divided by 1 - rho_hat (the
+        fault estimate, 3). On a plant of rotor lifts the position channels give the thrust and
+        attitude references by the inverse of eq. (4), and the lifts come from the inverse of
+        eq. (1), with desaturation."""
         xp, p = self.xp, self.params
         x, yy, z, phi, theta, psi, vx, vy, vz, dphi, dtheta, dpsi = self.filter(y)
         xd, yd, zd, psid, vxd, vyd, vzd, dpsid = ref
@@ -330,7 +345,8 @@ class SlidingModeController(Component):
         az, sz = self._channel(2, z - zd, vz - vzd, -g, 0.0)
         u1, u2, u3 = m * ax, m * ay, m * az
         if self.quadrotor:
-            u0, phi_r, theta_r, _ = attitude_from_force(xp, u1, u2, u3, psid, self.tilt_max, 0.2 * m * g)
+            u0, phi_r, theta_r, _ = attitude_from_force(xp, u1, u2, u3, psid, self.tilt_max,
+                                                        0.2 * m * g)
             (phi_c, theta_c, psi_c), (dphi_c, dtheta_c, dpsi_c), (ddphi_c, ddtheta_c, ddpsi_c) = \
                 self.command_filter((phi_r, theta_r, psi + wrap_angle(psid - psi)))
             drift = (0.0, 0.0, 0.0)

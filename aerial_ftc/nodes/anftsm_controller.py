@@ -16,6 +16,8 @@ and a controlled descent at (1 - ratio) g -- at 100 Hz, and reports ERROR until 
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
+from typing import Any
 
 import yaml
 from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped, Vector3Stamped
@@ -23,6 +25,7 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
@@ -32,12 +35,13 @@ from ..core.controllers import CONTROLLERS, make_controller, parse_controller
 from ..core.loop import GridRows
 from ..core.model import PlantParams
 from ..core.rotations import euler_from_quaternion
+from ..core.scenario import Scenario
 from . import cdr, convert
 from .params import declare, declare_choice, run_node, scenario_of
 
 
 class ControllerNode(Node):
-    def __init__(self, scenario=None, **kwargs):
+    def __init__(self, scenario: Scenario | None = None, **kwargs: Any) -> None:
         super().__init__("anftsm_controller", **kwargs)
         s = scenario or scenario_of(self)
         kind = declare_choice(self, "controller", s.controller.type, CONTROLLERS,
@@ -45,14 +49,17 @@ class ControllerNode(Node):
         if kind != s.controller.type:
             s = s.with_overrides(controller={"type": kind})
         self.use_estimate = declare(self, "use_fault_estimate", s.observer.type != "none",
-                                    "divide the attitude inputs by 1 - rho_hat from fault_estimate (eq. 23)")
+                                    "divide the attitude inputs by 1 - rho_hat from fault_estimate "
+                                    "(eq. 23)")
         self.scenario, self.dt = s, s.dt
-        self.period = declare(self, "control_period_s", s.dt, "the interval between two states, which the "
-                              "control law integrates over (s): the scenario's dt in simulation, the mocap "
-                              "period on hardware", low=1e-5, high=0.1, read_only=True)
+        self.period = declare(self, "control_period_s", s.dt, "the interval between two states, "
+                              "which the control law integrates over (s): the scenario's dt in "
+                              "simulation, the mocap period on hardware", low=1e-5, high=0.1,
+                              read_only=True)
         self.time_origin = declare_choice(self, "time_origin", "stamp", ("stamp", "first_state"),
-                                          "stamp: state stamps are scenario time (simulation); first_state: "
-                                          "scenario time starts at the first state (hardware, wall-clock stamps)")
+                                          "stamp: state stamps are scenario time (simulation); "
+                                          "first_state: scenario time starts at the first state "
+                                          "(hardware, wall-clock stamps)")
         self.t0 = None if self.time_origin == "first_state" else 0.0
         params = PlantParams.of(s.plant)
         self.controller = make_controller([s.controller], params, self.period, s.plant.model)
@@ -68,27 +75,31 @@ class ControllerNode(Node):
         self.outputs = convert.outputs(self.lifts_out, self.surface_out, self.gain_out)
         convert.subscribe(self, Odometry, "state", cdr.odometry, self.on_state)
         convert.subscribe(self, Vector3Stamped, "fault_estimate", cdr.vector, self.on_estimate)
-        self.reference_source = declare_choice(self, "reference_source", "scenario", ("scenario", "topic"),
-                                               "scenario: fly the scenario's reference (setpoint, waypoints); "
-                                               "topic: the latest PoseStamped on `reference` (the scenario's "
-                                               "until one arrives)")
-        self.setpoint = None
+        self.reference_source = declare_choice(self, "reference_source", "scenario",
+                                               ("scenario", "topic"),
+                                               "scenario: fly the scenario's reference (setpoint, "
+                                               "waypoints); topic: the latest PoseStamped on "
+                                               "`reference` (the scenario's until one arrives)")
+        self.setpoint: tuple[float, ...] | None = None
         if self.reference_source == "topic":
-            self.create_subscription(PoseStamped, "reference", self.on_reference, convert.LATCHED_QOS)
-        self.state_timeout = declare(self, "state_timeout_s", 0.2, "wall-clock age of the last state "
-                                     "after which the failsafe descent takes over (s; 0: off)",
-                                     low=0.0, high=60.0)
-        ratio = declare(self, "failsafe_thrust_ratio", 0.95, "failsafe thrust as a share of the hover "
-                        "thrust (below 1: a controlled descent)", low=0.5, high=1.0)
+            self.create_subscription(PoseStamped, "reference", self.on_reference,
+                                     convert.LATCHED_QOS)
+        self.state_timeout = declare(self, "state_timeout_s", 0.2, "wall-clock age of the last "
+                                     "state after which the failsafe descent takes over "
+                                     "(s; 0: off)", low=0.0, high=60.0)
+        ratio = declare(self, "failsafe_thrust_ratio", 0.95, "failsafe thrust as a share of the "
+                        "hover thrust (below 1: a controlled descent)", low=0.5, high=1.0)
         self.failsafe_lifts = [ratio * params.hover_lift] * 4
         self.failsafe = False
-        if declare(self, "publish_scenario", False, "publish the scenario, latched, on `scenario`, so a bag "
-                   "of the flight holds it (the plant simulator does this in simulation)", read_only=True):
+        if declare(self, "publish_scenario", False, "publish the scenario, latched, on `scenario`, "
+                   "so a bag of the flight holds it (the plant simulator does this in simulation)",
+                   read_only=True):
             self.scenario_pub = self.create_publisher(String, "scenario", convert.LATCHED_QOS)
             self.scenario_pub.publish(String(data=yaml.safe_dump(s.raw, sort_keys=False)))
         self.last_state_wall = time.monotonic()
         if self.state_timeout > 0.0:
-            self.create_timer(0.01, self.check_stale, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self.create_timer(0.01, self.check_stale,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _declare_gains(self):
         """Every per-axis gain of the controller as a live parameter ``<loop>.<gain>`` (three
@@ -103,7 +114,7 @@ class ControllerNode(Node):
                         "docs/baselines.md); changes apply at the next state")
         self.add_on_set_parameters_callback(self.on_parameters)
 
-    def on_parameters(self, params):
+    def on_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Validate gain changes exactly as a scenario file is validated; apply them between two
         states, keeping the controller's state (adaptive gains, integrators, filters)."""
         section = cfg.as_mapping(self.config)
@@ -121,10 +132,10 @@ class ControllerNode(Node):
         self.config = parsed
         return SetParametersResult(successful=True)
 
-    def send_lifts(self, stamp, lifts):
+    def send_lifts(self, stamp: tuple[int, int], lifts: Sequence[float]) -> None:
         self.lifts_out.send(stamp, lifts)
 
-    def check_stale(self):
+    def check_stale(self) -> None:
         age = time.monotonic() - self.last_state_wall
         if age <= self.state_timeout:
             return
@@ -134,11 +145,12 @@ class ControllerNode(Node):
         self.diag.report("error", f"state stale ({age:.2f} s > {self.state_timeout:g} s): failsafe "
                          "descent, equal lifts", convert.seconds(now))
 
-    def on_estimate(self, stamp, values):
+    def on_estimate(self, stamp: tuple[int, int], values: tuple[float, ...]) -> None:
         if convert.finite(values):
             self.rho_hat = list(values)
 
-    def on_state(self, stamp, pose, twist):
+    def on_state(self, stamp: tuple[int, int], pose: tuple[float, ...],
+                 twist: tuple[float, ...]) -> None:
         self.last_state_wall = time.monotonic()
         self.failsafe = False
         t = convert.seconds(stamp)
@@ -161,22 +173,22 @@ class ControllerNode(Node):
         self.diag.report("warn" if self.controller.desaturated else "ok",
                          "mixer saturated" if self.controller.desaturated else "tracking", t)
 
-    def on_reference(self, msg: PoseStamped):
+    def on_reference(self, msg: PoseStamped) -> None:
         p, o = msg.pose.position, msg.pose.orientation
         values = [p.x, p.y, p.z, o.x, o.y, o.z, o.w]
         if not convert.finite(values) or abs(sum(v * v for v in values[3:]) - 1.0) > 1e-3:
-            self.diag.report("error", "reference rejected (needs a finite position and a unit quaternion)",
-                             convert.seconds(msg.header.stamp))
+            self.diag.report("error", "reference rejected (needs a finite position and a unit "
+                             "quaternion)", convert.seconds(msg.header.stamp))
             return
         yaw = euler_from_quaternion(*values[3:])[2]
         self.setpoint = (p.x, p.y, p.z, yaw, 0.0, 0.0, 0.0, 0.0)
 
-    def reference(self, t: float):
+    def reference(self, t: float) -> Sequence[float]:
         """The setpoint from ``reference`` where one arrived, else the scenario's reference at t."""
         if self.setpoint is not None:
             return self.setpoint
         return self.scenario_reference(t)
 
 
-def main(args=None):
+def main(args: list[str] | None = None) -> int:
     return run_node(ControllerNode, args)

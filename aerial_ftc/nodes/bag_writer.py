@@ -1,4 +1,5 @@
-"""The recorder's writer process: serialized messages in on stdin, a rosbag2 bag out, via rosbags.
+"""The recorder's writer process: serialized messages in on stdin, a rosbag2 bag out, via
+rosbags.
 
 The recorder node takes messages from its subscriptions and hands them here in batches, so
 the bag's writing (record framing, the index, zstd chunk compression) runs on another core
@@ -26,6 +27,7 @@ import json
 import os
 import struct
 import sys
+from typing import BinaryIO
 
 from rosbags.interfaces import (
     Qos,
@@ -52,13 +54,14 @@ def _qos(row):
         return QosTime(ns // 1_000_000_000, ns % 1_000_000_000)
     history, depth, reliability, durability, deadline, lifespan, liveliness, lease, avoid = row
     return Qos(QosHistory(history), depth, QosReliability(reliability), QosDurability(durability),
-               duration(deadline), duration(lifespan), QosLiveliness(liveliness), duration(lease), bool(avoid))
+               duration(deadline), duration(lifespan), QosLiveliness(liveliness), duration(lease),
+               bool(avoid))
 
 
 class BagFile:
     """A rosbags Writer with the flush the recorder needs."""
 
-    def __init__(self, path: str, storage: str, compress: bool):
+    def __init__(self, path: str, storage: str, compress: bool) -> None:
         self.typestore = get_typestore(Stores.ROS2_KILTED)
         self.writer = Writer(path, version=9, storage_plugin=StoragePlugin[storage.upper()])
         if compress and storage == "mcap":          # zstd chunks, as ros2 bag's MCAP writes them
@@ -68,12 +71,12 @@ class BagFile:
         self.connections: dict[int, object] = {}
         self.count = 0
 
-    def topic(self, spec: dict):
+    def topic(self, spec: dict) -> None:
         self.connections[spec["id"]] = self.writer.add_connection(
             spec["topic"], spec["type"], typestore=self.typestore,
             offered_qos_profiles=[_qos(row) for row in spec["qos"]])
 
-    def data(self, payload: memoryview):
+    def data(self, payload: memoryview) -> None:
         write, connections = self.writer.write, self.connections
         offset, end = 0, len(payload)
         while offset < end:
@@ -83,7 +86,7 @@ class BagFile:
             offset += n
             self.count += 1
 
-    def flush(self):
+    def flush(self) -> None:
         """Close the open chunk into the file and flush it (rosbags writes a chunk only when
         it reaches 1 MiB, and the index and footer only at close)."""
         storage = self.writer.storage
@@ -96,7 +99,7 @@ class BagFile:
         if os.environ.get("AERIAL_FTC_BAG_WRITER_LOG"):       # for tests and debugging
             print(f"bag_writer: flushed {self.count}", file=sys.stderr, flush=True)
 
-    def close(self):
+    def close(self) -> None:
         self.writer.close()
 
 
@@ -105,7 +108,7 @@ def _read(stream, n: int) -> bytes | None:
     return data if len(data) == n else None
 
 
-def serve(stdin, stdout) -> int:
+def serve(stdin: BinaryIO, stdout: BinaryIO) -> int:
     bag = None
     while True:
         head = _read(stdin, FRAME.size)

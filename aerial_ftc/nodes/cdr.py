@@ -18,6 +18,7 @@ publisher works. test/test_cdr.py checks every codec against rclpy's serializer 
 from __future__ import annotations
 
 import struct
+from collections.abc import Sequence
 
 from geometry_msgs.msg import AccelStamped, TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
@@ -73,7 +74,8 @@ def _string_end(data: bytes, offset: int) -> int:
     (n,) = struct.unpack_from("<I", data, 4 + offset)
     end = offset + 4 + n
     if n == 0 or 4 + end > len(data):
-        raise Malformed(f"a string of {n} bytes at offset {offset} runs past the message ({len(data)} bytes)")
+        raise Malformed(f"a string of {n} bytes at offset {offset} runs past the message "
+                        f"({len(data)} bytes)")
     return end
 
 
@@ -86,7 +88,8 @@ def _cdr_le(data: bytes) -> bool:
 class Encoder:
     """Packs one message type with fixed frame ids: ``encode(sec, nanosec, values)`` -> bytes."""
 
-    def __init__(self, kind, frame: str = "base_link", child_frame: str = "base_link"):
+    def __init__(self, kind: type, frame: str = "base_link",
+                 child_frame: str = "base_link") -> None:
         self.kind = kind
         f, c = frame.encode(), child_frame.encode()
         if kind is Odometry:
@@ -106,7 +109,7 @@ class Encoder:
         self.rest = tuple(v for s in strings[1:] for v in s)
         self.pack = self.struct.pack
 
-    def encode(self, sec: int, nanosec: int, values) -> bytes:
+    def encode(self, sec: int, nanosec: int, values: Sequence[float]) -> bytes:
         kind = self.kind
         if kind is Odometry:            # values: position 3, quaternion 4, body velocity 3, rates 3
             return self.pack(LITTLE, sec, nanosec, *self.head, *self.rest, *values[:7], *_ZEROS36,

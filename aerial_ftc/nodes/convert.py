@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
 
+import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import AccelStamped, Vector3Stamped
+from geometry_msgs.msg import AccelStamped, TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
+from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
 
 from ..core.rotations import body_from_world, quaternion_from_euler, world_from_body
@@ -18,10 +23,11 @@ WORLD, BODY = "world", "base_link"
 ROTORS = ["rotor_1", "rotor_2", "rotor_3", "rotor_4"]
 
 #: every data topic: reliable and deep enough that lockstep never drops a sample
-DATA_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=100)
+DATA_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                      depth=100)
 #: latched setpoints (the reference): the last one reaches late joiners
-LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                         depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def stamp(t: float) -> Time:
@@ -40,31 +46,31 @@ def stamp_pair(t: float) -> tuple[int, int]:
     return int(sec), int(round((t - sec) * 1e9)) % 1_000_000_000
 
 
-def seconds(time) -> float:
+def seconds(time: Time | tuple[int, int]) -> float:
     """A builtin_interfaces/Time or a (sec, nanosec) pair in seconds."""
     if isinstance(time, tuple):
         return time[0] + 1e-9 * time[1]
     return time.sec + 1e-9 * time.nanosec
 
 
-def step_index(time, dt: float) -> int:
+def step_index(time: Time | tuple[int, int], dt: float) -> int:
     """The lockstep step a stamp belongs to."""
     return int(round(seconds(time) / dt))
 
 
-def pose_twist(y) -> tuple:
+def pose_twist(y: Sequence[float] | np.ndarray) -> tuple[float, ...]:
     """A paper-convention state (12) as Odometry's numbers: position, quaternion (x y z w),
     body velocity, body rates (REP 103: pose in world, twist in base_link)."""
     v_body, rates = body_from_world(y)
     return (y[0], y[1], y[2], *quaternion_from_euler(y[3], y[4], y[5]), *v_body, *rates)
 
 
-def state_from(pose, twist) -> list[float]:
+def state_from(pose: Sequence[float], twist: Sequence[float]) -> list[float]:
     """Odometry's numbers (as :func:`cdr.odometry` returns them) -> the paper-convention state."""
     return world_from_body(pose[:3], pose[3:7], twist[:3], twist[3:6])
 
 
-def odometry(time: Time, y, msg: Odometry | None = None) -> Odometry:
+def odometry(time: Time, y: Sequence[float] | np.ndarray, msg: Odometry | None = None) -> Odometry:
     """A paper-convention state (12) as nav_msgs/Odometry: pose in world, twist in base_link."""
     msg = msg or Odometry()
     msg.header.stamp = time
@@ -79,11 +85,11 @@ def odometry(time: Time, y, msg: Odometry | None = None) -> Odometry:
     return msg
 
 
-def finite(values) -> bool:
+def finite(values: Iterable[float]) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
-def lifts_msg(time: Time, lifts, msg: JointState | None = None) -> JointState:
+def lifts_msg(time: Time, lifts: Iterable[float], msg: JointState | None = None) -> JointState:
     msg = msg or JointState()
     msg.header.stamp = time
     msg.header.frame_id = BODY
@@ -96,7 +102,7 @@ class Tap:
     """What a node sends on one topic, kept when asked: after :meth:`log_to` every message's
     ``(stamp, numbers)`` goes into the list given."""
 
-    def __init__(self, name: str):
+    def __init__(self, name: str) -> None:
         self.name = name
         self.log: list | None = None
 
@@ -104,7 +110,7 @@ class Tap:
         """Append ``(stamp, numbers)`` of every message sent from now on to ``log``."""
         self.log = log
 
-    def record(self, stamp: tuple[int, int], numbers) -> None:
+    def record(self, stamp: tuple[int, int], numbers: Iterable[float]) -> None:
         if self.log is not None:
             self.log.append((stamp, tuple(numbers)))
 
@@ -117,7 +123,8 @@ class Topic(Tap):
     message a second time. An Odometry takes the paper-convention state (12 values) and
     carries it as REP 103 says (:func:`pose_twist`); its log holds those 13 numbers."""
 
-    def __init__(self, node, kind, name: str, qos=None, frame: str = BODY):
+    def __init__(self, node: Node, kind: type, name: str, qos: QoSProfile | None = None,
+                 frame: str = BODY) -> None:
         self.pub = node.create_publisher(kind, name, qos or DATA_QOS)
         # the bytes go straight to rcl: Publisher.publish would only check their type first
         self.publish = self.pub.handle.publish_raw
@@ -126,7 +133,7 @@ class Topic(Tap):
         self.numbers = pose_twist if kind is Odometry else _same
         super().__init__(name)
 
-    def send(self, stamp: tuple[int, int], values):
+    def send(self, stamp: tuple[int, int], values: Sequence[float] | np.ndarray) -> None:
         """Publish ``values`` stamped (sec, nanosec); the log holds the message's numbers."""
         numbers = self.numbers(values)
         self.publish(self.encode(stamp[0], stamp[1], numbers))
@@ -144,7 +151,8 @@ def outputs(*topics: Tap) -> dict[str, Tap]:
     return {t.name: t for t in topics}
 
 
-def subscribe(node, kind, name: str, decode, callback, qos=None):
+def subscribe(node: Node, kind: type, name: str, decode: Callable[[bytes], tuple],
+              callback: Callable[..., None], qos: QoSProfile | None = None) -> Subscription:
     """A raw subscription to ``name`` that calls ``callback(*decode(data))`` with the numbers
     :mod:`cdr` reads from each message; a malformed message is dropped and reported on the
     node's /diagnostics (``node.diag``)."""
@@ -159,12 +167,13 @@ def subscribe(node, kind, name: str, decode, callback, qos=None):
     return node.create_subscription(kind, name, on_data, qos or DATA_QOS, raw=True)
 
 
-def values_of(msg) -> list[float]:
+def values_of(msg: Vector3Stamped | AccelStamped | TwistStamped) -> list[float]:
     """The numbers of a Vector3Stamped, AccelStamped or TwistStamped."""
     if isinstance(msg, Vector3Stamped):
         return [msg.vector.x, msg.vector.y, msg.vector.z]
     body = msg.accel if isinstance(msg, AccelStamped) else msg.twist
-    return [body.linear.x, body.linear.y, body.linear.z, body.angular.x, body.angular.y, body.angular.z]
+    return [body.linear.x, body.linear.y, body.linear.z,
+            body.angular.x, body.angular.y, body.angular.z]
 
 
 LEVELS = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "error": DiagnosticStatus.ERROR,
@@ -175,13 +184,13 @@ class Diagnostics:
     """Publishes a node's health on /diagnostics: at every change of level or message, and at
     most ``period`` s apart otherwise (in the node's clock)."""
 
-    def __init__(self, node, name: str, period: float = 1.0):
+    def __init__(self, node: Node, name: str, period: float = 1.0) -> None:
         self.node, self.name, self.period = node, name, period
         self.pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.last = None
         self.last_time = -math.inf
 
-    def report(self, level: str, message: str, t: float, **values):
+    def report(self, level: str, message: str, t: float, **values: Any) -> None:
         key = (level, message)
         if key == self.last and t - self.last_time < self.period:
             return

@@ -8,6 +8,8 @@ observer computes it from the command.
 
 from __future__ import annotations
 
+from typing import Any
+
 from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
@@ -15,23 +17,28 @@ from sensor_msgs.msg import JointState
 
 from ..core.model import PlantParams
 from ..core.observer import make_observer
+from ..core.scenario import Scenario
 from . import cdr, convert
 from .params import declare, declare_choice, run_node, scenario_of
 
 
 class FaultObserverNode(Node):
-    def __init__(self, scenario=None, **kwargs):
+    def __init__(self, scenario: Scenario | None = None, **kwargs: Any) -> None:
         super().__init__("fault_observer", **kwargs)
         s = scenario or scenario_of(self)
-        kind = declare_choice(self, "observer", s.observer.type if s.observer.type != "none" else "adaptive",
-                              ("adaptive", "baseline"), "observer: adaptive (eq. 7-10) or baseline ([40])")
+        kind = declare_choice(self, "observer",
+                              s.observer.type if s.observer.type != "none" else "adaptive",
+                              ("adaptive", "baseline"),
+                              "observer: adaptive (eq. 7-10) or baseline ([40])")
         if kind != s.observer.type:
             s = s.with_overrides(observer={"type": kind})
         params = PlantParams.of(s.plant)
-        period = declare(self, "control_period_s", s.dt, "the interval between two states (s): the scenario's "
-                         "dt in simulation, the mocap period on hardware", low=1e-5, high=0.1, read_only=True)
+        period = declare(self, "control_period_s", s.dt, "the interval between two states (s): "
+                         "the scenario's dt in simulation, the mocap period on hardware",
+                         low=1e-5, high=0.1, read_only=True)
         self.observer = make_observer([s.observer], params, period, s.plant.model)
-        self.command = None        # the last rotor_lifts: the command acting since the last state
+        # the last rotor_lifts: the command acting since the last state
+        self.command: list[float] | None = None
         self.diag = convert.Diagnostics(self, "fault estimation")
         self.rho_out = convert.Topic(self, Vector3Stamped, "fault_estimate")
         self.d_out = convert.Topic(self, Vector3Stamped, "disturbance_estimate")
@@ -39,11 +46,12 @@ class FaultObserverNode(Node):
         convert.subscribe(self, Odometry, "state", cdr.odometry, self.on_state)
         convert.subscribe(self, JointState, "rotor_lifts", cdr.efforts, self.on_lifts)
 
-    def on_lifts(self, stamp, effort):
+    def on_lifts(self, stamp: tuple[int, int], effort: tuple[float, ...]) -> None:
         if len(effort) == 4 and convert.finite(effort):
             self.command = list(effort)
 
-    def on_state(self, stamp, pose, twist):
+    def on_state(self, stamp: tuple[int, int], pose: tuple[float, ...],
+                 twist: tuple[float, ...]) -> None:
         t = convert.seconds(stamp)
         y = convert.state_from(pose, twist)
         if not convert.finite(y):
@@ -53,10 +61,11 @@ class FaultObserverNode(Node):
         rho_hat, d_hat = self.observer.rho_hat, self.observer.d_hat
         self.rho_out.send(stamp, rho_hat)
         self.d_out.send(stamp, d_hat)
-        at_bound = max(rho_hat) >= self.observer.rho_max if isinstance(self.observer.rho_max, float) else False
+        at_bound = (max(rho_hat) >= self.observer.rho_max
+                    if isinstance(self.observer.rho_max, float) else False)
         self.diag.report("warn" if at_bound else "ok",
                          "rho_hat at its projection bound" if at_bound else "estimating", t)
 
 
-def main(args=None):
+def main(args: list[str] | None = None) -> int:
     return run_node(FaultObserverNode, args)

@@ -1,4 +1,5 @@
-"""``mocap_bridge``: a motion-capture pose stream (and a gyro) in, the controller's ``state`` out.
+"""``mocap_bridge``: a motion-capture pose stream (and a gyro) in, the controller's ``state``
+out.
 
 Subscribes ``mocap/pose`` (geometry_msgs/PoseStamped; remap it to what the driver publishes:
 ``/natnet_ros/<body>/pose`` for natnet_ros2, ``/vrpn_mocap/<body>/pose`` for vrpn_mocap) with
@@ -27,6 +28,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
+from typing import Any
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
@@ -42,43 +45,52 @@ from .params import declare, declare_choice, run_node
 
 #: best effort, shallow: what mocap drivers and IMUs publish (sensor data); it also matches a
 #: reliable publisher
-SENSOR_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=10)
+SENSOR_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST,
+                        depth=10)
 
 
 class MocapBridgeNode(Node):
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__("mocap_bridge", **kwargs)
         d = EstimatorConfig()
-        self.frame = declare_choice(self, "frame", "z_up", ("z_up", "y_up"), "the mocap's world convention: "
-                                    "z_up (ENU already) or y_up (Motive's default export: converted by a +90 deg "
-                                    "rotation about x)")
-        self.use_imu = declare(self, "use_imu", True, "body rates from imu/data (the gyro); false: from the "
-                               "poses only", read_only=True)
+        self.frame = declare_choice(self, "frame", "z_up", ("z_up", "y_up"),
+                                    "the mocap's world convention: z_up (ENU already) or y_up "
+                                    "(Motive's default export: converted by a +90 deg rotation "
+                                    "about x)")
+        self.use_imu = declare(self, "use_imu", True, "body rates from imu/data (the gyro); "
+                               "false: from the poses only", read_only=True)
         cfg = EstimatorConfig(
-            accel_psd=declare(self, "accel_psd", d.accel_psd, "velocity filter: white-acceleration spectral "
-                              "density ((m/s^2)^2/Hz); larger follows faster, noisier", low=1e-4, high=1e4,
-                              read_only=True),
-            angular_accel_psd=declare(self, "angular_accel_psd", d.angular_accel_psd, "pose-only rate filter: "
-                                      "((rad/s^2)^2/Hz)", low=1e-3, high=1e6, read_only=True),
-            position_noise_m=declare(self, "position_noise_m", d.position_noise_m, "mocap position noise, "
-                                     "one sigma (m)", low=1e-5, high=0.1, read_only=True),
-            angle_noise_rad=math.radians(declare(self, "angle_noise_deg", math.degrees(d.angle_noise_rad),
-                                                 "mocap orientation noise, one sigma (deg)", low=1e-3, high=10.0,
-                                                 read_only=True)),
-            gyro_noise_rad_s=declare(self, "gyro_noise_rad_s", d.gyro_noise_rad_s, "gyro noise, one sigma "
-                                     "(rad/s; the covariance it reports)", low=0.0, high=1.0, read_only=True),
-            gyro_filter_hz=declare(self, "gyro_filter_hz", d.gyro_filter_hz, "low-pass of the gyro (Hz; 0: "
-                                   "none)", low=0.0, high=500.0, read_only=True),
-            jump_m=declare(self, "jump_m", d.jump_m, "a pose this far from the prediction is a jump (m)",
-                           low=0.001, high=10.0, read_only=True),
-            jump_rad=declare(self, "jump_rad", d.jump_rad, "an orientation this far from the last is a jump "
-                             "(rad)", low=0.01, high=math.pi, read_only=True),
-            recover_samples=declare(self, "recover_samples", d.recover_samples, "consistent samples after a "
-                                    "jump before the filter restarts there", low=1, high=1000, read_only=True),
-            latency_s=declare(self, "latency_s", 0.0, "mocap latency to predict over: the state is stamped "
-                              "capture time + latency_s (s)", low=0.0, high=0.5, read_only=True))
-        self.timeout = declare(self, "timeout_s", 0.1, "wall time without a pose after which the stream "
-                               "is stale (s)", low=0.005, high=10.0)
+            accel_psd=declare(self, "accel_psd", d.accel_psd, "velocity filter: white-acceleration "
+                              "spectral density ((m/s^2)^2/Hz); larger follows faster, noisier",
+                              low=1e-4, high=1e4, read_only=True),
+            angular_accel_psd=declare(self, "angular_accel_psd", d.angular_accel_psd,
+                                      "pose-only rate filter: ((rad/s^2)^2/Hz)", low=1e-3, high=1e6,
+                                      read_only=True),
+            position_noise_m=declare(self, "position_noise_m", d.position_noise_m,
+                                     "mocap position noise, one sigma (m)", low=1e-5, high=0.1,
+                                     read_only=True),
+            angle_noise_rad=math.radians(declare(self, "angle_noise_deg",
+                                                 math.degrees(d.angle_noise_rad),
+                                                 "mocap orientation noise, one sigma (deg)",
+                                                 low=1e-3, high=10.0, read_only=True)),
+            gyro_noise_rad_s=declare(self, "gyro_noise_rad_s", d.gyro_noise_rad_s,
+                                     "gyro noise, one sigma (rad/s; the covariance it reports)",
+                                     low=0.0, high=1.0, read_only=True),
+            gyro_filter_hz=declare(self, "gyro_filter_hz", d.gyro_filter_hz,
+                                   "low-pass of the gyro (Hz; 0: none)", low=0.0, high=500.0,
+                                   read_only=True),
+            jump_m=declare(self, "jump_m", d.jump_m, "a pose this far from the prediction is a "
+                           "jump (m)", low=0.001, high=10.0, read_only=True),
+            jump_rad=declare(self, "jump_rad", d.jump_rad, "an orientation this far from the last "
+                             "is a jump (rad)", low=0.01, high=math.pi, read_only=True),
+            recover_samples=declare(self, "recover_samples", d.recover_samples,
+                                    "consistent samples after a jump before the filter restarts "
+                                    "there", low=1, high=1000, read_only=True),
+            latency_s=declare(self, "latency_s", 0.0, "mocap latency to predict over: the state is "
+                              "stamped capture time + latency_s (s)", low=0.0, high=0.5,
+                              read_only=True))
+        self.timeout = declare(self, "timeout_s", 0.1, "wall time without a pose after which the "
+                               "stream is stale (s)", low=0.005, high=10.0)
         self.estimator = PoseEstimator(cfg)
         self.diag = convert.Diagnostics(self, "mocap")
         self.state_pub = self.create_publisher(Odometry, "state", convert.DATA_QOS)
@@ -87,24 +99,27 @@ class MocapBridgeNode(Node):
         self.create_subscription(PoseStamped, "mocap/pose", self.on_pose, SENSOR_QOS)
         if self.use_imu:
             self.create_subscription(Imu, "imu/data", self.on_imu, SENSOR_QOS)
-        self.state_log = convert.Tap("state")      # (stamp, Odometry numbers) of every state, when asked
+        # (stamp, Odometry numbers) of every state, when asked
+        self.state_log = convert.Tap("state")
         self.outputs = convert.outputs(self.state_log)
         self.last_wall, self.last_stamp = None, 0.0
         self.stale = False
         self.published = 0
-        self.create_timer(self.timeout / 4, self.check_stale, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.create_timer(self.timeout / 4, self.check_stale,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-    def on_imu(self, msg: Imu):
+    def on_imu(self, msg: Imu) -> None:
         w = msg.angular_velocity
         values = (w.x, w.y, w.z)
         if convert.finite(values):
             self.estimator.gyro(convert.seconds(msg.header.stamp), values)
 
-    def on_pose(self, msg: PoseStamped):
+    def on_pose(self, msg: PoseStamped) -> None:
         t = convert.seconds(msg.header.stamp)
         p, o = msg.pose.position, msg.pose.orientation
         position, quaternion = (p.x, p.y, p.z), (o.x, o.y, o.z, o.w)
-        if not convert.finite(position + quaternion) or abs(sum(v * v for v in quaternion) - 1.0) > 0.01:
+        if (not convert.finite(position + quaternion)
+                or abs(sum(v * v for v in quaternion) - 1.0) > 0.01):
             self.diag.report("error", "pose rejected: non-finite, or not a unit quaternion", t)
             return
         if self.frame == "y_up":
@@ -114,21 +129,23 @@ class MocapBridgeNode(Node):
         result = self.estimator.pose(t, position, quaternion)
         counts = self.estimator.counts
         if result == "out_of_order":
-            self.diag.report("warn", "out-of-order pose dropped (stamp at or before the last)", t, **counts)
+            self.diag.report("warn", "out-of-order pose dropped (stamp at or before the last)", t,
+                             **counts)
             return
         if result == "jump":
-            self.diag.report("error", "pose jump held back (tracking swap or lost body?): no state until "
-                             "it is consistent again", t, **counts)
+            self.diag.report("error", "pose jump held back (tracking swap or lost body?): no state "
+                             "until it is consistent again", t, **counts)
             return
         self.publish_state()
         if result == "recovered":
-            self.diag.report("warn", "tracking recovered after a pose jump: filter restarted", t, **counts)
+            self.diag.report("warn", "tracking recovered after a pose jump: filter restarted", t,
+                             **counts)
         elif was_stale:
             self.diag.report("warn", "mocap stream back", t, **counts)
         else:
             self.diag.report("ok", "tracking", t, **counts)
 
-    def publish_state(self):
+    def publish_state(self) -> None:
         t, position, q, v_world, rates, pose_var, twist_var = self.estimator.state()
         msg = self.msg
         msg.header.stamp = convert.stamp(t)
@@ -145,23 +162,24 @@ class MocapBridgeNode(Node):
         self.state_log.record((msg.header.stamp.sec, msg.header.stamp.nanosec),
                               (*position, *q, tw.linear.x, tw.linear.y, tw.linear.z, *rates))
 
-    def check_stale(self):
+    def check_stale(self) -> None:
         if self.last_wall is None:
             self.diag.report("stale", "no mocap pose received yet on mocap/pose", 0.0)
             return
         age = time.monotonic() - self.last_wall
         if age > self.timeout:
             self.stale = True
-            self.diag.report("stale", f"mocap stale: no pose for {age:.3f} s (timeout {self.timeout:g} s); "
-                             "no state is published", self.last_stamp + age)
+            self.diag.report("stale", f"mocap stale: no pose for {age:.3f} s "
+                             f"(timeout {self.timeout:g} s); no state is published",
+                             self.last_stamp + age)
 
 
-def _diagonal(values) -> list[float]:
+def _diagonal(values: Sequence[float]) -> list[float]:
     out = [0.0] * 36
     for i, v in enumerate(values):
         out[7 * i] = float(v)
     return out
 
 
-def main(args=None):
+def main(args: list[str] | None = None) -> int:
     return run_node(MocapBridgeNode, args)

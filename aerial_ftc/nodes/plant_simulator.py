@@ -18,6 +18,8 @@ within ``step_timeout_s`` (wall clock) ends the run with status ``timeout``, nam
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from typing import Any
 
 import rclpy
 import yaml
@@ -31,44 +33,53 @@ from std_msgs.msg import String
 
 from ..core.loop import ClosedLoop
 from ..core.model import takes_lifts
+from ..core.scenario import Scenario
 from . import cdr, convert
 from .params import declare, declare_choice, run_node, scenario_of
 
 #: participant -> the topic whose message answers a state
-PARTICIPANTS = {"controller": "rotor_lifts", "observer": "fault_estimate", "fault_injector": "fault/injected"}
+PARTICIPANTS = {"controller": "rotor_lifts", "observer": "fault_estimate",
+                "fault_injector": "fault/injected"}
 #: steps between two divergence checks (the core's criteria, vectorized, on the states sent)
 CHECK = 100
 
 
 class PlantSimulatorNode(Node):
-    def __init__(self, scenario=None, **kwargs):
+    def __init__(self, scenario: Scenario | None = None, **kwargs: Any) -> None:
         super().__init__("plant_simulator", **kwargs)
         s = scenario or scenario_of(self)
         if not takes_lifts(s.plant.model):
-            raise ValueError(f"plant_simulator flies a plant of rotor lifts; the {s.plant.model} plant "
-                             "takes u1..u6: run it with --backend core")
-        self.mode = declare_choice(self, "mode", "lockstep", ("lockstep", "realtime"), "lockstep: step when "
-                                   "every participant answered; realtime: step on a wall timer, inputs held")
-        default = ["controller", "fault_injector"] + (["observer"] if s.observer.type != "none" else [])
-        self.participants = declare(self, "participants", default, "lockstep participants that must "
-                                    "answer every state: controller, observer, fault_injector", read_only=True)
+            raise ValueError(f"plant_simulator flies a plant of rotor lifts; the {s.plant.model} "
+                             "plant takes u1..u6: run it with --backend core")
+        self.mode = declare_choice(self, "mode", "lockstep", ("lockstep", "realtime"),
+                                   "lockstep: step when every participant answered; realtime: step "
+                                   "on a wall timer, inputs held")
+        default = (["controller", "fault_injector"]
+                   + (["observer"] if s.observer.type != "none" else []))
+        self.participants = declare(self, "participants", default, "lockstep participants that "
+                                    "must answer every state: controller, observer, fault_injector",
+                                    read_only=True)
         unknown = sorted(set(self.participants) - set(PARTICIPANTS))
         if unknown:
-            raise ValueError(f"plant_simulator: unknown participants {unknown}; known: {sorted(PARTICIPANTS)}")
-        self.recorders = declare(self, "recorders", 0, "recorders (ros2 run aerial_ftc recorder) to wait "
-                                 "for before the first state, as separate processes: each subscribes to "
-                                 "every topic the plant publishes", low=0, high=16, read_only=True)
-        self.step_timeout = declare(self, "step_timeout_s", 5.0, "wall-clock time a participant may take "
-                                    "to answer a state before the run ends with status timeout (s)",
-                                    low=0.001, high=3600.0)
+            raise ValueError(f"plant_simulator: unknown participants {unknown}; "
+                             f"known: {sorted(PARTICIPANTS)}")
+        self.recorders = declare(self, "recorders", 0, "recorders (ros2 run aerial_ftc recorder) "
+                                 "to wait for before the first state, as separate processes: each "
+                                 "subscribes to every topic the plant publishes", low=0, high=16,
+                                 read_only=True)
+        self.step_timeout = declare(self, "step_timeout_s", 5.0, "wall-clock time a participant "
+                                    "may take to answer a state before the run ends with status "
+                                    "timeout (s)", low=0.001, high=3600.0)
         self.scenario, self.dt, self.steps = s, s.dt, s.steps
         self.loop = ClosedLoop([s], check_every=CHECK)
         self.lifts = [self.loop.params.hover_lift] * 4
         self.rho = [0.0, 0.0, 0.0]
         self.answered_for: dict[str, bool] = {}
         self.status, self.reason, self.done = "ok", "", False
-        self.on_done = None        # called once when the run ends (the in-process launcher)
-        self.on_step = None        # called with k every 500 steps (progress)
+        # called once when the run ends (the in-process launcher)
+        self.on_done: Callable[[], object] | None = None
+        # called with k every 500 steps (progress)
+        self.on_step: Callable[[int], None] | None = None
         self.waiting_since = time.monotonic()
         self.wall_start, self.wall = time.perf_counter(), 0.0
         self.diag = convert.Diagnostics(self, "simulation")
@@ -77,7 +88,8 @@ class PlantSimulatorNode(Node):
         self.dist_out = convert.Topic(self, AccelStamped, "ground_truth/disturbance")
         # sim time; reliable and deep as the data topics, since it also paces the fault injector
         self.clock_out = convert.Topic(self, ClockMsg, "/clock")
-        self.outputs = convert.outputs(self.state_out, self.truth_out, self.dist_out, self.clock_out)
+        self.outputs = convert.outputs(self.state_out, self.truth_out, self.dist_out,
+                                       self.clock_out)
         # the scenario itself, latched: a bag of the run holds everything needed to report on it
         self.scenario_pub = self.create_publisher(String, "scenario", convert.LATCHED_QOS)
         self.scenario_pub.publish(String(data=yaml.safe_dump(s.raw, sort_keys=False)))
@@ -98,14 +110,15 @@ class PlantSimulatorNode(Node):
         on_clock = ("fault_injector" in self.participants) + self.recorders
         return (self.state_out.pub.get_subscription_count() >= on_state
                 and self.clock_out.pub.get_subscription_count() >= on_clock
-                and all(t.pub.get_subscription_count() >= self.recorders for t in (self.truth_out, self.dist_out)))
+                and all(t.pub.get_subscription_count() >= self.recorders
+                        for t in (self.truth_out, self.dist_out)))
 
-    def start(self):
+    def start(self) -> None:
         """Publish the first state (lockstep: the participants' answers drive the rest)."""
         self.wall_start = time.perf_counter()
         self.publish_state()
 
-    def publish_state(self):
+    def publish_state(self) -> None:
         """Publish step k: /clock, the true and the measured state, the true disturbance."""
         truth = self.loop.truth()
         measured = self.loop.measure(truth)
@@ -135,30 +148,30 @@ class PlantSimulatorNode(Node):
         stray and must not change the run); in real time the latest message counts."""
         return self.mode != "lockstep" or convert.step_index(stamp, self.dt) == self.k
 
-    def on_lifts(self, stamp, effort):
+    def on_lifts(self, stamp: tuple[int, int], effort: tuple[float, ...]) -> None:
         if not self._current(stamp):
             return
         if len(effort) == 4 and convert.finite(effort):
             self.lifts = list(effort)
         else:
-            self.diag.report("error", "rotor_lifts rejected (need 4 finite efforts); holding the last",
-                             self.k * self.dt)
+            self.diag.report("error", "rotor_lifts rejected (need 4 finite efforts); "
+                             "holding the last", self.k * self.dt)
         self._answer("controller", stamp)
 
-    def on_fault(self, stamp, rho):
+    def on_fault(self, stamp: tuple[int, int], rho: tuple[float, ...]) -> None:
         if not self._current(stamp):
             return
         if convert.finite(rho) and all(0.0 <= v <= 1.0 for v in rho):
             self.rho = list(rho)
         else:
-            self.diag.report("error", f"fault/injected rejected (rho must be finite, in [0, 1]): {list(rho)}",
-                             self.k * self.dt)
+            self.diag.report("error", "fault/injected rejected (rho must be finite, in [0, 1]): "
+                             f"{list(rho)}", self.k * self.dt)
         self._answer("fault_injector", stamp)
 
-    def on_estimate(self, stamp, values):
+    def on_estimate(self, stamp: tuple[int, int], values: tuple[float, ...]) -> None:
         self._answer("observer", stamp)
 
-    def tick(self):
+    def tick(self) -> None:
         """Real time: the first tick publishes state 0, every later one steps with the inputs
         last received (zero-order hold) and publishes the next state."""
         if not self.started:
@@ -168,7 +181,7 @@ class PlantSimulatorNode(Node):
         else:
             self.advance()
 
-    def advance(self):
+    def advance(self) -> None:
         """Step the plant over [t_k, t_k+1) with the inputs held, then publish state k + 1."""
         if self.done:
             return
@@ -176,7 +189,8 @@ class PlantSimulatorNode(Node):
         loop.advance(self.lifts, self.rho)
         valid = int(loop.valid_until[0])
         if valid < self.steps:
-            self.stop("diverged", f"the vehicle diverged at t = {valid * self.dt:.3f} s (docs/model.md)")
+            self.stop("diverged",
+                      f"the vehicle diverged at t = {valid * self.dt:.3f} s (docs/model.md)")
             return
         if loop.k >= self.steps:
             self.stop("ok", "")
@@ -193,7 +207,7 @@ class PlantSimulatorNode(Node):
             return self.steps
         return int(self.loop.valid_until[0]) if self.status == "diverged" else self.k
 
-    def check_timeout(self):
+    def check_timeout(self) -> None:
         if self.done or self.mode != "lockstep":
             return
         waited = time.monotonic() - self.waiting_since
@@ -202,7 +216,7 @@ class PlantSimulatorNode(Node):
             self.stop("timeout", f"step {self.k} (t = {self.k * self.dt:.3f} s): no answer from "
                          f"{', '.join(missing)} within {self.step_timeout:g} s")
 
-    def stop(self, status: str, reason: str):
+    def stop(self, status: str, reason: str) -> None:
         """End the run with ``status`` (ok, diverged, timeout, interrupted) and its reason: the
         outcome goes to /diagnostics and ``on_done`` is called; nothing is published after."""
         if self.done:
@@ -211,13 +225,14 @@ class PlantSimulatorNode(Node):
         self.wall = time.perf_counter() - self.wall_start
         t = self.k * self.dt
         # the run's outcome, also for a report built from a bag (docs/recording.md)
-        outcome = {"status": status, "reason": reason, "steps": self.steps_run, "wall_time_s": repr(self.wall),
-                   "mode": self.mode}
+        outcome = {"status": status, "reason": reason, "steps": self.steps_run,
+                   "wall_time_s": repr(self.wall), "mode": self.mode}
         if status == "ok":
             self.diag.report("ok", "run complete", t, **outcome)
         else:
-            self.diag.report("error", f"{'lockstep timeout' if status == 'timeout' else status}: {reason}", t,
-                             **outcome)
+            self.diag.report("error",
+                             f"{'lockstep timeout' if status == 'timeout' else status}: {reason}",
+                             t, **outcome)
             self.get_logger().error(f"run ended ({status}): {reason}")
         if self.on_done is not None:
             self.on_done()
@@ -229,7 +244,8 @@ def _run(node: PlantSimulatorNode):
     while rclpy.ok() and not node.participants_listening():
         rclpy.spin_once(node, timeout_sec=0.1)
         if time.monotonic() - waited > 5.0:
-            node.get_logger().info(f"waiting for the participants {node.participants} to subscribe to state")
+            node.get_logger().info(f"waiting for the participants {node.participants} to "
+                                   "subscribe to state")
             waited = time.monotonic()
     if node.recorders:
         # the participants' publishers must reach the recorders too, which the plant cannot
@@ -243,5 +259,5 @@ def _run(node: PlantSimulatorNode):
     node.get_logger().info(f"run ended: {node.status} {node.reason}".strip())
 
 
-def main(args=None):
+def main(args: list[str] | None = None) -> int:
     return run_node(PlantSimulatorNode, args, spin=_run)

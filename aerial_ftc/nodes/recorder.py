@@ -1,4 +1,5 @@
-"""``recorder``: the configured topics to a rosbag2 bag (version 9, MCAP or sqlite3), via rosbags.
+"""``recorder``: the configured topics to a rosbag2 bag (version 9, MCAP or sqlite3), via
+rosbags.
 
 The default topics (those of DESIGN §4, plus ``ground_truth/state``, ``scenario`` and, for
 flights, ``mocap/pose``, ``imu/data`` and ``motor_commands``) are
@@ -34,6 +35,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -44,31 +46,35 @@ from .params import declare, declare_choice, run_node
 #: the topics recorded by default: DESIGN §4, the true state and the scenario
 DEFAULT_TOPICS = ["state", "reference", "rotor_lifts", "fault_estimate", "disturbance_estimate",
                   "fault/injected", "ground_truth/state", "ground_truth/disturbance",
-                  "controller/sliding_surface", "controller/adaptive_gain", "/diagnostics", "/clock",
-                  "scenario", "mocap/pose", "imu/data", "motor_commands"]
+                  "controller/sliding_surface", "controller/adaptive_gain", "/diagnostics",
+                  "/clock", "scenario", "mocap/pose", "imu/data", "motor_commands"]
 
 #: the types of the default topics: subscribed at start, before their publishers appear, so a
 #: run started after the recorder is recorded from its first message
 KNOWN_TYPES = {"state": "nav_msgs/msg/Odometry", "reference": "geometry_msgs/msg/PoseStamped",
-               "rotor_lifts": "sensor_msgs/msg/JointState", "fault_estimate": "geometry_msgs/msg/Vector3Stamped",
+               "rotor_lifts": "sensor_msgs/msg/JointState",
+               "fault_estimate": "geometry_msgs/msg/Vector3Stamped",
                "disturbance_estimate": "geometry_msgs/msg/Vector3Stamped",
-               "fault/injected": "geometry_msgs/msg/Vector3Stamped", "ground_truth/state": "nav_msgs/msg/Odometry",
+               "fault/injected": "geometry_msgs/msg/Vector3Stamped",
+               "ground_truth/state": "nav_msgs/msg/Odometry",
                "ground_truth/disturbance": "geometry_msgs/msg/AccelStamped",
                "controller/sliding_surface": "geometry_msgs/msg/TwistStamped",
                "controller/adaptive_gain": "geometry_msgs/msg/AccelStamped",
-               "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray", "/clock": "rosgraph_msgs/msg/Clock",
+               "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+               "/clock": "rosgraph_msgs/msg/Clock",
                "scenario": "std_msgs/msg/String", "mocap/pose": "geometry_msgs/msg/PoseStamped",
-               "imu/data": "sensor_msgs/msg/Imu", "motor_commands": "std_msgs/msg/Float64MultiArray"}
+               "imu/data": "sensor_msgs/msg/Imu",
+               "motor_commands": "std_msgs/msg/Float64MultiArray"}
 #: ... and the QoS their publishers offer: the latched ones transient local, the sensor
 #: streams (mocap drivers, IMUs) best effort, which a best-effort reader matches either way
 LATCHED = {"reference", "scenario"}
 SENSORS = {"mocap/pose", "imu/data"}
 
 #: message types that start with a std_msgs/Header (or, for Clock, a time at the same place)
-STAMPED = {"nav_msgs/msg/Odometry", "sensor_msgs/msg/JointState", "geometry_msgs/msg/Vector3Stamped",
-           "geometry_msgs/msg/AccelStamped", "geometry_msgs/msg/TwistStamped",
-           "geometry_msgs/msg/PoseStamped", "sensor_msgs/msg/Imu", "diagnostic_msgs/msg/DiagnosticArray",
-           "rosgraph_msgs/msg/Clock"}
+STAMPED = {"nav_msgs/msg/Odometry", "sensor_msgs/msg/JointState",
+           "geometry_msgs/msg/Vector3Stamped", "geometry_msgs/msg/AccelStamped",
+           "geometry_msgs/msg/TwistStamped", "geometry_msgs/msg/PoseStamped", "sensor_msgs/msg/Imu",
+           "diagnostic_msgs/msg/DiagnosticArray", "rosgraph_msgs/msg/Clock"}
 
 
 def _message_class(type_name: str):
@@ -79,9 +85,10 @@ def _message_class(type_name: str):
 
 def _qos_row(profile) -> list:
     """An offered rclpy QoSProfile as the writer process takes it (bag_writer.TOPIC)."""
-    return [int(profile.history), int(profile.depth), int(profile.reliability), int(profile.durability),
-            profile.deadline.nanoseconds, profile.lifespan.nanoseconds, int(profile.liveliness),
-            profile.liveliness_lease_duration.nanoseconds, bool(profile.avoid_ros_namespace_conventions)]
+    return [int(profile.history), int(profile.depth), int(profile.reliability),
+            int(profile.durability), profile.deadline.nanoseconds, profile.lifespan.nanoseconds,
+            int(profile.liveliness), profile.liveliness_lease_duration.nanoseconds,
+            bool(profile.avoid_ros_namespace_conventions)]
 
 
 class _Topic:
@@ -94,29 +101,34 @@ class _Topic:
 
 class RecorderNode(Node):
     def __init__(self, bag: str | None = None, topics: list[str] | None = None, *,
-                 force: bool | None = None, **kwargs):
+                 force: bool | None = None, **kwargs: Any) -> None:
         super().__init__("recorder", **kwargs)
         path = declare(self, "bag", bag or time.strftime("bags/aerial_ftc_%Y%m%d_%H%M%S"),
-                       "directory of the bag to write (must not exist, unless force)", read_only=True)
+                       "directory of the bag to write (must not exist, unless force)",
+                       read_only=True)
         self.topic_names = declare(self, "topics", list(topics or DEFAULT_TOPICS),
-                                   "topics to record (relative names resolve in the node's namespace)",
-                                   read_only=True)
-        storage = declare_choice(self, "storage", "mcap", ("mcap", "sqlite3"), "bag storage: mcap or sqlite3")
-        self.stamps = declare_choice(self, "stamps", "header", ("header", "receive"), "message timestamps: "
-                                     "header (the message's own stamp; sim time in simulation) or receive "
-                                     "(the middleware's receive time)")
-        overwrite = declare(self, "force", bool(force), "replace an existing bag directory", read_only=True)
-        compress = declare(self, "compress", True, "zstd-compress the MCAP chunks (as ros2 bag does)",
-                           read_only=True)
-        self.flush_period = declare(self, "flush_period_s", 1.0, "wall time between two flushes to "
-                                    "the file; a crash loses at most this much (s)", low=0.01, high=600.0)
+                                   "topics to record (relative names resolve in the node's "
+                                   "namespace)", read_only=True)
+        storage = declare_choice(self, "storage", "mcap", ("mcap", "sqlite3"),
+                                 "bag storage: mcap or sqlite3")
+        self.stamps = declare_choice(self, "stamps", "header", ("header", "receive"),
+                                     "message timestamps: header (the message's own stamp; sim "
+                                     "time in simulation) or receive (the middleware's receive "
+                                     "time)")
+        overwrite = declare(self, "force", bool(force), "replace an existing bag directory",
+                            read_only=True)
+        compress = declare(self, "compress", True,
+                           "zstd-compress the MCAP chunks (as ros2 bag does)", read_only=True)
+        self.flush_period = declare(self, "flush_period_s", 1.0, "wall time between two flushes "
+                                    "to the file; a crash loses at most this much (s)", low=0.01,
+                                    high=600.0)
         drain = declare(self, "drain_period_s", 0.02, "wall time between two passes that take the "
                         "waiting messages (s)", low=0.001, high=1.0, read_only=True)
         self.path = Path(path)
         if self.path.exists():
             if not overwrite:
-                raise FileExistsError(f"recorder: {self.path} exists; choose another bag path or set "
-                                      "force (--force) to replace it")
+                raise FileExistsError(f"recorder: {self.path} exists; choose another bag path or "
+                                      "set force (--force) to replace it")
             shutil.rmtree(self.path) if self.path.is_dir() else self.path.unlink()
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.storage = storage
@@ -124,9 +136,10 @@ class RecorderNode(Node):
                                        stdin=subprocess.PIPE, stdout=subprocess.PIPE)
         self._send(bag_writer.OPEN, json.dumps({"path": str(self.path), "storage": storage,
                                                 "compress": compress}).encode())
-        # the subscriptions live on a node no executor spins: the drain timer takes their messages
-        self.holder = Node("recorder_subscriptions", context=self.context, namespace=self.get_namespace(),
-                           start_parameter_services=False)
+        # the subscriptions live on a node no executor spins: the drain timer takes their
+        # messages
+        self.holder = Node("recorder_subscriptions", context=self.context,
+                           namespace=self.get_namespace(), start_parameter_services=False)
         self.topics: dict[str, _Topic] = {}
         self.last_ns = 0
         self.closed = False
@@ -134,7 +147,8 @@ class RecorderNode(Node):
         self.create_timer(0.1, self.discover)
         self.create_timer(drain, self.drain)
         self.create_timer(self.flush_period, self.flush)
-        self.get_logger().info(f"recording {len(self.topic_names)} topics to {self.path} ({storage})")
+        self.get_logger().info(f"recording {len(self.topic_names)} topics to {self.path} "
+                               f"({storage})")
 
     # --- topics
     def discover(self) -> int:
@@ -153,20 +167,27 @@ class RecorderNode(Node):
                 continue
             types = sorted({i.topic_type for i in infos})
             if len(types) > 1:
-                self.get_logger().error(f"{resolved} is published with several types {types}; not recorded")
+                self.get_logger().error(f"{resolved} is published with several types {types}; "
+                                        "not recorded")
                 continue
             offered = [i.qos_profile for i in infos]
             self._subscribe(name, resolved, types[0],
-                            reliable=all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered),
-                            latched=all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered))
+                            reliable=all(q.reliability == ReliabilityPolicy.RELIABLE
+                                         for q in offered),
+                            latched=all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                                        for q in offered))
         return len(self.topics)
 
     def _subscribe(self, name, resolved, type_name, *, reliable: bool, latched: bool):
         qos = QoSProfile(history=HistoryPolicy.KEEP_ALL,
-                         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
-        sub = self.holder.create_subscription(_message_class(type_name), resolved, lambda _: None, qos, raw=True)
-        self.topics[name] = _Topic(resolved, type_name, sub, len(self.topics) + 1, type_name in STAMPED)
+                         reliability=(ReliabilityPolicy.RELIABLE if reliable
+                                      else ReliabilityPolicy.BEST_EFFORT),
+                         durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+                                     else DurabilityPolicy.VOLATILE))
+        sub = self.holder.create_subscription(_message_class(type_name), resolved, lambda _: None,
+                                              qos, raw=True)
+        self.topics[name] = _Topic(resolved, type_name, sub, len(self.topics) + 1,
+                                   type_name in STAMPED)
 
     def _announce(self, topic: _Topic):
         """The topic's connection, with its publishers' offered QoS, goes to the writer before
@@ -174,7 +195,8 @@ class RecorderNode(Node):
         offered = [i.qos_profile for i in self.holder.get_publishers_info_by_topic(topic.name)]
         if not offered:               # gone again: what the recorder's subscription accepts
             offered = [topic.sub.qos_profile]
-        self._send(bag_writer.TOPIC, json.dumps({"id": topic.index, "topic": topic.name, "type": topic.type_name,
+        self._send(bag_writer.TOPIC, json.dumps({"id": topic.index, "topic": topic.name,
+                                                 "type": topic.type_name,
                                                  "qos": [_qos_row(q) for q in offered]}).encode())
         topic.announced = True
 
@@ -185,7 +207,7 @@ class RecorderNode(Node):
                    if self.holder.get_publishers_info_by_topic(t.name))
 
     # --- data
-    def drain(self):
+    def drain(self) -> None:
         """Take every waiting message of every topic and write it."""
         if self.closed:
             return
@@ -214,7 +236,7 @@ class RecorderNode(Node):
         if batch:
             self._send(bag_writer.DATA, batch)
 
-    def flush(self):
+    def flush(self) -> None:
         """Have the writer put what it holds into the file: a killed recorder keeps
         everything up to here."""
         if not self.closed:
@@ -229,7 +251,7 @@ class RecorderNode(Node):
         """Messages written per topic (resolved name), for the topics that had any."""
         return {t.name: t.count for t in self.topics.values() if t.count}
 
-    def close(self) -> dict:
+    def close(self) -> dict[str, Any]:
         """Take what is left, write the index and metadata.yaml; returns the bag's path,
         storage, messages per topic and size in bytes."""
         if self.closed:
@@ -243,17 +265,18 @@ class RecorderNode(Node):
         self.holder.destroy_node()
         written = int(answer.split()[1]) if answer.startswith("closed") else None
         if written != sum(self.counts.values()):
-            raise RuntimeError(f"recorder: the bag writer wrote {written} of {sum(self.counts.values())} "
-                               f"messages to {self.path} (exit code {self.writer.returncode})")
+            raise RuntimeError(f"recorder: the bag writer wrote {written} of "
+                               f"{sum(self.counts.values())} messages to {self.path} "
+                               f"(exit code {self.writer.returncode})")
         self.get_logger().info(f"bag {self.path}: {written} messages")
         self.summary = {"bag": str(self.path), "storage": self.storage, "messages": self.counts,
                         "size_bytes": sum(f.stat().st_size for f in self.path.iterdir())}
         return self.summary
 
-    def destroy_node(self):
+    def destroy_node(self) -> None:
         self.close()
         return super().destroy_node()
 
 
-def main(args=None):
+def main(args: list[str] | None = None) -> int:
     return run_node(RecorderNode, args)

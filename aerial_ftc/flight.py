@@ -100,6 +100,7 @@ def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, us
             executor.spin_once(timeout_sec=0.01)
             if time.monotonic() > deadline:
                 raise RuntimeError("ROS discovery did not connect the nodes within 10 s")
+        plant.start()
         fly_plant(executor, plant, progress)
         result = run_result(scenario, collector.logs, plant.steps_run, Status(plant.status),
                             plant.wall, plant.reason, collector.count, backend="ros-realtime",

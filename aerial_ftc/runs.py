@@ -10,6 +10,7 @@ so a report equals its run to the last digit. No ROS here: the numbers come in a
 from __future__ import annotations
 
 import json
+import sys
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -99,5 +100,8 @@ def write_run(result: RunResult, out: Path, *, figures: bool = True, series: boo
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
     if series:
         np.savez_compressed(out / "series.npz", t=result.t, **result.series)
-    if figures:
+    if figures and len(result.t) >= 2:
         write_run_figures(result, out / "figures")
+    elif figures:
+        print(f"no figures: the run has {len(result.t)} sample(s) (it ended at once)",
+              file=sys.stderr)

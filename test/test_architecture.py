@@ -225,3 +225,17 @@ def test_a_plant_without_the_interface_is_refused_with_the_reason():
             return x
     with pytest.raises(ValueError, match="lacks from_output, output, held_inputs"):
         register_plant("half", Half)
+
+
+def test_a_bug_in_a_plant_is_raised_not_reported_as_a_divergence(example_plant):
+    from aerial_ftc.core.model import QuadrotorPlant, register_plant
+    from aerial_ftc.core.scenario import load_scenario
+    from aerial_ftc.core.simulate import simulate
+
+    class Buggy(QuadrotorPlant):
+        def held_inputs(self, lifts, rho, disturbance, rotor_gain=None, rotor_stuck=None):
+            a, b = disturbance              # a bug: six values
+            return super().held_inputs(lifts, rho, disturbance)
+    register_plant("buggy", Buggy)
+    with pytest.raises(ValueError, match="too many values to unpack"):
+        simulate(load_scenario(CONTROLLER, duration=0.1, plant={"model": "buggy"}))

@@ -218,6 +218,10 @@ def test_realtime_mode_steps_on_the_wall_clock_with_the_inputs_held(bench):
         Parameter("state_timeout_s", value=0.0)]))
     bench.add(FaultInjectorNode(s, context=bench.context))
     bench.listen(Odometry, "state")
+    for _ in range(50):                  # spinning before start() integrates nothing
+        bench.executor.spin_once(timeout_sec=0.002)
+    assert plant.k == 0 and len(bench.received["state"]) == 0
+    plant.start()
     t0 = time.monotonic()
     assert bench.spin_until(lambda: plant.done, timeout=10.0)
     wall = time.monotonic() - t0

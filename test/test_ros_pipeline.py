@@ -48,9 +48,9 @@ def test_divergence_over_ros_is_reported_where_the_core_reports_it(domain_id):
     s = load_scenario(CONTROLLER, duration=6.0).with_overrides(
         faults=[{"channel": "rotor_1", "profile": "stuck", "start": 3.0, "lift": 0.0}])
     ros, core = run_ros(s, domain_id=domain_id), simulate(s)
-    assert ros.status is core.status is Status.DIVERGED
+    assert ros.status is core.status and core.status in (Status.DIVERGED, Status.LOST)
     assert ros.metrics["diverged_at_s"] == core.metrics["diverged_at_s"]
-    assert "diverged at t = " in ros.metrics["status_reason"]
+    assert f"at t = {core.metrics['diverged_at_s']:.3f} s" in ros.metrics["status_reason"]
     assert len(ros.t) == round(core.metrics["diverged_at_s"] / s.dt)
 
 

@@ -135,3 +135,16 @@ print(simulate(load_scenario(sys.argv[1], duration=0.5)).status.value)
                          text=True)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "ok"
+
+
+def test_a_diverged_run_keeps_its_series_up_to_the_divergence_whatever_the_chunk():
+    from aerial_ftc.core.simulate import _run
+    s = load_scenario(CONTROLLER, duration=4.0, faults=[
+        {"channel": "rotor_1", "profile": "stuck", "start": 1.0, "lift": 0.0}])
+    runs = [_run([s], batch=False, record=True, chunk=c)[0] for c in (1, 50, 1000)]
+    at = runs[0].metrics["diverged_at_s"]
+    assert runs[0].status in (Status.DIVERGED, Status.LOST) and 1.0 < at < 4.0
+    for r in runs:
+        assert r.metrics["diverged_at_s"] == at
+        assert len(r.t) == len(r.series["state"]) == round(at / s.dt)
+        np.testing.assert_array_equal(r.series["state"], runs[0].series["state"])

@@ -9,8 +9,34 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
 
+from . import config as cfg
 from .backend import Backend, Value, Vector
+
+
+@dataclass(frozen=True)
+class ReferenceFilterConfig:
+    """The ``reference_filter`` of a cascade controller (:class:`ReferenceShaper`)."""
+
+    omega_n: float = 3.0        # rad/s
+    zeta: float = 1.0
+    max_speed: float = 1.0      # m/s, per axis
+    max_accel: float = 3.0      # m/s^2, per axis
+
+    @classmethod
+    def parse(cls, value: Any, path: str) -> ReferenceFilterConfig | None:
+        """``null``/absent: no shaping (the reference as it is); a mapping: the filter, its keys
+        defaulting to the class's."""
+        if value is None or value is False:
+            return None
+        v = cfg.mapping({} if value is True else value, path, cls.__dataclass_fields__)
+        d = cls()
+        return cls(**{k: cfg.number(v.get(k, getattr(d, k)), cfg.join(path, k), low=0.0,
+                                    low_open=True, unit=u)
+                      for k, u in (("omega_n", "rad/s"), ("zeta", ""), ("max_speed", "m/s"),
+                                   ("max_accel", "m/s^2"))})
 
 
 def attitude_from_force(xp: Backend, u1: Value, u2: Value, u3: Value, psi: Value,
@@ -92,3 +118,56 @@ class SecondOrderFilter:
         self.dc = [di + self.dt * a for di, a in zip(self.dc, dd)]
         self.c = [ci + self.dt * di for ci, di in zip(self.c, self.dc)]
         return self.c, self.dc, dd
+
+
+class ReferenceShaper:
+    """A smooth, feasible path to the reference, as PX4's and ArduPilot's position controllers
+    never hand a step to the position loop: per axis x y z, a second-order filter with
+    velocity and acceleration limits,
+
+        a = clip(a_r + wn^2 (r - p) + 2 zeta wn (v_r - v), +-max_accel),  v' = a,  |v| <= max_speed,
+
+    which follows a reference moving at a feasible speed and acceleration without lag (v_r is
+    its velocity, a_r the step-to-step change of v_r) and turns a step into an
+    accelerate-cruise-brake path. It starts where the vehicle is, at its
+    velocity (clipped). Yaw passes through. ``__call__(ref, y)`` returns the shaped reference row.
+    """
+
+    def __init__(self, xp: Backend, dt: float, omega_n: float, zeta: float, max_speed: float,
+                 max_accel: float) -> None:
+        self.xp, self.dt = xp, dt
+        self.wn2, self.damp = omega_n * omega_n, 2.0 * zeta * omega_n
+        self.max_speed, self.max_accel = max_speed, max_accel
+        self.p: list[Value] | None = None
+        self.v: list[Value] = []
+        self.v_ref: list[Value] = []
+
+    def reset(self) -> None:
+        self.p = None
+
+    def __call__(self, ref: Vector, y: Vector) -> tuple[Value, ...]:
+        xp, dt = self.xp, self.dt
+        if self.p is None:
+            self.p = [y[0], y[1], y[2]]
+            self.v = [xp.clip(y[6 + i], -self.max_speed, self.max_speed) for i in range(3)]
+            self.v_ref = [ref[4], ref[5], ref[6]]
+        a_ref = [(ref[4 + i] - vr) / dt for i, vr in enumerate(self.v_ref)]
+        self.v_ref = [ref[4], ref[5], ref[6]]
+        a = [xp.clip(ar + self.wn2 * (ref[i] - p) + self.damp * (ref[4 + i] - v),
+                     -self.max_accel, self.max_accel)
+             for i, (p, v, ar) in enumerate(zip(self.p, self.v, a_ref))]
+        # semi-implicit Euler, as the command filter: velocity first, then position
+        self.v = [xp.clip(v + dt * ai, -self.max_speed, self.max_speed) for v, ai in zip(self.v, a)]
+        self.p = [p + dt * v for p, v in zip(self.p, self.v)]
+        return (self.p[0], self.p[1], self.p[2], ref[3], self.v[0], self.v[1], self.v[2], ref[7])
+
+
+def shaper_of(configs: Sequence[Any], xp: Backend, dt: float) -> ReferenceShaper | None:
+    """The reference shaper of a cascade's configurations (one for a batch), or None."""
+    first = configs[0].reference_filter
+    if any(c.reference_filter != first for c in configs):
+        raise cfg.ConfigError("controller.reference_filter",
+                              "must be the same for every run of a batch")
+    if first is None:
+        return None
+    return ReferenceShaper(xp, dt, first.omega_n, first.zeta, first.max_speed, first.max_accel)

@@ -130,8 +130,11 @@ def stop_after(value: Any, path: str, start: float) -> float:
 def axes(value: Any, path: str, **limits: Any) -> tuple[float, float, float]:
     """A gain per axis: a list of 3 numbers, or one number for all three, each checked as by
     :func:`number`."""
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
+    if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
         value = [value] * 3
+    elif isinstance(value, (str, bytes, Mapping)) or not isinstance(value, (Sequence, np.ndarray)):
+        raise ConfigError(path, f"must be a number or a list of 3 numbers (one per axis), got "
+                          f"{type(value).__name__} {value!r}")
     return tuple(vector(value, path, 3, **limits).tolist())
 
 

@@ -32,7 +32,7 @@ def parse_controller(value: Any, path: str, plant_model: str) -> ControllerConfi
     v = dict(cfg.mapping(value, path))
     v["type"] = cfg.choice(v.get("type", "pid"), cfg.join(path, "type"), CONTROLLERS)
     if v["type"] == "pid":
-        return PidConfig.parse(v, path)
+        return PidConfig.parse(v, path, plant_model)
     return parse_sliding_mode(v, path, plant_model)
 
 

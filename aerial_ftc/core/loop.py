@@ -37,6 +37,12 @@ DIVERGED_SPEED = 100.0      # m/s
 FLOAT_ERRORS = (ValueError, OverflowError, ZeroDivisionError)
 
 
+def out_of_range(exc: Exception) -> bool:
+    """Whether ``exc`` is float math running out of range (a run diverging), not a bug: an
+    overflow, a division by zero, or math's domain error. Anything else is raised on."""
+    return not isinstance(exc, ValueError) or str(exc) == "math domain error"
+
+
 class Status(str, Enum):
     """Why a run ended."""
 
@@ -44,6 +50,7 @@ class Status(str, Enum):
     DIVERGED = "diverged"
     FAILSAFE = "failsafe"
     TIMEOUT = "timeout"
+    LOST = "lost"                   # left the geofence: a fly-away (docs/metrics.md)
     INTERRUPTED = "interrupted"     # stopped by the user (Ctrl-C); metrics cover what ran
 
 
@@ -57,6 +64,24 @@ def healthy(state: np.ndarray, ref: np.ndarray) -> np.ndarray:
     upright = np.cos(state[:, 3]) * np.cos(state[:, 4]) > 0.0
     return (finite & upright & (np.abs(state[:, 4]) < DIVERGED_PITCH)
             & (dist < DIVERGED_DISTANCE) & (speed < DIVERGED_SPEED))
+
+
+def ended(status: Status, t: float) -> str:
+    """Why a run that left the healthy envelope or the geofence ended, for ``status_reason``."""
+    if status is Status.LOST:
+        return f"the vehicle left the geofence at t = {t:.3f} s (docs/metrics.md)"
+    return f"the vehicle diverged at t = {t:.3f} s (docs/model.md)"
+
+
+def fenced(state: np.ndarray, ref: np.ndarray, geofence_m: float | np.ndarray) -> np.ndarray:
+    """Per step (and run): the vehicle within ``geofence_m`` of the reference position; outside
+    it a run is a fly-away, status ``lost``. ``state`` (n, 12[, N]), ``ref`` (n, >=3[, N])."""
+    return np.linalg.norm(state[:, 0:3] - ref[:, 0:3], axis=1) < geofence_m
+
+
+def _first_false(ok: np.ndarray) -> np.ndarray:
+    """Per run, the index of the first False along axis 0 (len(ok) where there is none)."""
+    return np.where(ok.all(axis=0), len(ok), ok.argmin(axis=0))
 
 
 @dataclass
@@ -97,7 +122,8 @@ class Sensor(Protocol):
 
 class NoisySensor:
     """The true state plus the scenario's measurement noise, every step; each run its own
-    noise stream, as when it runs alone."""
+    noise stream, as when it runs alone. With ``sensor.delay_s`` the controller gets at step k
+    the measurement of step k - delay (of step 0 before that)."""
 
     period = None
 
@@ -105,6 +131,8 @@ class NoisySensor:
         self.xp = loop.xp
         self.streams = [s.exogenous.noise.stream() for s in loop.scenarios]
         self.rows = None
+        self.delay = int(round(loop.scenarios[0].sensor.delay_s / loop.dt))
+        self.past: list = []
 
     def block(self, k0: int, n: int) -> None:
         runs = np.empty((len(self.streams), n, 12))
@@ -115,7 +143,13 @@ class NoisySensor:
         self.k0 = k0
 
     def measure(self, k: int, truth: Vector) -> Vector:
-        return self.xp.axpy(truth, 1.0, self.rows[k - self.k0])
+        measured = self.xp.axpy(truth, 1.0, self.rows[k - self.k0])
+        if not self.delay:
+            return measured
+        self.past.append(measured)
+        if len(self.past) > self.delay + 1:
+            self.past.pop(0)
+        return self.past[0]
 
 
 class ClosedLoop:
@@ -156,6 +190,9 @@ class ClosedLoop:
         self.k = 0
         self.failed = False             # ended by float math out of range
         self.valid_until = np.full(len(self.scenarios), self.steps)
+        #: each run's status: ok, or why it ended (diverged, lost) at valid_until
+        self.outcome = np.full(len(self.scenarios), Status.OK.value, dtype=object)
+        self.geofence = np.array([s.safety.geofence_m for s in self.scenarios])
         self._checked = 0              # first step not yet checked for divergence
         self._truths: list = []        # true states since the last check
         self.sensor = sensor if sensor is not None else NoisySensor()
@@ -203,7 +240,9 @@ class ClosedLoop:
             else:
                 held = self.plant.held_inputs(command, rho, self._dist_rows[i])
             self.x = self.plant.step(self.x, held)
-        except FLOAT_ERRORS:
+        except FLOAT_ERRORS as exc:
+            if not out_of_range(exc):
+                raise
             self.fail()
             return
         self.k += 1
@@ -216,21 +255,28 @@ class ClosedLoop:
     def fail(self) -> None:
         """End every run at step k as diverged (float math ran out of range there)."""
         self.check()
+        self.outcome[self.valid_until >= self.steps] = Status.DIVERGED.value
         self.valid_until = np.minimum(self.valid_until, self.k)
         self.k, self.failed = self.steps, True
 
     def check(self) -> None:
-        """Apply the divergence criteria (:func:`healthy`) to the true states since the last
-        check; a run's first unhealthy step ends it."""
+        """Apply the divergence criteria (:func:`healthy`) and the geofence (:func:`fenced`)
+        to the true states since the last check; a run's first step outside either ends it, as
+        ``diverged`` or ``lost`` (``outcome``)."""
         n = len(self._truths)
         if n == 0:
             return
         k0 = self._checked
         states = np.array(self._truths) if self.xp is SCALAR else np.stack(self._truths)
+        states = states if self.xp is ARRAY else states[..., None]
         ref = self._ref_position(k0, n)
-        ok = healthy(states if self.xp is ARRAY else states[..., None], ref)
-        bad = np.where(ok.all(axis=0), n, ok.argmin(axis=0))
-        self.valid_until = np.minimum(self.valid_until, np.where(bad < n, k0 + bad, self.steps))
+        first_unhealthy = _first_false(healthy(states, ref))
+        first_outside = _first_false(fenced(states, ref, self.geofence))
+        first = np.minimum(first_unhealthy, first_outside)
+        ends = (first < n) & (self.valid_until >= self.steps)
+        self.outcome[ends & (first_outside < first_unhealthy)] = Status.LOST.value
+        self.outcome[ends & (first_outside >= first_unhealthy)] = Status.DIVERGED.value
+        self.valid_until = np.minimum(self.valid_until, np.where(first < n, k0 + first, self.steps))
         self._truths, self._checked = [], k0 + n
 
     # --- the time-only signals of a chunk
@@ -297,6 +343,12 @@ def check_batch(scenarios: Sequence[Scenario]) -> None:
             if a != b:
                 raise ConfigError(name, f"scenario {i} has {a!r} but scenario 0 has {b!r}; "
                                   "a batch runs one code path with one time grid")
+        for name, a, b in (("plant.motor_tau", s.plant.motor_tau > 0, first.plant.motor_tau > 0),
+                           ("sensor.delay_s", s.sensor.delay_s, first.sensor.delay_s)):
+            if a != b:
+                raise ConfigError(name, f"scenario {i} differs from scenario 0 ({a!r} against "
+                                  f"{b!r}): motor lag on or off, and the measurement delay, "
+                                  "are the same for every run of a batch")
 
 
 def merge_events(events: list[tuple[float, str]]) -> list[tuple[float, str]]:

@@ -42,8 +42,13 @@ TABLE1 = {
     "yaw_coefficient": 0.016,   # m, c of eq. (1): yaw torque per newton of lift (not in the paper)
     "lift_max": 7.0,            # N per rotor: thrust-to-weight 2.5 (not in the paper)
 }
-_UNITS = {"mass": "kg", "arm_length": "m", "inertia": "kg m^2", "gravity": "m/s^2",
-          "yaw_coefficient": "m", "lift_max": "N"}
+#: beyond the paper, all off by default (docs/model.md, "On a real vehicle")
+REALISM = {
+    "motor_tau": 0.0,           # s, first-order time constant of a rotor's lift (0: instant)
+    "drag": [0.0, 0.0, 0.0],    # N s/m, linear drag on the body-frame velocity, per body axis
+}
+_UNITS = {"motor_tau": "s", "drag": "N s/m", "mass": "kg", "arm_length": "m",
+          "inertia": "kg m^2", "gravity": "m/s^2", "yaw_coefficient": "m", "lift_max": "N"}
 
 
 @dataclass(frozen=True)
@@ -53,7 +58,9 @@ class PlantConfig:
     model : a registered plant (:data:`PLANTS`: ``quadrotor``, ``decoupled``, or one added with
     :func:`register_plant`). mass : m, kg, includes the arm. arm_length : l, m. inertia :
     (Ix, Iy, Iz), kg m^2. gravity : g, m/s^2. yaw_coefficient : c of eq. (1), m. lift_max :
-    the largest lift of one rotor, N (the least is 0).
+    the largest lift of one rotor, N (the least is 0). motor_tau : first-order time constant of
+    each rotor's lift, s (0: the lift follows the command at once, as the paper assumes). drag :
+    linear drag on the body-frame velocity per body axis, N s/m (0: none).
     """
 
     model: str = "quadrotor"
@@ -63,27 +70,36 @@ class PlantConfig:
     gravity: float = TABLE1["gravity"]
     yaw_coefficient: float = TABLE1["yaw_coefficient"]
     lift_max: float = TABLE1["lift_max"]
+    motor_tau: float = REALISM["motor_tau"]
+    drag: tuple[float, float, float] = tuple(REALISM["drag"])
 
     @classmethod
-    def parse(cls, value: Any, path: str = "plant") -> PlantConfig:
-        """Validate a ``plant`` mapping (absent keys: Table 1); a :class:`ConfigError` names
-        the field."""
-        v = cfg.mapping(value, path, ("model", *TABLE1))
+    def parse(cls, value: Any, path: str = "plant", *, base: PlantConfig | None = None
+              ) -> PlantConfig:
+        """Validate a ``plant`` mapping (absent keys: Table 1, or the values of ``base``); a
+        :class:`ConfigError` names the field."""
+        v = cfg.mapping(value, path, ("model", *TABLE1, *REALISM))
         model = v.get("model", "quadrotor")
         if not isinstance(model, str) or (model not in PLANTS and ":" not in model):
             cfg.choice(model, cfg.join(path, "model"),
                        (*PLANTS, "or module:Class of your own plant"))
         try:
             plant_factory(model)
-        except (LookupError, ValueError) as exc:
-            raise cfg.ConfigError(cfg.join(path, "model"), f"{exc} (docs/architecture.md says "
-                                  "how to write a plant)") from None
+        except ValueError as exc:           # its own message says what the interface wants
+            raise cfg.ConfigError(cfg.join(path, "model"), str(exc)) from None
+        except LookupError as exc:
+            raise cfg.ConfigError(cfg.join(path, "model"), f"{exc}; is its module on PYTHONPATH? "
+                                  "(docs/architecture.md says how to write a plant)") from None
         values: dict[str, Any] = {}
-        for key, default in TABLE1.items():
-            field_path, given = cfg.join(path, key), v.get(key, default)
-            if key == "inertia":
-                values[key] = tuple(cfg.vector(given, field_path, 3, low=0.0, low_open=True,
+        defaults = base.as_mapping() if base is not None else {**TABLE1, **REALISM}
+        for key in (*TABLE1, *REALISM):
+            field_path, given = cfg.join(path, key), v.get(key, defaults[key])
+            if key in ("inertia", "drag"):
+                values[key] = tuple(cfg.vector(given, field_path, 3, low=0.0,
+                                               low_open=key == "inertia",
                                                unit=_UNITS[key]).tolist())
+            elif key == "motor_tau":
+                values[key] = cfg.number(given, field_path, low=0.0, high=1.0, unit="s")
             else:
                 values[key] = cfg.number(given, field_path, low=0.0, low_open=key != "gravity",
                                          unit=_UNITS[key])
@@ -96,8 +112,8 @@ class PlantConfig:
 
     def as_mapping(self) -> dict[str, Any]:
         """The section as a scenario file writes it (``metrics.json`` keeps it)."""
-        return {"model": self.model, **{k: list(getattr(self, k)) if k == "inertia"
-                                        else getattr(self, k) for k in TABLE1}}
+        return {"model": self.model, **{k: list(getattr(self, k)) if k in ("inertia", "drag")
+                                        else getattr(self, k) for k in (*TABLE1, *REALISM)}}
 
 
 @dataclass(frozen=True)
@@ -111,6 +127,8 @@ class PlantParams:
     gravity: Value
     yaw_coefficient: Value
     lift_max: Value
+    motor_tau: Value
+    drag: tuple[Value, Value, Value]
 
     @classmethod
     def of(cls, plant: PlantConfig) -> PlantParams:
@@ -128,7 +146,8 @@ class PlantParams:
             return xp.param([getattr(p, name) for p in plants])
         return cls(mass=per_run("mass"), arm_length=per_run("arm_length"),
                    inertia=tuple(per_run("inertia")), gravity=per_run("gravity"),
-                   yaw_coefficient=per_run("yaw_coefficient"), lift_max=per_run("lift_max"))
+                   yaw_coefficient=per_run("yaw_coefficient"), lift_max=per_run("lift_max"),
+                   motor_tau=per_run("motor_tau"), drag=tuple(per_run("drag")))
 
     @property
     def batched(self) -> bool:
@@ -158,8 +177,13 @@ class Mixer:
     roll/pitch (the priority of PX4 and ArduPilot: attitude control is kept longest).
     """
 
-    def __init__(self, params: PlantParams, xp: Backend = SCALAR) -> None:
+    def __init__(self, params: PlantParams, xp: Backend = SCALAR, *, keep_thrust: bool = False
+                 ) -> None:
+        """``keep_thrust``: never raise the collective thrust above the command to make room for
+        a torque demand (the torques shrink instead); otherwise thrust takes whatever offset
+        keeps every rotor in range, attitude first (:meth:`allocate`)."""
         self.xp = xp
+        self.keep_thrust = keep_thrust
         ix, iy, iz = params.inertia
         arm, c = params.arm_length, params.yaw_coefficient         # l and c of eq. (1)
         self.lift_max = params.lift_max
@@ -206,6 +230,13 @@ class Mixer:
         lo = -xp.minimum(xp.minimum(v1, v2), xp.minimum(v3, v4))
         hi = lmax - xp.maximum(xp.maximum(v1, v2), xp.maximum(v3, v4))
         t4 = 0.25 * u0
+        if self.keep_thrust:
+            # never more thrust than commanded to make room for torque (PX4 without airmode):
+            # where the lowest rotor would go below 0, the torques shrink instead
+            k_t = xp.where(t4 < lo, xp.clip(t4 / xp.maximum(lo, 1e-12), 0.0, 1.0), 1.0)
+            v1, v2, v3, v4 = k_t * v1, k_t * v2, k_t * v3, k_t * v4
+            lo, hi = k_t * lo, lmax - k_t * (lmax - hi)
+            k_rp = xp.minimum(k_rp, k_t)
         t4_ok = xp.clip(t4, lo, hi)
         saturated = (k_rp < 1.0) | (k_y < 1.0) | (t4_ok != t4)
         return (t4_ok + v1, t4_ok + v2, t4_ok + v3, t4_ok + v4), saturated
@@ -224,6 +255,11 @@ class QuadrotorPlant:
     from the exact kinematics. Per-rotor faults (beyond the paper) scale a rotor's lift by its
     gain or replace it by a stuck value. Inputs and disturbances are held over a step
     (zero-order hold, as a digital controller holds them).
+
+    Beyond the paper, off by default (docs/model.md): with ``motor_tau`` > 0 each rotor's lift
+    is a state that follows its command as a first-order lag, L' = (L_cmd - L) / motor_tau
+    (the internal state then has 16 components, the last four the lifts, starting at hover);
+    with ``drag`` > 0 the body-frame velocity v_b is damped by the force -diag(drag) v_b.
     """
 
     n_inputs = 4
@@ -232,11 +268,21 @@ class QuadrotorPlant:
         self.params, self.dt, self.xp = params, dt, xp
         self.mixer = Mixer(params, xp)
         self._gyro = params.gyro
+        self._lagged = bool(np.any(np.asarray(params.motor_tau) > 0.0))
+        self._dragged = bool(np.any(np.asarray(params.drag) > 0.0))
+        if self._lagged:
+            self._inv_tau = 1.0 / params.motor_tau
+        if self._dragged:
+            self._drag_per_mass = tuple(k / params.mass for k in params.drag)
 
     def from_output(self, y: Vector) -> Vector:
-        """Internal state from the paper-convention state."""
+        """Internal state from the paper-convention state (rotor lifts at hover, where they are
+        states)."""
         y = self.xp.rows(y)
-        return self.xp.vector([*y[:9], *body_rates(self.xp, y[3], y[4], *y[9:12])])
+        x = [*y[:9], *body_rates(self.xp, y[3], y[4], *y[9:12])]
+        if self._lagged:
+            x += [self.params.hover_lift + 0.0 * y[0]] * 4
+        return self.xp.vector(x)
 
     def output(self, x: Vector) -> Vector:
         """Paper-convention state (Euler-angle rates in place of body rates)."""
@@ -247,24 +293,37 @@ class QuadrotorPlant:
         """Lifts the rotors deliver: the command clipped to [0, lift_max], times the rotor's
         gain, or its stuck value where it is stuck (NaN = not stuck)."""
         xp, lmax = self.xp, self.params.lift_max
-        out = [xp.clip(li, 0.0, lmax) for li in lifts]
+        return self._faulty([xp.clip(li, 0.0, lmax) for li in lifts], rotor_gain, rotor_stuck)
+
+    def _faulty(self, lifts: list[Value], rotor_gain: Vector | None,
+                rotor_stuck: Vector | None) -> list[Value]:
+        out = lifts
         if rotor_gain is not None:
             out = [li * g for li, g in zip(out, rotor_gain)]
         if rotor_stuck is not None:
-            out = [xp.where(s == s, s, li) for li, s in zip(out, rotor_stuck)]
+            out = [self.xp.where(s == s, s, li) for li, s in zip(out, rotor_stuck)]
         return out
 
     def held_inputs(self, lifts: Vector, rho: Vector, disturbance: Vector,
                     rotor_gain: Vector | None = None, rotor_stuck: Vector | None = None
-                    ) -> tuple[Value, tuple[Value, Value, Value], tuple[Value, Value, Value]]:
+                    ) -> tuple[Any, ...]:
         """Inputs held over one step: (u0/m, linear acceleration offset (3), angular input (3)).
 
         rho : (rho4, rho5, rho6) of eq. (5). disturbance : tau + d per channel (6), m/s^2 and
-        rad/s^2. The linear offset includes gravity.
+        rad/s^2. The linear offset includes gravity. With motor lag the rotors' lifts are states,
+        so what is held is the command (clipped) and the rest, applied in :meth:`derivative`.
         """
-        u0, u4, u5, u6 = self.mixer.inputs(self.applied_lifts(lifts, rotor_gain, rotor_stuck))
+        if self._lagged:
+            xp, lmax = self.xp, self.params.lift_max
+            return ([xp.clip(li, 0.0, lmax) for li in lifts], rho, disturbance, rotor_gain,
+                    rotor_stuck)
+        return self._forces(self.applied_lifts(lifts, rotor_gain, rotor_stuck), rho, disturbance)
+
+    def _forces(self, lifts: list[Value], rho: Vector, d: Vector
+                ) -> tuple[Value, tuple[Value, Value, Value], tuple[Value, Value, Value]]:
+        """(u0/m, linear acceleration offset, angular input) of delivered lifts, eq. (1), (5)."""
+        u0, u4, u5, u6 = self.mixer.inputs(lifts)
         p = self.params
-        d = disturbance
         return (u0 / p.mass, (d[0], d[1], d[2] - p.gravity),
                 ((1.0 - rho[0]) * u4 + d[3], (1.0 - rho[1]) * u5 + d[4],
                  (1.0 - rho[2]) * u6 + d[5]))
@@ -272,22 +331,46 @@ class QuadrotorPlant:
     def derivative(self, x: Vector, held: tuple[Any, ...]) -> Vector:
         """Time derivative of the internal state under held inputs."""
         xp = self.xp
-        _, _, _, phi, theta, psi, vx, vy, vz, p, q, r = x
-        k, (lx, ly, lz), (a4, a5, a6) = held
+        if self._lagged:
+            commanded, rho, d, rotor_gain, rotor_stuck = held
+            lifts = list(x[12:16])
+            k, (lx, ly, lz), (a4, a5, a6) = self._forces(
+                self._faulty(lifts, rotor_gain, rotor_stuck), rho, d)
+        else:
+            k, (lx, ly, lz), (a4, a5, a6) = held
+        phi, theta, psi, vx, vy, vz, p, q, r = x[3:12]
         g1, g2, g3 = self._gyro
         sphi, cphi = xp.sin(phi), xp.cos(phi)
         stheta, ctheta = xp.sin(theta), xp.cos(theta)
         spsi, cpsi = xp.sin(psi), xp.cos(psi)
         a = sphi * q + cphi * r
         cs = cphi * stheta
-        return xp.vector([
+        if self._dragged:
+            lx, ly, lz = self._drag(lx, ly, lz, sphi, cphi, stheta, ctheta, spsi, cpsi, vx, vy, vz)
+        dx = [
             vx, vy, vz,
             p + a * stheta / ctheta, cphi * q - sphi * r, a / ctheta,   # Euler kinematics
             k * (cs * cpsi + sphi * spsi) + lx,                          # eq. (2), thrust axis
             k * (cs * spsi - sphi * cpsi) + ly,
             k * (cphi * ctheta) + lz,
             g1 * q * r + a4, g2 * p * r + a5, g3 * p * q + a6,          # Euler's equations
-        ])
+        ]
+        if self._lagged:
+            dx += [(c - li) * self._inv_tau for c, li in zip(commanded, lifts)]
+        return xp.vector(dx)
+
+    def _drag(self, lx, ly, lz, sphi, cphi, stheta, ctheta, spsi, cpsi, vx, vy, vz):
+        """The linear accelerations plus the drag -R diag(drag) R^T v / m."""
+        rot = ((ctheta * cpsi, sphi * stheta * cpsi - cphi * spsi,
+                cphi * stheta * cpsi + sphi * spsi),
+               (ctheta * spsi, sphi * stheta * spsi + cphi * cpsi,
+                cphi * stheta * spsi - sphi * cpsi),
+               (-stheta, sphi * ctheta, cphi * ctheta))
+        v_body = [rot[0][i] * vx + rot[1][i] * vy + rot[2][i] * vz for i in range(3)]
+        f = [kd * vb for kd, vb in zip(self._drag_per_mass, v_body)]
+        return (lx - (rot[0][0] * f[0] + rot[0][1] * f[1] + rot[0][2] * f[2]),
+                ly - (rot[1][0] * f[0] + rot[1][1] * f[1] + rot[1][2] * f[2]),
+                lz - (rot[2][0] * f[0] + rot[2][1] * f[1] + rot[2][2] * f[2]))
 
     def step(self, x: Vector, held: tuple[Any, ...]) -> Vector:
         """One RK4 step of ``dt`` under held inputs."""
@@ -387,7 +470,8 @@ def register_plant(name: str, factory: Callable[..., Plant]) -> None:
     inputs."""
     if getattr(factory, "n_inputs", None) not in (4, 6):
         raise ValueError(f"plant {name!r}: n_inputs must be 4 (rotor lifts) or 6 (u1..u6 of "
-                         f"eq. 5), got {getattr(factory, 'n_inputs', None)!r}")
+                         f"eq. 5), got {getattr(factory, 'n_inputs', None)!r} "
+                         "(the Plant interface, docs/architecture.md)")
     missing = [m for m in ("from_output", "output", "held_inputs", "step")
                if not callable(getattr(factory, m, None))]
     if missing:

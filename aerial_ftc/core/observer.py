@@ -240,6 +240,13 @@ class FaultObserver(Component):
         hz = configs[0].input_filter_hz
         self.in_alpha = 1.0 if hz <= 0 else 1.0 - float(np.exp(-2.0 * np.pi * hz * dt))
         self.y_f = self.u_f = None
+        # the rotors' lag as the observer is told of it (the nominal motor_tau): the torque that
+        # acts over a step is the lag's response to the command, not the command itself
+        self.lagged = bool(np.any(np.asarray(params.motor_tau) > 0.0))
+        if self.lagged:
+            tau = params.motor_tau
+            self.lag_decay = xp.exp(-dt / tau)                   # exp(-dt / tau)
+            self.lag_mean = tau / dt * (1.0 - self.lag_decay)    # the step's mean of the decay
         h = xp.param([np.array(c.H) for c in configs])       # (6, 6[, N])
         self.h_aa = tuple(h[i][i] for i in range(3))
         self.h_ar = tuple(h[i][i + 3] for i in range(3))
@@ -259,6 +266,7 @@ class FaultObserver(Component):
 
     def reset(self) -> None:
         zero = 0.0 * self.params.mass
+        self.u_acted = [zero, zero, zero]     # angular acceleration the lagging rotors give
         self.rho_hat = [zero, zero, zero]
         self.d_hat = [zero, zero, zero]
         self.kappa_hat = [zero, zero, zero]
@@ -280,6 +288,10 @@ class FaultObserver(Component):
         ``(rho_hat (3), d_hat (3))``."""
         xp, dt = self.xp, self.dt
         u = self.angular_input(command)
+        if self.lagged:             # first-order lag of each rotor, exactly over the held step
+            acted = self.u_acted
+            u, self.u_acted = ([c + (a - c) * self.lag_mean for c, a in zip(u, acted)],
+                               [c + (a - c) * self.lag_decay for c, a in zip(u, acted)])
         angles, rates = self._measured(y)
         if self.in_alpha < 1.0:
             if self.y_f is None:

@@ -9,7 +9,13 @@ from typing import Any, ClassVar
 
 from . import config as cfg
 from .backend import Backend, Component, Value, Vector, per_axis
-from .cascade import LowPass, attitude_from_force, body_acceleration
+from .cascade import (
+    LowPass,
+    ReferenceFilterConfig,
+    attitude_from_force,
+    body_acceleration,
+    shaper_of,
+)
 from .model import Mixer, PlantParams
 from .rotations import wrap_angle
 
@@ -24,6 +30,7 @@ PID_DEFAULTS = {
     "tilt_max_deg": 35.0,
     "rate_max": [6.0, 6.0, 3.0],
     "filter_hz": 40.0,
+    "allocation": "keep_thrust",
 }
 _UNITS = {("position", "kp"): "1/s^2", ("position", "ki"): "1/s^3",
           ("position", "kd"): "1/s", ("position", "i_limit"): "m/s^2", ("position", "i_zone"): "m",
@@ -69,10 +76,14 @@ class PidConfig:
     tilt_max_deg: float     # deg, limit of the roll/pitch references
     rate_max: Axes          # rad/s, limit of the Euler-rate command
     filter_hz: float        # Hz, measurement low-pass (0: off)
+    allocation: str         # keep_thrust (default) or airmode, see model.Mixer
+    reference_filter: ReferenceFilterConfig | None   # a feasible path to the reference, or none
 
     @classmethod
-    def parse(cls, value: Any, path: str = "controller") -> PidConfig:
-        """Validate a ``type: pid`` section; a :class:`ConfigError` names the field."""
+    def parse(cls, value: Any, path: str = "controller", plant_model: str = "quadrotor"
+              ) -> PidConfig:
+        """Validate a ``type: pid`` section; a :class:`ConfigError` names the field. The
+        reference filter is on by default for a cascade, off on the ``decoupled`` plant."""
         v = cfg.mapping(value, path, ("type", *PID_DEFAULTS))
         loops = {}
         for loop in ("position", "attitude", "rate"):
@@ -95,7 +106,12 @@ class PidConfig:
                    rate=PidRateGains(**loops["rate"]),
                    tilt_max_deg=tilt, rate_max=rate_max,
                    filter_hz=cfg.number(v.get("filter_hz", PID_DEFAULTS["filter_hz"]),
-                                        cfg.join(path, "filter_hz"), low=0.0, unit="Hz"))
+                                        cfg.join(path, "filter_hz"), low=0.0, unit="Hz"),
+                   allocation=cfg.choice(v.get("allocation", PID_DEFAULTS["allocation"]),
+                                         cfg.join(path, "allocation"), ("keep_thrust", "airmode")),
+                   reference_filter=ReferenceFilterConfig.parse(
+                       v.get("reference_filter", {} if plant_model != "decoupled" else None),
+                       cfg.join(path, "reference_filter")))
 
 
 class CascadedPID(Component):
@@ -119,7 +135,8 @@ class CascadedPID(Component):
                lifts: bool = True) -> None:
         self.xp, self.dt, self.params = xp, dt, params
         self.quadrotor = lifts
-        self.mixer = Mixer(params, xp) if lifts else None
+        self.mixer = (Mixer(params, xp, keep_thrust=configs[0].allocation == "keep_thrust")
+                      if lifts else None)
         first = configs[0]
         for name, same in (("tilt_max_deg",
                             all(c.tilt_max_deg == first.tilt_max_deg for c in configs)),
@@ -130,6 +147,7 @@ class CascadedPID(Component):
         self._set_gains(configs)
         self.tilt_max = math.radians(first.tilt_max_deg)
         self.filter = LowPass(xp, first.filter_hz, dt)
+        self.shaper = shaper_of(configs, xp, dt)
         self.reset()
 
     def retune(self, config: PidConfig) -> None:
@@ -151,6 +169,8 @@ class CascadedPID(Component):
 
     def reset(self) -> None:
         self.filter.reset()
+        if self.shaper is not None:
+            self.shaper.reset()
         zero = 0.0 * self.params.mass
         self.i_pos = [zero, zero, zero]
         self.i_rate = [zero, zero, zero]
@@ -166,6 +186,8 @@ class CascadedPID(Component):
         PID does not compensate faults). On a plant of rotor lifts the force becomes thrust and
         attitude references by the inverse of eq. (4), and the lifts come from the inverse of
         eq. (1), with desaturation."""
+        if self.shaper is not None:
+            ref = self.shaper(ref, y)
         xp, dt, p = self.xp, self.dt, self.params
         x, yy, z, phi, theta, psi, vx, vy, vz, dphi, dtheta, dpsi = self.filter(y)
         xd, yd, zd, psid, vxd, vyd, vzd, dpsid = ref
@@ -207,3 +229,4 @@ class CascadedPID(Component):
         self.desaturated = self.limited = tilt_limited
         self.u, self.thrust = (u1, u2, u3, u4, u5, u6), u0
         return self.u
+

@@ -25,8 +25,28 @@ from .observer import ObserverConfig, parse_observer
 
 OBSERVERS = ("none", "adaptive", "baseline")
 
-TOP_KEYS = ("name", "description", "duration", "dt", "seed", "plant", "initial_state",
-            "reference", "faults", "arm", "disturbance", "noise", "controller", "observer")
+TOP_KEYS = ("name", "description", "duration", "dt", "seed", "plant", "nominal", "initial_state",
+            "reference", "faults", "arm", "disturbance", "noise", "sensor", "safety", "controller",
+            "observer")
+#: the fly-away criterion's default: a run whose vehicle is this far from the reference is lost
+GEOFENCE_M = 5.0
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """The ``sensor`` section: how the measured state reaches the controller. delay_s: the
+    measurement of t - delay_s is what the controller gets at t (a whole number of steps; 0:
+    none)."""
+
+    delay_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """The ``safety`` section: geofence_m, the distance from the reference (m) past which a run
+    ends with status ``lost`` (docs/metrics.md)."""
+
+    geofence_m: float = GEOFENCE_M
 
 
 @dataclass
@@ -96,6 +116,10 @@ class Scenario:
     exogenous: Exogenous        # faults, arm motion, external disturbance, measurement noise
     controller: ControllerConfig
     observer: ObserverConfig
+    #: the vehicle as the controller and the observer believe it (default: the plant's truth)
+    nominal: PlantConfig = PlantConfig()
+    sensor: SensorConfig = SensorConfig()
+    safety: SafetyConfig = SafetyConfig()
     raw: dict[str, Any] = field(repr=False, default_factory=dict)
 
     @property
@@ -112,8 +136,15 @@ class Scenario:
     def sections(self) -> dict[str, dict[str, Any]]:
         """The plant, controller and observer sections as they ran, defaults filled in (the
         ``config`` of ``metrics.json``)."""
-        return {"plant": self.plant.as_mapping(), "controller": cfg.as_mapping(self.controller),
-                "observer": cfg.as_mapping(self.observer)}
+        out = {"plant": self.plant.as_mapping(), "controller": cfg.as_mapping(self.controller),
+               "observer": cfg.as_mapping(self.observer)}
+        if self.nominal != self.plant:
+            out["nominal"] = self.nominal.as_mapping()
+        if self.sensor != SensorConfig():
+            out["sensor"] = cfg.as_mapping(self.sensor)
+        if self.safety != SafetyConfig():
+            out["safety"] = cfg.as_mapping(self.safety)
+        return out
 
 
 def load_scenario(path: str | Path, **overrides: Any) -> Scenario:
@@ -157,12 +188,25 @@ def parse_scenario(raw: dict[str, Any]) -> Scenario:
                                       seed=seed, duration=duration, mass=plant.mass,
                                       inertia=np.asarray(plant.inertia), gravity=plant.gravity,
                                       lift_max=plant.lift_max)
+    nominal = cfg.mapping(raw.get("nominal"), "nominal",
+                          [k for k in PlantConfig.__dataclass_fields__ if k != "model"])
+    sensor = cfg.mapping(raw.get("sensor"), "sensor", ("delay_s",))
+    delay = cfg.number(sensor.get("delay_s", 0.0), "sensor.delay_s", low=0.0, high=1.0, unit="s")
+    if abs(delay / dt - round(delay / dt)) > 1e-6:
+        raise ConfigError("sensor.delay_s",
+                          f"must be a whole number of steps dt={dt:g} s, got {delay:g} s")
+    safety = cfg.mapping(raw.get("safety"), "safety", ("geofence_m",))
     return Scenario(
         name=str(raw.get("name", "scenario")), description=str(raw.get("description", "")),
         duration=duration, dt=dt, seed=seed, plant=plant, initial_state=initial_state,
         reference=reference, exogenous=exogenous,
         controller=parse_controller(controller, "controller", plant.model),
         observer=parse_observer(observer, "observer"),
+        nominal=PlantConfig.parse({"model": plant.model, **nominal}, "nominal", base=plant),
+        sensor=SensorConfig(delay_s=delay),
+        safety=SafetyConfig(geofence_m=cfg.number(safety.get("geofence_m", GEOFENCE_M),
+                                                  "safety.geofence_m", low=0.0, low_open=True,
+                                                  unit="m")),
         raw=raw)
 
 

@@ -22,7 +22,18 @@ import numpy as np
 
 from .backend import Value, Vector
 from .controllers import Controller, make_controller
-from .loop import FLOAT_ERRORS, ClosedLoop, Sensor, Status, check_batch, merge_events, target_pose
+from .loop import (
+    FLOAT_ERRORS,
+    ClosedLoop,
+    Sensor,
+    Status,
+    check_batch,
+    ended,
+    fenced,
+    merge_events,
+    out_of_range,
+    target_pose,
+)
 from .metrics import MetricsAccumulator, metrics_from_series
 from .model import PlantParams, at_limit, takes_lifts
 from .observer import FaultObserver, make_observer
@@ -129,7 +140,9 @@ def _run(scenarios: list[Scenario], *, batch: bool, record: bool, chunk: int,
          sensor: Sensor | None = None) -> list[RunResult]:
     loop = ClosedLoop(scenarios, batch=batch, sensor=sensor, chunk=chunk)
     xp, dt, steps, n_runs = loop.xp, loop.dt, loop.steps, len(scenarios)
-    stack = FlightStack.of(scenarios, loop.params, loop.sensor.period or dt)
+    nominal = [s.nominal for s in scenarios]          # the vehicle the controller believes in
+    believed = PlantParams.batch(nominal) if batch else PlantParams.of(nominal[0])
+    stack = FlightStack.of(scenarios, believed, loop.sensor.period or dt)
     controller, observer = stack.controller, stack.observer
     lifts = takes_lifts(loop.model)
     acc = MetricsAccumulator(dt, loop.events)
@@ -172,7 +185,9 @@ def _run(scenarios: list[Scenario], *, batch: bool, record: bool, chunk: int,
                     for name in internals:
                         b[name][i] = getattr(controller, name)
                     loop.advance(command)
-                except FLOAT_ERRORS:
+                except FLOAT_ERRORS as exc:
+                    if not out_of_range(exc):
+                        raise
                     loop.fail()        # float math ran out of range: the run diverged here
                 if loop.failed:
                     break
@@ -203,20 +218,18 @@ def _run(scenarios: list[Scenario], *, batch: bool, record: bool, chunk: int,
     extra = loop.sensor.summary() if hasattr(loop.sensor, "summary") else None
     for j, (s, m) in enumerate(zip(scenarios, acc.result())):
         valid_steps = int(loop.valid_until[j])
-        status = Status.OK if valid_steps >= steps else Status.DIVERGED
+        status = Status(loop.outcome[j])
         if extra is None:
             head = run_head(s, status, valid_steps, steps=steps, wall=wall, batch_size=n_runs)
         else:      # as the real-time flights report: the steps that ran, no wall clock
-            reason = (None if status is Status.OK
-                      else f"the vehicle diverged at t = {valid_steps * dt:.3f} s")
+            reason = None if status is Status.OK else ended(status, valid_steps * dt)
             head = run_head(s, status, valid_steps, steps=valid_steps, wall=None, backend="mocap",
                             reason=reason, extra={"mocap": extra})
         head.update(m)
         series, t = {}, np.zeros(0)
         if record:
-            series = {k: np.concatenate(v)[..., j] for k, v in kept.items()}
-            if extra is not None:
-                series = {k: v[:valid_steps] for k, v in series.items()}
+            # up to the first step that left the healthy envelope or the geofence, as over ROS
+            series = {k: np.concatenate(v)[:valid_steps, ..., j] for k, v in kept.items()}
             t = np.arange(len(series["state"])) * dt
         results.append(RunResult(s, status, t, series, loop.events[j], loop.windows[j], head))
     return results
@@ -233,7 +246,8 @@ def run_head(scenario: Scenario, status: Status, valid_steps: int, *, steps: int
                  "observer": scenario.observer.type, "seed": scenario.seed, "status": status.value})
     if backend is not None:
         head["status_reason"] = reason or None
-    head.update({"diverged_at_s": valid_steps * scenario.dt if status is Status.DIVERGED else None,
+    stopped = status in (Status.DIVERGED, Status.LOST)
+    head.update({"diverged_at_s": valid_steps * scenario.dt if stopped else None,
                  "duration_s": scenario.duration, "dt_s": scenario.dt, "steps": steps,
                  "wall_time_s": wall,
                  "real_time_factor": steps * scenario.dt / wall if wall else None})
@@ -256,11 +270,16 @@ def result_from_series(scenario: Scenario, data: dict[str, np.ndarray], steps: i
     error = data["state"][:, :6] - target_pose(reference)
     error[:, 3:6] = wrap_angle(error[:, 3:6])
     saturated = at_limit(data["command"], scenario.plant.lift_max)
+    inside = fenced(data["state"][..., None], reference[..., None],
+                    scenario.safety.geofence_m)[:, 0]
+    if status is Status.OK and not inside.all():      # a flight's bag: no plant said it was lost
+        status, reason = Status.LOST, ended(Status.LOST, int(inside.argmin()) * scenario.dt)
     events = merge_events(exo.events() + scenario.reference.events())
     metrics = metrics_from_series(scenario.dt, events, error, lifts=data["command"],
                                   saturated=saturated, rho=data["rho"],
                                   rho_hat=data.get("rho_hat"))
-    head = run_head(scenario, status, steps, steps=steps, wall=wall, backend=backend, reason=reason,
+    head = run_head(scenario, status, steps if status is not Status.LOST else int(inside.argmin()),
+                    steps=steps, wall=wall, backend=backend, reason=reason,
                     extra=extra)
     head.update(metrics)
     block = exo.block(t)

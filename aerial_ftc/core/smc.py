@@ -42,7 +42,14 @@ from typing import Any, ClassVar
 
 from . import config as cfg
 from .backend import Backend, Component, Value, Vector, per_axis
-from .cascade import LowPass, SecondOrderFilter, attitude_from_force, body_acceleration
+from .cascade import (
+    LowPass,
+    ReferenceFilterConfig,
+    SecondOrderFilter,
+    attitude_from_force,
+    body_acceleration,
+    shaper_of,
+)
 from .model import Mixer, PlantParams
 from .rotations import body_rates, wrap_angle
 
@@ -79,7 +86,14 @@ SMC_DEFAULTS = {
                   for loop in LOOPS},
 }
 COMMON_DEFAULTS = {"tilt_max_deg": 35.0, "filter_hz": 40.0,
-                   "command_filter": {"omega_n": 20.0, "zeta": 1.0}}
+                   "command_filter": {"omega_n": 20.0, "zeta": 1.0},
+                   # the most eq. (23)'s 1/(1 - rho_hat) may amplify the attitude inputs
+                   "fault_gain_max": 3.0,
+                   # keep_thrust: never raise thrust for torque (the torques shrink); airmode: do
+                   "allocation": "keep_thrust"}
+#: the reference filter's default: on for a cascade (a plant of rotor lifts), off on the decoupled
+#: plant, where eq. (23) applies as written with Table 2's gains
+REFERENCE_FILTER = {"quadrotor": {}, "decoupled": None}
 
 # (low, high, low_open, high_open, unit, why) of every gain
 _RANGES = {
@@ -146,6 +160,9 @@ class AnftsmConfig:
     tilt_max_deg: float             # deg
     filter_hz: float                # Hz, measurement low-pass (0: off)
     command_filter: CommandFilterConfig
+    fault_gain_max: float           # bound of 1/(1 - rho_hat) in eq. (23), whatever rho_hat is
+    allocation: str                 # keep_thrust (default) or airmode, see model.Mixer
+    reference_filter: ReferenceFilterConfig | None  # a feasible path to the reference, or none
 
 
 @dataclass(frozen=True)
@@ -158,6 +175,9 @@ class SmcConfig:
     tilt_max_deg: float
     filter_hz: float
     command_filter: CommandFilterConfig
+    fault_gain_max: float
+    allocation: str
+    reference_filter: ReferenceFilterConfig | None
 
 
 def _gains(cls: type, value: Any, path: str, defaults: dict[str, Any]) -> Any:
@@ -195,6 +215,15 @@ def parse_sliding_mode(value: Any, path: str, plant_model: str) -> AnftsmConfig 
         omega_n=cfg.number(cf.get("omega_n", COMMON_DEFAULTS["command_filter"]["omega_n"]),
                            cfg.join(cf_path, "omega_n"), low=0.0, low_open=True, unit="rad/s"),
         zeta=cfg.number(cf.get("zeta", 1.0), cfg.join(cf_path, "zeta"), low=0.0, low_open=True))
+    common["fault_gain_max"] = cfg.number(
+        v.get("fault_gain_max", COMMON_DEFAULTS["fault_gain_max"]),
+        cfg.join(path, "fault_gain_max"), low=1.0, high=100.0)
+    common["allocation"] = cfg.choice(v.get("allocation", COMMON_DEFAULTS["allocation"]),
+                                      cfg.join(path, "allocation"), ("keep_thrust", "airmode"))
+    common["reference_filter"] = ReferenceFilterConfig.parse(
+        v.get("reference_filter", REFERENCE_FILTER["decoupled" if plant_model == "decoupled"
+                                                   else "quadrotor"]),
+        cfg.join(path, "reference_filter"))
     if kind == "smc":
         return SmcConfig(**loops, **common)
     return AnftsmConfig(
@@ -237,7 +266,8 @@ class SlidingModeController(Component):
         first = configs[0]
         self.kind = first.type
         self.quadrotor = lifts
-        self.mixer = Mixer(params, xp) if lifts else None
+        self.mixer = (Mixer(params, xp, keep_thrust=configs[0].allocation == "keep_thrust")
+                      if lifts else None)
         self.terminal = isinstance(first, AnftsmConfig)
         shared = [("tilt_max_deg", lambda c: c.tilt_max_deg), ("filter_hz", lambda c: c.filter_hz),
                   ("command_filter", lambda c: c.command_filter), ("type", lambda c: c.type)]
@@ -248,15 +278,24 @@ class SlidingModeController(Component):
                 raise cfg.ConfigError(cfg.join("controller", name),
                                       "must be the same for every run of a batch")
         self.literal = self.terminal and first.reaching == "literal"
+        # rho_hat is taken in [0, 1 - 1/fault_gain_max]: 1/(1 - rho_hat) <= fault_gain_max
+        self.rho_cap = per_axis(xp, [(1.0 - 1.0 / c.fault_gain_max,) for c in configs])[0]
         self.pure = self.terminal and first.adaptation == "pure"
         self.tilt_max = math.radians(first.tilt_max_deg)
         self.filter = LowPass(xp, first.filter_hz, dt)
+        self.shaper = shaper_of(configs, xp, dt)
         self.command_filter = SecondOrderFilter(first.command_filter.omega_n,
                                                 first.command_filter.zeta, dt)
         inv_m = 1.0 / params.mass
         self.k_d = (inv_m, inv_m, inv_m, 1.0, 1.0, 1.0)          # the 1/m of eq. (26) on x y z
         self._set_gains(configs)
         self.reset()
+
+    def bounded(self, rho_hat: Value) -> Value:
+        """A fault estimate as eq. (23) may use it: in [0, 1 - 1/fault_gain_max] whatever
+        arrives, a non-finite one read as 0 (no compensation)."""
+        xp = self.xp
+        return xp.where(rho_hat == rho_hat, xp.clip(rho_hat, 0.0, self.rho_cap), 0.0)
 
     def retune(self, config: AnftsmConfig | SmcConfig) -> None:
         """Take new gains (a validated section of the same type) and keep every state: D-hat
@@ -290,6 +329,8 @@ class SlidingModeController(Component):
     def reset(self) -> None:
         self.filter.reset()
         self.command_filter.reset()
+        if self.shaper is not None:
+            self.shaper.reset()
         zero = 0.0 * self.params.mass
         self.d_hat = list(self.d0) if self.terminal else list(self.k)
         self.d_hat = [d + zero for d in self.d_hat]
@@ -335,6 +376,8 @@ class SlidingModeController(Component):
         fault estimate, 3). On a plant of rotor lifts the position channels give the thrust and
         attitude references by the inverse of eq. (4), and the lifts come from the inverse of
         eq. (1), with desaturation."""
+        if self.shaper is not None:             # a feasible path to the reference
+            ref = self.shaper(ref, y)
         xp, p = self.xp, self.params
         x, yy, z, phi, theta, psi, vx, vy, vz, dphi, dtheta, dpsi = self.filter(y)
         xd, yd, zd, psid, vxd, vyd, vzd, dpsid = ref
@@ -367,7 +410,8 @@ class SlidingModeController(Component):
             bp, bq, br = body_rates(xp, phi, theta, dphi, dtheta, dpsi)
             a4, a5, a6 = w4 - g1 * bq * br, w5 - g2 * bp * br, w6 - g3 * bp * bq
         if rho_hat is not None:                                                   # eq. (23)
-            a4, a5, a6 = a4 / (1.0 - rho_hat[0]), a5 / (1.0 - rho_hat[1]), a6 / (1.0 - rho_hat[2])
+            r4, r5, r6 = (self.bounded(r) for r in rho_hat)
+            a4, a5, a6 = a4 / (1.0 - r4), a5 / (1.0 - r5), a6 / (1.0 - r6)
         self.sliding_surface = (sx, sy, sz, s4, s5, s6)
         self.adaptive_gain = tuple(self.d_hat)
         self.u, self.thrust = (u1, u2, u3, a4, a5, a6), u0

@@ -61,7 +61,7 @@ class ControllerNode(Node):
                                           "first_state: scenario time starts at the first state "
                                           "(hardware, wall-clock stamps)")
         self.t0 = None if self.time_origin == "first_state" else 0.0
-        params = PlantParams.of(s.plant)
+        params = PlantParams.of(s.nominal)      # the vehicle as the controller believes it
         self.controller = make_controller([s.controller], params, self.period, s.plant.model)
         self.config = s.controller
         self._declare_gains()
@@ -91,6 +91,10 @@ class ControllerNode(Node):
                         "hover thrust (below 1: a controlled descent)", low=0.5, high=1.0)
         self.failsafe_lifts = [ratio * params.hover_lift] * 4
         self.failsafe = False
+        self.geofence = declare(self, "geofence_m", s.safety.geofence_m, "a state this far from "
+                                "the reference (m) is a fly-away: the failsafe descent takes over, "
+                                "latched until the node restarts", low=0.01, high=1000.0)
+        self.lost = False               # latched: the vehicle left the geofence
         if declare(self, "publish_scenario", False, "publish the scenario, latched, on `scenario`, "
                    "so a bag of the flight holds it (the plant simulator does this in simulation)",
                    read_only=True):
@@ -106,7 +110,7 @@ class ControllerNode(Node):
         values: x y z or roll pitch yaw); structural options stay in the scenario."""
         section = cfg.as_mapping(self.config)
         for loop, gains in section.items():
-            if not isinstance(gains, dict) or loop in ("command_filter",):
+            if loop not in ("position", "attitude", "rate"):      # the per-axis gains only
                 continue
             for gain, value in gains.items():
                 declare(self, f"{loop}.{gain}", [float(v) for v in value],
@@ -152,7 +156,7 @@ class ControllerNode(Node):
     def on_state(self, stamp: tuple[int, int], pose: tuple[float, ...],
                  twist: tuple[float, ...]) -> None:
         self.last_state_wall = time.monotonic()
-        self.failsafe = False
+        self.failsafe = self.lost
         t = convert.seconds(stamp)
         if self.t0 is None:
             self.t0 = t
@@ -163,6 +167,16 @@ class ControllerNode(Node):
             self.diag.report("error", "non-finite state rejected; holding the last safe command", t)
             return
         ref = self.reference(t)
+        if self.lost or sum((a - b) ** 2 for a, b in zip(y[:3], ref[:3])) >= self.geofence ** 2:
+            if not self.lost:
+                where = [round(float(v), 3) for v in y[:3]]
+                self.get_logger().error(f"fly-away: {where} is {self.geofence:g} m or more from "
+                                        "the reference; failsafe descent, latched")
+            self.lost = self.failsafe = True
+            self.send_lifts(stamp, self.failsafe_lifts)
+            self.diag.report("error", "left the geofence: failsafe descent (latched)", t,
+                             geofence_m=self.geofence)
+            return
         lifts = self.controller.update(t, y, ref, self.rho_hat if self.use_estimate else None)
         self.last_lifts = list(lifts)
         self.send_lifts(stamp, lifts)

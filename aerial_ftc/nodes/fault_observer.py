@@ -32,7 +32,7 @@ class FaultObserverNode(Node):
                               "observer: adaptive (eq. 7-10) or baseline ([40])")
         if kind != s.observer.type:
             s = s.with_overrides(observer={"type": kind})
-        params = PlantParams.of(s.plant)
+        params = PlantParams.of(s.nominal)      # the vehicle as the observer believes it
         period = declare(self, "control_period_s", s.dt, "the interval between two states (s): "
                          "the scenario's dt in simulation, the mocap period on hardware",
                          low=1e-5, high=0.1, read_only=True)

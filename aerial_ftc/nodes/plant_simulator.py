@@ -31,7 +31,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from ..core.loop import ClosedLoop
+from ..core.loop import ClosedLoop, Status, ended
 from ..core.model import takes_lifts
 from ..core.scenario import Scenario
 from . import cdr, convert
@@ -96,12 +96,10 @@ class PlantSimulatorNode(Node):
         convert.subscribe(self, JointState, "rotor_lifts", cdr.efforts, self.on_lifts)
         convert.subscribe(self, Vector3Stamped, "fault/injected", cdr.vector, self.on_fault)
         convert.subscribe(self, Vector3Stamped, "fault_estimate", cdr.vector, self.on_estimate)
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         if self.mode == "lockstep":
-            self.create_timer(min(0.5, self.step_timeout / 4), self.check_timeout, clock=steady)
-        else:
-            self.started = False
-            self.create_timer(self.dt, self.tick, clock=steady)
+            self.create_timer(min(0.5, self.step_timeout / 4), self.check_timeout,
+                              clock=self.steady)
 
     def participants_listening(self) -> bool:
         """The controller and the observer read ``state``, the fault injector ``/clock``, and
@@ -114,9 +112,13 @@ class PlantSimulatorNode(Node):
                         for t in (self.truth_out, self.dist_out)))
 
     def start(self) -> None:
-        """Publish the first state (lockstep: the participants' answers drive the rest)."""
+        """Publish the first state. Lockstep: the participants' answers drive the rest; real
+        time: a wall timer steps the plant from now on (never before: nothing is integrated
+        until the run is started)."""
         self.wall_start = time.perf_counter()
         self.publish_state()
+        if self.mode == "realtime":
+            self.create_timer(self.dt, self.tick, clock=self.steady)
 
     def publish_state(self) -> None:
         """Publish step k: /clock, the true and the measured state, the true disturbance."""
@@ -172,14 +174,9 @@ class PlantSimulatorNode(Node):
         self._answer("observer", stamp)
 
     def tick(self) -> None:
-        """Real time: the first tick publishes state 0, every later one steps with the inputs
-        last received (zero-order hold) and publishes the next state."""
-        if not self.started:
-            self.started = True
-            self.wall_start = time.perf_counter()
-            self.publish_state()
-        else:
-            self.advance()
+        """Real time: step with the inputs last received (zero-order hold) and publish the
+        next state."""
+        self.advance()
 
     def advance(self) -> None:
         """Step the plant over [t_k, t_k+1) with the inputs held, then publish state k + 1."""
@@ -188,9 +185,9 @@ class PlantSimulatorNode(Node):
         loop = self.loop
         loop.advance(self.lifts, self.rho)
         valid = int(loop.valid_until[0])
-        if valid < self.steps:
-            self.stop("diverged",
-                      f"the vehicle diverged at t = {valid * self.dt:.3f} s (docs/model.md)")
+        if valid < self.steps:          # diverged, or lost: out of the geofence
+            outcome = Status(loop.outcome[0])
+            self.stop(outcome.value, ended(outcome, valid * self.dt))
             return
         if loop.k >= self.steps:
             self.stop("ok", "")
@@ -202,10 +199,10 @@ class PlantSimulatorNode(Node):
     @property
     def steps_run(self) -> int:
         """Steps whose data the run's metrics cover: all of them, up to the first unhealthy
-        state (diverged), or up to where it stopped."""
+        state (diverged) or the first outside the geofence (lost), or up to where it stopped."""
         if self.status == "ok":
             return self.steps
-        return int(self.loop.valid_until[0]) if self.status == "diverged" else self.k
+        return int(self.loop.valid_until[0]) if self.status in ("diverged", "lost") else self.k
 
     def check_timeout(self) -> None:
         if self.done or self.mode != "lockstep":

@@ -1,0 +1,69 @@
+"""Large offsets (docs/method.md, "On a real vehicle"): 50 random starts up to 2 m per axis and
+0.5 rad per angle from the paper's target, a 15 % fault at 10 s, each method with and without
+the reference filter; worst case over the starts.
+
+    .venv/bin/python bench/offsets.py
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from aerial_ftc.core.scenario import load_scenario
+from aerial_ftc.core.simulate import simulate_many
+
+ROOT = Path(__file__).resolve().parents[1]
+METHODS = {"ANFTSM-FTC + adaptive observer": ("anftsm", "adaptive"),
+           "SMC-FTC + adaptive observer": ("smc", "adaptive"), "cascaded PID": ("pid", "none")}
+STARTS = 50
+
+
+def starts(seed: int = 12) -> list[dict]:
+    rng = np.random.default_rng(seed)
+    target = np.array([-0.1, 0.5, 0.3])
+    return [{"position": (target + rng.uniform(-2.0, 2.0, 3)).round(3).tolist(),
+             "attitude": rng.uniform(-0.5, 0.5, 3).round(3).tolist()} for _ in range(STARTS)]
+
+
+def measure(run) -> dict:
+    state, ref, t = run.series["state"], run.series["reference"], run.t
+    start, target = state[0, :3], ref[0, :3]
+    # overshoot: how far past the target each axis went, opposite to where it came from
+    side = np.sign(start - target)
+    overshoot = float(np.max(np.maximum(0.0, -(state[:, :3] - target) * side)))
+    climb = float(state[:, 2].max() - max(start[2], target[2]))
+    settle = max(run.metrics["settling_time_s"][c] or math.inf for c in "xyz")
+    return {"status": run.metrics["status"], "settle": settle, "overshoot": overshoot,
+            "climb": climb, "saturation": run.metrics["saturation_fraction"]}
+
+
+def main() -> None:
+    base = load_scenario(ROOT / "config" / "scenarios" / "paper_controller.yaml", duration=12.0,
+                         arm=None, faults=[{"channel": c, "profile": "step", "schedule": [[10.0, 0.15]]}
+                                           for c in ("roll", "pitch", "yaw")])
+    jobs = []
+    for label, (c, o) in METHODS.items():
+        for shaped in (False, True):
+            for k, start in enumerate(starts()):
+                ctrl = {"type": c, **({"reference_filter": {}} if shaped else {})}
+                jobs.append((label, shaped, base.with_overrides(
+                    seed=k + 1, initial_state=start, controller=ctrl, observer={"type": o})))
+    runs = simulate_many([s for _, _, s in jobs])
+    print("| method | reference filter | lost or diverged | worst settle xyz (s) | runs settled <= 4 s | "
+          "worst overshoot (m) | worst climb above max(start, target) (m) | worst saturation (%) |")
+    print("|---|---|---|---|---|---|---|---|")
+    for label in METHODS:
+        for shaped in (False, True):
+            rows = [measure(r) for (lab, sh, _), r in zip(jobs, runs) if lab == label and sh == shaped]
+            bad = sum(r["status"] != "ok" for r in rows)
+            print(f"| {label} | {'on' if shaped else 'off'} | {bad} | {max(r['settle'] for r in rows):.2f} | "
+                  f"{sum(r['settle'] <= 4.0 for r in rows)}/{len(rows)} | "
+                  f"{max(r['overshoot'] for r in rows):.3f} | {max(r['climb'] for r in rows):.3f} | "
+                  f"{100 * max(r['saturation'] for r in rows):.2f} |")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,104 @@
+"""The method on a vehicle closer to a real one (docs/method.md, "On a real vehicle"): the
+realistic scenario family (motor lag, drag, model error) and the paper's scenario at every motor
+time constant, for each method, seeds 1-5, worst case over the seeds.
+
+    .venv/bin/python bench/realistic.py            # the tables of docs/method.md
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from aerial_ftc.compare import METHODS, method_scenario
+from aerial_ftc.core.scenario import load_scenario
+from aerial_ftc.core.simulate import simulate_many
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = ROOT / "config" / "scenarios"
+SEEDS = (1, 2, 3, 4, 5)
+
+
+def row(runs) -> str:
+    """Worst case over the seeds: status, settling of x y z, deviation after the fault and during
+    the arm motion, largest error after settling, saturation, false rho_hat, arm |rho_hat - rho|."""
+    status = sorted({r.metrics["status"] for r in runs})
+    settle = max(max(r.metrics["settling_time_s"][c] or math.inf for c in "xyz") for r in runs)
+    dev = [max(_deviation(r, i) for r in runs) for i in range(2)]
+    box = max(_after_settling(r) for r in runs)
+    sat = max(r.metrics["saturation_fraction"] for r in runs)
+    false = max(_window(r, 2.0, 7.0, absolute=True) for r in runs)
+    arm = max(_window(r, 17.0, 21.0) for r in runs)
+    return (f"{'/'.join(status):8s} | {settle:5.2f} | {100 * dev[0]:5.2f} | {100 * dev[1]:5.2f} | "
+            f"{box:6.3f} | {100 * sat:5.2f} | {_fmt(false)} | {_fmt(arm)}")
+
+
+def _deviation(r, i: int) -> float:
+    """The largest deviation (m) in event window i (0: the fault, 1: the arm); inf if it never
+    settled."""
+    devs = r.metrics["max_deviation_m"]
+    if len(devs) <= i:
+        return math.nan
+    return math.inf if devs[i] is None else devs[i]
+
+
+def _fmt(v: float) -> str:
+    return "  -  " if math.isnan(v) else f"{v:5.3f}"
+
+
+def _after_settling(r) -> float:
+    """The largest distance from the target after the run settled (m; inf if it never did)."""
+    settle = max(r.metrics["settling_time_s"][c] or math.inf for c in "xyz")
+    if not math.isfinite(settle):
+        return math.inf
+    err = np.linalg.norm(r.series["state"][:, :3] - r.series["reference"][:, :3], axis=1)
+    return float(err[r.t >= settle].max())
+
+
+def _window(r, t0: float, t1: float, absolute: bool = False) -> float:
+    """max rho_hat (absolute) or max |rho_hat - rho| in [t0, t1); NaN without an observer."""
+    if "rho_hat" not in r.series:
+        return math.nan
+    inside = (r.t >= t0) & (r.t < t1)
+    if not inside.any():
+        return math.nan
+    value = r.series["rho_hat"][inside]
+    if not absolute:
+        value = value - r.series["rho"][inside]
+    return float(np.abs(value).max())
+
+
+def table(title: str, scenarios: dict) -> None:
+    jobs = [(name, label, method_scenario(s, c, o, seed)) for name, s in scenarios.items()
+            for label, (c, o) in METHODS.items() for seed in SEEDS]
+    runs = simulate_many([s for _, _, s in jobs])
+    print(f"\n### {title}\n")
+    print("| scenario | method | status | settle xyz (s) | fault dev (cm) | arm dev (cm) | "
+          "max error after settling (m) | saturation (%) | max rho_hat 2-7 s | "
+          "arm max abs(rho_hat - rho) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for name in scenarios:
+        for label in METHODS:
+            mine = [r for (n, lab, _), r in zip(jobs, runs) if n == name and lab == label]
+            print(f"| {name} | {label} | " + row(mine).replace(" | ", " | ") + " |")
+    sys.stdout.flush()
+
+
+def main() -> None:
+    family = {p.stem: load_scenario(p) for p in sorted(SCENARIOS.glob("realistic_*.yaml"))}
+    table("The realistic scenario family", family)
+    paper = load_scenario(SCENARIOS / "paper_controller.yaml")
+    sweep = {}
+    for tau in (0.005, 0.01, 0.02, 0.04):
+        plant = {"model": "quadrotor", "motor_tau": tau, "drag": [0.1, 0.1, 0.1]}
+        sweep[f"tau {1000 * tau:g} ms, told"] = paper.with_overrides(plant=plant,
+                                                                     nominal={"motor_tau": tau})
+        sweep[f"tau {1000 * tau:g} ms, not told"] = paper.with_overrides(plant=plant)
+    table("paper_controller.yaml at every motor time constant, drag 0.1 N s/m", sweep)
+
+
+if __name__ == "__main__":
+    main()

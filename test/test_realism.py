@@ -1,0 +1,155 @@
+"""A plant closer to a real vehicle (docs/model.md, "On a real vehicle"): motor lag, drag, a
+nominal model apart from the truth, measurement delay; the controller's bound on what a fault
+estimate can do; fly-aways reported as such."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from aerial_ftc.core.backend import ARRAY, SCALAR
+from aerial_ftc.core.config import ConfigError
+from aerial_ftc.core.loop import Status
+from aerial_ftc.core.model import PlantConfig, PlantParams, QuadrotorPlant
+from aerial_ftc.core.scenario import load_scenario
+from aerial_ftc.core.simulate import simulate, simulate_batch
+from aerial_ftc.core.smc import SlidingModeController
+
+ROOT = Path(__file__).resolve().parent.parent
+CONTROLLER = ROOT / "config" / "scenarios" / "paper_controller.yaml"
+HOVER = [0.0, 0.0, 1.0] + [0.0] * 9
+
+
+def test_each_rotor_lift_follows_its_command_as_a_first_order_lag():
+    tau, dt = 0.02, 0.001
+    params = PlantParams.of(PlantConfig(motor_tau=tau))
+    plant = QuadrotorPlant(params, dt, SCALAR)
+    x = plant.from_output(HOVER)
+    assert len(x) == 16 and x[12:] == [params.hover_lift] * 4        # lifts start at hover
+    command = [5.0, 1.0, 3.0, 6.5]
+    held = plant.held_inputs(command, [0.0] * 3, [0.0] * 6)
+    for _ in range(50):
+        x = plant.step(x, held)
+    z = dt / tau                    # RK4 on L' = (c - L) / tau multiplies c - L by r a step
+    r = 1 - z + z ** 2 / 2 - z ** 3 / 6 + z ** 4 / 24
+    rk4 = [c + (params.hover_lift - c) * r ** 50 for c in command]
+    np.testing.assert_allclose(x[12:], rk4, rtol=0, atol=1e-12)
+    exact = [c + (params.hover_lift - c) * math.exp(-0.05 / tau) for c in command]
+    np.testing.assert_allclose(x[12:], exact, rtol=0, atol=1e-7)        # the analytic response
+    # the lift acts through its state, not through the command: at once, nothing has changed
+    plain = QuadrotorPlant(PlantParams.of(PlantConfig()), dt, SCALAR)
+    assert plant.derivative(plant.from_output(HOVER), held)[6:12] == pytest.approx(
+        plain.derivative(plain.from_output(HOVER), plain.held_inputs([params.hover_lift] * 4,
+                                                                     [0.0] * 3, [0.0] * 6))[6:12])
+
+
+def test_linear_drag_damps_the_body_velocity():
+    params = PlantParams.of(PlantConfig(drag=(0.2, 0.4, 0.0)))
+    plant = QuadrotorPlant(params, 0.001, SCALAR)
+    yaw = math.pi / 2              # body x is world y: a world-y velocity is drag on body x
+    x = plant.from_output([0, 0, 1, 0, 0, yaw, 0.0, 1.0, 0.0, 0, 0, 0])
+    dx = plant.derivative(x, plant.held_inputs([params.hover_lift] * 4, [0.0] * 3, [0.0] * 6))
+    np.testing.assert_allclose(dx[6:9], [0.0, -0.2 / params.mass, 0.0], atol=1e-12)
+
+
+def test_motor_lag_and_drag_run_the_same_in_a_batch():
+    s = load_scenario(CONTROLLER, duration=1.0, plant={"motor_tau": 0.02, "drag": [0.1] * 3},
+                      nominal={"motor_tau": 0.02})
+    single = simulate(s)
+    batch = simulate_batch([s, s.with_overrides(seed=4)], workers=1)
+    assert batch[0]["settling_time_s"] == single.metrics["settling_time_s"]
+    np.testing.assert_allclose(batch[0]["rmse"]["x"], single.metrics["rmse"]["x"], rtol=1e-12)
+    with pytest.raises(ConfigError, match="plant.motor_tau"):
+        simulate_batch([s, s.with_overrides(plant={"motor_tau": 0.0})], workers=1)
+
+
+def test_the_nominal_model_is_the_truth_unless_the_scenario_says_otherwise():
+    s = load_scenario(CONTROLLER)
+    assert s.nominal == s.plant and "nominal" not in s.sections()
+    e = load_scenario(CONTROLLER, nominal={"mass": 1.3, "inertia": [0.0125, 0.01, 0.0187]})
+    assert e.plant.mass == 1.121 and e.nominal.mass == 1.3
+    assert e.nominal.arm_length == e.plant.arm_length
+    assert e.sections()["nominal"]["inertia"] == [0.0125, 0.01, 0.0187]
+    # the controller flies with what it believes: another run than with the truth
+    a, b = simulate(s.with_overrides(duration=1.0)), simulate(e.with_overrides(duration=1.0))
+    assert not np.array_equal(a.series["command"], b.series["command"])
+    with pytest.raises(ConfigError, match=r"nominal\.mass: must be > 0"):
+        load_scenario(CONTROLLER, nominal={"mass": -1.0})
+    with pytest.raises(ConfigError, match=r"nominal\.model: unknown key"):
+        load_scenario(CONTROLLER, nominal={"model": "decoupled"})
+
+
+def test_a_measurement_delay_hands_the_controller_an_older_state():
+    s = load_scenario(CONTROLLER, duration=0.5, noise={"type": "none"})
+    late = simulate(s.with_overrides(sensor={"delay_s": 0.01}))
+    truth = late.series["state"]
+    np.testing.assert_array_equal(late.series["measured"][10:], truth[:-10])
+    np.testing.assert_array_equal(late.series["measured"][:10], np.repeat(truth[:1], 10, axis=0))
+    with pytest.raises(ConfigError, match="sensor.delay_s: must be a whole number of steps"):
+        load_scenario(CONTROLLER, sensor={"delay_s": 0.0015})
+
+
+@pytest.mark.parametrize("rho_hat", [0.95, 1.0, 1.2, 5.0, -0.5, float("nan"), float("inf")])
+def test_the_controller_bounds_what_any_fault_estimate_does_to_it(rho_hat):
+    s = load_scenario(CONTROLLER)
+    params = PlantParams.of(s.plant)
+    y = [0.3, -0.2, 0.5, 0.2, -0.15, 0.1, 0.3, 0.1, -0.2, 0.5, -0.4, 0.2]
+    ref = (-0.1, 0.5, 0.3, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+    def attitude_inputs(estimate):
+        c = SlidingModeController(s.controller, params, s.dt)
+        c.update(0.0, y, ref, estimate)
+        return np.array(c.u[3:])
+    healthy = attitude_inputs([0.0] * 3)
+    got = attitude_inputs([rho_hat] * 3)
+    assert np.isfinite(got).all()
+    gain = s.controller.fault_gain_max
+    assert gain == 3.0
+    assert (np.abs(got) <= gain * np.abs(healthy) + 1e-12).all()
+    if rho_hat >= 1.0 - 1.0 / gain:
+        np.testing.assert_allclose(got, gain * healthy, rtol=1e-12)
+
+
+def test_a_fly_away_ends_the_run_as_lost_where_it_leaves_the_geofence():
+    s = load_scenario(CONTROLLER, duration=6.0, observer={"type": "none"}, faults=[],
+                      disturbance=[{"type": "constant", "start": 1.0, "linear": [15.0, 0.0, 0.0]}],
+                      safety={"geofence_m": 2.0})
+    r = simulate(s)
+    assert r.status is Status.LOST and r.metrics["status"] == "lost"
+    err = np.linalg.norm(r.series["state"][:, :3] - r.series["reference"][:, :3], axis=1)
+    assert err.max() < 2.0 and len(r.t) == round(r.metrics["diverged_at_s"] / s.dt)
+    # with no geofence to speak of, the same run flies on until it diverges (100 m)
+    batch = simulate_batch([s, s.with_overrides(safety={"geofence_m": 1000.0})], workers=1)
+    assert [m["status"] for m in batch] == ["lost", "diverged"]
+    assert batch[0]["diverged_at_s"] == r.metrics["diverged_at_s"]
+
+
+def test_an_observer_told_of_the_motor_lag_invents_no_fault_on_a_healthy_vehicle():
+    """tau_m = 20 ms, drag on, no fault, no arm motion: rho_hat <= 0.05 after 2 s; an observer
+    that assumes instant rotors reads the lag as a loss of effectiveness."""
+    s = load_scenario(CONTROLLER, duration=6.0, faults=[], arm=None,
+                      plant={"motor_tau": 0.02, "drag": [0.1] * 3}, nominal={"motor_tau": 0.02})
+    told = simulate(s)
+    after = told.t > 2.0
+    assert told.status is Status.OK
+    assert told.series["rho_hat"][after].max() <= 0.05
+    blind = simulate(s.with_overrides(nominal={"motor_tau": 0.0}))
+    assert blind.series["rho_hat"][after].max() > 0.3
+
+
+def test_array_backend_lag_equals_scalar_bit_for_bit():
+    params = PlantParams.batch([PlantConfig(motor_tau=0.03, drag=(0.1, 0.2, 0.3))] * 3)
+    batch = QuadrotorPlant(params, 0.001, ARRAY)
+    rng = np.random.default_rng(3)
+    y0 = rng.normal(scale=0.2, size=(12, 3))
+    lifts = rng.uniform(1.0, 5.0, size=(4, 3))
+    xb = batch.from_output(y0)
+    for _ in range(20):
+        xb = batch.step(xb, batch.held_inputs(lifts, np.zeros((3, 3)), np.zeros((6, 3))))
+    one = QuadrotorPlant(PlantParams.of(PlantConfig(motor_tau=0.03, drag=(0.1, 0.2, 0.3))), 0.001)
+    for j in range(3):
+        x = one.from_output(y0[:, j])
+        for _ in range(20):
+            x = one.step(x, one.held_inputs(lifts[:, j].tolist(), [0.0] * 3, [0.0] * 6))
+        np.testing.assert_array_equal(np.array(x), xb[:, j])

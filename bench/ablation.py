@@ -1,7 +1,7 @@
 """Every deviation from the paper, measured: the default against the paper's literal choice,
 one change at a time, worst case over seeds 1-5. docs/method.md quotes this script's output.
 
-Run: .venv/bin/python bench/ablation.py [controller|observer]
+Run: .venv/bin/python bench/ablation.py [controller|observer|realistic]
 """
 
 import sys
@@ -81,9 +81,45 @@ def observers():
               f"{fmt(delay, digits=3)} |")
 
 
+#: the additions for a real vehicle, each taken away alone (docs/method.md, "On a real vehicle")
+REALISTIC_CASES = [
+    ("default (observer told of the lag, bounded 1/(1 - rho_hat), keep-thrust allocation, "
+     "reference filter)", {}, {}),
+    ("observer not told of the motor lag (nominal motor_tau = 0)", {}, {"motor_tau": 0.0}),
+    ("1/(1 - rho_hat) up to 100 (fault_gain_max 100: the projection's 10 binds)",
+     {"fault_gain_max": 100.0}, {}),
+    ("airmode allocation (thrust raised to make room for torque)", {"allocation": "airmode"}, {}),
+    ("no reference filter (the step handed to the position loop)", {"reference_filter": None}, {}),
+    ("observer not told, no bound, airmode (the issue's measured setting)",
+     {"fault_gain_max": 100.0, "allocation": "airmode"}, {"motor_tau": 0.0}),
+]
+
+
+def realistic():
+    base = load_scenario(SCENARIOS / "realistic_motor40.yaml")
+    print("| ANFTSM-FTC + adaptive observer, realistic_motor40.yaml (40 ms lag, drag) | status | "
+          "settle x y z (s) | fault dev. (cm) | arm dev. (cm) | saturation (%) | "
+          "max rho_hat 2-7 s |")
+    print("|---|---|---|---|---|---|---|")
+    for label, controller, nominal in REALISTIC_CASES:
+        runs = simulate_many([base.with_overrides(
+            seed=k, controller={"type": "anftsm", **controller},
+            nominal={**base.raw.get("nominal", {}), **nominal}) for k in SEEDS])
+        ms = [r.metrics for r in runs]
+        status = sorted({m["status"] for m in ms})
+        settle = worst(m["settling_time_s"][c] for m in ms for c in "xyz")
+        dev = [worst(m["max_deviation_m"][i] for m in ms) for i in (0, 1)]
+        sat = max(m["saturation_fraction"] for m in ms)
+        false = max(float(r.series["rho_hat"][(r.t >= 2.0) & (r.t < 7.0)].max()) for r in runs)
+        print(f"| {label} | {'/'.join(status)} | {fmt(settle)} | {fmt(dev[0], 100)} | "
+              f"{fmt(dev[1], 100)} | {fmt(sat, 100)} | {fmt(false, digits=3)} |")
+
+
 if __name__ == "__main__":
-    which = sys.argv[1:] or ["controller", "observer"]
+    which = sys.argv[1:] or ["controller", "observer", "realistic"]
     if "controller" in which:
         controllers()
     if "observer" in which:
         observers()
+    if "realistic" in which:
+        realistic()

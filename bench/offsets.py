@@ -29,7 +29,7 @@ def starts(seed: int = 12) -> list[dict]:
 
 
 def measure(run) -> dict:
-    state, ref, t = run.series["state"], run.series["reference"], run.t
+    state, ref = run.series["state"], run.series["reference"]
     start, target = state[0, :3], ref[0, :3]
     # overshoot: how far past the target each axis went, opposite to where it came from
     side = np.sign(start - target)
@@ -41,28 +41,33 @@ def measure(run) -> dict:
 
 
 def main() -> None:
+    fault = [{"channel": c, "profile": "step", "schedule": [[10.0, 0.15]]}
+             for c in ("roll", "pitch", "yaw")]
     base = load_scenario(ROOT / "config" / "scenarios" / "paper_controller.yaml", duration=12.0,
-                         arm=None, faults=[{"channel": c, "profile": "step", "schedule": [[10.0, 0.15]]}
-                                           for c in ("roll", "pitch", "yaw")])
+                         arm=None, faults=fault)
     jobs = []
     for label, (c, o) in METHODS.items():
         for shaped in (False, True):
             for k, start in enumerate(starts()):
-                ctrl = {"type": c, **({"reference_filter": {}} if shaped else {})}
+                ctrl = {"type": c, "reference_filter": {} if shaped else None}
                 jobs.append((label, shaped, base.with_overrides(
                     seed=k + 1, initial_state=start, controller=ctrl, observer={"type": o})))
     runs = simulate_many([s for _, _, s in jobs])
-    print("| method | reference filter | lost or diverged | worst settle xyz (s) | runs settled <= 4 s | "
-          "worst overshoot (m) | worst climb above max(start, target) (m) | worst saturation (%) |")
+    print("| method | reference filter | lost or diverged | worst settle xyz (s) | "
+          "runs settled <= 4 s | worst overshoot (m) | worst climb above max(start, target) (m) | "
+          "worst saturation (%) |")
     print("|---|---|---|---|---|---|---|---|")
     for label in METHODS:
         for shaped in (False, True):
-            rows = [measure(r) for (lab, sh, _), r in zip(jobs, runs) if lab == label and sh == shaped]
+            rows = [measure(r) for (lab, sh, _), r in zip(jobs, runs)
+                    if lab == label and sh == shaped]
             bad = sum(r["status"] != "ok" for r in rows)
-            print(f"| {label} | {'on' if shaped else 'off'} | {bad} | {max(r['settle'] for r in rows):.2f} | "
+            worst = {k: max(r[k] for r in rows)
+                     for k in ("settle", "overshoot", "climb", "saturation")}
+            print(f"| {label} | {'on' if shaped else 'off'} | {bad} | {worst['settle']:.2f} | "
                   f"{sum(r['settle'] <= 4.0 for r in rows)}/{len(rows)} | "
-                  f"{max(r['overshoot'] for r in rows):.3f} | {max(r['climb'] for r in rows):.3f} | "
-                  f"{100 * max(r['saturation'] for r in rows):.2f} |")
+                  f"{worst['overshoot']:.3f} | {worst['climb']:.3f} | "
+                  f"{100 * worst['saturation']:.2f} |")
 
 
 if __name__ == "__main__":

@@ -2,7 +2,7 @@
 realistic scenario family (motor lag, drag, model error) and the paper's scenario at every motor
 time constant, for each method, seeds 1-5, worst case over the seeds.
 
-    .venv/bin/python bench/realistic.py            # the tables of docs/method.md
+    .venv/bin/python bench/realistic.py [family] [sweep]     # the tables of docs/method.md
 """
 
 from __future__ import annotations
@@ -87,18 +87,22 @@ def table(title: str, scenarios: dict) -> None:
     sys.stdout.flush()
 
 
-def main() -> None:
-    family = {p.stem: load_scenario(p) for p in sorted(SCENARIOS.glob("realistic_*.yaml"))}
-    table("The realistic scenario family", family)
+def main(which: list[str]) -> None:
+    if "family" in which:
+        family = {p.stem: load_scenario(p) for p in sorted(SCENARIOS.glob("realistic_*.yaml"))}
+        table("The realistic scenario family", family)
+    if "sweep" not in which:
+        return
     paper = load_scenario(SCENARIOS / "paper_controller.yaml")
     sweep = {}
     for tau in (0.005, 0.01, 0.02, 0.04):
         plant = {"model": "quadrotor", "motor_tau": tau, "drag": [0.1, 0.1, 0.1]}
         sweep[f"tau {1000 * tau:g} ms, told"] = paper.with_overrides(plant=plant,
                                                                      nominal={"motor_tau": tau})
-        sweep[f"tau {1000 * tau:g} ms, not told"] = paper.with_overrides(plant=plant)
+        sweep[f"tau {1000 * tau:g} ms, not told"] = paper.with_overrides(plant=plant,
+                                                                         nominal={"motor_tau": 0.0})
     table("paper_controller.yaml at every motor time constant, drag 0.1 N s/m", sweep)
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:] or ["family", "sweep"])

@@ -153,3 +153,18 @@ def test_array_backend_lag_equals_scalar_bit_for_bit():
         for _ in range(20):
             x = one.step(x, one.held_inputs(lifts[:, j].tolist(), [0.0] * 3, [0.0] * 6))
         np.testing.assert_array_equal(np.array(x), xb[:, j])
+
+
+def test_the_cascade_controllers_take_their_safety_options_from_the_file():
+    for kind in ("anftsm", "smc", "pid"):
+        s = load_scenario(CONTROLLER, controller={"type": kind, "reference_filter": None,
+                                                  "allocation": "airmode"})
+        assert s.controller.reference_filter is None and s.controller.allocation == "airmode"
+        shaped = load_scenario(CONTROLLER, controller={"type": kind,
+                                                       "reference_filter": {"max_speed": 0.5}})
+        assert shaped.controller.reference_filter.max_speed == 0.5
+        with pytest.raises(ConfigError, match="reference_filter.max_accel: must be > 0"):
+            load_scenario(CONTROLLER, controller={"type": kind,
+                                                  "reference_filter": {"max_accel": 0}})
+    decoupled = load_scenario(CONTROLLER, plant={"model": "decoupled"})
+    assert decoupled.controller.reference_filter is None       # eq. (23) as written

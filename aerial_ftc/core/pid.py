@@ -84,7 +84,7 @@ class PidConfig:
               ) -> PidConfig:
         """Validate a ``type: pid`` section; a :class:`ConfigError` names the field. The
         reference filter is on by default for a cascade, off on the ``decoupled`` plant."""
-        v = cfg.mapping(value, path, ("type", *PID_DEFAULTS))
+        v = cfg.mapping(value, path, ("type", *PID_DEFAULTS, "reference_filter"))
         loops = {}
         for loop in ("position", "attitude", "rate"):
             lp = cfg.join(path, loop)

@@ -200,7 +200,7 @@ def parse_sliding_mode(value: Any, path: str, plant_model: str) -> AnftsmConfig 
     defaults = (ANFTSM_DEFAULTS if kind == "anftsm" else SMC_DEFAULTS)[
         "decoupled" if plant_model == "decoupled" else "quadrotor"]
     extra = ("reaching", "adaptation") if kind == "anftsm" else ()
-    v = cfg.mapping(value, path, ("type", *LOOPS, *COMMON_DEFAULTS, *extra))
+    v = cfg.mapping(value, path, ("type", *LOOPS, *COMMON_DEFAULTS, "reference_filter", *extra))
     gains = AnftsmGains if kind == "anftsm" else SmcGains
     loops = {loop: _gains(gains, v.get(loop), cfg.join(path, loop), defaults[loop])
              for loop in LOOPS}

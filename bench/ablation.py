@@ -90,6 +90,8 @@ REALISTIC_CASES = [
      {"fault_gain_max": 100.0}, {}),
     ("airmode allocation (thrust raised to make room for torque)", {"allocation": "airmode"}, {}),
     ("no reference filter (the step handed to the position loop)", {"reference_filter": None}, {}),
+    ("observer not told, and no bound", {"fault_gain_max": 100.0}, {"motor_tau": 0.0}),
+    ("observer not told, and airmode", {"allocation": "airmode"}, {"motor_tau": 0.0}),
     ("observer not told, no bound, airmode (the issue's measured setting)",
      {"fault_gain_max": 100.0, "allocation": "airmode"}, {"motor_tau": 0.0}),
 ]

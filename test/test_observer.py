@@ -91,3 +91,24 @@ def test_adaptation_is_gated_at_hover():
 def test_bad_observer_parameters_are_refused(section, message):
     with pytest.raises(ConfigError, match=message):
         parse_observer({"type": "adaptive", **section}, "observer")
+
+
+def test_the_observer_says_how_much_its_estimate_can_be_trusted():
+    """Excited past the gate the channel is identifiable (confidence near 1); at hover it is not
+    (confidence near 0), whatever rho_hat then shows."""
+    def confidence(amplitude):
+        dt = 0.001
+        plant = QuadrotorPlant(PARAMS, dt, SCALAR)
+        mixer = Mixer(PARAMS, SCALAR)
+        obs = FaultObserver(parse_observer({"type": "adaptive"}, "observer"), PARAMS, dt)
+        x, lifts = plant.from_output([0.0, 0.0, 1.0] + [0.0] * 9), None
+        for k in range(3000):
+            t = k * dt
+            u = (amplitude * math.sin(2 * math.pi * t), amplitude * math.cos(2 * math.pi * t), 0.0)
+            obs.update(plant.output(x), lifts)
+            lifts, _ = mixer.allocate(PARAMS.mass * PARAMS.gravity, *u)
+            x = plant.step(x, plant.held_inputs(lifts, [0.0] * 3, [0.0] * 6))
+        return obs.confidence
+    excited, hover = confidence(8.0), confidence(0.5)
+    assert min(excited[:2]) > 0.7 and excited[2] < 0.05        # yaw never excited
+    assert max(hover) < 0.05

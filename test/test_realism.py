@@ -168,3 +168,20 @@ def test_the_cascade_controllers_take_their_safety_options_from_the_file():
                                                   "reference_filter": {"max_accel": 0}})
     decoupled = load_scenario(CONTROLLER, plant={"model": "decoupled"})
     assert decoupled.controller.reference_filter is None       # eq. (23) as written
+
+
+def test_adaptive_gains_do_not_wind_up_while_the_mixer_saturates():
+    s = load_scenario(CONTROLLER, controller={"type": "anftsm", "reference_filter": None})
+    params = PlantParams.of(s.plant)
+    y = [1.0, -1.0, 0.8, 0.3, -0.3, 0.2, 1.0, 1.0, -1.0, 2.0, -2.0, 1.0]   # far off: |s| large
+    ref = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+    def gains_after(desaturated):
+        c = SlidingModeController(s.controller, params, s.dt)
+        c.d_hat = [1.0] * 6
+        c.desaturated = desaturated
+        c.update(0.0, y, ref, None)
+        return np.array(c.d_hat)
+    grown, frozen = gains_after(False), gains_after(True)
+    assert (grown > 1.0).all()
+    assert (frozen <= 1.0).all() and (frozen > 0.99).all()     # only the leakage acts

@@ -232,3 +232,22 @@ def test_realtime_mode_steps_on_the_wall_clock_with_the_inputs_held(bench):
     assert len(bench.received["state"]) >= s.steps - 2
     # the controller's commands reached the plant and were held
     assert plant.lifts != [HOVER] * 4
+
+
+def test_the_observer_publishes_how_far_its_estimate_can_be_trusted(bench):
+    from aerial_ftc.nodes.fault_observer import FaultObserverNode
+    s = load_scenario(CONTROLLER)
+    bench.add(FaultObserverNode(s, context=bench.context))
+    bench.listen(Vector3Stamped, "fault_estimate/confidence")
+    bench.listen(DiagnosticArray, "/diagnostics")
+    pub = bench.publisher(Odometry, "state")
+    bench.connected(pub)
+    for k in range(3):
+        pub.publish(hover_state(0.001 * k))
+    assert bench.spin_until(lambda: len(bench.received["fault_estimate/confidence"]) >= 3)
+    last = bench.received["fault_estimate/confidence"][-1]
+    assert (last.vector.x, last.vector.y, last.vector.z) == (0.0, 0.0, 0.0)     # hover: blind
+    assert bench.spin_until(lambda: any(st.message.startswith("not identifiable")
+                                        for a in bench.received["/diagnostics"] for st in a.status))
+    keys = {kv.key for a in bench.received["/diagnostics"] for st in a.status for kv in st.values}
+    assert {"confidence_roll", "confidence_pitch", "confidence_yaw"} <= keys

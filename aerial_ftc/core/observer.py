@@ -78,6 +78,8 @@ OBSERVER_DEFAULTS = {
     },
 }
 OBSERVER_KINDS = ("adaptive", "baseline")
+#: s, the window of the estimate's confidence (FaultObserver.confidence)
+CONFIDENCE_S = 1.0
 
 
 def eq8_residual(h: np.ndarray, p: float, q: float, o: float, chi: float) -> np.ndarray:
@@ -240,6 +242,7 @@ class FaultObserver(Component):
         hz = configs[0].input_filter_hz
         self.in_alpha = 1.0 if hz <= 0 else 1.0 - float(np.exp(-2.0 * np.pi * hz * dt))
         self.y_f = self.u_f = None
+        self.confidence_alpha = 1.0 - float(np.exp(-dt / CONFIDENCE_S))
         # the rotors' lag as the observer is told of it (the nominal motor_tau): the torque that
         # acts over a step is the lag's response to the command, not the command itself
         self.lagged = bool(np.any(np.asarray(params.motor_tau) > 0.0))
@@ -273,6 +276,9 @@ class FaultObserver(Component):
         self.x_hat = None       # (angles, rates) estimate
         self.de_w = [zero, zero, zero]   # filtered derivative of the rate innovation (FAFE)
         self.innovation = None  # y - yhat at the previous step
+        #: per channel, in [0, 1]: the share of the last CONFIDENCE_S in which rho_hat adapted
+        #: (the channel excited past u_min); below 0.5 the estimate is not identifiable
+        self.confidence = [zero, zero, zero]
 
     def _measured(self, y: Vector) -> tuple[tuple[Value, Value, Value], tuple[Value, Value, Value]]:
         """(angles, rates) of the attitude subsystem: body rates on the quadrotor."""
@@ -321,6 +327,10 @@ class FaultObserver(Component):
         self.x_hat, self.innovation = (a_new, w_new), (e_a, e_w)
         self.de_w = [d + self.fafe_alpha * ((ew - pw) / dt - d)
                      for d, ew, pw in zip(self.de_w, e_w, prev_e_w)]
+        # how much rho_hat can be trusted: the share of the last CONFIDENCE_S in which the channel
+        # was excited past the gate (at hover u_i ~ 0 and rho_i is not identifiable)
+        self.confidence = [c + self.confidence_alpha * (xp.where(xp.abs(ui) > umin, 1.0, 0.0) - c)
+                           for c, ui, umin in zip(self.confidence, u, self.u_min)]
         # eq. (9) (+ FAFE term) with the gate on |u_i| and the projection into [0, rho_max]
         self.rho_hat = [xp.clip(rh - dt * xp.where(xp.abs(ui) > umin, 1.0, 0.0) * self.rate_gain
                                 * (ew + self.fafe * dew) * ui / (1.0 + self.inv_un2 * ui * ui),

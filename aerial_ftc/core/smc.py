@@ -362,8 +362,10 @@ class SlidingModeController(Component):
         if self.pure:
             self.d_hat[i] = self.d_hat[i] + self.dt * rate
         else:
-            rate = (xp.where(abs_s > self.dead_zone[i], rate, 0.0)
-                    - self.leak[i] * (self.d_hat[i] - self.d0[i]))
+            # no growth inside the dead zone, nor while the mixer had to give something up at
+            # the last step: a gain that cannot act must not wind up (docs/method.md)
+            grow = xp.where(self.desaturated, 0.0, xp.where(abs_s > self.dead_zone[i], rate, 0.0))
+            rate = grow - self.leak[i] * (self.d_hat[i] - self.d0[i])
             self.d_hat[i] = xp.clip(self.d_hat[i] + self.dt * rate, 0.0, self.d_max[i])
         return a, s
 

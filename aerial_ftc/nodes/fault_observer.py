@@ -1,7 +1,10 @@
 """``fault_observer``: state and rotor lifts in, fault and disturbance estimates out.
 
 Answers every ``state`` with ``fault_estimate`` (rho_hat of roll, pitch, yaw) and
-``disturbance_estimate`` (d_hat, rad/s^2), stamped with that state's time. The input u of
+``disturbance_estimate`` (d_hat, rad/s^2), stamped with that state's time, and
+``fault_estimate/confidence``: per channel, the share of the last second in which the channel
+was excited enough to identify rho (below 0.5 the estimate is "not identifiable", also on
+/diagnostics with the values under ``confidence_roll`` ...). The input u of
 eq. (7) is the angular acceleration the last ``rotor_lifts`` asked for (eq. 1), as the core's
 observer computes it from the command.
 """
@@ -20,6 +23,9 @@ from ..core.observer import make_observer
 from ..core.scenario import Scenario
 from . import cdr, convert
 from .params import declare, declare_choice, run_node, scenario_of
+
+#: /diagnostics keys of the estimate's confidence, per channel
+CONFIDENCE_KEYS = ("confidence_roll", "confidence_pitch", "confidence_yaw")
 
 
 class FaultObserverNode(Node):
@@ -42,7 +48,9 @@ class FaultObserverNode(Node):
         self.diag = convert.Diagnostics(self, "fault estimation")
         self.rho_out = convert.Topic(self, Vector3Stamped, "fault_estimate")
         self.d_out = convert.Topic(self, Vector3Stamped, "disturbance_estimate")
-        self.outputs = convert.outputs(self.rho_out, self.d_out)
+        # how much rho_hat can be trusted, per channel in [0, 1] (FaultObserver.confidence)
+        self.confidence_out = convert.Topic(self, Vector3Stamped, "fault_estimate/confidence")
+        self.outputs = convert.outputs(self.rho_out, self.d_out, self.confidence_out)
         convert.subscribe(self, Odometry, "state", cdr.odometry, self.on_state)
         convert.subscribe(self, JointState, "rotor_lifts", cdr.efforts, self.on_lifts)
 
@@ -59,12 +67,16 @@ class FaultObserverNode(Node):
         else:
             self.observer.update(y, self.command)
         rho_hat, d_hat = self.observer.rho_hat, self.observer.d_hat
+        confidence = self.observer.confidence
         self.rho_out.send(stamp, rho_hat)
         self.d_out.send(stamp, d_hat)
-        at_bound = (max(rho_hat) >= self.observer.rho_max
-                    if isinstance(self.observer.rho_max, float) else False)
-        self.diag.report("warn" if at_bound else "ok",
-                         "rho_hat at its projection bound" if at_bound else "estimating", t)
+        self.confidence_out.send(stamp, confidence)
+        at_bound = max(rho_hat) >= self.observer.rho_max
+        blind = [ch for ch, c in zip(("roll", "pitch", "yaw"), confidence) if c < 0.5]
+        level = "warn" if at_bound else "ok"
+        message = ("rho_hat at its projection bound" if at_bound
+                   else "estimating" if not blind else "not identifiable: " + ", ".join(blind))
+        self.diag.report(level, message, t, **dict(zip(CONFIDENCE_KEYS, confidence)))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -185,3 +185,23 @@ def test_adaptive_gains_do_not_wind_up_while_the_mixer_saturates():
     grown, frozen = gains_after(False), gains_after(True)
     assert (grown > 1.0).all()
     assert (frozen <= 1.0).all() and (frozen > 0.99).all()     # only the leakage acts
+
+
+def test_a_recorded_flight_that_left_the_geofence_is_reported_lost():
+    """A report from a flight's bag has no plant to say so: the series themselves are checked."""
+    from aerial_ftc.core.simulate import result_from_series
+    s = load_scenario(CONTROLLER, duration=2.0)
+    steps = s.steps
+    state = np.zeros((steps, 12))
+    state[:, 0:3] = [-0.1, 0.5, 0.3]                       # at the target ...
+    state[1500:, 0] += np.linspace(0.0, 8.0, steps - 1500)  # ... then drifting off in x
+    data = {"state": state, "measured": state.copy(), "command": np.full((steps, 4), 2.75),
+            "rho": np.zeros((steps, 3))}
+    r = result_from_series(s, data, steps, Status.OK, None, "", backend="ros")
+    first = 1500 + int(np.argmax(np.linspace(0.0, 8.0, steps - 1500) >= s.safety.geofence_m))
+    assert r.status is Status.LOST and r.metrics["status"] == "lost"
+    assert r.metrics["diverged_at_s"] == pytest.approx(first * s.dt)
+    assert "left the geofence" in r.metrics["status_reason"]
+    calm = result_from_series(s, {**data, "state": np.tile(state[:1], (steps, 1))}, steps,
+                              Status.OK, None, "", backend="ros")
+    assert calm.status is Status.OK

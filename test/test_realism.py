@@ -205,3 +205,10 @@ def test_a_recorded_flight_that_left_the_geofence_is_reported_lost():
     calm = result_from_series(s, {**data, "state": np.tile(state[:1], (steps, 1))}, steps,
                               Status.OK, None, "", backend="ros")
     assert calm.status is Status.OK
+    # a simulated plant that stopped the run as lost sent no state outside the geofence: it
+    # ended where the series end, as a divergence does
+    for said in (Status.LOST, Status.DIVERGED):
+        stopped = result_from_series(s, {k: v[:first] for k, v in data.items()}, first, said,
+                                     None, "the plant's reason", backend="ros")
+        assert stopped.status is said
+        assert stopped.metrics["diverged_at_s"] == pytest.approx(first * s.dt)

@@ -272,15 +272,16 @@ def result_from_series(scenario: Scenario, data: dict[str, np.ndarray], steps: i
     saturated = at_limit(data["command"], scenario.plant.lift_max)
     inside = fenced(data["state"][..., None], reference[..., None],
                     scenario.safety.geofence_m)[:, 0]
+    ended_at = steps         # a plant that stopped the run (diverged, lost) sent no state after
     if status is Status.OK and not inside.all():      # a flight's bag: no plant said it was lost
-        status, reason = Status.LOST, ended(Status.LOST, int(inside.argmin()) * scenario.dt)
+        ended_at = int(inside.argmin())
+        status, reason = Status.LOST, ended(Status.LOST, ended_at * scenario.dt)
     events = merge_events(exo.events() + scenario.reference.events())
     metrics = metrics_from_series(scenario.dt, events, error, lifts=data["command"],
                                   saturated=saturated, rho=data["rho"],
                                   rho_hat=data.get("rho_hat"))
-    head = run_head(scenario, status, steps if status is not Status.LOST else int(inside.argmin()),
-                    steps=steps, wall=wall, backend=backend, reason=reason,
-                    extra=extra)
+    head = run_head(scenario, status, ended_at, steps=steps, wall=wall, backend=backend,
+                    reason=reason, extra=extra)
     head.update(metrics)
     block = exo.block(t)
     series = {"state": data["state"], "measured": data["measured"], "command": data["command"],

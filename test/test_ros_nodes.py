@@ -251,3 +251,14 @@ def test_the_observer_publishes_how_far_its_estimate_can_be_trusted(bench):
                                         for a in bench.received["/diagnostics"] for st in a.status))
     keys = {kv.key for a in bench.received["/diagnostics"] for st in a.status for kv in st.values}
     assert {"confidence_roll", "confidence_pitch", "confidence_yaw"} <= keys
+
+
+def test_a_state_outside_the_geofence_sends_the_controller_to_its_latched_failsafe(bench):
+    pub, errors = controller_under_test(bench)
+    pub.publish(hover_state(0.001, **{"0": 10.0}))            # 10 m from the reference
+    assert bench.spin_until(lambda: len(bench.received["rotor_lifts"]) >= 1)
+    assert bench.received["rotor_lifts"][-1].effort == pytest.approx([0.95 * HOVER] * 4)
+    pub.publish(hover_state(0.002))                             # back near the target: latched
+    assert bench.spin_until(lambda: len(bench.received["rotor_lifts"]) >= 2)
+    assert bench.received["rotor_lifts"][-1].effort == pytest.approx([0.95 * HOVER] * 4)
+    assert bench.spin_until(lambda: any("left the geofence" in st.message for st in errors()))

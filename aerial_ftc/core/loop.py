@@ -17,6 +17,7 @@ bridge's estimator (:class:`.sensors.MocapSensor`).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import Enum
@@ -77,6 +78,12 @@ def fenced(state: np.ndarray, ref: np.ndarray, geofence_m: float | np.ndarray) -
     """Per step (and run): the vehicle within ``geofence_m`` of the reference position; outside
     it a run is a fly-away, status ``lost``. ``state`` (n, 12[, N]), ``ref`` (n, >=3[, N])."""
     return np.linalg.norm(state[:, 0:3] - ref[:, 0:3], axis=1) < geofence_m
+
+
+def left_geofence(state: Vector, ref: Vector, geofence_m: float) -> bool:
+    """One state (a list of floats): the vehicle has left the geofence, :func:`fenced`'s
+    criterion for the node that checks every state it gets (the controller's failsafe)."""
+    return math.dist(state[:3], ref[:3]) >= geofence_m
 
 
 def _first_false(ok: np.ndarray) -> np.ndarray:

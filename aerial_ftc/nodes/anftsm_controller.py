@@ -32,7 +32,7 @@ from std_msgs.msg import String
 from ..core import config as cfg
 from ..core.config import ConfigError
 from ..core.controllers import CONTROLLERS, make_controller, parse_controller
-from ..core.loop import GridRows
+from ..core.loop import GridRows, left_geofence
 from ..core.model import PlantParams
 from ..core.rotations import euler_from_quaternion
 from ..core.scenario import Scenario
@@ -167,7 +167,7 @@ class ControllerNode(Node):
             self.diag.report("error", "non-finite state rejected; holding the last safe command", t)
             return
         ref = self.reference(t)
-        if self.lost or sum((a - b) ** 2 for a, b in zip(y[:3], ref[:3])) >= self.geofence ** 2:
+        if self.lost or left_geofence(y, ref, self.geofence):
             if not self.lost:
                 where = [round(float(v), 3) for v in y[:3]]
                 self.get_logger().error(f"fly-away: {where} is {self.geofence:g} m or more from "

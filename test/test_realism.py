@@ -62,6 +62,9 @@ def test_motor_lag_and_drag_run_the_same_in_a_batch():
     np.testing.assert_allclose(batch[0]["rmse"]["x"], single.metrics["rmse"]["x"], rtol=1e-12)
     with pytest.raises(ConfigError, match="plant.motor_tau"):
         simulate_batch([s, s.with_overrides(plant={"motor_tau": 0.0})], workers=1)
+    with pytest.raises(ConfigError, match="controller.allocation: must be the same"):
+        simulate_batch([s, s.with_overrides(controller={"type": "anftsm",
+                                                        "allocation": "airmode"})], workers=1)
 
 
 def test_the_nominal_model_is_the_truth_unless_the_scenario_says_otherwise():

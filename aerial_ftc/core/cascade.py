@@ -14,6 +14,13 @@ from typing import Any
 
 from . import config as cfg
 from .backend import Backend, Value, Vector
+from .model import Mixer, PlantParams, takes_lifts
+
+#: what the mixer may do with thrust to make room for torque (model.Mixer): keep_thrust never
+#: raises the collective thrust above the command (the torques shrink); airmode does
+ALLOCATIONS = ("keep_thrust", "airmode")
+#: the keys every cascade controller's section takes on top of its own (cascade_options)
+CASCADE_KEYS = ("allocation", "reference_filter")
 
 
 @dataclass(frozen=True)
@@ -171,3 +178,24 @@ def shaper_of(configs: Sequence[Any], xp: Backend, dt: float) -> ReferenceShaper
     if first is None:
         return None
     return ReferenceShaper(xp, dt, first.omega_n, first.zeta, first.max_speed, first.max_accel)
+
+
+def cascade_options(v: Any, path: str, plant_model: str) -> dict[str, Any]:
+    """The options every cascade controller (PID, SMC-FTC, ANFTSM-FTC) reads the same way:
+    ``allocation`` (default keep_thrust) and ``reference_filter`` (default on for a plant of
+    rotor lifts, off on a plant of virtual inputs, where eq. 23 applies as written)."""
+    default_filter = {} if takes_lifts(plant_model) else None
+    return {"allocation": cfg.choice(v.get("allocation", ALLOCATIONS[0]),
+                                     cfg.join(path, "allocation"), ALLOCATIONS),
+            "reference_filter": ReferenceFilterConfig.parse(
+                v.get("reference_filter", default_filter), cfg.join(path, "reference_filter"))}
+
+
+def mixer_of(configs: Sequence[Any], params: PlantParams, xp: Backend, lifts: bool
+             ) -> Mixer | None:
+    """The mixer of a cascade's configurations (one allocation for a batch), None on a plant of
+    virtual inputs."""
+    allocation = configs[0].allocation
+    if any(c.allocation != allocation for c in configs):
+        raise cfg.ConfigError("controller.allocation", "must be the same for every run of a batch")
+    return Mixer(params, xp, keep_thrust=allocation == "keep_thrust") if lifts else None

@@ -10,13 +10,16 @@ from typing import Any, ClassVar
 from . import config as cfg
 from .backend import Backend, Component, Value, Vector, per_axis
 from .cascade import (
+    CASCADE_KEYS,
     LowPass,
     ReferenceFilterConfig,
     attitude_from_force,
     body_acceleration,
+    cascade_options,
+    mixer_of,
     shaper_of,
 )
-from .model import Mixer, PlantParams
+from .model import PlantParams
 from .rotations import wrap_angle
 
 Axes = tuple[float, float, float]
@@ -30,7 +33,6 @@ PID_DEFAULTS = {
     "tilt_max_deg": 35.0,
     "rate_max": [6.0, 6.0, 3.0],
     "filter_hz": 40.0,
-    "allocation": "keep_thrust",
 }
 _UNITS = {("position", "kp"): "1/s^2", ("position", "ki"): "1/s^3",
           ("position", "kd"): "1/s", ("position", "i_limit"): "m/s^2", ("position", "i_zone"): "m",
@@ -83,8 +85,8 @@ class PidConfig:
     def parse(cls, value: Any, path: str = "controller", plant_model: str = "quadrotor"
               ) -> PidConfig:
         """Validate a ``type: pid`` section; a :class:`ConfigError` names the field. The
-        reference filter is on by default for a cascade, off on the ``decoupled`` plant."""
-        v = cfg.mapping(value, path, ("type", *PID_DEFAULTS, "reference_filter"))
+        reference filter is on by default for a plant of rotor lifts (:func:`.cascade_options`)."""
+        v = cfg.mapping(value, path, ("type", *PID_DEFAULTS, *CASCADE_KEYS))
         loops = {}
         for loop in ("position", "attitude", "rate"):
             lp = cfg.join(path, loop)
@@ -107,11 +109,7 @@ class PidConfig:
                    tilt_max_deg=tilt, rate_max=rate_max,
                    filter_hz=cfg.number(v.get("filter_hz", PID_DEFAULTS["filter_hz"]),
                                         cfg.join(path, "filter_hz"), low=0.0, unit="Hz"),
-                   allocation=cfg.choice(v.get("allocation", PID_DEFAULTS["allocation"]),
-                                         cfg.join(path, "allocation"), ("keep_thrust", "airmode")),
-                   reference_filter=ReferenceFilterConfig.parse(
-                       v.get("reference_filter", {} if plant_model != "decoupled" else None),
-                       cfg.join(path, "reference_filter")))
+                   **cascade_options(v, path, plant_model))
 
 
 class CascadedPID(Component):
@@ -135,8 +133,7 @@ class CascadedPID(Component):
                lifts: bool = True) -> None:
         self.xp, self.dt, self.params = xp, dt, params
         self.quadrotor = lifts
-        self.mixer = (Mixer(params, xp, keep_thrust=configs[0].allocation == "keep_thrust")
-                      if lifts else None)
+        self.mixer = mixer_of(configs, params, xp, lifts)
         first = configs[0]
         for name, same in (("tilt_max_deg",
                             all(c.tilt_max_deg == first.tilt_max_deg for c in configs)),

@@ -43,14 +43,17 @@ from typing import Any, ClassVar
 from . import config as cfg
 from .backend import Backend, Component, Value, Vector, per_axis
 from .cascade import (
+    CASCADE_KEYS,
     LowPass,
     ReferenceFilterConfig,
     SecondOrderFilter,
     attitude_from_force,
     body_acceleration,
+    cascade_options,
+    mixer_of,
     shaper_of,
 )
-from .model import Mixer, PlantParams
+from .model import PlantParams, takes_lifts
 from .rotations import body_rates, wrap_angle
 
 Axes = tuple[float, float, float]
@@ -88,12 +91,7 @@ SMC_DEFAULTS = {
 COMMON_DEFAULTS = {"tilt_max_deg": 35.0, "filter_hz": 40.0,
                    "command_filter": {"omega_n": 20.0, "zeta": 1.0},
                    # the most eq. (23)'s 1/(1 - rho_hat) may amplify the attitude inputs
-                   "fault_gain_max": 3.0,
-                   # keep_thrust: never raise thrust for torque (the torques shrink); airmode: do
-                   "allocation": "keep_thrust"}
-#: the reference filter's default: on for a cascade (a plant of rotor lifts), off on the decoupled
-#: plant, where eq. (23) applies as written with Table 2's gains
-REFERENCE_FILTER = {"quadrotor": {}, "decoupled": None}
+                   "fault_gain_max": 3.0}
 
 # (low, high, low_open, high_open, unit, why) of every gain
 _RANGES = {
@@ -194,13 +192,14 @@ def _gains(cls: type, value: Any, path: str, defaults: dict[str, Any]) -> Any:
 
 
 def parse_sliding_mode(value: Any, path: str, plant_model: str) -> AnftsmConfig | SmcConfig:
-    """Validate an ``anftsm`` or ``smc`` controller section, defaults filled in (those of the
-    decoupled plant, Table 2, where ``plant_model`` is ``decoupled``)."""
+    """Validate an ``anftsm`` or ``smc`` controller section, defaults filled in: the cascade's
+    on a plant of rotor lifts, those of the decoupled plant (Table 2) on a plant of virtual
+    inputs, where eq. (23) applies as written."""
     kind = value["type"]
     defaults = (ANFTSM_DEFAULTS if kind == "anftsm" else SMC_DEFAULTS)[
-        "decoupled" if plant_model == "decoupled" else "quadrotor"]
+        "quadrotor" if takes_lifts(plant_model) else "decoupled"]
     extra = ("reaching", "adaptation") if kind == "anftsm" else ()
-    v = cfg.mapping(value, path, ("type", *LOOPS, *COMMON_DEFAULTS, "reference_filter", *extra))
+    v = cfg.mapping(value, path, ("type", *LOOPS, *COMMON_DEFAULTS, *CASCADE_KEYS, *extra))
     gains = AnftsmGains if kind == "anftsm" else SmcGains
     loops = {loop: _gains(gains, v.get(loop), cfg.join(path, loop), defaults[loop])
              for loop in LOOPS}
@@ -218,12 +217,7 @@ def parse_sliding_mode(value: Any, path: str, plant_model: str) -> AnftsmConfig 
     common["fault_gain_max"] = cfg.number(
         v.get("fault_gain_max", COMMON_DEFAULTS["fault_gain_max"]),
         cfg.join(path, "fault_gain_max"), low=1.0, high=100.0)
-    common["allocation"] = cfg.choice(v.get("allocation", COMMON_DEFAULTS["allocation"]),
-                                      cfg.join(path, "allocation"), ("keep_thrust", "airmode"))
-    common["reference_filter"] = ReferenceFilterConfig.parse(
-        v.get("reference_filter", REFERENCE_FILTER["decoupled" if plant_model == "decoupled"
-                                                   else "quadrotor"]),
-        cfg.join(path, "reference_filter"))
+    common.update(cascade_options(v, path, plant_model))
     if kind == "smc":
         return SmcConfig(**loops, **common)
     return AnftsmConfig(
@@ -266,8 +260,7 @@ class SlidingModeController(Component):
         first = configs[0]
         self.kind = first.type
         self.quadrotor = lifts
-        self.mixer = (Mixer(params, xp, keep_thrust=configs[0].allocation == "keep_thrust")
-                      if lifts else None)
+        self.mixer = mixer_of(configs, params, xp, lifts)
         self.terminal = isinstance(first, AnftsmConfig)
         shared = [("tilt_max_deg", lambda c: c.tilt_max_deg), ("filter_hz", lambda c: c.filter_hz),
                   ("command_filter", lambda c: c.command_filter), ("type", lambda c: c.type)]

@@ -180,8 +180,7 @@ class ClosedLoop:
         first = self.scenarios[0]
         self.xp = ARRAY if batch else SCALAR
         self.dt, self.steps, self.model = first.dt, first.steps, first.plant.model
-        self.params = (PlantParams.batch([s.plant for s in self.scenarios]) if batch
-                       else PlantParams.of(first.plant))
+        self.params = PlantParams.of_runs([s.plant for s in self.scenarios], batch=batch)
         self.plant: Plant = plant_factory(self.model)(self.params, self.dt, self.xp)
         self.chunk = chunk
         self.check_every = check_every or chunk
@@ -293,8 +292,7 @@ class ClosedLoop:
         groups = self._exo_groups
         blocks = [self.scenarios[j].exogenous.block(t) for j in groups.first]
         exo = {k: groups.spread(np.stack([b[k] for b in blocks], -1)) for k in blocks[0]}
-        ref = self._ref_groups.spread(np.stack([self.scenarios[j].reference.rows(t)
-                                                for j in self._ref_groups.first], -1))   # (n, 8, N)
+        ref = self._reference(t)
         dist = exo["arm"] + exo["external"]
         self.block = Block(k0, t, exo, dist, ref)
         if self.xp is SCALAR:       # one run: the rows of each step as lists of floats
@@ -313,9 +311,13 @@ class ClosedLoop:
         c0, ref = self.block.k0, self.block.reference
         if c0 <= k0 and k0 + n <= c0 + len(ref):
             return ref[k0 - c0:k0 - c0 + n]
-        t = (k0 + np.arange(n)) * self.dt          # a check across chunks (check_every > chunk)
-        return self._ref_groups.spread(np.stack([self.scenarios[j].reference.rows(t)
-                                                 for j in self._ref_groups.first], -1))
+        return self._reference((k0 + np.arange(n)) * self.dt)    # a check across chunks
+
+    def _reference(self, t: np.ndarray) -> np.ndarray:
+        """Reference rows (n, 8, N) at times ``t``, each distinct reference evaluated once."""
+        groups = self._ref_groups
+        return groups.spread(np.stack([self.scenarios[j].reference.rows(t) for j in groups.first],
+                                      -1))
 
 
 class GridRows:

@@ -141,6 +141,11 @@ class PlantParams:
         return cls._stacked(list(plants), ARRAY)
 
     @classmethod
+    def of_runs(cls, plants: Sequence[PlantConfig], *, batch: bool) -> PlantParams:
+        """:meth:`batch` of ``plants``, or with ``batch=False`` :meth:`of` its one plant."""
+        return cls.batch(plants) if batch else cls.of(plants[0])
+
+    @classmethod
     def _stacked(cls, plants: list[PlantConfig], xp: Backend) -> PlantParams:
         def per_run(name: str) -> Value:
             return xp.param([getattr(p, name) for p in plants])

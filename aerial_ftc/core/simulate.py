@@ -140,8 +140,8 @@ def _run(scenarios: list[Scenario], *, batch: bool, record: bool, chunk: int,
          sensor: Sensor | None = None) -> list[RunResult]:
     loop = ClosedLoop(scenarios, batch=batch, sensor=sensor, chunk=chunk)
     xp, dt, steps, n_runs = loop.xp, loop.dt, loop.steps, len(scenarios)
-    nominal = [s.nominal for s in scenarios]          # the vehicle the controller believes in
-    believed = PlantParams.batch(nominal) if batch else PlantParams.of(nominal[0])
+    # the vehicle as the controller and the observer believe it
+    believed = PlantParams.of_runs([s.nominal for s in scenarios], batch=batch)
     stack = FlightStack.of(scenarios, believed, loop.sensor.period or dt)
     controller, observer = stack.controller, stack.observer
     lifts = takes_lifts(loop.model)

@@ -81,40 +81,67 @@ def observers():
               f"{fmt(delay, digits=3)} |")
 
 
-#: the additions for a real vehicle, each taken away alone (docs/method.md, "On a real vehicle")
+#: the additions for a real vehicle, each taken away alone (docs/method.md, "On a real vehicle"):
+#: (label, scenario file, controller, nominal, observer and sensor changes)
 REALISTIC_CASES = [
     ("default (observer told of the lag, bounded 1/(1 - rho_hat), keep-thrust allocation, "
-     "reference filter)", {}, {}),
-    ("observer not told of the motor lag (nominal motor_tau = 0)", {}, {"motor_tau": 0.0}),
+     "reference filter, z bias estimate, 2 s calibration)", "realistic_motor40", {}, {}, {}, {}),
+    ("observer not told of the motor lag (nominal motor_tau = 0)", "realistic_motor40", {},
+     {"motor_tau": 0.0}, {}, {}),
     ("1/(1 - rho_hat) up to 100 (fault_gain_max 100: the projection's 10 binds)",
-     {"fault_gain_max": 100.0}, {}),
-    ("airmode allocation (thrust raised to make room for torque)", {"allocation": "airmode"}, {}),
-    ("no reference filter (the step handed to the position loop)", {"reference_filter": None}, {}),
-    ("observer not told, and no bound", {"fault_gain_max": 100.0}, {"motor_tau": 0.0}),
-    ("observer not told, and airmode", {"allocation": "airmode"}, {"motor_tau": 0.0}),
-    ("observer not told, no bound, airmode (the issue's measured setting)",
-     {"fault_gain_max": 100.0, "allocation": "airmode"}, {"motor_tau": 0.0}),
+     "realistic_motor40", {"fault_gain_max": 100.0}, {}, {}, {}),
+    ("airmode allocation (thrust raised to make room for torque)", "realistic_motor40",
+     {"allocation": "airmode"}, {}, {}, {}),
+    ("no reference filter (the step handed to the position loop)", "realistic_motor40",
+     {"reference_filter": None}, {}, {}, {}),
+    ("observer not told, and no bound", "realistic_motor40", {"fault_gain_max": 100.0},
+     {"motor_tau": 0.0}, {}, {}),
+    ("observer not told, and airmode", "realistic_motor40", {"allocation": "airmode"},
+     {"motor_tau": 0.0}, {}, {}),
+    ("observer not told, no bound, airmode (the issue's measured setting)", "realistic_motor40",
+     {"fault_gain_max": 100.0, "allocation": "airmode"}, {"motor_tau": 0.0}, {}, {}),
+    ("the arm's joint state measured (sensor.joint_states)", "realistic_motor40", {}, {}, {},
+     {"joint_states": True}),
+    ("heavy vehicle (mass +15 %, inertia +25 %): default", "realistic_heavy", {}, {}, {}, {}),
+    ("heavy: no z bias estimate (bias_gain 0)", "realistic_heavy",
+     {"position": {"bias_gain": [0.0, 0.0, 0.0]}}, {}, {}, {}),
+    ("heavy: no calibration (calibration_s 0)", "realistic_heavy", {}, {},
+     {"calibration_s": 0.0}, {}),
+    ("heavy: the arm's joint state measured", "realistic_heavy", {}, {}, {},
+     {"joint_states": True}),
+    ("light vehicle (mass -15 %, inertia -25 %): default", "realistic_light", {}, {}, {}, {}),
+    ("light: no calibration (calibration_s 0)", "realistic_light", {}, {},
+     {"calibration_s": 0.0}, {}),
 ]
 
 
+def _arm_error(r, channels: slice) -> float:
+    inside = (r.t >= 17.0) & (r.t < 21.0)
+    return float(np.abs(r.series["rho_hat"][inside, channels]
+                        - r.series["rho"][inside, channels]).max())
+
+
 def realistic():
-    base = load_scenario(SCENARIOS / "realistic_motor40.yaml")
-    print("| ANFTSM-FTC + adaptive observer, realistic_motor40.yaml (40 ms lag, drag) | status | "
-          "settle x y z (s) | fault dev. (cm) | arm dev. (cm) | saturation (%) | "
-          "max rho_hat 2-7 s |")
-    print("|---|---|---|---|---|---|---|")
-    for label, controller, nominal in REALISTIC_CASES:
+    print("| ANFTSM-FTC + adaptive observer, seeds 1-5 | scenario | status | settle x y z (s) | "
+          "fault dev. (cm) | arm dev. (cm) | saturation (%) | max rho_hat 2-7 s | "
+          "arm abs(rho_hat - rho) roll, pitch | yaw |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for label, name, controller, nominal, observer, sensor in REALISTIC_CASES:
+        base = load_scenario(SCENARIOS / f"{name}.yaml")
         runs = simulate_many([base.with_overrides(
             seed=k, controller={"type": "anftsm", **controller},
-            nominal={**base.raw.get("nominal", {}), **nominal}) for k in SEEDS])
+            nominal={**base.raw.get("nominal", {}), **nominal},
+            observer={"type": "adaptive", **observer}, sensor=sensor or None) for k in SEEDS])
         ms = [r.metrics for r in runs]
         status = sorted({m["status"] for m in ms})
         settle = worst(m["settling_time_s"][c] for m in ms for c in "xyz")
         dev = [worst(m["max_deviation_m"][i] for m in ms) for i in (0, 1)]
         sat = max(m["saturation_fraction"] for m in ms)
         false = max(float(r.series["rho_hat"][(r.t >= 2.0) & (r.t < 7.0)].max()) for r in runs)
-        print(f"| {label} | {'/'.join(status)} | {fmt(settle)} | {fmt(dev[0], 100)} | "
-              f"{fmt(dev[1], 100)} | {fmt(sat, 100)} | {fmt(false, digits=3)} |")
+        arm = [max(_arm_error(r, c) for r in runs) for c in (slice(0, 2), slice(2, 3))]
+        print(f"| {label} | {name} | {'/'.join(status)} | {fmt(settle)} | {fmt(dev[0], 100)} | "
+              f"{fmt(dev[1], 100)} | {fmt(sat, 100)} | {fmt(false, digits=3)} | "
+              f"{fmt(arm[0], digits=3)} | {fmt(arm[1], digits=3)} |")
 
 
 if __name__ == "__main__":

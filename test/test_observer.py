@@ -28,10 +28,14 @@ def test_eq8_holds_for_the_printed_numbers_within_5_percent():
 
 def observe(kind, rho_true, seconds=6.0, noise=0.0, amplitude=6.0, seed=0, **overrides):
     """Quadrotor at hover with sinusoidal roll/pitch/yaw excitation (no controller), a constant
-    fault rho_true, the observer fed the (noisy) state and the commanded accelerations."""
+    fault rho_true from the start, the observer fed the (noisy) state and the commanded
+    accelerations. No healthy start (calibration_s 0) unless asked: the fault is there from
+    t = 0, which a calibration would take for the vehicle's own gain."""
     dt = 0.001
     plant = QuadrotorPlant(PARAMS, dt, SCALAR)
     mixer = Mixer(PARAMS, SCALAR)
+    if kind == "adaptive":
+        overrides = {"calibration_s": 0.0, **overrides}
     cfg = parse_observer({"type": kind, **overrides}, "observer")
     obs = FaultObserver(cfg, PARAMS, dt)
     rng = np.random.default_rng(seed)
@@ -72,6 +76,14 @@ def test_projection_keeps_one_over_one_minus_rho_hat_bounded():
     assert hist.max() <= cfg.rho_max and hist.min() >= 0.0
     assert (1.0 / (1.0 - hist)).max() <= 1.0 / (1.0 - 0.8) + 1e-12
     assert hist[-1].tolist() == pytest.approx([0.8, 0.8, 0.8])
+
+
+def test_a_fault_present_from_the_start_is_taken_for_the_vehicle_by_the_calibration():
+    # the documented assumption of calibration_s: the start is healthy. A fault already there is
+    # learned as the input's gain, and rho_hat, held at 0 meanwhile, stays near 0 after it
+    hist = observe("adaptive", [0.3, 0.0, 0.2], calibration_s=2.0)
+    assert np.all(hist[:2000] == 0.0)
+    assert np.abs(hist[3000:]).max() < 0.05
 
 
 def test_adaptation_is_gated_at_hover():

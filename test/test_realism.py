@@ -215,3 +215,93 @@ def test_a_recorded_flight_that_left_the_geofence_is_reported_lost():
                                      None, "the plant's reason", backend="ros")
         assert stopped.status is said
         assert stopped.metrics["diverged_at_s"] == pytest.approx(first * s.dt)
+
+
+# --- the arm's joint state, the healthy start's calibration, the thrust the model lacks ------
+
+ARM_EARLY = {"model": "swinging_link", "start": 2.5, "stop": 4.5}
+
+
+def _max_rho_hat(result, t0, t1=math.inf):
+    inside = (result.t >= t0) & (result.t < t1)
+    return np.abs(result.series["rho_hat"][inside]).max(axis=0)
+
+
+def test_the_arm_joint_state_keeps_the_arm_from_reading_as_a_fault():
+    # a healthy vehicle whose arm swings: the compensated arm torque reads as a loss of
+    # effectiveness unless the observer knows it from the joint state
+    s = load_scenario(CONTROLLER, duration=4.5, faults=[], arm=ARM_EARLY,
+                      plant={"motor_tau": 0.02, "drag": [0.1] * 3}, nominal={"motor_tau": 0.02})
+    blind = simulate(s)
+    told = simulate(s.with_overrides(sensor={"joint_states": True}))
+    assert _max_rho_hat(blind, 2.5)[:2].max() > 0.2            # the arm read as a fault
+    assert _max_rho_hat(told, 2.5)[:2].max() < 0.05           # explained by the arm model
+    # before the arm moves the two runs are the same
+    before = blind.t < 2.5
+    np.testing.assert_array_equal(blind.series["rho_hat"][before], told.series["rho_hat"][before])
+
+
+def test_the_arm_model_from_the_joint_state_is_the_arm_that_moves_the_vehicle():
+    from aerial_ftc.core.arm import ArmModel
+    s = load_scenario(CONTROLLER, arm=ARM_EARLY, sensor={"joint_states": True})
+    link = s.exogenous.arm
+    t = np.linspace(2.4, 4.6, 401)
+    q, q_dot, q_ddot = link.angle_rates(t)
+    mine = np.stack(ArmModel.of([link], ARRAY).disturbance(ARRAY, q, q_dot, q_ddot), axis=1)
+    np.testing.assert_allclose(mine, link.evaluate(t), rtol=0, atol=1e-12)
+    # the observer's arm is the same link on the vehicle it believes in
+    heavy = s.with_overrides(nominal={"mass": 1.5, "inertia": [0.02, 0.016, 0.03]})
+    believed = heavy.measured_arm()
+    assert believed.vehicle_mass == 1.5 and list(believed.inertia) == [0.02, 0.016, 0.03]
+    assert s.with_overrides(sensor={}).measured_arm() is None       # not measured: none
+    with pytest.raises(ConfigError, match=r"sensor\.joint_states: must be true or false"):
+        load_scenario(CONTROLLER, sensor={"joint_states": "yes"})
+
+
+def test_the_healthy_start_learns_an_inertia_the_model_gets_wrong():
+    # the vehicle has 25 % more inertia than the observer believes: u acts 0.8 times as modelled,
+    # which without calibration reads as a 20 % loss of effectiveness on a healthy vehicle
+    s = load_scenario(CONTROLLER, duration=4.0, faults=[], arm=None,
+                      plant={"inertia": [0.0125, 0.01, 0.01875]},
+                      nominal={"inertia": [0.010, 0.008, 0.015]})
+    off = simulate(s.with_overrides(observer={"type": "adaptive", "calibration_s": 0.0}))
+    on = simulate(s)                                             # the default: 2 s
+    assert _max_rho_hat(off, 2.0)[:2].min() > 0.15
+    assert _max_rho_hat(on, 2.0).max() < 0.05
+    assert np.all(on.series["rho_hat"][on.t < 2.0] == 0.0)       # held at 0 while it learns
+
+
+def test_the_learned_gain_is_the_ratio_of_the_believed_to_the_true_inertia():
+    from aerial_ftc.core.observer import FaultObserver
+    s = load_scenario(CONTROLLER, duration=2.5, faults=[], arm=None, noise=None,
+                      plant={"inertia": [0.0125, 0.01, 0.012]},
+                      nominal={"inertia": [0.010, 0.008, 0.015]})
+    gains = []
+    original = FaultObserver.update
+
+    def update(self, *args, **kwargs):
+        out = original(self, *args, **kwargs)
+        gains.append(list(self.input_gain))
+        return out
+    FaultObserver.update = update
+    try:
+        simulate(s)
+    finally:
+        FaultObserver.update = original
+    np.testing.assert_allclose(gains[-1][:2], [0.8, 0.8], atol=0.02)
+    # yaw is less excited by the start (0.1 rad to turn): learned part of the way, the right way
+    assert 1.1 < gains[-1][2] <= 1.25 + 0.02
+
+
+def test_a_vehicle_heavier_than_modelled_still_holds_its_altitude():
+    s = load_scenario(CONTROLLER, duration=4.0, faults=[], arm=None,
+                      plant={"mass": 1.121 * 1.15}, nominal={"mass": 1.121})
+    for kind in ("anftsm", "smc"):
+        with_bias = simulate(s.with_overrides(controller={"type": kind}))
+        without = simulate(s.with_overrides(controller={
+            "type": kind, "position": {"bias_gain": [0.0, 0.0, 0.0]}}))
+        late = with_bias.t >= 2.5
+        z_err = np.abs(with_bias.series["state"][late, 2] - with_bias.series["reference"][late, 2])
+        assert z_err.max() < 0.02, kind
+        z_off = np.abs(without.series["state"][late, 2] - without.series["reference"][late, 2])
+        assert z_off.min() > 0.03, kind               # the sag the bias estimate removes

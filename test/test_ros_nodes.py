@@ -262,3 +262,35 @@ def test_a_state_outside_the_geofence_sends_the_controller_to_its_latched_failsa
     assert bench.spin_until(lambda: len(bench.received["rotor_lifts"]) >= 2)
     assert bench.received["rotor_lifts"][-1].effort == pytest.approx([0.95 * HOVER] * 4)
     assert bench.spin_until(lambda: any("left the geofence" in st.message for st in errors()))
+
+
+def test_the_observer_takes_the_arm_joint_state_and_drops_a_bad_one(bench):
+    from aerial_ftc.nodes.fault_observer import FaultObserverNode
+    s = load_scenario(CONTROLLER, sensor={"joint_states": True})
+    node = FaultObserverNode(s, context=bench.context)
+    bench.add(node)
+    bench.listen(DiagnosticArray, "/diagnostics")
+    joints = bench.publisher(JointState, "arm/joint_states")
+    bench.connected(joints)
+
+    def joint(t, position, velocity, names=("arm_joint",)):
+        return JointState(header=hover_state(t).header, name=list(names), position=position,
+                          velocity=velocity)
+    joints.publish(joint(0.001, [0.2], [1.5]))
+    assert bench.spin_until(lambda: node.joint_at(convert.stamp_pair(0.001)) is not None)
+    assert node.joint_at(convert.stamp_pair(0.001)) == (0.2, 1.5)
+    assert node.joint_at(convert.stamp_pair(0.0005)) is None        # none stamped before it
+
+    def reported(words):
+        return bench.spin_until(lambda: any(words in st.message
+                                            for a in bench.received["/diagnostics"]
+                                            for st in a.status))
+    joints.publish(joint(0.002, [float("nan")], [0.0]))
+    assert reported("without a finite position and velocity")
+    joints.publish(joint(0.004, [0.3, 0.0], [0.1, 0.0], names=("gripper", "wrist")))
+    assert reported("names ['gripper', 'wrist'] but not 'arm_joint'")   # which one is the arm?
+    joints.publish(joint(0.003, [0.3], []))          # no velocity: reported again
+    assert bench.spin_until(lambda: sum("without a finite" in st.message
+                                        for a in bench.received["/diagnostics"]
+                                        for st in a.status) >= 2)
+    assert node.joint_at(convert.stamp_pair(0.01)) == (0.2, 1.5)    # the bad ones were dropped

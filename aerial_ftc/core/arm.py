@@ -6,6 +6,7 @@ x, y, z (m/s^2), roll, pitch, yaw (rad/s^2): the tau_1..tau_6 of eq. (5).
 
 from __future__ import annotations
 
+import copy
 import inspect
 import math
 from collections.abc import Sequence
@@ -14,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from . import config as cfg
+from .backend import ARRAY, Backend, Value
 
 
 class SwingingLink:
@@ -73,6 +75,14 @@ class SwingingLink:
         beta = math.radians(azimuth_deg)
         self._cos_b, self._sin_b = math.cos(beta), math.sin(beta)
 
+    def on(self, vehicle_mass: float, inertia: Sequence[float], gravity: float) -> SwingingLink:
+        """The same link and motion on a vehicle of another mass and inertia (the nominal
+        model's: what the observer believes the link does to the body)."""
+        link = copy.copy(self)
+        link.vehicle_mass, link.inertia = vehicle_mass, np.asarray(inertia, dtype=float)
+        link.gravity = gravity
+        return link
+
     def _motion(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Mask of ``t`` inside [start, stop], and q, q̇, q̈ at those times only."""
         active = (t >= self.start) & (t <= self.stop)
@@ -128,18 +138,9 @@ class SwingingLink:
         Columns x, y, z (m/s²) and roll, pitch, yaw (rad/s²): τ1…τ6 of eq. (5).
         """
         active, q, q_dot, q_ddot = self._motion(t)
-        r_c, _, a_c = self._kinematics(q, q_dot, q_ddot)
-        reaction = -self.mass * a_c
-        fx, fy = reaction[:, 0], reaction[:, 1]
-        fz = reaction[:, 2] - self.mass * self.gravity
-        rx, ry, rz = r_c[:, 0], r_c[:, 1], r_c[:, 2]
-        spin = self.link_inertia * q_ddot  # reaction to the link's own angular acceleration
-        torque = np.stack([ry * fz - rz * fy - spin * self._sin_b,
-                           rz * fx - rx * fz + spin * self._cos_b,
-                           rx * fy - ry * fx], axis=1)  # r_c × F − I_c·q̈·â
         out = np.zeros((len(t), 6))
-        out[active, :3] = reaction / self.vehicle_mass  # the static weight is in m already
-        out[active, 3:] = torque / self.inertia
+        out[active] = np.stack(ArmModel.of([self], ARRAY).disturbance(ARRAY, q, q_dot, q_ddot),
+                               axis=1)
         return out
 
     def events(self) -> list[tuple[float, str]]:
@@ -147,6 +148,52 @@ class SwingingLink:
 
     def window(self) -> tuple[float, float, str, str]:
         return self.start, self.stop, "arm", "arm motion"
+
+
+class ArmModel:
+    """The link's push on the body from its joint state (q, q̇, q̈): τ1…τ6 of eq. (5), as
+    :class:`SwingingLink` derives them, for one run (floats) or a batch (each parameter an
+    ``(N,)`` array). What the arm does to the flight and what the observer predicts of it from a
+    measured joint state (``sensor.joint_states``) are this one formula."""
+
+    def __init__(self, links: list[SwingingLink], xp: Backend) -> None:
+        def per_run(get):
+            return xp.param([get(link) for link in links])
+        self.mass = per_run(lambda a: a.mass)
+        self.r = per_run(lambda a: a.link_length / 2)
+        self.h = per_run(lambda a: a.joint_offset)
+        self.cos_b, self.sin_b = per_run(lambda a: a._cos_b), per_run(lambda a: a._sin_b)
+        self.spin = per_run(lambda a: a.link_inertia)
+        self.vehicle_mass = per_run(lambda a: a.vehicle_mass)
+        self.inertia = tuple(per_run(lambda a, i=i: a.inertia[i]) for i in range(3))
+        self.gravity = per_run(lambda a: a.gravity)
+
+    @classmethod
+    def of(cls, links: list[SwingingLink], xp: Backend) -> ArmModel:
+        return cls(links, xp)
+
+    def disturbance(self, xp: Backend, q: Value, q_dot: Value, q_ddot: Value
+                    ) -> tuple[Value, ...]:
+        """(x, y, z in m/s², roll, pitch, yaw in rad/s²) of the joint state: the reaction
+        F = −m_a·r̈_c − m_a·g ẑ and the torque r_c × F − I_c·q̈·â (class docstring of
+        :class:`SwingingLink`), divided by m and diag(I); the static weight is in m already."""
+        s, c = xp.sin(q), xp.cos(q)
+        r, cb, sb = self.r, self.cos_b, self.sin_b
+        rx, ry, rz = r * s * cb, r * s * sb, -self.h - r * c          # r_c
+        qd2 = q_dot * q_dot
+        # r̈_c = r (q̈ tangent − q̇² radial), tangent = (c cb, c sb, s), radial = (s cb, s sb, −c)
+        ax, ay = r * (q_ddot * c - qd2 * s) * cb, r * (q_ddot * c - qd2 * s) * sb
+        az = r * (q_ddot * s + qd2 * c)
+        m = self.mass
+        fx, fy, fz0 = -m * ax, -m * ay, -m * az
+        fz = fz0 - m * self.gravity
+        spin = self.spin * q_ddot        # reaction to the link's own angular acceleration
+        ix, iy, iz = self.inertia
+        mv = self.vehicle_mass
+        return (fx / mv, fy / mv, fz0 / mv,
+                (ry * fz - rz * fy - spin * sb) / ix,
+                (rz * fx - rx * fz + spin * cb) / iy,
+                (rx * fy - ry * fx) / iz)
 
 
 # The constructor's keyword defaults are the config defaults (one source of truth).

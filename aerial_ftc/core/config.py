@@ -93,6 +93,13 @@ def vector(value: Any, path: str, length: int, **limits: Any) -> np.ndarray:
     return np.array([number(v, join(path, i), **limits) for i, v in enumerate(value)])
 
 
+def boolean(value: Any, path: str) -> bool:
+    """true or false (a YAML boolean; 0, 1 and strings are refused)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ConfigError(path, f"must be true or false, got {type(value).__name__} {value!r}")
+    return bool(value)
+
+
 def choice(value: Any, path: str, options: Sequence[str]) -> str:
     """One of ``options`` (a string)."""
     if not isinstance(value, str) or value not in options:

@@ -108,7 +108,8 @@ class Exogenous:
             ``rotor_stuck`` (T, 4): stuck lift (N), NaN where the rotor is not stuck (it then
             overrides the commanded lift and the gain);
             ``arm`` (T, 6) and ``external`` (T, 6): τ and d of eq. (5), m/s² then rad/s²;
-            ``arm_angle`` (T,): joint angle q (rad).
+            ``arm_angle`` (T,) and ``arm_rate`` (T,): joint angle q (rad) and rate q̇ (rad/s),
+            what the arm's joint encoder reports (``sensor.joint_states``).
         """
         t = np.asarray(t, dtype=float)
         if t.ndim != 1:
@@ -127,13 +128,15 @@ class Exogenous:
         for item in self.disturbances:
             external += item.evaluate(t)
         attitude = len(ATTITUDE_CHANNELS)
+        joint = self.arm.angle_rates(t) if self.arm else None
         return {
             "rho": rho[:, :attitude],
             "rotor_gain": 1.0 - rho[:, attitude:],
             "rotor_stuck": stuck,
             "arm": self.arm.evaluate(t) if self.arm else np.zeros((n, 6)),
             "external": external,
-            "arm_angle": self.arm.angle(t) if self.arm else np.zeros(n),
+            "arm_angle": joint[0] if self.arm else np.zeros(n),
+            "arm_rate": joint[1] if self.arm else np.zeros(n),
         }
 
     def events(self) -> list[tuple[float, str]]:

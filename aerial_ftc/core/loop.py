@@ -96,8 +96,8 @@ class Block:
     """The time-only signals of ``n`` steps from step ``k0``, each with the run axis last:
     ``t`` (n,) s; ``exo`` the exogenous inputs (:meth:`.exogenous.Exogenous.block`:
     ``rho`` (n, 3, N), ``rotor_gain``, ``rotor_stuck`` (n, 4, N), ``arm``, ``external``
-    (n, 6, N), ``arm_angle`` (n, N)); ``disturbance`` = arm + external; ``reference`` (n, 8, N)
-    rows x_d y_d z_d psi_d and their rates. A single run has N = 1."""
+    (n, 6, N), ``arm_angle``, ``arm_rate`` (n, N)); ``disturbance`` = arm + external;
+    ``reference`` (n, 8, N) rows x_d y_d z_d psi_d and their rates. A single run has N = 1."""
 
     k0: int
     t: np.ndarray
@@ -229,6 +229,11 @@ class ClosedLoop:
         """The reference row at step k: x_d y_d z_d psi_d and their rates."""
         return self._ref_rows[self.k - self.block.k0]
 
+    def joint_state(self) -> Vector:
+        """The arm's joint angle q (rad) and rate q̇ (rad/s) at step k, as its encoder reports
+        them (zero without an arm)."""
+        return self._joint_rows[self.k - self.block.k0]
+
     def disturbance(self) -> Vector:
         """The true tau + d at step k (6: m/s^2, rad/s^2)."""
         return self._dist_rows[self.k - self.block.k0]
@@ -302,6 +307,7 @@ class ClosedLoop:
             def rows(a):
                 return a
         self._ref_rows, self._dist_rows, self._rho_rows = rows(ref), rows(dist), rows(exo["rho"])
+        self._joint_rows = rows(np.stack([exo["arm_angle"], exo["arm_rate"]], 1))
         if self.rotor_faults:
             self._gain_rows, self._stuck_rows = rows(exo["rotor_gain"]), rows(exo["rotor_stuck"])
         self.sensor.block(k0, n)

@@ -40,6 +40,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from . import config as cfg
+from .arm import ArmModel, SwingingLink
 from .backend import Backend, Component, Value, Vector, per_axis
 from .model import Mixer, PlantParams, takes_lifts
 from .rotations import body_rates, euler_rates, wrap_angle
@@ -68,6 +69,7 @@ OBSERVER_DEFAULTS = {
         "fafe_filter_hz": 50.0,         # Hz, low-pass of that derivative
         "kappa_dead_zone": 0.05,        # rad/s, |e_d| below this does not grow kappahat
         "kappa_max": 20.0,              # rad/s^3
+        "calibration_s": 2.0,           # s, the healthy start that learns each channel's gain
     },
     "baseline": {
         **{k: _PAPER[k] for k in ("alpha", "P", "Q", "o", "chi", "H")},
@@ -75,11 +77,15 @@ OBSERVER_DEFAULTS = {
         "u_min": [2.0, 2.0, 2.0],
         "normalization": 3.0,
         "input_filter_hz": 10.0,
+        "calibration_s": 0.0,
     },
 }
 OBSERVER_KINDS = ("adaptive", "baseline")
 #: s, the window of the estimate's confidence (FaultObserver.confidence)
 CONFIDENCE_S = 1.0
+#: the range of an input's gain the healthy start may learn (calibration_s): half to twice the
+#: nominal model's
+GAIN_RANGE = (0.5, 2.0)
 
 
 def eq8_residual(h: np.ndarray, p: float, q: float, o: float, chi: float) -> np.ndarray:
@@ -122,6 +128,7 @@ class BaselineObserverConfig:
     input_filter_hz: float  # Hz, low-pass on the measurement and on u (0: off)
     u_min: Axes             # rad/s^2, rho-hat adapts only while |u_i| > u_min
     H: Matrix6              # observer gain of eq. (7)
+    calibration_s: float = 0.0  # s, see AdaptiveObserverConfig
 
 
 @dataclass(frozen=True)
@@ -146,6 +153,10 @@ class AdaptiveObserverConfig:
     kappa_dead_zone: float  # rad/s, |e_d| below this does not grow kappa-hat
     fafe: float             # s, weight of the FAFE derivative term (0: eq. 9 alone)
     H: Matrix6
+    #: s: for this long from the start the vehicle is taken as healthy and the observer learns,
+    #: per excited channel, the gain the model's input really has (an inertia the nominal model
+    #: gets wrong); rho-hat, held at 0 meanwhile, is the loss against that gain after (0: off)
+    calibration_s: float = 0.0
 
 
 ObserverConfig = NoObserverConfig | BaselineObserverConfig | AdaptiveObserverConfig
@@ -172,6 +183,7 @@ def parse_observer(value: Any, path: str) -> ObserverConfig:
     out["rho_max"] = get("rho_max", low=0.0, high=1.0, high_open=True)
     out["normalization"] = get("normalization", low=0.0, unit="rad/s^2")
     out["input_filter_hz"] = get("input_filter_hz", low=0.0, unit="Hz")
+    out["calibration_s"] = get("calibration_s", low=0.0, unit="s")
     out["u_min"] = cfg.axes(v.get("u_min", defaults["u_min"]), cfg.join(path, "u_min"), low=0.0,
                             unit="rad/s^2")
     if kind == "adaptive":
@@ -214,8 +226,16 @@ class FaultObserver(Component):
     """
 
     def _build(self, configs: list[BaselineObserverConfig | AdaptiveObserverConfig],
-               params: PlantParams, dt: float, xp: Backend, *, lifts: bool = True) -> None:
+               params: PlantParams, dt: float, xp: Backend, *, lifts: bool = True,
+               arms: Sequence[SwingingLink | None] | None = None) -> None:
         self.xp, self.dt, self.params = xp, dt, params
+        # the arm as the observer believes it, for the runs whose joint state is measured: its
+        # torque from the joint state is a known input (a measured disturbance)
+        self.arm = None
+        if arms is not None and any(a is not None for a in arms):
+            links = [a if a is not None else next(b for b in arms if b is not None) for a in arms]
+            self.arm = ArmModel.of(links, xp)
+            self.arm_used = xp.param([1.0 if a is not None else 0.0 for a in arms])
         self.quadrotor = lifts
         self.mixer = Mixer(params, xp) if lifts else None
         self.estimate_disturbance = isinstance(configs[0], AdaptiveObserverConfig)
@@ -234,6 +254,9 @@ class FaultObserver(Component):
             self.kappa_dead_zone = per_run(c.kappa_dead_zone for c in configs)
             self.kappa_max = per_run(c.kappa_max for c in configs)
         self.fafe = per_run(c.fafe for c in configs)
+        # samples of the healthy start in which each channel's input gain is learned
+        self.calibration_steps = per_run(round(c.calibration_s / dt) for c in configs)
+        self.calibrates = any(c.calibration_s > 0 for c in configs)
         self.fafe_alpha = 1.0 - np.exp(-2.0 * np.pi * per_run(c.fafe_filter_hz for c in configs)
                                        * dt)
         if any(c.input_filter_hz != configs[0].input_filter_hz for c in configs):
@@ -267,15 +290,39 @@ class FaultObserver(Component):
             return self.mixer.inputs(command)[1:]
         return tuple(command[3:])
 
+    def _arm_input(self, joint: Vector | None) -> list[Value] | None:
+        """The arm's angular acceleration over the last step (3, rad/s^2) from the joint state:
+        q and q-dot of the previous sample, q-ddot their step's mean; None without an arm model
+        or a joint state, and at the first joint state."""
+        if self.arm is None or joint is None:
+            return None
+        previous, self.joint = self.joint, (joint[0], joint[1])
+        if previous is None:
+            return None
+        q, q_dot = previous
+        q_ddot = (self.joint[1] - q_dot) / self.dt
+        # a torque over the nominal inertia, as u is: the learned input gain applies to it too
+        self.arm_disturbance = [a * g * self.arm_used for a, g in
+                                zip(self.arm.disturbance(self.xp, q, q_dot, q_ddot)[3:],
+                                    self.input_gain)]
+        return self.arm_disturbance
+
     def reset(self) -> None:
         zero = 0.0 * self.params.mass
         self.u_acted = [zero, zero, zero]     # angular acceleration the lagging rotors give
         self.rho_hat = [zero, zero, zero]
+        #: per channel, the gain of the input as learned over the healthy start (1: as modelled)
+        self.input_gain = [zero + 1.0, zero + 1.0, zero + 1.0]
+        self.samples = 0
         self.d_hat = [zero, zero, zero]
         self.kappa_hat = [zero, zero, zero]
         self.x_hat = None       # (angles, rates) estimate
         self.de_w = [zero, zero, zero]   # filtered derivative of the rate innovation (FAFE)
         self.innovation = None  # y - yhat at the previous step
+        self.joint = None       # the arm's (q, q-dot) at the previous sample
+        self.k_f = None         # the measured arm disturbance, low-passed as u is
+        #: the arm's angular acceleration (3, rad/s^2) the joint state explains, over the last step
+        self.arm_disturbance = [zero, zero, zero]
         #: per channel, in [0, 1]: the share of the last CONFIDENCE_S in which rho_hat adapted
         #: (the channel excited past u_min); below 0.5 the estimate is not identifiable
         self.confidence = [zero, zero, zero]
@@ -287,13 +334,18 @@ class FaultObserver(Component):
             return angles, body_rates(self.xp, y[3], y[4], y[9], y[10], y[11])
         return angles, (y[9], y[10], y[11])
 
-    def update(self, y: Vector, command: Vector | None) -> tuple[list[Value], list[Value]]:
+    def update(self, y: Vector, command: Vector | None, joint: Vector | None = None
+               ) -> tuple[list[Value], list[Value]]:
         """One sample: propagate x-hat by eq. (7) (eps(x-hat) of eq. 6) over the last step with
         the command that acted (its input u by eq. 1 on rotor lifts), then adapt rho-hat by
-        eq. (9) (gated, projected) and d-hat by eq. (10) on the innovation. Returns
-        ``(rho_hat (3), d_hat (3))``."""
+        eq. (9) (gated, projected) and d-hat by eq. (10) on the innovation. ``joint``: the arm's
+        (q, q-dot) measured at this sample, where the observer has an arm model: the arm's torque
+        over the last step, from the previous sample's joint state and the step's mean q-ddot,
+        enters eq. (7) as a known disturbance, so d-hat and rho-hat only see what it does not
+        explain. Returns ``(rho_hat (3), d_hat (3))``."""
         xp, dt = self.xp, self.dt
         u = self.angular_input(command)
+        known = self._arm_input(joint)
         if self.lagged:             # first-order lag of each rotor, exactly over the held step
             acted = self.u_acted
             u, self.u_acted = ([c + (a - c) * self.lag_mean for c, a in zip(u, acted)],
@@ -306,10 +358,16 @@ class FaultObserver(Component):
             self.y_f = [f + a * (v - f) for f, v in zip(self.y_f, list(angles) + list(rates))]
             self.u_f = [f + a * (v - f) for f, v in zip(self.u_f, u)]
             angles, rates, u = self.y_f[:3], self.y_f[3:], self.u_f
+            if known is not None:
+                self.k_f = known if self.k_f is None else [
+                    f + a * (v - f) for f, v in zip(self.k_f, known)]
+                known = self.k_f
         if self.x_hat is None:            # start at the first measurement
             self.x_hat = (angles, rates)
             self.innovation = ((0.0 * angles[0],) * 3, (0.0 * angles[0],) * 3)
             return self.rho_hat, self.d_hat
+        if self.calibrates:         # the input as its learned gain makes it act
+            raw_u, u = u, [g * ui for g, ui in zip(self.input_gain, u)]
         # eq. (7): one explicit Euler step from the previous sample, with the command held
         (a_hat, w_hat), (e_a, e_w) = self.x_hat, self.innovation
         da = euler_rates(xp, a_hat[0], a_hat[1], *w_hat) if self.quadrotor else w_hat
@@ -318,6 +376,8 @@ class FaultObserver(Component):
         theta = (g1 * q * r, g2 * p * r, g3 * p * q)             # eps(xhat) of eq. (6)
         a_new = [a + dt * (d + haa * ea + har * ew)
                  for a, d, haa, har, ea, ew in zip(a_hat, da, self.h_aa, self.h_ar, e_a, e_w)]
+        if known is not None:       # the measured arm torque: a known part of the disturbance
+            theta = [th + kn for th, kn in zip(theta, known)]
         w_new = [w + dt * ((1.0 - rh) * ui + th + dh + hra * ea + hrr * ew)
                  for w, rh, ui, th, dh, hra, hrr, ea, ew in
                  zip(w_hat, self.rho_hat, u, theta, self.d_hat, self.h_ra, self.h_rr, e_a, e_w)]
@@ -332,11 +392,22 @@ class FaultObserver(Component):
         self.confidence = [c + self.confidence_alpha * (xp.where(xp.abs(ui) > umin, 1.0, 0.0) - c)
                            for c, ui, umin in zip(self.confidence, u, self.u_min)]
         # eq. (9) (+ FAFE term) with the gate on |u_i| and the projection into [0, rho_max]
-        self.rho_hat = [xp.clip(rh - dt * xp.where(xp.abs(ui) > umin, 1.0, 0.0) * self.rate_gain
-                                * (ew + self.fafe * dew) * ui / (1.0 + self.inv_un2 * ui * ui),
-                                0.0, self.rho_max)
-                        for rh, ui, umin, ew, dew in
-                        zip(self.rho_hat, u, self.u_min, e_w, self.de_w)]
+        step = [dt * xp.where(xp.abs(ui) > umin, 1.0, 0.0) * self.rate_gain
+                * (ew + self.fafe * dew) * ui / (1.0 + self.inv_un2 * ui * ui)
+                for ui, umin, ew, dew in zip(u, self.u_min, e_w, self.de_w)]
+        if self.calibrates:
+            # the healthy start: the same gradient learns the input's gain (w' = g u), rho-hat
+            # stays 0; after it rho-hat is the loss of effectiveness against that gain
+            healthy = xp.where(self.samples < self.calibration_steps, 1.0, 0.0)
+            self.samples += 1
+            self.input_gain = [
+                xp.clip(g + healthy * dt * xp.where(xp.abs(ui) > umin, 1.0, 0.0) * self.rate_gain
+                        * (ew + self.fafe * dew) * ui / (1.0 + self.inv_un2 * ui * ui),
+                        GAIN_RANGE[0], GAIN_RANGE[1])
+                for g, ui, umin, ew, dew in zip(self.input_gain, raw_u, self.u_min, e_w,
+                                                 self.de_w)]
+            step = [(1.0 - healthy) * st for st in step]
+        self.rho_hat = [xp.clip(rh - st, 0.0, self.rho_max) for rh, st in zip(self.rho_hat, step)]
         if self.estimate_disturbance:
             # eq. (10), e_d approximated by the rate innovation; kappahat with a dead zone
             self.kappa_hat = [xp.minimum(k + dt * self.sigma
@@ -349,8 +420,10 @@ class FaultObserver(Component):
 
 
 def make_observer(configs: Sequence[ObserverConfig], params: PlantParams, dt: float,
-                  plant_model: str) -> FaultObserver | None:
-    """The observer of one run or of a batch (one type for all), or None for ``type: none``."""
+                  plant_model: str, arms: Sequence[SwingingLink | None] | None = None
+                  ) -> FaultObserver | None:
+    """The observer of one run or of a batch (one type for all), or None for ``type: none``.
+    ``arms``: per run, the arm model whose joint state the observer gets (None: none)."""
     kinds = {c.type for c in configs}
     if len(kinds) != 1:
         raise cfg.ConfigError("observer.type",
@@ -359,5 +432,5 @@ def make_observer(configs: Sequence[ObserverConfig], params: PlantParams, dt: fl
         return None
     lifts = takes_lifts(plant_model)
     if not params.batched:
-        return FaultObserver(configs[0], params, dt, lifts=lifts)
-    return FaultObserver.batch(configs, params, dt, lifts=lifts)
+        return FaultObserver(configs[0], params, dt, lifts=lifts, arms=arms)
+    return FaultObserver.batch(configs, params, dt, lifts=lifts, arms=arms)

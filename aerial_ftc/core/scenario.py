@@ -17,6 +17,7 @@ import numpy as np
 import yaml
 
 from . import config as cfg
+from .arm import SwingingLink
 from .config import ConfigError
 from .controllers import CONTROLLERS, ControllerConfig, parse_controller
 from .exogenous import Exogenous
@@ -36,9 +37,11 @@ GEOFENCE_M = 5.0
 class SensorConfig:
     """The ``sensor`` section: how the measured state reaches the controller. delay_s: the
     measurement of t - delay_s is what the controller gets at t (a whole number of steps; 0:
-    none)."""
+    none). joint_states: the arm reports its joint angle and rate (``arm/joint_states``), which
+    the observer turns into the arm's torque by the arm model, a measured disturbance."""
 
     delay_s: float = 0.0
+    joint_states: bool = False
 
 
 @dataclass(frozen=True)
@@ -133,6 +136,15 @@ class Scenario:
         raw.update({k: v for k, v in changes.items() if v is not None})
         return parse_scenario(raw)
 
+    def measured_arm(self) -> SwingingLink | None:
+        """The arm as the observer believes it, where its joint state is measured
+        (``sensor.joint_states``): the scenario's link on the nominal vehicle; None otherwise."""
+        arm = self.exogenous.arm
+        if not self.sensor.joint_states or arm is None:
+            return None
+        n = self.nominal
+        return arm.on(n.mass, n.inertia, n.gravity)
+
     def sections(self) -> dict[str, dict[str, Any]]:
         """The plant, controller and observer sections as they ran, defaults filled in (the
         ``config`` of ``metrics.json``)."""
@@ -190,7 +202,7 @@ def parse_scenario(raw: dict[str, Any]) -> Scenario:
                                       lift_max=plant.lift_max)
     nominal = cfg.mapping(raw.get("nominal"), "nominal",
                           [k for k in PlantConfig.__dataclass_fields__ if k != "model"])
-    sensor = cfg.mapping(raw.get("sensor"), "sensor", ("delay_s",))
+    sensor = cfg.mapping(raw.get("sensor"), "sensor", ("delay_s", "joint_states"))
     delay = cfg.number(sensor.get("delay_s", 0.0), "sensor.delay_s", low=0.0, high=1.0, unit="s")
     if abs(delay / dt - round(delay / dt)) > 1e-6:
         raise ConfigError("sensor.delay_s",
@@ -203,7 +215,9 @@ def parse_scenario(raw: dict[str, Any]) -> Scenario:
         controller=parse_controller(controller, "controller", plant.model),
         observer=parse_observer(observer, "observer"),
         nominal=PlantConfig.parse({"model": plant.model, **nominal}, "nominal", base=plant),
-        sensor=SensorConfig(delay_s=delay),
+        sensor=SensorConfig(delay_s=delay,
+                            joint_states=cfg.boolean(sensor.get("joint_states", False),
+                                                     "sensor.joint_states")),
         safety=SafetyConfig(geofence_m=cfg.number(safety.get("geofence_m", GEOFENCE_M),
                                                   "safety.geofence_m", low=0.0, low_open=True,
                                                   unit="m")),

@@ -70,18 +70,27 @@ class FlightStack:
     @classmethod
     def of(cls, scenarios: Sequence[Scenario], params: PlantParams, dt: float) -> FlightStack:
         model = scenarios[0].plant.model
+        arms = [s.measured_arm() for s in scenarios]
         return cls(make_controller([s.controller for s in scenarios], params, dt, model),
-                   make_observer([s.observer for s in scenarios], params, dt, model))
+                   make_observer([s.observer for s in scenarios], params, dt, model,
+                                 arms if any(a is not None for a in arms) else None))
 
-    def update(self, t: float, y: Vector, ref: Vector) -> tuple[Value, ...]:
+    @property
+    def joint_states(self) -> bool:
+        """Whether the observer takes the arm's joint state (``sensor.joint_states``)."""
+        return self.observer is not None and self.observer.arm is not None
+
+    def update(self, t: float, y: Vector, ref: Vector, joint: Vector | None = None
+               ) -> tuple[Value, ...]:
         """The plant's command answering the measured state ``y`` at ``t`` with ``ref``: the
         controller's update, given the observer's rho-hat of the previous sample (the one eq. 23
-        divides by), then the observer's update (eq. 7-10)."""
+        divides by), then the observer's update (eq. 7-10), with the arm's joint state
+        ``joint`` (q, q-dot) where it is measured."""
         observer = self.observer
         if observer is None:
             return self.controller.update(t, y, ref)
         command = self.controller.update(t, y, ref, observer.rho_hat)
-        observer.update(y, self.last_command)
+        observer.update(y, self.last_command, joint)
         self.last_command = command
         return command
 
@@ -144,6 +153,7 @@ def _run(scenarios: list[Scenario], *, batch: bool, record: bool, chunk: int,
     believed = PlantParams.of_runs([s.nominal for s in scenarios], batch=batch)
     stack = FlightStack.of(scenarios, believed, loop.sensor.period or dt)
     controller, observer = stack.controller, stack.observer
+    joints = stack.joint_states
     lifts = takes_lifts(loop.model)
     acc = MetricsAccumulator(dt, loop.events)
     shapes = {"state": (12,), "measured": (12,), "command": (loop.plant.n_inputs,), "u": (6,),
@@ -170,7 +180,8 @@ def _run(scenarios: list[Scenario], *, batch: bool, record: bool, chunk: int,
                     fresh = loop.measure(truth)
                     if fresh is not None:
                         measured = fresh
-                        command = stack.update(block.t[i], measured, loop.reference())
+                        command = stack.update(block.t[i], measured, loop.reference(),
+                                               loop.joint_state() if joints else None)
                     elif command is None:
                         # nothing measured yet: hover, as the plant starts
                         command = [loop.params.hover_lift] * 4

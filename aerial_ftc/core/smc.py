@@ -65,27 +65,36 @@ CHANNELS = ("x", "y", "z", "roll", "pitch", "yaw")
 TABLE2 = {"lambda": 10.0, "mu": 50.0, "h": 1.4, "Gamma": 0.6, "eta1": 0.5, "eta2": 0.5,
           "xi1": 0.5, "xi2": 2.0}
 _UNBOUNDED = {"D_max": 1e6, "D0": 0.0, "dead_zone": 0.0, "leakage": 0.0, "boundary": 0.0}
+#: the cascade's estimate of a constant acceleration the model lacks (a heavier vehicle, a
+#: steady wind), per axis: b' = bias_gain s, |b| <= bias_max (docs/method.md, "On a real
+#: vehicle"); none on the attitude loop, nor on the decoupled plant (Table 2 as written)
+_BIAS = {"position": {"bias_gain": [0.0, 0.0, 6.0], "bias_max": [3.0] * 3},
+         "attitude": {"bias_gain": [0.0] * 3, "bias_max": [0.0] * 3}}
+_NO_BIAS = {"bias_gain": 0.0, "bias_max": 0.0}
 
 ANFTSM_DEFAULTS = {
     "quadrotor": {
         "position": {"lambda": [3.0, 3.0, 3.0], "mu": [6.0, 6.0, 6.0], "h": [1.4] * 3,
                      "Gamma": [4.0, 4.0, 5.0], "eta1": [0.5] * 3, "eta2": [0.5] * 3,
                      "xi1": [0.5] * 3, "xi2": [2.0] * 3, "D_max": [3.0] * 3, "D0": [0.0] * 3,
-                     "dead_zone": [0.1] * 3, "leakage": [0.05] * 3, "boundary": [2.0] * 3},
+                     "dead_zone": [0.1] * 3, "leakage": [0.05] * 3, "boundary": [2.0] * 3,
+                     **_BIAS["position"]},
         "attitude": {"lambda": [30.0, 30.0, 15.0], "mu": [50.0, 50.0, 20.0], "h": [1.4] * 3,
                      "Gamma": [15.0, 15.0, 5.0], "eta1": [0.5] * 3, "eta2": [0.5] * 3,
                      "xi1": [0.5] * 3, "xi2": [2.0] * 3, "D_max": [20.0, 20.0, 5.0],
                      "D0": [0.0] * 3, "dead_zone": [1.0] * 3, "leakage": [0.05] * 3,
-                     "boundary": [1.5] * 3},
+                     "boundary": [1.5] * 3, **_BIAS["attitude"]},
     },
-    "decoupled": {loop: {k: [v] * 3 for k, v in {**TABLE2, **_UNBOUNDED}.items()}
+    "decoupled": {loop: {k: [v] * 3 for k, v in {**TABLE2, **_UNBOUNDED, **_NO_BIAS}.items()}
                   for loop in LOOPS},
 }
 SMC_DEFAULTS = {
-    "quadrotor": {"position": {"lambda": [3.5] * 3, "k": [5.0] * 3, "boundary": [1.0] * 3},
+    "quadrotor": {"position": {"lambda": [3.5] * 3, "k": [5.0] * 3, "boundary": [1.0] * 3,
+                               **_BIAS["position"]},
                   "attitude": {"lambda": [30.0, 30.0, 15.0], "k": [20.0, 20.0, 8.0],
-                               "boundary": [1.5] * 3}},
-    "decoupled": {loop: {"lambda": [10.0] * 3, "k": [5.0] * 3, "boundary": [0.0] * 3}
+                               "boundary": [1.5] * 3, **_BIAS["attitude"]}},
+    "decoupled": {loop: {"lambda": [10.0] * 3, "k": [5.0] * 3, "boundary": [0.0] * 3,
+                         **{k: [v] * 3 for k, v in _NO_BIAS.items()}}
                   for loop in LOOPS},
 }
 COMMON_DEFAULTS = {"tilt_max_deg": 35.0, "filter_hz": 40.0,
@@ -104,6 +113,8 @@ _RANGES = {
     "D_max": (0.0, None, False, False, "", ""), "D0": (0.0, None, False, False, "", ""),
     "dead_zone": (0.0, None, False, False, "", ""), "leakage": (0.0, None, False, False, "1/s", ""),
     "boundary": (0.0, None, False, False, "", ""), "k": (0.0, None, True, False, "", ""),
+    "bias_gain": (0.0, None, False, False, "1/s", ""),
+    "bias_max": (0.0, None, False, False, "", ""),
 }
 
 
@@ -126,6 +137,8 @@ class AnftsmGains:
     dead_zone: Axes     # |s| below this does not grow D-hat
     leakage: Axes       # 1/s, the leakage towards D0
     boundary: Axes      # phi of sat(s/phi) in place of sgn(s) in eq. (23); 0: sgn
+    bias_gain: Axes     # 1/s, rate of the constant-acceleration estimate b' = bias_gain s
+    bias_max: Axes      # bound of |b| (m/s^2 on x y z, rad/s^2 on the angles)
 
 
 @dataclass(frozen=True)
@@ -135,6 +148,8 @@ class SmcGains:
     lambda_: Axes = field(metadata={"key": "lambda"})  # 1/s
     k: Axes             # fixed switching gain
     boundary: Axes      # phi of sat(s/phi); 0: sgn
+    bias_gain: Axes     # 1/s, as in AnftsmGains
+    bias_max: Axes
 
 
 @dataclass(frozen=True)
@@ -299,6 +314,11 @@ class SlidingModeController(Component):
         xp = self.xp
         self.lam = per_axis(xp, [c.position.lambda_ + c.attitude.lambda_ for c in configs])
         self.boundary = per_axis(xp, [c.position.boundary + c.attitude.boundary for c in configs])
+        self.bias_gain = per_axis(xp, [c.position.bias_gain + c.attitude.bias_gain
+                                       for c in configs])
+        self.bias_max = per_axis(xp, [c.position.bias_max + c.attitude.bias_max for c in configs])
+        if hasattr(self, "bias"):
+            self.bias = [xp.clip(b, -bm, bm) for b, bm in zip(self.bias, self.bias_max)]
         if self.terminal:
             self.mu = per_axis(xp, [c.position.mu + c.attitude.mu for c in configs])
             self.h = per_axis(xp, [c.position.h + c.attitude.h for c in configs])
@@ -328,6 +348,8 @@ class SlidingModeController(Component):
         self.d_hat = list(self.d0) if self.terminal else list(self.k)
         self.d_hat = [d + zero for d in self.d_hat]
         self.sliding_surface = (zero,) * 6
+        #: per channel, the estimate of a constant acceleration the model lacks
+        self.bias = [zero] * 6
         self.adaptive_gain = tuple(self.d_hat)
         self.u = (zero,) * 6
         self.thrust = zero
@@ -336,6 +358,16 @@ class SlidingModeController(Component):
     def _channel(self, i: int, e: Value, de: Value, drift: Value,
                  a_d: Value) -> tuple[Value, Value]:
         """Acceleration asked of channel i, and its s (eq. 17/23, or the SMC law)."""
+        a, s = self._law(i, e, de, drift, a_d)
+        # the constant acceleration the model lacks, integrated from s while the mixer can act
+        b = self.bias[i]
+        self.bias[i] = self.xp.clip(
+            b + self.dt * self.xp.where(self.desaturated, 0.0, self.bias_gain[i] * s),
+            -self.bias_max[i], self.bias_max[i])
+        return a - b, s
+
+    def _law(self, i: int, e: Value, de: Value, drift: Value,
+             a_d: Value) -> tuple[Value, Value]:
         xp = self.xp
         lam, width = self.lam[i], self.boundary[i]
         if not self.terminal:

@@ -25,6 +25,8 @@ ROTORS = ["rotor_1", "rotor_2", "rotor_3", "rotor_4"]
 #: every data topic: reliable and deep enough that lockstep never drops a sample
 DATA_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                       depth=100)
+#: the name of the arm's joint in ``arm/joint_states``
+ARM_JOINT = "arm_joint"
 #: latched setpoints (the reference): the last one reaches late joiners
 LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                          depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)

@@ -7,6 +7,13 @@ was excited enough to identify rho (below 0.5 the estimate is "not identifiable"
 /diagnostics with the values under ``confidence_roll`` ...). The input u of
 eq. (7) is the angular acceleration the last ``rotor_lifts`` asked for (eq. 1), as the core's
 observer computes it from the command.
+
+Where the scenario measures the arm's joint (``sensor.joint_states``), the observer takes
+``arm/joint_states`` (sensor_msgs/JointState: the joint named ``arm_joint``, or the only one;
+position q and velocity q-dot) and answers each state with the latest joint state stamped at or
+before it: the arm model turns it into the arm's torque, a measured disturbance (the core's
+``FaultObserver.update(y, command, joint)``). A joint state without a finite position and
+velocity is dropped and reported on /diagnostics.
 """
 
 from __future__ import annotations
@@ -42,7 +49,11 @@ class FaultObserverNode(Node):
         period = declare(self, "control_period_s", s.dt, "the interval between two states (s): "
                          "the scenario's dt in simulation, the mocap period on hardware",
                          low=1e-5, high=0.1, read_only=True)
-        self.observer = make_observer([s.observer], params, period, s.plant.model)
+        arm = s.measured_arm()
+        self.observer = make_observer([s.observer], params, period, s.plant.model,
+                                      [arm] if arm is not None else None)
+        # the latest arm joint state: (stamp in ns, (q, q-dot))
+        self.joints: list[tuple[int, tuple[float, float]]] = []
         # the last rotor_lifts: the command acting since the last state
         self.command: list[float] | None = None
         self.diag = convert.Diagnostics(self, "fault estimation")
@@ -53,6 +64,32 @@ class FaultObserverNode(Node):
         self.outputs = convert.outputs(self.rho_out, self.d_out, self.confidence_out)
         convert.subscribe(self, Odometry, "state", cdr.odometry, self.on_state)
         convert.subscribe(self, JointState, "rotor_lifts", cdr.efforts, self.on_lifts)
+        if arm is not None:
+            self.create_subscription(JointState, "arm/joint_states", self.on_joint,
+                                     convert.DATA_QOS)
+
+    def on_joint(self, msg: JointState) -> None:
+        t = convert.seconds((msg.header.stamp.sec, msg.header.stamp.nanosec))
+        names, joint = list(msg.name), convert.ARM_JOINT
+        i = names.index(joint) if joint in names else 0 if len(names) <= 1 else None
+        if i is None:
+            self.diag.report("error", f"arm/joint_states names {names} but not {joint!r}; "
+                             "dropped", t)
+            return
+        if len(msg.position) <= i or len(msg.velocity) <= i \
+                or not convert.finite((msg.position[i], msg.velocity[i])):
+            self.diag.report("error", "arm/joint_states without a finite position and velocity "
+                             f"of {names[i] if names else 'its joint'}; dropped", t)
+            return
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        self.joints = [j for j in self.joints[-4:] if j[0] < stamp]
+        self.joints.append((stamp, (float(msg.position[i]), float(msg.velocity[i]))))
+
+    def joint_at(self, stamp: tuple[int, int]) -> tuple[float, float] | None:
+        """The latest joint state stamped at or before ``stamp`` (None: none yet)."""
+        ns = stamp[0] * 1_000_000_000 + stamp[1]
+        older = [j for j in self.joints if j[0] <= ns]
+        return older[-1][1] if older else None
 
     def on_lifts(self, stamp: tuple[int, int], effort: tuple[float, ...]) -> None:
         if len(effort) == 4 and convert.finite(effort):
@@ -65,7 +102,8 @@ class FaultObserverNode(Node):
         if not convert.finite(y):
             self.diag.report("error", "non-finite state rejected; estimates held", t)
         else:
-            self.observer.update(y, self.command)
+            joint = self.joint_at(stamp) if self.observer.arm is not None else None
+            self.observer.update(y, self.command, joint)
         rho_hat, d_hat = self.observer.rho_hat, self.observer.d_hat
         confidence = self.observer.confidence
         self.rho_out.send(stamp, rho_hat)

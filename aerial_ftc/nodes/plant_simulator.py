@@ -90,6 +90,12 @@ class PlantSimulatorNode(Node):
         self.clock_out = convert.Topic(self, ClockMsg, "/clock")
         self.outputs = convert.outputs(self.state_out, self.truth_out, self.dist_out,
                                        self.clock_out)
+        # the arm's joint encoder, where the scenario measures it (sensor.joint_states)
+        self.joint_out = None
+        if s.measured_arm() is not None:
+            self.joint_out = self.create_publisher(JointState, "arm/joint_states",
+                                                   convert.DATA_QOS)
+            self.joint_msg = JointState(name=[convert.ARM_JOINT])
         # the scenario itself, latched: a bag of the run holds everything needed to report on it
         self.scenario_pub = self.create_publisher(String, "scenario", convert.LATCHED_QOS)
         self.scenario_pub.publish(String(data=yaml.safe_dump(s.raw, sort_keys=False)))
@@ -125,6 +131,12 @@ class PlantSimulatorNode(Node):
         truth = self.loop.truth()
         measured = self.loop.measure(truth)
         stamp = convert.stamp_pair(self.loop.time)
+        if self.joint_out is not None:      # before the state, which the observer answers
+            q, q_dot = self.loop.joint_state()
+            msg = self.joint_msg
+            msg.header.stamp.sec, msg.header.stamp.nanosec = stamp
+            msg.position, msg.velocity = [q], [q_dot]
+            self.joint_out.publish(msg)
         self.clock_out.send(stamp, ())
         self.truth_out.send(stamp, truth)
         self.dist_out.send(stamp, self.loop.disturbance())

@@ -47,7 +47,8 @@ from .params import declare, declare_choice, run_node
 DEFAULT_TOPICS = ["state", "reference", "rotor_lifts", "fault_estimate", "disturbance_estimate",
                   "fault/injected", "ground_truth/state", "ground_truth/disturbance",
                   "controller/sliding_surface", "controller/adaptive_gain", "/diagnostics",
-                  "/clock", "scenario", "mocap/pose", "imu/data", "motor_commands"]
+                  "/clock", "scenario", "mocap/pose", "imu/data", "motor_commands",
+                  "arm/joint_states"]
 
 #: the types of the default topics: subscribed at start, before their publishers appear, so a
 #: run started after the recorder is recorded from its first message
@@ -64,7 +65,8 @@ KNOWN_TYPES = {"state": "nav_msgs/msg/Odometry", "reference": "geometry_msgs/msg
                "/clock": "rosgraph_msgs/msg/Clock",
                "scenario": "std_msgs/msg/String", "mocap/pose": "geometry_msgs/msg/PoseStamped",
                "imu/data": "sensor_msgs/msg/Imu",
-               "motor_commands": "std_msgs/msg/Float64MultiArray"}
+               "motor_commands": "std_msgs/msg/Float64MultiArray",
+               "arm/joint_states": "sensor_msgs/msg/JointState"}
 #: ... and the QoS their publishers offer: the latched ones transient local, the sensor
 #: streams (mocap drivers, IMUs) best effort, which a best-effort reader matches either way
 LATCHED = {"reference", "scenario"}

@@ -17,6 +17,8 @@ setup(
         (f"share/{PACKAGE}/config/scenarios", glob("config/scenarios/*.yaml")),
     ],
     install_requires=["setuptools", "numpy", "PyYAML", "matplotlib", "rosbags", "mcap"],
+    # the optional independent plant, plant.model: rotorpy (docs/model.md)
+    extras_require={"rotorpy": ["rotorpy==3.0.0"]},
     zip_safe=True,
     maintainer="aerial_ftc maintainers",
     maintainer_email="maintainers@aerial-ftc.org",

@@ -3,10 +3,14 @@ realistic scenario family (motor lag, drag, model error) and the paper's scenari
 time constant, for each method, seeds 1-5, worst case over the seeds.
 
     .venv/bin/python bench/realistic.py [family] [sweep]     # the tables of docs/method.md
+    .venv/bin/python bench/realistic.py sweep --plant rotorpy  # the same on another plant
+
+Every run flies alone (simulate_many), so a plant that refuses batches (rotorpy) runs as well.
 """
 
 from __future__ import annotations
 
+import argparse
 import math
 import sys
 from pathlib import Path
@@ -87,22 +91,40 @@ def table(title: str, scenarios: dict) -> None:
     sys.stdout.flush()
 
 
-def main(which: list[str]) -> None:
+def on_plant(scenario, model: str | None):
+    """``scenario`` with its plant section flown by ``model`` (None: as the file says)."""
+    if model is None:
+        return scenario
+    return scenario.with_overrides(plant={**(scenario.raw.get("plant") or {}), "model": model})
+
+
+def main(which: list[str], plant_model: str | None = None) -> None:
+    on = f" (plant: {plant_model})" if plant_model else ""
     if "family" in which:
-        family = {p.stem: load_scenario(p) for p in sorted(SCENARIOS.glob("realistic_*.yaml"))}
-        table("The realistic scenario family", family)
+        family = {p.stem: on_plant(load_scenario(p), plant_model)
+                  for p in sorted(SCENARIOS.glob("realistic_*.yaml"))}
+        table(f"The realistic scenario family{on}", family)
     if "sweep" not in which:
         return
     paper = load_scenario(SCENARIOS / "paper_controller.yaml")
     sweep = {}
     for tau in (0.005, 0.01, 0.02, 0.04):
-        plant = {"model": "quadrotor", "motor_tau": tau, "drag": [0.1, 0.1, 0.1]}
+        plant = {"model": plant_model or "quadrotor", "motor_tau": tau, "drag": [0.1, 0.1, 0.1]}
         sweep[f"tau {1000 * tau:g} ms, told"] = paper.with_overrides(plant=plant,
                                                                      nominal={"motor_tau": tau})
         sweep[f"tau {1000 * tau:g} ms, not told"] = paper.with_overrides(plant=plant,
                                                                          nominal={"motor_tau": 0.0})
-    table("paper_controller.yaml at every motor time constant, drag 0.1 N s/m", sweep)
+    table(f"paper_controller.yaml at every motor time constant, drag 0.1 N s/m{on}", sweep)
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:] or ["family", "sweep"])
+    parser = argparse.ArgumentParser(description="the tables of docs/method.md, "
+                                     "\"On a real vehicle\"")
+    parser.add_argument("tables", nargs="*", metavar="family|sweep", help="default: both")
+    parser.add_argument("--plant", help="fly every scenario on this plant model (plant.model), "
+                        "e.g. rotorpy")
+    args = parser.parse_args()
+    unknown = set(args.tables) - {"family", "sweep"}
+    if unknown:
+        parser.error(f"unknown table {', '.join(sorted(unknown))}: family or sweep")
+    main(args.tables or ["family", "sweep"], args.plant)

@@ -25,6 +25,8 @@ LAZY_IMPORTS = {
     # optional: only some rclpy versions have it; only a colcon install has the ament index
     ("aerial_ftc.launcher", "rclpy.experimental"),
     ("aerial_ftc.paths", "ament_index_python.packages"),
+    # optional: RotorPy only where plant.model: rotorpy is built; the core imports without it
+    ("aerial_ftc.core.rotorpy_plant", "rotorpy.vehicles"),
 }
 
 
@@ -216,7 +218,7 @@ def test_a_plant_without_the_interface_is_refused_with_the_reason():
     with pytest.raises(ConfigError, match=r"plant\.model: plant 'math:pi': n_inputs must be 4"):
         load_scenario(CONTROLLER, plant={"model": "math:pi"})
     with pytest.raises(ConfigError, match="must be one of quadrotor, decoupled"):
-        load_scenario(CONTROLLER, plant={"model": "rotorpy"})
+        load_scenario(CONTROLLER, plant={"model": "gazebo"})
 
     class Half:
         n_inputs = 4
@@ -239,3 +241,20 @@ def test_a_bug_in_a_plant_is_raised_not_reported_as_a_divergence(example_plant):
     register_plant("buggy", Buggy)
     with pytest.raises(ValueError, match="too many values to unpack"):
         simulate(load_scenario(CONTROLLER, duration=0.1, plant={"model": "buggy"}))
+
+
+def test_the_arm_joint_state_flies_over_ros_as_in_the_core(domain_id):
+    from aerial_ftc.core.scenario import load_scenario
+    from aerial_ftc.core.simulate import simulate
+    from aerial_ftc.launcher import run_ros
+
+    s = load_scenario(CONTROLLER, duration=2.0, faults=[], sensor={"joint_states": True},
+                      arm={"model": "swinging_link", "start": 0.5, "stop": 1.5},
+                      observer={"type": "adaptive", "calibration_s": 0.0})
+    ros, core = run_ros(s, domain_id=domain_id), simulate(s)
+    assert ros.status.value == "ok"
+    np.testing.assert_allclose(ros.series["rho_hat"], core.series["rho_hat"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ros.series["state"], core.series["state"], rtol=0, atol=1e-9)
+    # the observer used the joint state: without it the estimate is another
+    blind = simulate(s.with_overrides(sensor={}))
+    assert np.abs(blind.series["rho_hat"] - core.series["rho_hat"]).max() > 1e-3

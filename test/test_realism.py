@@ -305,3 +305,23 @@ def test_a_vehicle_heavier_than_modelled_still_holds_its_altitude():
         assert z_err.max() < 0.02, kind
         z_off = np.abs(without.series["state"][late, 2] - without.series["reference"][late, 2])
         assert z_off.min() > 0.03, kind               # the sag the bias estimate removes
+
+
+def test_the_fault_amplification_falls_while_the_mixer_saturates_and_recovers_after():
+    s = load_scenario(CONTROLLER)
+    params = PlantParams.of(s.plant)
+    c = SlidingModeController(s.controller, params, s.dt)
+    far = [3.0, -3.0, 0.0, 0.6, -0.6, 0.5, 0.0, 0.0, 0.0, 4.0, -4.0, 2.0]   # asks beyond the rotors
+    ref = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    for _ in range(50):
+        c.update(0.0, far, ref, [0.6] * 3)
+    assert c.desaturated
+    assert c.fault_gain == 1.0                      # 100/s: from 3 to 1 within 20 ms
+    assert c.bounded(0.6) == 0.0                    # no amplification the rotors cannot give
+    hover = [0.0, 0.0, 1.0] + [0.0] * 9
+    for _ in range(1000):                           # 1 s unsaturated: back up at 0.5/s
+        c.update(0.0, hover, ref, [0.6] * 3)
+    assert not c.desaturated
+    assert 1.3 < c.fault_gain <= 1.5                # (the filters take a few steps to settle)
+    with pytest.raises(ConfigError, match=r"controller\.fault_gain_drop: must be >= 0"):
+        load_scenario(CONTROLLER, controller={"type": "anftsm", "fault_gain_drop": -1})

@@ -22,6 +22,7 @@ rotors 1 and 3 make negative yaw torque, 2 and 4 positive.
 from __future__ import annotations
 
 import importlib
+import importlib.util
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -56,9 +57,10 @@ class PlantConfig:
     """The ``plant`` section of a scenario, validated: the model and its physical values.
 
     model : a registered plant (:data:`PLANTS`: ``quadrotor``, ``decoupled``, or one added with
-    :func:`register_plant`). mass : m, kg, includes the arm. arm_length : l, m. inertia :
-    (Ix, Iy, Iz), kg m^2. gravity : g, m/s^2. yaw_coefficient : c of eq. (1), m. lift_max :
-    the largest lift of one rotor, N (the least is 0). motor_tau : first-order time constant of
+    :func:`register_plant`; ``rotorpy`` where RotorPy is installed, :data:`OPTIONAL_PLANTS`).
+    mass : m, kg, includes the arm. arm_length : l, m. inertia : (Ix, Iy, Iz), kg m^2.
+    gravity : g, m/s^2. yaw_coefficient : c of eq. (1), m. lift_max : the largest lift of one
+    rotor, N (the least is 0). motor_tau : first-order time constant of
     each rotor's lift, s (0: the lift follows the command at once, as the paper assumes). drag :
     linear drag on the body-frame velocity per body axis, N s/m (0: none).
     """
@@ -80,9 +82,11 @@ class PlantConfig:
         :class:`ConfigError` names the field."""
         v = cfg.mapping(value, path, ("model", *TABLE1, *REALISM))
         model = v.get("model", "quadrotor")
-        if not isinstance(model, str) or (model not in PLANTS and ":" not in model):
+        if not isinstance(model, str) or (model not in PLANTS and model not in OPTIONAL_PLANTS
+                                          and ":" not in model):
             cfg.choice(model, cfg.join(path, "model"),
-                       (*PLANTS, "or module:Class of your own plant"))
+                       (*PLANTS, *(o for o in OPTIONAL_PLANTS if o not in PLANTS),
+                        "or module:Class of your own plant"))
         try:
             plant_factory(model)
         except ValueError as exc:           # its own message says what the interface wants
@@ -467,6 +471,11 @@ class Plant(Protocol):
 #: the plants a scenario can name in ``plant.model``
 PLANTS: dict[str, Callable[..., Plant]] = {"quadrotor": QuadrotorPlant,
                                            "decoupled": DecoupledPlant}
+#: plants that need an optional package, imported on first use (the core imports none of them):
+#: name -> (module:Class, the package, what a missing package is refused with)
+OPTIONAL_PLANTS = {"rotorpy": ("aerial_ftc.core.rotorpy_plant:RotorPyPlant", "rotorpy",
+                               "the optional RotorPy plant: .venv/bin/pip install "
+                               "'aerial_ftc[rotorpy]' (rotorpy==3.0.0)")}
 
 
 def register_plant(name: str, factory: Callable[..., Plant]) -> None:
@@ -489,10 +498,16 @@ def plant_factory(model: str) -> Callable[..., Plant]:
     """The factory of ``plant.model``: a registered name (:data:`PLANTS`), or ``module:Class``,
     imported (from the Python path) and registered under that name on first use, so a scenario
     file can fly a plant of the user's own package, in every process that reads it (the CLI, the
-    ROS nodes)."""
+    ROS nodes). A name of :data:`OPTIONAL_PLANTS` is imported the same way, once its package is
+    installed."""
     if model in PLANTS:
         return PLANTS[model]
-    module_name, _, attribute = model.partition(":")
+    target = model
+    if model in OPTIONAL_PLANTS:
+        target, package, needs = OPTIONAL_PLANTS[model]
+        if importlib.util.find_spec(package) is None:
+            raise ValueError(f"{model} needs {needs}")
+    module_name, _, attribute = target.partition(":")
     if not module_name or not attribute:
         raise KeyError(model)
     try:

@@ -26,8 +26,8 @@ Axes = tuple[float, float, float]
 
 # Defaults tuned for the Table 1 vehicle (docs/baselines.md says how).
 PID_DEFAULTS = {
-    "position": {"kp": [6.0, 6.0, 9.0], "ki": [1.0, 1.0, 2.0], "kd": [4.5, 4.5, 6.0],
-                 "i_limit": [2.0, 2.0, 3.0], "i_zone": [0.05, 0.05, 0.05]},
+    "position": {"kp": [6.0, 6.0, 9.0], "ki": [1.0, 1.0, 6.0], "kd": [4.5, 4.5, 6.0],
+                 "i_limit": [2.0, 2.0, 3.0], "i_zone": [0.05, 0.05, 0.3]},
     "attitude": {"kp": [14.0, 14.0, 8.0]},
     "rate": {"kp": [45.0, 45.0, 25.0], "ki": [30.0, 30.0, 10.0], "i_limit": [30.0, 30.0, 10.0]},
     "tilt_max_deg": 35.0,

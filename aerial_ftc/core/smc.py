@@ -100,7 +100,10 @@ SMC_DEFAULTS = {
 COMMON_DEFAULTS = {"tilt_max_deg": 35.0, "filter_hz": 40.0,
                    "command_filter": {"omega_n": 20.0, "zeta": 1.0},
                    # the most eq. (23)'s 1/(1 - rho_hat) may amplify the attitude inputs
-                   "fault_gain_max": 3.0}
+                   "fault_gain_max": 3.0,
+                   # 1/s: how fast that bound falls towards 1 while the mixer saturates, and
+                   # rises back towards fault_gain_max while it does not
+                   "fault_gain_drop": 100.0, "fault_gain_rise": 0.5}
 
 # (low, high, low_open, high_open, unit, why) of every gain
 _RANGES = {
@@ -174,6 +177,8 @@ class AnftsmConfig:
     filter_hz: float                # Hz, measurement low-pass (0: off)
     command_filter: CommandFilterConfig
     fault_gain_max: float           # bound of 1/(1 - rho_hat) in eq. (23), whatever rho_hat is
+    fault_gain_drop: float          # 1/s, the bound's fall towards 1 while the mixer saturates
+    fault_gain_rise: float          # 1/s, its rise back towards fault_gain_max otherwise
     allocation: str                 # keep_thrust (default) or airmode, see model.Mixer
     reference_filter: ReferenceFilterConfig | None  # a feasible path to the reference, or none
 
@@ -189,6 +194,8 @@ class SmcConfig:
     filter_hz: float
     command_filter: CommandFilterConfig
     fault_gain_max: float
+    fault_gain_drop: float
+    fault_gain_rise: float
     allocation: str
     reference_filter: ReferenceFilterConfig | None
 
@@ -232,6 +239,9 @@ def parse_sliding_mode(value: Any, path: str, plant_model: str) -> AnftsmConfig 
     common["fault_gain_max"] = cfg.number(
         v.get("fault_gain_max", COMMON_DEFAULTS["fault_gain_max"]),
         cfg.join(path, "fault_gain_max"), low=1.0, high=100.0)
+    for key in ("fault_gain_drop", "fault_gain_rise"):
+        common[key] = cfg.number(v.get(key, COMMON_DEFAULTS[key]), cfg.join(path, key), low=0.0,
+                                 unit="1/s")
     common.update(cascade_options(v, path, plant_model))
     if kind == "smc":
         return SmcConfig(**loops, **common)
@@ -287,7 +297,9 @@ class SlidingModeController(Component):
                                       "must be the same for every run of a batch")
         self.literal = self.terminal and first.reaching == "literal"
         # rho_hat is taken in [0, 1 - 1/fault_gain_max]: 1/(1 - rho_hat) <= fault_gain_max
-        self.rho_cap = per_axis(xp, [(1.0 - 1.0 / c.fault_gain_max,) for c in configs])[0]
+        self.gain_max = per_axis(xp, [(c.fault_gain_max,) for c in configs])[0]
+        self.gain_drop = per_axis(xp, [(c.fault_gain_drop,) for c in configs])[0]
+        self.gain_rise = per_axis(xp, [(c.fault_gain_rise,) for c in configs])[0]
         self.pure = self.terminal and first.adaptation == "pure"
         self.tilt_max = math.radians(first.tilt_max_deg)
         self.filter = LowPass(xp, first.filter_hz, dt)
@@ -300,10 +312,12 @@ class SlidingModeController(Component):
         self.reset()
 
     def bounded(self, rho_hat: Value) -> Value:
-        """A fault estimate as eq. (23) may use it: in [0, 1 - 1/fault_gain_max] whatever
-        arrives, a non-finite one read as 0 (no compensation)."""
+        """A fault estimate as eq. (23) may use it: in [0, 1 - 1/fault_gain] whatever arrives, a
+        non-finite one read as 0 (no compensation). ``fault_gain`` is at most fault_gain_max and
+        less after the mixer saturated (:meth:`update`)."""
         xp = self.xp
-        return xp.where(rho_hat == rho_hat, xp.clip(rho_hat, 0.0, self.rho_cap), 0.0)
+        return xp.where(rho_hat == rho_hat, xp.clip(rho_hat, 0.0, 1.0 - 1.0 / self.fault_gain),
+                        0.0)
 
     def retune(self, config: AnftsmConfig | SmcConfig) -> None:
         """Take new gains (a validated section of the same type) and keep every state: D-hat
@@ -347,6 +361,9 @@ class SlidingModeController(Component):
         zero = 0.0 * self.params.mass
         self.d_hat = list(self.d0) if self.terminal else list(self.k)
         self.d_hat = [d + zero for d in self.d_hat]
+        #: the most 1/(1 - rho_hat) may amplify now: fault_gain_max, lowered while the mixer
+        #: saturates (an amplified torque the rotors cannot give only feeds a limit cycle)
+        self.fault_gain = self.gain_max + zero
         self.sliding_surface = (zero,) * 6
         #: per channel, the estimate of a constant acceleration the model lacks
         self.bias = [zero] * 6
@@ -437,6 +454,8 @@ class SlidingModeController(Component):
             bp, bq, br = body_rates(xp, phi, theta, dphi, dtheta, dpsi)
             a4, a5, a6 = w4 - g1 * bq * br, w5 - g2 * bp * br, w6 - g3 * bp * bq
         if rho_hat is not None:                                                   # eq. (23)
+            self.fault_gain = xp.clip(self.fault_gain + self.dt * xp.where(
+                self.desaturated, -self.gain_drop, self.gain_rise), 1.0, self.gain_max)
             r4, r5, r6 = (self.bounded(r) for r in rho_hat)
             a4, a5, a6 = a4 / (1.0 - r4), a5 / (1.0 - r5), a6 / (1.0 - r6)
         self.sliding_surface = (sx, sy, sz, s4, s5, s6)

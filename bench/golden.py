@@ -60,6 +60,8 @@ def _scenarios() -> dict:
             plant={"model": "decoupled"}, controller={"type": kind}, observer={"type": "none"})
     cases["paper_controller/decoupled/anftsm+adaptive"] = controller.with_overrides(
         plant={"model": "decoupled"}, controller={"type": "anftsm"}, observer={"type": "adaptive"})
+    cases["paper_controller/joint-states/anftsm+adaptive"] = controller.with_overrides(
+        sensor={"joint_states": True})
     for controller_type, observer in (("anftsm", "adaptive"), ("pid", "none")):
         cases[f"extra-profiles/{controller_type}+{observer}"] = controller.with_overrides(
             duration=6.0, controller={"type": controller_type}, observer={"type": observer},
@@ -95,6 +97,14 @@ def measure() -> dict:
                  for k in range(1, 5)]
         out[f"batch/{controller_type}+{observer}"] = {
             "metrics": [_clean(m) for m in simulate_batch(batch, workers=1)]}
+    # the arm's joint state in a batch: runs with and without it, arms of other geometries
+    arm = {"model": "swinging_link", "start": 1.0, "stop": 2.0}
+    base = controller.with_overrides(duration=3.0, arm=arm, sensor={"joint_states": True},
+                                     observer={"type": "adaptive", "calibration_s": 0.5})
+    batch = [base, base.with_overrides(seed=2, sensor={}),
+             base.with_overrides(seed=3, arm={**arm, "mass": 0.12, "azimuth_deg": 10.0})]
+    out["batch/anftsm+adaptive/joint-states"] = {
+        "metrics": [_clean(m) for m in simulate_batch(batch, workers=1)]}
     for gyro in (500.0, 0.0):
         s = controller.with_overrides(duration=12.0)
         run = simulate(s, sensor=MocapSensor(StreamConfig(mocap_hz=120.0, gyro_hz=gyro)),

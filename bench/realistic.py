@@ -2,7 +2,8 @@
 realistic scenario family (motor lag, drag, model error) and the paper's scenario at every motor
 time constant, for each method, seeds 1-5, worst case over the seeds.
 
-    .venv/bin/python bench/realistic.py [family] [sweep]     # the tables of docs/method.md
+    .venv/bin/python bench/realistic.py [family] [observer] [sweep]   # docs/method.md's tables
+    .venv/bin/python bench/realistic.py family --joint-states  # the arm's joint state measured
     .venv/bin/python bench/realistic.py sweep --plant rotorpy  # the same on another plant
 
 Every run flies alone (simulate_many), so a plant that refuses batches (rotorpy) runs as well.
@@ -35,9 +36,10 @@ def row(runs) -> str:
     box = max(_after_settling(r) for r in runs)
     sat = max(r.metrics["saturation_fraction"] for r in runs)
     false = max(_window(r, 2.0, 7.0, absolute=True) for r in runs)
-    arm = max(_window(r, 17.0, 21.0) for r in runs)
+    arm = max(_window(r, 17.0, 21.0, channels=slice(0, 2)) for r in runs)
+    arm_yaw = max(_window(r, 17.0, 21.0, channels=slice(2, 3)) for r in runs)
     return (f"{'/'.join(status):8s} | {settle:5.2f} | {100 * dev[0]:5.2f} | {100 * dev[1]:5.2f} | "
-            f"{box:6.3f} | {100 * sat:5.2f} | {_fmt(false)} | {_fmt(arm)}")
+            f"{box:6.3f} | {100 * sat:5.2f} | {_fmt(false)} | {_fmt(arm)} | {_fmt(arm_yaw)}")
 
 
 def _deviation(r, i: int) -> float:
@@ -62,16 +64,21 @@ def _after_settling(r) -> float:
     return float(err[r.t >= settle].max())
 
 
-def _window(r, t0: float, t1: float, absolute: bool = False) -> float:
-    """max rho_hat (absolute) or max |rho_hat - rho| in [t0, t1); NaN without an observer."""
+ALL_CHANNELS = slice(0, 3)
+
+
+def _window(r, t0: float, t1: float, absolute: bool = False,
+            channels: slice = ALL_CHANNELS) -> float:
+    """max rho_hat (absolute) or max |rho_hat - rho| in [t0, t1) over ``channels``; NaN without
+    an observer."""
     if "rho_hat" not in r.series:
         return math.nan
     inside = (r.t >= t0) & (r.t < t1)
     if not inside.any():
         return math.nan
-    value = r.series["rho_hat"][inside]
+    value = r.series["rho_hat"][inside, channels]
     if not absolute:
-        value = value - r.series["rho"][inside]
+        value = value - r.series["rho"][inside, channels]
     return float(np.abs(value).max())
 
 
@@ -82,8 +89,8 @@ def table(title: str, scenarios: dict) -> None:
     print(f"\n### {title}\n")
     print("| scenario | method | status | settle xyz (s) | fault dev (cm) | arm dev (cm) | "
           "max error after settling (m) | saturation (%) | max rho_hat 2-7 s | "
-          "arm max abs(rho_hat - rho) |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "arm max abs(rho_hat - rho) roll, pitch | yaw |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name in scenarios:
         for label in METHODS:
             mine = [r for (n, lab, _), r in zip(jobs, runs) if n == name and lab == label]
@@ -98,15 +105,51 @@ def on_plant(scenario, model: str | None):
     return scenario.with_overrides(plant={**(scenario.raw.get("plant") or {}), "model": model})
 
 
-def main(which: list[str], plant_model: str | None = None) -> None:
+def observer_table(plant_model: str | None) -> None:
+    """True faults still found: paper_observer.yaml (eq. 32 on roll, eq. 33 on yaw) with drag,
+    instant rotors and 20 ms of lag the observer is told of; the worst of seeds 1-5."""
+    base = load_scenario(SCENARIOS / "paper_observer.yaml")
+    cases = {}
+    for tau in (0.0, 0.02):
+        plant = {"model": plant_model or "quadrotor", "motor_tau": tau, "drag": [0.1, 0.1, 0.1]}
+        cases[f"tau {1000 * tau:g} ms, drag 0.1 N s/m"] = [
+            base.with_overrides(seed=k, plant=plant, nominal={"motor_tau": tau}) for k in SEEDS]
     on = f" (plant: {plant_model})" if plant_model else ""
+    print(f"\n### True faults: paper_observer.yaml{on}\n")
+    print("| plant | roll: worst abs(rho_hat - rho) from 0.5 s after each step | from 1.0 s | "
+          "yaw RMSE after 6 s | pitch (healthy) max rho_hat |")
+    print("|---|---|---|---|---|")
+    for label, scenarios in cases.items():
+        runs = simulate_many(scenarios)
+        roll = [max(_after_steps(r, lag) for r in runs) for lag in (0.5, 1.0)]
+        yaw = max(float(np.sqrt(np.mean((r.series["rho_hat"][r.t >= 6.0, 2]
+                                         - r.series["rho"][r.t >= 6.0, 2]) ** 2))) for r in runs)
+        pitch = max(float(r.series["rho_hat"][:, 1].max()) for r in runs)
+        print(f"| {label} | {roll[0]:.3f} | {roll[1]:.3f} | {yaw:.3f} | {pitch:.3f} |")
+    sys.stdout.flush()
+
+
+def _after_steps(r, lag: float) -> float:
+    """The roll estimate's worst error from ``lag`` s after each step of eq. (32) to the next."""
+    steps = (5.0, 10.0, 15.0, r.t[-1] + r.scenario.dt)
+    err = np.abs(r.series["rho_hat"][:, 0] - r.series["rho"][:, 0])
+    return max(float(err[(r.t >= a + lag) & (r.t < b)].max()) for a, b in zip(steps, steps[1:]))
+
+
+def main(which: list[str], plant_model: str | None = None, joint_states: bool = False) -> None:
+    on = f" (plant: {plant_model})" if plant_model else ""
+    if joint_states:
+        on += ", the arm's joint state measured"
+    sensor = {"joint_states": True} if joint_states else None
     if "family" in which:
-        family = {p.stem: on_plant(load_scenario(p), plant_model)
+        family = {p.stem: on_plant(load_scenario(p, sensor=sensor), plant_model)
                   for p in sorted(SCENARIOS.glob("realistic_*.yaml"))}
         table(f"The realistic scenario family{on}", family)
+    if "observer" in which:
+        observer_table(plant_model)
     if "sweep" not in which:
         return
-    paper = load_scenario(SCENARIOS / "paper_controller.yaml")
+    paper = load_scenario(SCENARIOS / "paper_controller.yaml", sensor=sensor)
     sweep = {}
     for tau in (0.005, 0.01, 0.02, 0.04):
         plant = {"model": plant_model or "quadrotor", "motor_tau": tau, "drag": [0.1, 0.1, 0.1]}
@@ -120,11 +163,14 @@ def main(which: list[str], plant_model: str | None = None) -> None:
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description="the tables of docs/method.md, "
                                      "\"On a real vehicle\"")
-    parser.add_argument("tables", nargs="*", metavar="family|sweep", help="default: both")
+    parser.add_argument("tables", nargs="*", metavar="family|observer|sweep",
+                        help="default: all three")
     parser.add_argument("--plant", help="fly every scenario on this plant model (plant.model), "
                         "e.g. rotorpy")
+    parser.add_argument("--joint-states", action="store_true",
+                        help="the arm's joint state measured (sensor.joint_states: true)")
     args = parser.parse_args()
-    unknown = set(args.tables) - {"family", "sweep"}
+    unknown = set(args.tables) - {"family", "observer", "sweep"}
     if unknown:
-        parser.error(f"unknown table {', '.join(sorted(unknown))}: family or sweep")
-    main(args.tables or ["family", "sweep"], args.plant)
+        parser.error(f"unknown table {', '.join(sorted(unknown))}: family, observer or sweep")
+    main(args.tables or ["family", "observer", "sweep"], args.plant, args.joint_states)

@@ -291,6 +291,15 @@ def test_the_learned_gain_is_the_ratio_of_the_believed_to_the_true_inertia():
     np.testing.assert_allclose(gains[-1][:2], [0.8, 0.8], atol=0.02)
     # yaw is less excited by the start (0.1 rad to turn): learned part of the way, the right way
     assert 1.1 < gains[-1][2] <= 1.25 + 0.02
+    # an exact model: whatever the noise made of the gain during the start, it is 1 after it
+    gains.clear()
+    FaultObserver.update = update
+    try:
+        simulate(s.with_overrides(plant={"inertia": [0.010, 0.008, 0.015]},
+                                  noise={"type": "uniform", "bound": 0.015}))
+    finally:
+        FaultObserver.update = original
+    assert gains[-1] == [1.0, 1.0, 1.0]
 
 
 def test_a_vehicle_heavier_than_modelled_still_holds_its_altitude():
@@ -325,3 +334,18 @@ def test_the_fault_amplification_falls_while_the_mixer_saturates_and_recovers_af
     assert 1.3 < c.fault_gain <= 1.5                # (the filters take a few steps to settle)
     with pytest.raises(ConfigError, match=r"controller\.fault_gain_drop: must be >= 0"):
         load_scenario(CONTROLLER, controller={"type": "anftsm", "fault_gain_drop": -1})
+
+
+def test_a_batch_mixes_runs_with_and_without_the_arm_joint_state_as_they_run_alone():
+    arm = {"model": "swinging_link", "start": 1.0, "stop": 2.0}
+    s = load_scenario(CONTROLLER, duration=2.5, arm=arm, sensor={"joint_states": True},
+                      observer={"type": "adaptive", "calibration_s": 0.5})
+    runs = [s, s.with_overrides(seed=2, sensor={}),
+            s.with_overrides(seed=3, arm={**arm, "mass": 0.12, "azimuth_deg": 10.0})]
+    batch = simulate_batch(runs, workers=1)
+    for one, metrics in zip(runs, batch):
+        alone = simulate(one).metrics
+        for ch in ("roll", "pitch", "yaw"):
+            np.testing.assert_allclose(metrics["fault_estimation"][ch]["rmse"],
+                                       alone["fault_estimation"][ch]["rmse"], rtol=1e-9)
+        np.testing.assert_allclose(metrics["rmse"]["x"], alone["rmse"]["x"], rtol=1e-9)

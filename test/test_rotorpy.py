@@ -32,7 +32,7 @@ PAPER_EVENTS = {
 }
 ROTOR_FAULTS = {
     "faults": [{"channel": "rotor_1", "profile": "step", "schedule": [[1.0, 0.2]]},
-               {"channel": "rotor_2", "profile": "stuck", "start": 2.0, "lift": 2.5}],
+               {"channel": "rotor_2", "profile": "stuck", "start": 2.0, "lift": 2.75}],
 }
 
 

@@ -86,6 +86,8 @@ CONFIDENCE_S = 1.0
 #: the range of an input's gain the healthy start may learn (calibration_s): half to twice the
 #: nominal model's
 GAIN_RANGE = (0.5, 2.0)
+#: a learned gain closer to 1 than this is taken as 1 (the nominal model) when the start ends
+GAIN_DEAD_BAND = 0.05
 
 
 def eq8_residual(h: np.ndarray, p: float, q: float, o: float, chi: float) -> np.ndarray:
@@ -406,6 +408,11 @@ class FaultObserver(Component):
                         GAIN_RANGE[0], GAIN_RANGE[1])
                 for g, ui, umin, ew, dew in zip(self.input_gain, raw_u, self.u_min, e_w,
                                                  self.de_w)]
+            # at the end of the start, a gain within GAIN_DEAD_BAND of the model is the model:
+            # so little is the estimate's own noise, and would read as a false fault of as much
+            ends = xp.where(self.samples == self.calibration_steps, 1.0, 0.0)
+            self.input_gain = [xp.where((ends > 0.0) & (xp.abs(g - 1.0) < GAIN_DEAD_BAND),
+                                        1.0 + 0.0 * g, g) for g in self.input_gain]
             step = [(1.0 - healthy) * st for st in step]
         self.rho_hat = [xp.clip(rh - st, 0.0, self.rho_max) for rh, st in zip(self.rho_hat, step)]
         if self.estimate_disturbance:

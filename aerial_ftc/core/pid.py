@@ -34,6 +34,9 @@ PID_DEFAULTS = {
     "rate_max": [6.0, 6.0, 3.0],
     "filter_hz": 40.0,
 }
+#: the position integral without the reference filter (the decoupled plant's default): a wide
+#: zone would wind up over the unfiltered step (docs/baselines.md, steps 2 and 6)
+UNFILTERED_POSITION = {"ki": [1.0, 1.0, 2.0], "i_zone": [0.05, 0.05, 0.05]}
 _UNITS = {("position", "kp"): "1/s^2", ("position", "ki"): "1/s^3",
           ("position", "kd"): "1/s", ("position", "i_limit"): "m/s^2", ("position", "i_zone"): "m",
           ("attitude", "kp"): "1/s", ("rate", "kp"): "1/s", ("rate", "ki"): "1/s^2",
@@ -87,13 +90,17 @@ class PidConfig:
         """Validate a ``type: pid`` section; a :class:`ConfigError` names the field. The
         reference filter is on by default for a plant of rotor lifts (:func:`.cascade_options`)."""
         v = cfg.mapping(value, path, ("type", *PID_DEFAULTS, *CASCADE_KEYS))
+        options = cascade_options(v, path, plant_model)
         loops = {}
         for loop in ("position", "attitude", "rate"):
             lp = cfg.join(path, loop)
             given = cfg.mapping(v.get(loop), lp, PID_DEFAULTS[loop])
+            defaults = PID_DEFAULTS[loop]
+            if loop == "position" and options["reference_filter"] is None:
+                defaults = {**defaults, **UNFILTERED_POSITION}
             loops[loop] = {k: cfg.axes(given.get(k, d), cfg.join(lp, k), low=0.0,
                                        unit=_UNITS[loop, k])
-                           for k, d in PID_DEFAULTS[loop].items()}
+                           for k, d in defaults.items()}
             if not all(loops[loop]["kp"]):
                 raise cfg.ConfigError(cfg.join(lp, "kp"), "must be > 0 on every axis (a zero "
                                       "proportional gain leaves that axis uncontrolled)")
@@ -109,7 +116,7 @@ class PidConfig:
                    tilt_max_deg=tilt, rate_max=rate_max,
                    filter_hz=cfg.number(v.get("filter_hz", PID_DEFAULTS["filter_hz"]),
                                         cfg.join(path, "filter_hz"), low=0.0, unit="Hz"),
-                   **cascade_options(v, path, plant_model))
+                   **options)
 
 
 class CascadedPID(Component):

@@ -248,7 +248,15 @@ def test_the_arm_model_from_the_joint_state_is_the_arm_that_moves_the_vehicle():
     t = np.linspace(2.4, 4.6, 401)
     q, q_dot, q_ddot = link.angle_rates(t)
     mine = np.stack(ArmModel.of([link], ARRAY).disturbance(ARRAY, q, q_dot, q_ddot), axis=1)
-    np.testing.assert_allclose(mine, link.evaluate(t), rtol=0, atol=1e-12)
+    # independently: F = -m_a a_c - m_a g z, tau = r_c x F - I_c q-ddot axis, from the kinematics
+    r_c, _, a_c = link.kinematics(t)
+    force = -link.mass * a_c
+    weight = np.array([0.0, 0.0, -link.mass * link.gravity])
+    torque = (np.cross(r_c, force + weight)
+              - link.link_inertia * q_ddot[:, None] * link.axis[None, :])
+    expected = np.hstack([force / link.vehicle_mass, torque / link.inertia])
+    np.testing.assert_allclose(mine, expected, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(link.evaluate(t), expected, rtol=0, atol=1e-12)
     # the observer's arm is the same link on the vehicle it believes in
     heavy = s.with_overrides(nominal={"mass": 1.5, "inertia": [0.02, 0.016, 0.03]})
     believed = heavy.measured_arm()
@@ -256,6 +264,33 @@ def test_the_arm_model_from_the_joint_state_is_the_arm_that_moves_the_vehicle():
     assert s.with_overrides(sensor={}).measured_arm() is None       # not measured: none
     with pytest.raises(ConfigError, match=r"sensor\.joint_states: must be true or false"):
         load_scenario(CONTROLLER, sensor={"joint_states": "yes"})
+    from aerial_ftc.core.scenario import parse_scenario
+    with pytest.raises(ConfigError, match=r"sensor\.joint_states: is true but the scenario has "
+                                          r"no arm"):
+        parse_scenario({k: v for k, v in s.raw.items() if k != "arm"})
+
+
+def test_a_joint_state_slower_than_the_states_gives_the_same_arm_torque():
+    # an encoder at a fifth of the state rate, stamped: q-ddot over the stamps' interval, held
+    # between them, so the torque the observer adds stays the arm's
+    from aerial_ftc.core.observer import FaultObserver
+    s = load_scenario(CONTROLLER, arm=ARM_EARLY, sensor={"joint_states": True})
+    link = s.measured_arm()
+    every, fifth = (FaultObserver(s.observer, PlantParams.of(s.nominal), s.dt,
+                                  arms=[link]) for _ in range(2))
+    t = np.arange(2600, 2800) * s.dt
+    q, q_dot, _ = link.angle_rates(t)
+    truth = link.evaluate(t)[:, 3:]
+    y = [0.0, 0.0, 0.5] + [0.0] * 9
+    worst = 0.0
+    for k in range(len(t)):
+        every.update(y, None, (q[k], q_dot[k], t[k]))
+        j = k - k % 5                      # the latest joint state of the slow encoder
+        fifth.update(y, None, (q[j], q_dot[j], t[j]))
+        if k >= 10:
+            np.testing.assert_allclose(every.arm_disturbance, truth[k - 1], atol=5e-3)
+            worst = max(worst, np.abs(np.array(fifth.arm_disturbance) - truth[k - 1]).max())
+    assert worst < 0.05 * np.abs(truth).max()
 
 
 def test_the_healthy_start_learns_an_inertia_the_model_gets_wrong():

@@ -54,7 +54,9 @@ def test_without_lag_and_aero_it_flies_the_closed_loop_as_the_quadrotor_plant(ev
     assert a.shape == b.shape == (4000, 12)
     np.testing.assert_allclose(b, a, rtol=0, atol=1e-9)
     # the window held what it should: a fault, and the arm where the paper's events are
-    faulted = quadrotor.series["rho"].any() or "rotor" in str(events)
+    block = quadrotor.scenario.exogenous.block(quadrotor.t)
+    faulted = (quadrotor.series["rho"].any() or (block["rotor_gain"] < 1.0).any()
+               or np.isfinite(block["rotor_stuck"]).any())
     assert faulted and not np.array_equal(a[1000], a[0])
     if "arm" in events:
         assert np.abs(quadrotor.series["arm_disturbance"][1500:3500]).max() > 1.0

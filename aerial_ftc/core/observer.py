@@ -164,10 +164,12 @@ class AdaptiveObserverConfig:
 ObserverConfig = NoObserverConfig | BaselineObserverConfig | AdaptiveObserverConfig
 
 
-def parse_observer(value: Any, path: str) -> ObserverConfig:
+def parse_observer(value: Any, path: str, plant_model: str = "quadrotor") -> ObserverConfig:
     """Validate an ``observer`` section (a mapping with ``type``); defaults filled in.
 
     ``baseline`` has no disturbance estimate and no FAFE term, so their keys are refused there.
+    The healthy start (``calibration_s``) is the adaptive observer's default on a plant of rotor
+    lifts only: the decoupled plant is eq. (5) as printed, its model exact.
     """
     v = dict(cfg.mapping(value, path))
     kind = cfg.choice(v.get("type", "none"), cfg.join(path, "type"), ("none", *OBSERVER_KINDS))
@@ -185,7 +187,9 @@ def parse_observer(value: Any, path: str) -> ObserverConfig:
     out["rho_max"] = get("rho_max", low=0.0, high=1.0, high_open=True)
     out["normalization"] = get("normalization", low=0.0, unit="rad/s^2")
     out["input_filter_hz"] = get("input_filter_hz", low=0.0, unit="Hz")
-    out["calibration_s"] = get("calibration_s", low=0.0, unit="s")
+    calibration = defaults["calibration_s"] if takes_lifts(plant_model) else 0.0
+    out["calibration_s"] = cfg.number(v.get("calibration_s", calibration),
+                                      cfg.join(path, "calibration_s"), low=0.0, unit="s")
     out["u_min"] = cfg.axes(v.get("u_min", defaults["u_min"]), cfg.join(path, "u_min"), low=0.0,
                             unit="rad/s^2")
     if kind == "adaptive":
@@ -293,16 +297,25 @@ class FaultObserver(Component):
         return tuple(command[3:])
 
     def _arm_input(self, joint: Vector | None) -> list[Value] | None:
-        """The arm's angular acceleration over the last step (3, rad/s^2) from the joint state:
-        q and q-dot of the previous sample, q-ddot their step's mean; None without an arm model
-        or a joint state, and at the first joint state."""
-        if self.arm is None or joint is None:
+        """The arm's angular acceleration over the last step (3, rad/s^2) from the joint state
+        ``(q, q-dot)`` or ``(q, q-dot, t)``: q and q-dot of the previous joint state, q-ddot the
+        mean between the two (over their stamps' interval where given, else dt). The same joint
+        state again (an encoder slower than the states) keeps the last q-ddot; no joint state
+        holds the last torque. None without an arm model, and before two joint states."""
+        if self.arm is None:
             return None
-        previous, self.joint = self.joint, (joint[0], joint[1])
+        if joint is None:
+            return self.arm_disturbance if self.joint is not None else None
+        stamped = len(joint) > 2
+        previous, self.joint = self.joint, tuple(joint)
         if previous is None:
             return None
-        q, q_dot = previous
-        q_ddot = (self.joint[1] - q_dot) / self.dt
+        q, q_dot = previous[0], previous[1]
+        interval = self.joint[2] - previous[2] if stamped and len(previous) > 2 else self.dt
+        if stamped and interval <= 0.0:          # no newer joint state: hold what was known
+            self.joint = previous
+            return self.arm_disturbance
+        q_ddot = (self.joint[1] - q_dot) / interval
         # a torque over the nominal inertia, as u is: the learned input gain applies to it too
         self.arm_disturbance = [a * g * self.arm_used for a, g in
                                 zip(self.arm.disturbance(self.xp, q, q_dot, q_ddot)[3:],

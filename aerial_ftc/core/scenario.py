@@ -208,16 +208,19 @@ def parse_scenario(raw: dict[str, Any]) -> Scenario:
         raise ConfigError("sensor.delay_s",
                           f"must be a whole number of steps dt={dt:g} s, got {delay:g} s")
     safety = cfg.mapping(raw.get("safety"), "safety", ("geofence_m",))
+    observer_config = parse_observer(observer, "observer", plant.model)
+    joint_states = cfg.boolean(sensor.get("joint_states", False), "sensor.joint_states")
+    if joint_states and exogenous.arm is None:
+        raise ConfigError("sensor.joint_states", "is true but the scenario has no arm: describe "
+                          "the link in an arm section (docs/profiles.md), or drop joint_states")
     return Scenario(
         name=str(raw.get("name", "scenario")), description=str(raw.get("description", "")),
         duration=duration, dt=dt, seed=seed, plant=plant, initial_state=initial_state,
         reference=reference, exogenous=exogenous,
         controller=parse_controller(controller, "controller", plant.model),
-        observer=parse_observer(observer, "observer"),
+        observer=observer_config,
         nominal=PlantConfig.parse({"model": plant.model, **nominal}, "nominal", base=plant),
-        sensor=SensorConfig(delay_s=delay,
-                            joint_states=cfg.boolean(sensor.get("joint_states", False),
-                                                     "sensor.joint_states")),
+        sensor=SensorConfig(delay_s=delay, joint_states=joint_states),
         safety=SafetyConfig(geofence_m=cfg.number(safety.get("geofence_m", GEOFENCE_M),
                                                   "safety.geofence_m", low=0.0, low_open=True,
                                                   unit="m")),

@@ -297,9 +297,6 @@ class SlidingModeController(Component):
                                       "must be the same for every run of a batch")
         self.literal = self.terminal and first.reaching == "literal"
         # rho_hat is taken in [0, 1 - 1/fault_gain_max]: 1/(1 - rho_hat) <= fault_gain_max
-        self.gain_max = per_axis(xp, [(c.fault_gain_max,) for c in configs])[0]
-        self.gain_drop = per_axis(xp, [(c.fault_gain_drop,) for c in configs])[0]
-        self.gain_rise = per_axis(xp, [(c.fault_gain_rise,) for c in configs])[0]
         self.pure = self.terminal and first.adaptation == "pure"
         self.tilt_max = math.radians(first.tilt_max_deg)
         self.filter = LowPass(xp, first.filter_hz, dt)
@@ -320,8 +317,9 @@ class SlidingModeController(Component):
                         0.0)
 
     def retune(self, config: AnftsmConfig | SmcConfig) -> None:
-        """Take new gains (a validated section of the same type) and keep every state: D-hat
-        (clipped into its new bounds), the filters, the surfaces. Safe between two steps."""
+        """Take new gains (a validated section of the same type) and keep every state: D-hat,
+        the bias estimate and the fault amplification (clipped into their new bounds), the
+        filters, the surfaces. Safe between two steps."""
         self._set_gains([config])
 
     def _set_gains(self, configs: list[AnftsmConfig | SmcConfig]) -> None:
@@ -331,6 +329,11 @@ class SlidingModeController(Component):
         self.bias_gain = per_axis(xp, [c.position.bias_gain + c.attitude.bias_gain
                                        for c in configs])
         self.bias_max = per_axis(xp, [c.position.bias_max + c.attitude.bias_max for c in configs])
+        self.gain_max = per_axis(xp, [(c.fault_gain_max,) for c in configs])[0]
+        self.gain_drop = per_axis(xp, [(c.fault_gain_drop,) for c in configs])[0]
+        self.gain_rise = per_axis(xp, [(c.fault_gain_rise,) for c in configs])[0]
+        if hasattr(self, "fault_gain"):
+            self.fault_gain = xp.minimum(self.fault_gain, self.gain_max)
         if hasattr(self, "bias"):
             self.bias = [xp.clip(b, -bm, bm) for b, bm in zip(self.bias, self.bias_max)]
         if self.terminal:

@@ -86,10 +86,14 @@ class FaultObserverNode(Node):
         self.joints.append((stamp, (float(msg.position[i]), float(msg.velocity[i]))))
 
     def joint_at(self, stamp: tuple[int, int]) -> tuple[float, float] | None:
-        """The latest joint state stamped at or before ``stamp`` (None: none yet)."""
+        """(q, q-dot) of the latest joint state stamped at or before ``stamp`` (None: none)."""
+        latest = self._latest_joint(stamp)
+        return latest[1] if latest is not None else None
+
+    def _latest_joint(self, stamp: tuple[int, int]) -> tuple[int, tuple[float, float]] | None:
         ns = stamp[0] * 1_000_000_000 + stamp[1]
         older = [j for j in self.joints if j[0] <= ns]
-        return older[-1][1] if older else None
+        return older[-1] if older else None
 
     def on_lifts(self, stamp: tuple[int, int], effort: tuple[float, ...]) -> None:
         if len(effort) == 4 and convert.finite(effort):
@@ -102,7 +106,10 @@ class FaultObserverNode(Node):
         if not convert.finite(y):
             self.diag.report("error", "non-finite state rejected; estimates held", t)
         else:
-            joint = self.joint_at(stamp) if self.observer.arm is not None else None
+            joint = None
+            if self.observer.arm is not None:       # (q, q-dot, its stamp in s)
+                latest = self._latest_joint(stamp)
+                joint = None if latest is None else (*latest[1], latest[0] * 1e-9)
             self.observer.update(y, self.command, joint)
         rho_hat, d_hat = self.observer.rho_hat, self.observer.d_hat
         confidence = self.observer.confidence

@@ -112,7 +112,9 @@ class PlantSimulatorNode(Node):
         each recorder every topic of the plant."""
         on_state = sum(p in self.participants for p in ("controller", "observer")) + self.recorders
         on_clock = ("fault_injector" in self.participants) + self.recorders
-        return (self.state_out.pub.get_subscription_count() >= on_state
+        joints = (self.joint_out is None or self.joint_out.get_subscription_count()
+                  >= ("observer" in self.participants) + self.recorders)
+        return (joints and self.state_out.pub.get_subscription_count() >= on_state
                 and self.clock_out.pub.get_subscription_count() >= on_clock
                 and all(t.pub.get_subscription_count() >= self.recorders
                         for t in (self.truth_out, self.dist_out)))

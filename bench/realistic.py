@@ -82,9 +82,13 @@ def _window(r, t0: float, t1: float, absolute: bool = False,
     return float(np.abs(value).max())
 
 
+#: the methods of the tables (--methods: a subset, by the first word of their label)
+CHOSEN = dict(METHODS)
+
+
 def table(title: str, scenarios: dict) -> None:
     jobs = [(name, label, method_scenario(s, c, o, seed)) for name, s in scenarios.items()
-            for label, (c, o) in METHODS.items() for seed in SEEDS]
+            for label, (c, o) in CHOSEN.items() for seed in SEEDS]
     runs = simulate_many([s for _, _, s in jobs])
     print(f"\n### {title}\n")
     print("| scenario | method | status | settle xyz (s) | fault dev (cm) | arm dev (cm) | "
@@ -92,7 +96,7 @@ def table(title: str, scenarios: dict) -> None:
           "arm max abs(rho_hat - rho) roll, pitch | yaw |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name in scenarios:
-        for label in METHODS:
+        for label in CHOSEN:
             mine = [r for (n, lab, _), r in zip(jobs, runs) if n == name and lab == label]
             print(f"| {name} | {label} | " + row(mine).replace(" | ", " | ") + " |")
     sys.stdout.flush()
@@ -169,7 +173,16 @@ if __name__ == "__main__":
                         "e.g. rotorpy")
     parser.add_argument("--joint-states", action="store_true",
                         help="the arm's joint state measured (sensor.joint_states: true)")
+    parser.add_argument("--methods", help="only these methods, comma-separated labels' first "
+                        "words or the label itself, e.g. 'ANFTSM-FTC + adaptive observer "
+                        "(proposed),cascaded PID'")
     args = parser.parse_args()
+    if args.methods:
+        wanted = [m.strip() for m in args.methods.split(",")]
+        CHOSEN.clear()
+        CHOSEN.update({k: v for k, v in METHODS.items() if k in wanted})
+        if not CHOSEN:
+            parser.error(f"--methods: none of {wanted} is one of {list(METHODS)}")
     unknown = set(args.tables) - {"family", "observer", "sweep"}
     if unknown:
         parser.error(f"unknown table {', '.join(sorted(unknown))}: family, observer or sweep")

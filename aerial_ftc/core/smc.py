@@ -68,9 +68,10 @@ _UNBOUNDED = {"D_max": 1e6, "D0": 0.0, "dead_zone": 0.0, "leakage": 0.0, "bounda
 #: the cascade's estimate of a constant acceleration the model lacks (a heavier vehicle, a
 #: steady wind), per axis: b' = bias_gain s, |b| <= bias_max (docs/method.md, "On a real
 #: vehicle"); none on the attitude loop, nor on the decoupled plant (Table 2 as written)
-_BIAS = {"position": {"bias_gain": [0.0, 0.0, 6.0], "bias_max": [3.0] * 3},
-         "attitude": {"bias_gain": [0.0] * 3, "bias_max": [0.0] * 3}}
-_NO_BIAS = {"bias_gain": 0.0, "bias_max": 0.0}
+_BIAS = {"position": {"bias_gain": [0.0, 0.0, 6.0], "bias_max": [3.0] * 3,
+                      "bias_speed": [0.4] * 3},
+         "attitude": {"bias_gain": [0.0] * 3, "bias_max": [0.0] * 3, "bias_speed": [1.0] * 3}}
+_NO_BIAS = {"bias_gain": 0.0, "bias_max": 0.0, "bias_speed": 1.0}
 
 ANFTSM_DEFAULTS = {
     "quadrotor": {
@@ -118,6 +119,7 @@ _RANGES = {
     "boundary": (0.0, None, False, False, "", ""), "k": (0.0, None, True, False, "", ""),
     "bias_gain": (0.0, None, False, False, "1/s", ""),
     "bias_max": (0.0, None, False, False, "", ""),
+    "bias_speed": (0.0, None, False, False, "", ""),
 }
 
 
@@ -142,6 +144,7 @@ class AnftsmGains:
     boundary: Axes      # phi of sat(s/phi) in place of sgn(s) in eq. (23); 0: sgn
     bias_gain: Axes     # 1/s, rate of the constant-acceleration estimate b' = bias_gain s
     bias_max: Axes      # bound of |b| (m/s^2 on x y z, rad/s^2 on the angles)
+    bias_speed: Axes    # b integrates only while the channel's rate is below this (m/s, rad/s)
 
 
 @dataclass(frozen=True)
@@ -153,6 +156,7 @@ class SmcGains:
     boundary: Axes      # phi of sat(s/phi); 0: sgn
     bias_gain: Axes     # 1/s, as in AnftsmGains
     bias_max: Axes
+    bias_speed: Axes
 
 
 @dataclass(frozen=True)
@@ -329,6 +333,8 @@ class SlidingModeController(Component):
         self.bias_gain = per_axis(xp, [c.position.bias_gain + c.attitude.bias_gain
                                        for c in configs])
         self.bias_max = per_axis(xp, [c.position.bias_max + c.attitude.bias_max for c in configs])
+        self.bias_speed = per_axis(xp, [c.position.bias_speed + c.attitude.bias_speed
+                                        for c in configs])
         self.gain_max = per_axis(xp, [(c.fault_gain_max,) for c in configs])[0]
         self.gain_drop = per_axis(xp, [(c.fault_gain_drop,) for c in configs])[0]
         self.gain_rise = per_axis(xp, [(c.fault_gain_rise,) for c in configs])[0]
@@ -376,13 +382,17 @@ class SlidingModeController(Component):
         self.desaturated = zero > 0.0
 
     def _channel(self, i: int, e: Value, de: Value, drift: Value,
-                 a_d: Value) -> tuple[Value, Value]:
-        """Acceleration asked of channel i, and its s (eq. 17/23, or the SMC law)."""
+                 a_d: Value, v: Value = 0.0) -> tuple[Value, Value]:
+        """Acceleration asked of channel i, and its s (eq. 17/23, or the SMC law), less the
+        channel's bias estimate; ``v`` the channel's measured rate (the bias's hover gate)."""
         a, s = self._law(i, e, de, drift, a_d)
         # the constant acceleration the model lacks, integrated from s while the mixer can act
+        # and only near hover (|v| below bias_speed), as PX4's hover-thrust estimator: on the way
+        # to a far target s holds the path's transient, not the model's error
         b = self.bias[i]
         self.bias[i] = self.xp.clip(
-            b + self.dt * self.xp.where(self.desaturated, 0.0, self.bias_gain[i] * s),
+            b + self.dt * self.xp.where(self.desaturated | (self.xp.abs(v) > self.bias_speed[i]),
+                                        0.0, self.bias_gain[i] * s),
             -self.bias_max[i], self.bias_max[i])
         return a - b, s
 
@@ -430,9 +440,9 @@ class SlidingModeController(Component):
         xd, yd, zd, psid, vxd, vyd, vzd, dpsid = ref
         g, m = p.gravity, p.mass
         # position channels (eq. 18: e = state - desired); z carries -g as its drift
-        ax, sx = self._channel(0, x - xd, vx - vxd, 0.0, 0.0)
-        ay, sy = self._channel(1, yy - yd, vy - vyd, 0.0, 0.0)
-        az, sz = self._channel(2, z - zd, vz - vzd, -g, 0.0)
+        ax, sx = self._channel(0, x - xd, vx - vxd, 0.0, 0.0, vx)
+        ay, sy = self._channel(1, yy - yd, vy - vyd, 0.0, 0.0, vy)
+        az, sz = self._channel(2, z - zd, vz - vzd, -g, 0.0, vz)
         u1, u2, u3 = m * ax, m * ay, m * az
         if self.quadrotor:
             u0, phi_r, theta_r, _ = attitude_from_force(xp, u1, u2, u3, psid, self.tilt_max,
@@ -447,9 +457,9 @@ class SlidingModeController(Component):
             psi_c, dpsi_c = psi + wrap_angle(psid - psi), dpsid + zero
             g1, g2, g3 = p.gyro
             drift = (g1 * dtheta * dpsi, g2 * dphi * dpsi, g3 * dphi * dtheta)   # eq. (23)
-        a4, s4 = self._channel(3, phi - phi_c, dphi - dphi_c, drift[0], ddphi_c)
-        a5, s5 = self._channel(4, theta - theta_c, dtheta - dtheta_c, drift[1], ddtheta_c)
-        a6, s6 = self._channel(5, psi - psi_c, dpsi - dpsi_c, drift[2], ddpsi_c)
+        a4, s4 = self._channel(3, phi - phi_c, dphi - dphi_c, drift[0], ddphi_c, dphi)
+        a5, s5 = self._channel(4, theta - theta_c, dtheta - dtheta_c, drift[1], ddtheta_c, dtheta)
+        a6, s6 = self._channel(5, psi - psi_c, dpsi - dpsi_c, drift[2], ddpsi_c, dpsi)
         if self.quadrotor:
             # Euler accelerations -> body angular accelerations, rigid-body gyroscopic terms off
             w4, w5, w6 = body_acceleration(xp, phi, theta, dphi, dtheta, dpsi, a4, a5, a6)

@@ -225,7 +225,8 @@ def test_fly_runs_bridge_observer_and_controller_and_commands_the_motors(bench, 
     finally:
         proc.send_signal(signal.SIGINT)
         try:
-            out = proc.communicate(timeout=30)[0]
+            # a guard against a hang, not a deadline: a loaded 2-core machine took over 30 s
+            out = proc.communicate(timeout=120)[0]
         except subprocess.TimeoutExpired:
             proc.kill()                     # never leave it running
             raise

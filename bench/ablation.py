@@ -117,6 +117,8 @@ REALISTIC_CASES = [
 
 def _arm_error(r, channels: slice) -> float:
     inside = (r.t >= 17.0) & (r.t < 21.0)
+    if not inside.any():                  # the run ended before the arm moved
+        return float("nan")
     return float(np.abs(r.series["rho_hat"][inside, channels]
                         - r.series["rho"][inside, channels]).max())
 

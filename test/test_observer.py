@@ -124,3 +124,20 @@ def test_the_observer_says_how_much_its_estimate_can_be_trusted():
     excited, hover = confidence(8.0), confidence(0.5)
     assert min(excited[:2]) > 0.7 and excited[2] < 0.05        # yaw never excited
     assert max(hover) < 0.05
+
+
+def test_a_damping_the_observer_is_told_of_is_not_read_as_a_disturbance():
+    # a roll rate decaying as w' = -D w (rotor drag at the hubs), no input: told of D the
+    # observer's model follows it; not told, d-hat has to explain the deceleration
+    d, dt = 1.5, 0.001
+    told, blind = (FaultObserver(parse_observer({"type": "adaptive", "calibration_s": 0.0,
+                                                 "rate_damping": [damping, 0.0, 0.0]},
+                                                "observer"), PARAMS, dt)
+                   for damping in (d, 0.0))
+    for k in range(1000):
+        p = 1.0 * math.exp(-d * k * dt)
+        y = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, p, 0.0, 0.0]   # level: rates = body
+        told.update(y, None)
+        blind.update(y, None)
+    assert blind.d_hat[0] < -0.1                  # the deceleration, read as a disturbance
+    assert abs(told.d_hat[0]) < abs(blind.d_hat[0]) / 3

@@ -199,3 +199,23 @@ def test_the_cli_flies_a_scenario_on_rotorpy(tmp_path):
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert metrics["plant"] == "rotorpy" and metrics["status"] == "ok"
     assert metrics["steps"] == 1000 and metrics["config"]["plant"]["model"] == "rotorpy"
+
+
+def test_its_rotor_drag_damps_the_rotation_as_rate_damping_says():
+    """With aerodynamics on, the hubs' airspeed from a body rate meets the rotor drag: RotorPy
+    damps the rotation by rate_damping() (what an observer told of it takes as
+    observer.rate_damping), and not at all with aerodynamics off."""
+    from aerial_ftc.core.rotorpy_plant import rate_damping
+    for drag in ((0.0, 0.0, 0.0), (0.1, 0.1, 0.1)):
+        p = plant(drag=drag)
+        expected = rate_damping(p.params)
+        for axis in range(3):
+            rates = [0.0, 0.0, 0.0]
+            rates[axis] = 1.0
+            x = p.from_output([0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, *rates])
+            x1 = p.step(x, p.held_inputs([p.params.hover_lift] * 4, [0.0] * 3, [0.0] * 6))
+            accel = (x1[10 + axis] - x[10 + axis]) / DT
+            assert accel == pytest.approx(-expected[axis], rel=0.01, abs=1e-9)
+    from aerial_ftc.core.observer import parse_observer
+    assert parse_observer({"type": "adaptive", "rate_damping": list(expected)},
+                          "observer").rate_damping == expected

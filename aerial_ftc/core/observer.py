@@ -70,6 +70,7 @@ OBSERVER_DEFAULTS = {
         "kappa_dead_zone": 0.05,        # rad/s, |e_d| below this does not grow kappahat
         "kappa_max": 20.0,              # rad/s^3
         "calibration_s": 2.0,           # s, the healthy start that learns each channel's gain
+        "rate_damping": [0.0, 0.0, 0.0],  # 1/s, the body rates' damping the model has
     },
     "baseline": {
         **{k: _PAPER[k] for k in ("alpha", "P", "Q", "o", "chi", "H")},
@@ -159,6 +160,9 @@ class AdaptiveObserverConfig:
     #: per excited channel, the gain the model's input really has (an inertia the nominal model
     #: gets wrong); rho-hat, held at 0 meanwhile, is the loss against that gain after (0: off)
     calibration_s: float = 0.0
+    #: 1/s per body axis: w' = ... - rate_damping * w in eq. (7), the damping of the rotation the
+    #: observer is told of (rotor drag at the hubs, docs/model.md "RotorPy as the plant")
+    rate_damping: Axes = (0.0, 0.0, 0.0)
 
 
 ObserverConfig = NoObserverConfig | BaselineObserverConfig | AdaptiveObserverConfig
@@ -197,6 +201,8 @@ def parse_observer(value: Any, path: str, plant_model: str = "quadrotor") -> Obs
             out[key] = get(key, low=0.0, low_open=True)
         out["kappa_dead_zone"] = get("kappa_dead_zone", low=0.0, unit="rad/s")
         out["fafe"] = get("fafe", low=0.0, unit="s")
+        out["rate_damping"] = cfg.axes(v.get("rate_damping", defaults["rate_damping"]),
+                                       cfg.join(path, "rate_damping"), low=0.0, unit="1/s")
     hpath = cfg.join(path, "H")
     rows = cfg.sequence(v.get("H", defaults["H"]), hpath)
     if len(rows) != 6:
@@ -260,6 +266,10 @@ class FaultObserver(Component):
             self.kappa_dead_zone = per_run(c.kappa_dead_zone for c in configs)
             self.kappa_max = per_run(c.kappa_max for c in configs)
         self.fafe = per_run(c.fafe for c in configs)
+        self.damped = any(any(getattr(c, "rate_damping", (0.0,) * 3)) for c in configs)
+        if self.damped:
+            self.rate_damping = per_axis(xp, [getattr(c, "rate_damping", (0.0,) * 3)
+                                              for c in configs])
         # samples of the healthy start in which each channel's input gain is learned
         self.calibration_steps = per_run(round(c.calibration_s / dt) for c in configs)
         self.calibrates = any(c.calibration_s > 0 for c in configs)
@@ -393,6 +403,8 @@ class FaultObserver(Component):
                  for a, d, haa, har, ea, ew in zip(a_hat, da, self.h_aa, self.h_ar, e_a, e_w)]
         if known is not None:       # the measured arm torque: a known part of the disturbance
             theta = [th + kn for th, kn in zip(theta, known)]
+        if self.damped:             # the damping of the rotation the observer is told of
+            theta = [th - dmp * w for th, dmp, w in zip(theta, self.rate_damping, w_hat)]
         w_new = [w + dt * ((1.0 - rh) * ui + th + dh + hra * ea + hrr * ew)
                  for w, rh, ui, th, dh, hra, hrr, ea, ew in
                  zip(w_hat, self.rho_hat, u, theta, self.d_hat, self.h_ra, self.h_rr, e_a, e_w)]

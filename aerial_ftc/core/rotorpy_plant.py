@@ -158,3 +158,15 @@ def multirotor(params: PlantParams) -> Any:
     vehicle.weight = np.array([0.0, 0.0, -p.mass * p.gravity])
     vehicle.rotor_drag_matrix = rotor_drag
     return vehicle
+
+
+def rate_damping(params: PlantParams) -> tuple[float, float, float]:
+    """The damping of the body rates (1/s) that RotorPy's rotor drag at the hubs gives with this
+    adapter's coefficients (``drag`` / 4 per rotor at hover, arms of length l): a roll rate p
+    moves rotors 2 and 4 up and down at p l, so D_roll = drag_z l^2 / (2 Ix), likewise pitch;
+    a yaw rate r moves every hub sideways at r l, D_yaw = drag_x l^2 / Iz. What an observer told
+    of RotorPy's aerodynamics takes as ``observer.rate_damping`` (docs/model.md)."""
+    l2 = params.arm_length ** 2
+    ix, iy, iz = params.inertia
+    dx, _, dz = params.drag
+    return (dz * l2 / (2.0 * ix), dz * l2 / (2.0 * iy), dx * l2 / iz)

@@ -31,6 +31,7 @@ from __future__ import annotations
 import importlib
 import json
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -245,8 +246,15 @@ class RecorderNode(Node):
             self._send(bag_writer.FLUSH)
 
     def _send(self, op: int, payload: bytes = b""):
-        self.writer.stdin.write(bag_writer.frame(op, bytes(payload)))
-        self.writer.stdin.flush()
+        # a Ctrl-C that lands inside the write would leave half a frame in the pipe, after
+        # which the writer never answers the close: the signal waits until the frame is out
+        data = bag_writer.frame(op, bytes(payload))
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            self.writer.stdin.write(data)
+            self.writer.stdin.flush()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)
 
     @property
     def counts(self) -> dict[str, int]:

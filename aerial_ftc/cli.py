@@ -14,8 +14,10 @@ Subcommands::
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import json
 import resource
+import signal
 import sys
 import tempfile
 import time
@@ -36,6 +38,11 @@ DEFAULT_SCENARIO = config_dir() / "scenarios" / "paper_controller.yaml"
 
 
 def main(argv: list[str] | None = None) -> int:
+    # SIGUSR1 prints every thread's stack (a run that does not stop can say where it is)
+    try:
+        faulthandler.register(signal.SIGUSR1, all_threads=True)
+    except (AttributeError, OSError, ValueError):     # stderr is no file (called in-process)
+        pass
     parser = _parser()
     argv = sys.argv[1:] if argv is None else list(argv)
     ros_args = argv[argv.index("--ros-args"):] if "--ros-args" in argv else []

@@ -195,7 +195,10 @@ def test_fly_runs_bridge_observer_and_controller_and_commands_the_motors(bench, 
     proc = subprocess.Popen([sys.executable, "-m", "aerial_ftc", "fly",
                              "--config", str(ROOT / "config" / "fly.yaml"), "--bag", str(bag),
                              "--ros-args", "-r", "mocap/pose:=/vrpn_mocap/qdrone/pose"],
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            # as from a terminal: a suite started in the background (nohup, &)
+                            # ignores SIGINT, and a child inherits that
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         bench.listen(Float64MultiArray, "motor_commands")
         bench.listen(JointState, "rotor_lifts")
@@ -232,11 +235,8 @@ def test_fly_runs_bridge_observer_and_controller_and_commands_the_motors(bench, 
             time.sleep(2.0)
             proc.kill()                     # never leave it running
             out = proc.communicate()[0]
-            # the flight's assertions above all held; what hangs is the exit after Ctrl-C,
-            # seen in full-suite runs on fresh clones, never alone: the known open bug of
-            # issues 10 and 13, reported with where it hangs rather than hidden
-            pytest.xfail("aerial-ftc fly did not exit within 120 s of SIGINT (open bug, "
-                         "issues 10/13); its stacks:\n" + out[-6000:])
+            raise AssertionError("aerial-ftc fly did not exit within 120 s of SIGINT; its "
+                                 "stacks:\n" + out[-6000:]) from None
     assert proc.returncode == 0, out
     assert "Traceback" not in out, out
     # the flight's bag reports on the bridge's state: it ended in the failsafe

@@ -247,7 +247,7 @@ def test_the_arm_model_from_the_joint_state_is_the_arm_that_moves_the_vehicle():
     link = s.exogenous.arm
     t = np.linspace(2.4, 4.6, 401)
     q, q_dot, q_ddot = link.angle_rates(t)
-    mine = np.stack(ArmModel.of([link], ARRAY).disturbance(ARRAY, q, q_dot, q_ddot), axis=1)
+    mine = np.stack(ArmModel([link], ARRAY).disturbance(ARRAY, q, q_dot, q_ddot), axis=1)
     # independently: F = -m_a a_c - m_a g z, tau = r_c x F - I_c q-ddot axis, from the kinematics
     r_c, _, a_c = link.kinematics(t)
     force = -link.mass * a_c

@@ -139,7 +139,7 @@ class SwingingLink:
         """
         active, q, q_dot, q_ddot = self._motion(t)
         out = np.zeros((len(t), 6))
-        out[active] = np.stack(ArmModel.of([self], ARRAY).disturbance(ARRAY, q, q_dot, q_ddot),
+        out[active] = np.stack(ArmModel([self], ARRAY).disturbance(ARRAY, q, q_dot, q_ddot),
                                axis=1)
         return out
 
@@ -167,10 +167,6 @@ class ArmModel:
         self.vehicle_mass = per_run(lambda a: a.vehicle_mass)
         self.inertia = tuple(per_run(lambda a, i=i: a.inertia[i]) for i in range(3))
         self.gravity = per_run(lambda a: a.gravity)
-
-    @classmethod
-    def of(cls, links: list[SwingingLink], xp: Backend) -> ArmModel:
-        return cls(links, xp)
 
     def disturbance(self, xp: Backend, q: Value, q_dot: Value, q_ddot: Value
                     ) -> tuple[Value, ...]:

@@ -246,7 +246,7 @@ class FaultObserver(Component):
         self.arm = None
         if arms is not None and any(a is not None for a in arms):
             links = [a if a is not None else next(b for b in arms if b is not None) for a in arms]
-            self.arm = ArmModel.of(links, xp)
+            self.arm = ArmModel(links, xp)
             self.arm_used = xp.param([1.0 if a is not None else 0.0 for a in arms])
         self.quadrotor = lifts
         self.mixer = Mixer(params, xp) if lifts else None

@@ -44,6 +44,48 @@ def test_each_rotor_lift_follows_its_command_as_a_first_order_lag():
                                                                      [0.0] * 3, [0.0] * 6))[6:12])
 
 
+def test_with_motor_lag_speed_the_rotor_speed_follows_its_command_as_a_first_order_lag():
+    """motor_lag: speed, as a real motor (and RotorPy): the speed s = sqrt(L) is the lagging
+    state, s(t) = s_c + (s0 - s_c) e^(-t/tau), and the lift is s^2 -- not a first-order lift."""
+    tau, dt = 0.02, 0.001
+    params = PlantParams.of(PlantConfig(motor_tau=tau, motor_lag="speed"))
+    plant = QuadrotorPlant(params, dt, SCALAR)
+    x = plant.from_output(HOVER)
+    assert x[12:] == pytest.approx([math.sqrt(params.hover_lift)] * 4, abs=1e-15)
+    command = [5.0, 1.0, 3.0, 6.5]
+    held = plant.held_inputs(command, [0.0] * 3, [0.0] * 6)
+    for _ in range(50):
+        x = plant.step(x, held)
+    s0 = math.sqrt(params.hover_lift)
+    speed = [math.sqrt(c) + (s0 - math.sqrt(c)) * math.exp(-0.05 / tau) for c in command]
+    np.testing.assert_allclose(x[12:], speed, rtol=0, atol=1e-7)        # the analytic response
+    lift_lag = [c + (params.hover_lift - c) * math.exp(-0.05 / tau) for c in command]
+    assert np.abs(np.square(x[12:]) - lift_lag).max() > 0.05             # not the lift's lag
+    # the default is the lift; a nominal model may believe either; a word is checked
+    assert PlantConfig.parse({}).motor_lag == "lift"
+    assert load_scenario(CONTROLLER, plant={"motor_tau": tau, "motor_lag": "speed"}
+                         ).nominal.motor_lag == "speed"                    # believed as it is
+    with pytest.raises(ConfigError, match=r"plant\.motor_lag: must be one of lift, speed"):
+        load_scenario(CONTROLLER, plant={"motor_lag": "torque"})
+
+
+def test_an_observer_told_of_a_speed_lag_invents_no_fault_where_a_lift_lag_model_does():
+    """The paper's observer scenario (large attitude excitation, roll fault steps) on rotors whose
+    speed lags 20 ms: the observer that models the speed's lag finds the roll fault and no pitch
+    fault; believing the lift lags instead (the same tau) reads a pitch fault that is not there."""
+    s = load_scenario(ROOT / "config" / "scenarios" / "paper_observer.yaml", duration=21.0,
+                      plant={"motor_tau": 0.02, "motor_lag": "speed"}, nominal={"motor_tau": 0.02})
+    told = simulate(s)
+    wrong = simulate(s.with_overrides(nominal={"motor_tau": 0.02, "motor_lag": "lift"}))
+    t = told.t
+    for run in (told, wrong):
+        assert run.status.value == "ok"
+    err = np.abs(told.series["rho_hat"][:, 0] - told.series["rho"][:, 0])
+    assert err[((t >= 6.0) & (t < 10.0)) | ((t >= 11.0) & (t < 15.0))].max() < 0.06
+    assert told.series["rho_hat"][:, 1].max() < 0.05
+    assert wrong.series["rho_hat"][:, 1].max() > 0.3
+
+
 def test_linear_drag_damps_the_body_velocity():
     params = PlantParams.of(PlantConfig(drag=(0.2, 0.4, 0.0)))
     plant = QuadrotorPlant(params, 0.001, SCALAR)

@@ -130,6 +130,29 @@ def test_the_rotor_speeds_follow_rotorpys_first_order_motor():
     assert abs(lift - first_order_lift) > 0.02                            # N: not the same lag
 
 
+def test_with_lag_and_no_aero_it_flies_as_the_quadrotor_plant_with_a_speed_lag():
+    """RotorPy's motors lag their speed: its plant takes motor_lag ``speed`` (and refuses
+    ``lift`` with the reason), the nominal model believes it unless told otherwise, and with 20 ms
+    of lag and no aerodynamics it flies the paper's events as the project's plant with
+    ``motor_lag: speed`` does, to 1e-9 (measured 1.9e-11)."""
+    lagged = {"motor_tau": 0.02, "motor_lag": "speed"}
+    quadrotor = simulate(load_scenario(CONTROLLER, duration=4.0, seed=2, plant=lagged,
+                                       nominal={"motor_tau": 0.02}, **PAPER_EVENTS))
+    rotorpy = load_scenario(CONTROLLER, duration=4.0, seed=2, nominal={"motor_tau": 0.02},
+                            plant={"model": "rotorpy", "motor_tau": 0.02}, **PAPER_EVENTS)
+    assert rotorpy.plant.motor_lag == rotorpy.nominal.motor_lag == "speed"
+    run = simulate(rotorpy)
+    assert quadrotor.status.value == run.status.value == "ok"
+    np.testing.assert_allclose(run.series["state"], quadrotor.series["state"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(run.series["rho_hat"], quadrotor.series["rho_hat"], rtol=0,
+                               atol=1e-9)
+    with pytest.raises(ConfigError, match=r"plant\.motor_lag: the rotorpy plant's rotors lag "
+                       r"their speed only"):
+        load_scenario(CONTROLLER, plant={"model": "rotorpy", "motor_lag": "lift"})
+    assert load_scenario(CONTROLLER, plant={"model": "rotorpy"},
+                         nominal={"motor_lag": "lift"}).nominal.motor_lag == "lift"
+
+
 @pytest.mark.parametrize("axis", [0, 1, 2])
 def test_with_aerodynamics_a_moving_vehicle_decelerates(axis):
     """drag > 0: RotorPy's aerodynamics, the rotor drag at hover scaled to ``drag`` per body axis

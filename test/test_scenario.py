@@ -27,7 +27,8 @@ def test_paper_controller_is_section_5_2():
     assert s.plant.as_mapping() == {"model": "quadrotor", "mass": 1.121, "arm_length": 0.54,
                                     "inertia": [0.010, 0.008, 0.015], "gravity": 9.8,
                                     "yaw_coefficient": 0.016, "lift_max": 7.0,
-                                    "motor_tau": 0.0, "drag": [0.0, 0.0, 0.0]}
+                                    "motor_tau": 0.0, "drag": [0.0, 0.0, 0.0],
+                                    "motor_lag": "lift"}
     noise = s.exogenous.noise
     assert noise.kind == "uniform" and (noise.scale == 0.015).all() and len(noise.scale) == 12
     assert (s.exogenous.arm.start, s.exogenous.arm.stop) == (17.0, 21.0)

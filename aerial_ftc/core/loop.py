@@ -359,10 +359,13 @@ def check_batch(scenarios: Sequence[Scenario]) -> None:
                 raise ConfigError(name, f"scenario {i} has {a!r} but scenario 0 has {b!r}; "
                                   "a batch runs one code path with one time grid")
         for name, a, b in (("plant.motor_tau", s.plant.motor_tau > 0, first.plant.motor_tau > 0),
+                           ("plant.motor_lag", s.plant.motor_lag, first.plant.motor_lag),
+                           ("nominal.motor_lag", s.nominal.motor_lag, first.nominal.motor_lag),
                            ("sensor.delay_s", s.sensor.delay_s, first.sensor.delay_s)):
             if a != b:
                 raise ConfigError(name, f"scenario {i} differs from scenario 0 ({a!r} against "
-                                  f"{b!r}): motor lag on or off, and the measurement delay, "
+                                  f"{b!r}): motor lag on or off and what it acts on, and the "
+                                  "measurement delay, "
                                   "are the same for every run of a batch")
 
 

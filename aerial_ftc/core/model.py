@@ -48,6 +48,9 @@ REALISM = {
     "motor_tau": 0.0,           # s, first-order time constant of a rotor's lift (0: instant)
     "drag": [0.0, 0.0, 0.0],    # N s/m, linear drag on the body-frame velocity, per body axis
 }
+#: what a rotor's first-order lag acts on: its lift (L' = (L_cmd - L) / tau) or its speed
+#: (w' = (w_cmd - w) / tau, lift k w^2: a real motor's, RotorPy's); docs/model.md
+MOTOR_LAGS = ("lift", "speed")
 _UNITS = {"motor_tau": "s", "drag": "N s/m", "mass": "kg", "arm_length": "m",
           "inertia": "kg m^2", "gravity": "m/s^2", "yaw_coefficient": "m", "lift_max": "N"}
 
@@ -61,8 +64,10 @@ class PlantConfig:
     mass : m, kg, includes the arm. arm_length : l, m. inertia : (Ix, Iy, Iz), kg m^2.
     gravity : g, m/s^2. yaw_coefficient : c of eq. (1), m. lift_max : the largest lift of one
     rotor, N (the least is 0). motor_tau : first-order time constant of
-    each rotor's lift, s (0: the lift follows the command at once, as the paper assumes). drag :
-    linear drag on the body-frame velocity per body axis, N s/m (0: none).
+    each rotor's lift, s (0: the lift follows the command at once, as the paper assumes).
+    motor_lag : what that lag acts on, ``lift`` or ``speed`` (:data:`MOTOR_LAGS`; default: the
+    plant's own, ``lift`` on ``quadrotor``, ``speed`` on ``rotorpy``). drag : linear drag on the
+    body-frame velocity per body axis, N s/m (0: none).
     """
 
     model: str = "quadrotor"
@@ -74,13 +79,14 @@ class PlantConfig:
     lift_max: float = TABLE1["lift_max"]
     motor_tau: float = REALISM["motor_tau"]
     drag: tuple[float, float, float] = tuple(REALISM["drag"])
+    motor_lag: str = MOTOR_LAGS[0]
 
     @classmethod
     def parse(cls, value: Any, path: str = "plant", *, base: PlantConfig | None = None
               ) -> PlantConfig:
         """Validate a ``plant`` mapping (absent keys: Table 1, or the values of ``base``); a
         :class:`ConfigError` names the field."""
-        v = cfg.mapping(value, path, ("model", *TABLE1, *REALISM))
+        v = cfg.mapping(value, path, ("model", *TABLE1, *REALISM, "motor_lag"))
         model = v.get("model", "quadrotor")
         if not isinstance(model, str) or (model not in PLANTS and model not in OPTIONAL_PLANTS
                                           and ":" not in model):
@@ -88,7 +94,7 @@ class PlantConfig:
                        (*PLANTS, *(o for o in OPTIONAL_PLANTS if o not in PLANTS),
                         "or module:Class of your own plant"))
         try:
-            plant_factory(model)
+            factory = plant_factory(model)
         except ValueError as exc:           # its own message says what the interface wants
             raise cfg.ConfigError(cfg.join(path, "model"), str(exc)) from None
         except LookupError as exc:
@@ -107,6 +113,16 @@ class PlantConfig:
             else:
                 values[key] = cfg.number(given, field_path, low=0.0, low_open=key != "gravity",
                                          unit=_UNITS[key])
+        # the lags the plant can fly (its first, the default); a nominal model may believe any
+        lags = getattr(factory, "motor_lags", MOTOR_LAGS)
+        lag_path = cfg.join(path, "motor_lag")
+        lag = cfg.choice(v.get("motor_lag", base.motor_lag if base is not None else lags[0]),
+                         lag_path, MOTOR_LAGS)
+        if base is None and lag not in lags:
+            raise cfg.ConfigError(lag_path, f"the {model} plant's rotors lag their "
+                                  f"{' or '.join(lags)} only, not their {lag}; leave motor_lag "
+                                  "out (a nominal model may still believe another)")
+        values["motor_lag"] = lag
         plant = cls(model=model, **values)
         if takes_lifts(model) and 4.0 * plant.lift_max <= plant.mass * plant.gravity:
             raise cfg.ConfigError(cfg.join(path, "lift_max"),
@@ -117,7 +133,8 @@ class PlantConfig:
     def as_mapping(self) -> dict[str, Any]:
         """The section as a scenario file writes it (``metrics.json`` keeps it)."""
         return {"model": self.model, **{k: list(getattr(self, k)) if k in ("inertia", "drag")
-                                        else getattr(self, k) for k in (*TABLE1, *REALISM)}}
+                                        else getattr(self, k) for k in (*TABLE1, *REALISM)},
+                "motor_lag": self.motor_lag}
 
 
 @dataclass(frozen=True)
@@ -133,6 +150,8 @@ class PlantParams:
     lift_max: Value
     motor_tau: Value
     drag: tuple[Value, Value, Value]
+    #: the lag acts on the rotor speed (motor_lag ``speed``), not the lift; one for a batch
+    speed_lag: bool = False
 
     @classmethod
     def of(cls, plant: PlantConfig) -> PlantParams:
@@ -156,7 +175,8 @@ class PlantParams:
         return cls(mass=per_run("mass"), arm_length=per_run("arm_length"),
                    inertia=tuple(per_run("inertia")), gravity=per_run("gravity"),
                    yaw_coefficient=per_run("yaw_coefficient"), lift_max=per_run("lift_max"),
-                   motor_tau=per_run("motor_tau"), drag=tuple(per_run("drag")))
+                   motor_tau=per_run("motor_tau"), drag=tuple(per_run("drag")),
+                   speed_lag=plants[0].motor_lag == "speed")
 
     @property
     def batched(self) -> bool:
@@ -267,11 +287,15 @@ class QuadrotorPlant:
 
     Beyond the paper, off by default (docs/model.md): with ``motor_tau`` > 0 each rotor's lift
     is a state that follows its command as a first-order lag, L' = (L_cmd - L) / motor_tau
-    (the internal state then has 16 components, the last four the lifts, starting at hover);
+    (the internal state then has 16 components, the last four the lifts, starting at hover); with
+    ``motor_lag: speed`` the lag acts on the rotor speed instead, as a real motor's does: the
+    state is s = sqrt(L) (the speed in units where lift = s^2), s' = (sqrt(L_cmd) - s) / motor_tau;
     with ``drag`` > 0 the body-frame velocity v_b is damped by the force -diag(drag) v_b.
     """
 
     n_inputs = 4
+    #: what the rotors' lag may act on (plant.motor_lag; the first is the default)
+    motor_lags = MOTOR_LAGS
 
     def __init__(self, params: PlantParams, dt: float, xp: Backend = SCALAR) -> None:
         self.params, self.dt, self.xp = params, dt, xp
@@ -290,7 +314,8 @@ class QuadrotorPlant:
         y = self.xp.rows(y)
         x = [*y[:9], *body_rates(self.xp, y[3], y[4], *y[9:12])]
         if self._lagged:
-            x += [self.params.hover_lift + 0.0 * y[0]] * 4
+            hover = self.params.hover_lift + 0.0 * y[0]
+            x += [self.xp.sqrt(hover) if self.params.speed_lag else hover] * 4
         return self.xp.vector(x)
 
     def output(self, x: Vector) -> Vector:
@@ -324,8 +349,10 @@ class QuadrotorPlant:
         """
         if self._lagged:
             xp, lmax = self.xp, self.params.lift_max
-            return ([xp.clip(li, 0.0, lmax) for li in lifts], rho, disturbance, rotor_gain,
-                    rotor_stuck)
+            commanded = [xp.clip(li, 0.0, lmax) for li in lifts]
+            if self.params.speed_lag:       # the speed (sqrt of the lift) that makes each lift
+                commanded = [xp.sqrt(c) for c in commanded]
+            return (commanded, rho, disturbance, rotor_gain, rotor_stuck)
         return self._forces(self.applied_lifts(lifts, rotor_gain, rotor_stuck), rho, disturbance)
 
     def _forces(self, lifts: list[Value], rho: Vector, d: Vector
@@ -342,7 +369,8 @@ class QuadrotorPlant:
         xp = self.xp
         if self._lagged:
             commanded, rho, d, rotor_gain, rotor_stuck = held
-            lifts = list(x[12:16])
+            lagging = list(x[12:16])         # lifts, or speeds with motor_lag: speed
+            lifts = [s * s for s in lagging] if self.params.speed_lag else lagging
             k, (lx, ly, lz), (a4, a5, a6) = self._forces(
                 self._faulty(lifts, rotor_gain, rotor_stuck), rho, d)
         else:
@@ -365,7 +393,7 @@ class QuadrotorPlant:
             g1 * q * r + a4, g2 * p * r + a5, g3 * p * q + a6,          # Euler's equations
         ]
         if self._lagged:
-            dx += [(c - li) * self._inv_tau for c, li in zip(commanded, lifts)]
+            dx += [(c - li) * self._inv_tau for c, li in zip(commanded, lagging)]
         return xp.vector(dx)
 
     def _drag(self, lx, ly, lz, sphi, cphi, stheta, ctheta, spsi, cpsi, vx, vy, vz):

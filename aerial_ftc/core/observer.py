@@ -289,6 +289,10 @@ class FaultObserver(Component):
             tau = params.motor_tau
             self.lag_decay = xp.exp(-dt / tau)                   # exp(-dt / tau)
             self.lag_mean = tau / dt * (1.0 - self.lag_decay)    # the step's mean of the decay
+            # lagging rotor speeds (motor_lag: speed): the lift k w^2 is not linear in the lag,
+            # so the rotors are followed one by one; the step's mean of the decay squared
+            self.speed_lag = params.speed_lag and self.quadrotor
+            self.lag_mean2 = tau / (2.0 * dt) * (1.0 - self.lag_decay * self.lag_decay)
         h = xp.param([np.array(c.H) for c in configs])       # (6, 6[, N])
         self.h_aa = tuple(h[i][i] for i in range(3))
         self.h_ar = tuple(h[i][i + 3] for i in range(3))
@@ -305,6 +309,21 @@ class FaultObserver(Component):
         if self.quadrotor:
             return self.mixer.inputs(command)[1:]
         return tuple(command[3:])
+
+    def _speed_lagged(self, command: Vector) -> tuple[Value, Value, Value]:
+        """The input u of eq. (7) over the last step when the rotor speeds lag (motor_lag:
+        speed): each rotor's speed s = sqrt(L) follows sqrt of its commanded lift exactly over
+        the held step, s(t) = s_c + (s0 - s_c) e^(-t/tau), and the step's mean lift is the mean
+        of s(t)^2 (eq. 1 is linear in the lifts)."""
+        xp, lmax = self.xp, self.params.lift_max
+        target = [xp.sqrt(xp.clip(c, 0.0, lmax)) for c in command]
+        if self.s_acted is None:                    # the rotors start at hover
+            self.s_acted = [xp.sqrt(self.params.hover_lift) + 0.0 * c for c in target]
+        gap = [a - c for a, c in zip(self.s_acted, target)]
+        mean = [c * c + 2.0 * c * g * self.lag_mean + g * g * self.lag_mean2
+                for c, g in zip(target, gap)]
+        self.s_acted = [c + g * self.lag_decay for c, g in zip(target, gap)]
+        return self.mixer.inputs(mean)[1:]
 
     def _arm_input(self, joint: Vector | None) -> list[Value] | None:
         """The arm's angular acceleration over the last step (3, rad/s^2) from the joint state
@@ -335,6 +354,7 @@ class FaultObserver(Component):
     def reset(self) -> None:
         zero = 0.0 * self.params.mass
         self.u_acted = [zero, zero, zero]     # angular acceleration the lagging rotors give
+        self.s_acted = None     # motor_lag speed: each rotor's speed, sqrt of its lift (sqrt N)
         self.rho_hat = [zero, zero, zero]
         #: per channel, the gain of the input as learned over the healthy start (1: as modelled)
         self.input_gain = [zero + 1.0, zero + 1.0, zero + 1.0]
@@ -371,7 +391,10 @@ class FaultObserver(Component):
         xp, dt = self.xp, self.dt
         u = self.angular_input(command)
         known = self._arm_input(joint)
-        if self.lagged:             # first-order lag of each rotor, exactly over the held step
+        if self.lagged and self.speed_lag:
+            if command is not None:
+                u = self._speed_lagged(command)
+        elif self.lagged:           # first-order lag of each rotor, exactly over the held step
             acted = self.u_acted
             u, self.u_acted = ([c + (a - c) * self.lag_mean for c, a in zip(u, acted)],
                                [c + (a - c) * self.lag_decay for c, a in zip(u, acted)])

@@ -48,6 +48,8 @@ class RotorPyPlant:
     """
 
     n_inputs = 4
+    #: RotorPy's motors lag their speed (w' = (w_cmd - w) / tau_m): plant.motor_lag ``speed``
+    motor_lags = ("speed",)
 
     # the rotor faults act on the commanded lifts exactly as on the quadrotor plant's
     applied_lifts = QuadrotorPlant.applied_lifts

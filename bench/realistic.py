@@ -109,6 +109,21 @@ def on_plant(scenario, model: str | None):
     return scenario.with_overrides(plant={**(scenario.raw.get("plant") or {}), "model": model})
 
 
+def told(scenario):
+    """``scenario`` with the observer told what it can be of the plant: on RotorPy with its
+    aerodynamics, the damping of the rotation its rotor drag gives (observer.rate_damping,
+    :func:`aerial_ftc.core.rotorpy_plant.rate_damping`). The motor lag is told by the nominal
+    model."""
+    plant = scenario.plant
+    if plant.model != "rotorpy" or not any(plant.drag):
+        return scenario
+    from aerial_ftc.core.model import PlantParams
+    from aerial_ftc.core.rotorpy_plant import rate_damping
+    observer = {**(scenario.raw.get("observer") or {}),
+                "rate_damping": list(rate_damping(PlantParams.of(plant)))}
+    return scenario.with_overrides(observer=observer)
+
+
 def observer_table(plant_model: str | None) -> None:
     """True faults still found: paper_observer.yaml (eq. 32 on roll, eq. 33 on yaw) with drag,
     instant rotors and 20 ms of lag the observer is told of; the worst of seeds 1-5."""
@@ -117,7 +132,8 @@ def observer_table(plant_model: str | None) -> None:
     for tau in (0.0, 0.02):
         plant = {"model": plant_model or "quadrotor", "motor_tau": tau, "drag": [0.1, 0.1, 0.1]}
         cases[f"tau {1000 * tau:g} ms, drag 0.1 N s/m"] = [
-            base.with_overrides(seed=k, plant=plant, nominal={"motor_tau": tau}) for k in SEEDS]
+            told(base.with_overrides(seed=k, plant=plant, nominal={"motor_tau": tau}))
+            for k in SEEDS]
     on = f" (plant: {plant_model})" if plant_model else ""
     print(f"\n### True faults: paper_observer.yaml{on}\n")
     print("| plant | roll: worst abs(rho_hat - rho) from 0.5 s after each step | from 1.0 s | "
@@ -157,8 +173,8 @@ def main(which: list[str], plant_model: str | None = None, joint_states: bool = 
     sweep = {}
     for tau in (0.005, 0.01, 0.02, 0.04):
         plant = {"model": plant_model or "quadrotor", "motor_tau": tau, "drag": [0.1, 0.1, 0.1]}
-        sweep[f"tau {1000 * tau:g} ms, told"] = paper.with_overrides(plant=plant,
-                                                                     nominal={"motor_tau": tau})
+        sweep[f"tau {1000 * tau:g} ms, told"] = told(paper.with_overrides(
+            plant=plant, nominal={"motor_tau": tau}))
         sweep[f"tau {1000 * tau:g} ms, not told"] = paper.with_overrides(plant=plant,
                                                                          nominal={"motor_tau": 0.0})
     table(f"paper_controller.yaml at every motor time constant, drag 0.1 N s/m{on}", sweep)

@@ -29,10 +29,11 @@ from .core.loop import Status
 from .core.scenario import Scenario
 from .core.sensors import StreamConfig
 from .core.simulate import RunResult
-from .launcher import Collector, fly_plant, make_executor
+from .launcher import NO_SIGNALS, Collector, fly_plant, make_executor
 from .nodes.anftsm_controller import ControllerNode
 from .nodes.fault_injector import FaultInjectorNode
 from .nodes.fault_observer import FaultObserverNode
+from .nodes.interrupt import first_ctrl_c
 from .nodes.mocap_bridge import MocapBridgeNode
 from .nodes.mocap_simulator import MocapSimulatorNode
 from .nodes.motor_commands import MotorCommandsNode
@@ -56,7 +57,7 @@ def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, us
     stream = stream or StreamConfig()
     period = 1.0 / stream.mocap_hz
     context = Context()
-    rclpy.init(context=context, domain_id=domain_id)
+    rclpy.init(context=context, domain_id=domain_id, signal_handler_options=NO_SIGNALS)
     nodes = []
     try:
         def make(factory, *args, params=(), remap=()):
@@ -127,7 +128,7 @@ def fly(config: Path, *, ros_args: Sequence[str] = (), bag: Path | None = None,
     if "motor_commands" in (yaml.safe_load(config.read_text()) or {}):
         stages.append(MotorCommandsNode)
     context = Context()
-    rclpy.init(context=context, domain_id=domain_id)
+    rclpy.init(context=context, domain_id=domain_id, signal_handler_options=NO_SIGNALS)
     nodes = []
     try:
         cli = [*_params(config), *ros_args]
@@ -142,12 +143,18 @@ def fly(config: Path, *, ros_args: Sequence[str] = (), bag: Path | None = None,
                                    f"{', '.join(n.get_name() for n in nodes)} in real time; "
                                    "Ctrl-C stops")
         never = Future(executor=executor)
+        stopped = []
         try:
-            while context.ok():           # (EventsExecutor.spin() runs no timers; see launcher)
-                executor.spin_until_future_complete(never, timeout_sec=0.2)
+            # Ctrl-C (to the process group, as a terminal sends it): the nodes are destroyed
+            # cleanly, the recorder closes the flight's bag; a second one abandons that
+            with first_ctrl_c(lambda: stopped.append(True), "the clean shutdown (the bag writer "
+                              "still closes the bag with what it received)"):
+                while context.ok() and not stopped:   # (EventsExecutor.spin() runs no timers)
+                    executor.spin_until_future_complete(never, timeout_sec=0.2)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
-        return 0
+        # 1 if the controller's failsafe took over during the flight (docs/hardware.md)
+        return max(int(getattr(n, "exit_code", lambda: 0)()) for n in nodes)
     finally:
         for n in nodes:
             n.destroy_node()

@@ -19,6 +19,7 @@ from rclpy.context import Context
 from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from .core.loop import Status
@@ -28,9 +29,13 @@ from .nodes.anftsm_controller import ControllerNode
 from .nodes.convert import Tap
 from .nodes.fault_injector import FaultInjectorNode
 from .nodes.fault_observer import FaultObserverNode
+from .nodes.interrupt import first_ctrl_c
 from .nodes.plant_simulator import PlantSimulatorNode
 from .nodes.recorder import RecorderNode
 from .runs import SERIES, Sample, run_result
+
+#: rclpy.init's option that installs no signal handler of rclpy's (the nodes handle Ctrl-C)
+NO_SIGNALS = SignalHandlerOptions.NO
 
 
 class Collector:
@@ -76,7 +81,9 @@ def run_ros(scenario: Scenario, *, progress: Callable[[float], None] | None = No
     ``domain_id``, default: ROS_DOMAIN_ID); record every topic to ``bag`` (rosbag2, ``storage``
     mcap or sqlite3) unless it is None. ``result.recording`` holds the bag's path and counts."""
     context = Context()
-    rclpy.init(context=context, domain_id=domain_id)
+    # no rclpy signal handler: Ctrl-C must not shut the context down under the recorder
+    # (fly_plant handles it)
+    rclpy.init(context=context, domain_id=domain_id, signal_handler_options=NO_SIGNALS)
     kw = {"context": context, "parameter_overrides": []}
     try:
         plant = PlantSimulatorNode(scenario, context=context, parameter_overrides=[
@@ -122,11 +129,13 @@ def fly_plant(executor: Executor, plant: PlantSimulatorNode,
     plant.on_done = lambda: finished.done() or finished.set_result(plant.status)
     if progress is not None:
         plant.on_step = lambda k: progress(k / plant.steps)
-    try:
+    # Ctrl-C (to the whole process group, as a terminal sends it) ends the run as interrupted:
+    # what ran is reported and the bag closed; a second one abandons the report
+    with first_ctrl_c(lambda: plant.stop("interrupted", "stopped by the user (Ctrl-C) at "
+                                         f"t = {plant.k * plant.dt:.3f} s"),
+                      "the metrics and figures of this run (the bag is still closed)"):
         # the executor's own loop, not a Python spin_once loop: twice the lockstep rate.
         spin_until(executor, finished)
-    except KeyboardInterrupt:
-        plant.stop("interrupted", f"stopped by the user at t = {plant.k * plant.dt:.3f} s")
     if progress is not None:
         progress(1.0)
 

@@ -237,7 +237,7 @@ def test_fly_runs_bridge_observer_and_controller_and_commands_the_motors(bench, 
             out = proc.communicate()[0]
             raise AssertionError("aerial-ftc fly did not exit within 120 s of SIGINT; its "
                                  "stacks:\n" + out[-6000:]) from None
-    assert proc.returncode == 0, out
+    assert proc.returncode == 1, out        # the failsafe took over during the flight
     assert "Traceback" not in out, out
     # the flight's bag reports on the bridge's state: it ended in the failsafe
     from aerial_ftc.report import read_run

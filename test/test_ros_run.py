@@ -32,11 +32,16 @@ def test_every_node_runs_as_its_own_process_with_the_params_file(tmp_path, domai
         plant = subprocess.run([str(BIN / "plant_simulator"), *args, "-p", "recorders:=1"],
                                env=env, capture_output=True, text=True, timeout=120)
         assert plant.returncode == 0, plant.stdout + plant.stderr
-        assert "run ended: ok" in plant.stdout + plant.stderr
+        assert "run complete: 300 steps" in plant.stdout + plant.stderr
+        # the recorder closes its bag and exits by itself when the plant reports the end
+        recorded = recorder.communicate(timeout=60)[0]
     finally:
         for p in others:
-            p.send_signal(signal.SIGINT)
-        outputs = [p.communicate(timeout=30)[0] for p in others]
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        outputs = [p.communicate(timeout=30)[0] for p in others[:-1]]
+    outputs.append(recorded)
+    assert "the run ended (ok): closing the bag" in recorded
     for name, p, out in zip(NODES + ("recorder",), others, outputs):
         assert p.returncode == 0, f"{name} exited with {p.returncode}:\n{out}"
         assert "Traceback" not in out, out

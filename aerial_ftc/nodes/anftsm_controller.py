@@ -50,7 +50,8 @@ class ControllerNode(Node):
             s = s.with_overrides(controller={"type": kind})
         self.use_estimate = declare(self, "use_fault_estimate", s.observer.type != "none",
                                     "divide the attitude inputs by 1 - rho_hat from fault_estimate "
-                                    "(eq. 23)")
+                                    "(eq. 23); acts at the next state",
+                                    live=lambda v: setattr(self, "use_estimate", v))
         self.scenario, self.dt = s, s.dt
         self.period = declare(self, "control_period_s", s.dt, "the interval between two states, "
                               "which the control law integrates over (s): the scenario's dt in "
@@ -84,26 +85,37 @@ class ControllerNode(Node):
         if self.reference_source == "topic":
             self.create_subscription(PoseStamped, "reference", self.on_reference,
                                      convert.LATCHED_QOS)
+        self.stale_timer = None
         self.state_timeout = declare(self, "state_timeout_s", 0.2, "wall-clock age of the last "
                                      "state after which the failsafe descent takes over "
-                                     "(s; 0: off)", low=0.0, high=60.0)
+                                     "(s; 0: off); acts at once", low=0.0, high=60.0,
+                                     live=self._set_state_timeout)
+        self.hover_lift = params.hover_lift
         ratio = declare(self, "failsafe_thrust_ratio", 0.95, "failsafe thrust as a share of the "
-                        "hover thrust (below 1: a controlled descent)", low=0.5, high=1.0)
-        self.failsafe_lifts = [ratio * params.hover_lift] * 4
+                        "hover thrust (below 1: a controlled descent); acts at once", low=0.5,
+                        high=1.0, live=self._set_failsafe_ratio)
+        self._set_failsafe_ratio(ratio)
         self.failsafe = False
         self.geofence = declare(self, "geofence_m", s.safety.geofence_m, "a state this far from "
                                 "the reference (m) is a fly-away: the failsafe descent takes over, "
-                                "latched until the node restarts", low=0.01, high=1000.0)
+                                "latched until the node restarts; acts at the next state",
+                                low=0.01, high=1000.0,
+                                live=lambda v: setattr(self, "geofence", v))
         self.lost = False               # latched: the vehicle left the geofence
+        self.ever_failsafe = False      # the exit code says whether the failsafe took over
         if declare(self, "publish_scenario", False, "publish the scenario, latched, on `scenario`, "
                    "so a bag of the flight holds it (the plant simulator does this in simulation)",
                    read_only=True):
             self.scenario_pub = self.create_publisher(String, "scenario", convert.LATCHED_QOS)
             self.scenario_pub.publish(String(data=yaml.safe_dump(s.raw, sort_keys=False)))
         self.last_state_wall = time.monotonic()
-        if self.state_timeout > 0.0:
-            self.create_timer(0.01, self.check_stale,
-                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._set_state_timeout(self.state_timeout)
+        stale = (f"failsafe after {self.state_timeout:g} s without a state"
+                 if self.state_timeout > 0.0 else "no stale-state failsafe")
+        self.get_logger().info(f"{kind} on {s.name}: answers each state with rotor_lifts "
+                               f"(period {self.period:g} s, fault estimate "
+                               f"{'used' if self.use_estimate else 'not used'}, reference from "
+                               f"{self.reference_source}); {stale}; geofence {self.geofence:g} m")
 
     def _declare_gains(self):
         """Every per-axis gain of the controller as a live parameter ``<loop>.<gain>`` (three
@@ -115,7 +127,7 @@ class ControllerNode(Node):
             for gain, value in gains.items():
                 declare(self, f"{loop}.{gain}", [float(v) for v in value],
                         f"{self.config.type} {loop} gain {gain}, per axis (docs/method.md, "
-                        "docs/baselines.md); changes apply at the next state")
+                        "docs/baselines.md); changes apply at the next state", read_only=False)
         self.add_on_set_parameters_callback(self.on_parameters)
 
     def on_parameters(self, params: list[Parameter]) -> SetParametersResult:
@@ -136,6 +148,19 @@ class ControllerNode(Node):
         self.config = parsed
         return SetParametersResult(successful=True)
 
+    def _set_state_timeout(self, seconds: float) -> None:
+        """The stale-state failsafe's timeout (0: off): a 100 Hz wall-clock check while on."""
+        self.state_timeout = seconds
+        if seconds > 0.0 and self.stale_timer is None:
+            self.stale_timer = self.create_timer(0.01, self.check_stale,
+                                                 clock=Clock(clock_type=ClockType.STEADY_TIME))
+        elif seconds <= 0.0 and self.stale_timer is not None:
+            self.destroy_timer(self.stale_timer)
+            self.stale_timer = None
+
+    def _set_failsafe_ratio(self, ratio: float) -> None:
+        self.failsafe_lifts = [ratio * self.hover_lift] * 4
+
     def send_lifts(self, stamp: tuple[int, int], lifts: Sequence[float]) -> None:
         self.lifts_out.send(stamp, lifts)
 
@@ -143,24 +168,50 @@ class ControllerNode(Node):
         age = time.monotonic() - self.last_state_wall
         if age <= self.state_timeout:
             return
-        self.failsafe = True
+        if not self.failsafe:
+            self.get_logger().error(f"no state for {age:.2f} s (state_timeout_s "
+                                    f"{self.state_timeout:g}): failsafe descent, equal lifts")
+        self.failsafe = self.ever_failsafe = True
         now = self.get_clock().now().seconds_nanoseconds()
         self.send_lifts(now, self.failsafe_lifts)
-        self.diag.report("error", f"state stale ({age:.2f} s > {self.state_timeout:g} s): failsafe "
-                         "descent, equal lifts", convert.seconds(now))
+        self.diag.report("error", "state stale: failsafe descent, equal lifts",
+                         convert.seconds(now), age_s=f"{age:.2f}",
+                         state_timeout_s=self.state_timeout)
 
     def on_estimate(self, stamp: tuple[int, int], values: tuple[float, ...]) -> None:
-        if convert.finite(values):
-            self.rho_hat = list(values)
+        """A fault estimate: used as the controller bounds it (in [0, 1 - 1/fault_gain_max],
+        whatever arrives); a non-finite one is dropped, one outside [0, 1) is clamped, and both
+        are reported on /diagnostics."""
+        t = convert.seconds(stamp)
+        if not convert.finite(values) or len(values) != 3:
+            self.diag.report("error", "fault_estimate rejected (needs 3 finite values); keeping "
+                             "the last", t, received=list(values))
+            return
+        if not all(0.0 <= v < 1.0 for v in values):
+            self.diag.report("warn", "fault_estimate outside [0, 1) clamped by the controller's "
+                             "bound", t, received=list(values))
+        self.rho_hat = list(values)
+
+    def exit_code(self) -> int:
+        """1 if the failsafe took over at any time (stale states or a fly-away), else 0."""
+        return 1 if self.ever_failsafe else 0
 
     def on_state(self, stamp: tuple[int, int], pose: tuple[float, ...],
                  twist: tuple[float, ...]) -> None:
         self.last_state_wall = time.monotonic()
+        if self.failsafe and not self.lost:
+            self.get_logger().info("states are back: failsafe ended, controlling again")
         self.failsafe = self.lost
         t = convert.seconds(stamp)
         if self.t0 is None:
             self.t0 = t
         t -= self.t0
+        if not convert.unit_quaternion(pose[3:7]):
+            self.send_lifts(stamp, self.last_lifts)
+            self.diag.report("error", "state rejected: its orientation is no unit quaternion "
+                             f"(tolerance {convert.QUATERNION_TOLERANCE:g}); holding the last safe "
+                             "command", t, quaternion=[round(v, 6) for v in pose[3:7]])
+            return
         y = convert.state_from(pose, twist)
         if not convert.finite(y):
             self.send_lifts(stamp, self.last_lifts)
@@ -172,7 +223,7 @@ class ControllerNode(Node):
                 where = [round(float(v), 3) for v in y[:3]]
                 self.get_logger().error(f"fly-away: {where} is {self.geofence:g} m or more from "
                                         "the reference; failsafe descent, latched")
-            self.lost = self.failsafe = True
+            self.lost = self.failsafe = self.ever_failsafe = True
             self.send_lifts(stamp, self.failsafe_lifts)
             self.diag.report("error", "left the geofence: failsafe descent (latched)", t,
                              geofence_m=self.geofence)

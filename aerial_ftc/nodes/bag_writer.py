@@ -18,13 +18,15 @@ With ``AERIAL_FTC_BAG_WRITER_LOG`` set, every flush prints ``bag_writer: flushed
 stderr (the messages in the file so far).
 
 If stdin ends without CLOSE (the recorder was killed), the bag is closed all the same, with
-everything that arrived.
+everything that arrived. SIGINT is ignored: a terminal's Ctrl-C, sent to the whole process group,
+must not close the bag before the recorder has handed over what it holds.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import signal
 import struct
 import sys
 from typing import BinaryIO
@@ -139,4 +141,7 @@ def serve(stdin: BinaryIO, stdout: BinaryIO) -> int:
 
 
 if __name__ == "__main__":
+    # a terminal's Ctrl-C reaches the whole process group: the recorder decides when the bag
+    # closes (and if it is gone, the end of stdin closes it), never the signal
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     sys.exit(serve(sys.stdin.buffer, sys.stdout.buffer))

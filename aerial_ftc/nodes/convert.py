@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
@@ -11,6 +12,7 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import AccelStamped, TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.subscription import Subscription
@@ -89,6 +91,17 @@ def odometry(time: Time, y: Sequence[float] | np.ndarray, msg: Odometry | None =
 
 def finite(values: Iterable[float]) -> bool:
     return all(math.isfinite(v) for v in values)
+
+
+#: how far from 1 the norm of a state's or a pose's orientation quaternion may be (a float32
+#: quaternion from a mocap system is unit to about 1e-7; a sum of squares off by 1e-3 is no
+#: rotation any source sends on purpose)
+QUATERNION_TOLERANCE = 1e-3
+
+
+def unit_quaternion(q: Sequence[float]) -> bool:
+    """Whether ``q`` (x, y, z, w) is finite and of norm 1 within :data:`QUATERNION_TOLERANCE`."""
+    return finite(q) and abs(math.sqrt(sum(v * v for v in q)) - 1.0) <= QUATERNION_TOLERANCE
 
 
 def lifts_msg(time: Time, lifts: Iterable[float], msg: JointState | None = None) -> JointState:
@@ -178,23 +191,32 @@ def values_of(msg: Vector3Stamped | AccelStamped | TwistStamped) -> list[float]:
             body.angular.x, body.angular.y, body.angular.z]
 
 
+#: the most /diagnostics messages a node sends per second (wall time)
+DIAGNOSTICS_HZ = 10.0
 LEVELS = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "error": DiagnosticStatus.ERROR,
           "stale": DiagnosticStatus.STALE}
 
 
 class Diagnostics:
-    """Publishes a node's health on /diagnostics: at every change of level or message, and at
-    most ``period`` s apart otherwise (in the node's clock)."""
+    """Publishes a node's health on /diagnostics: at a change of level or message, and at most
+    ``period`` s apart otherwise (in the node's clock) -- but never more often than
+    :data:`DIAGNOSTICS_HZ` per node in wall time: a change inside that interval waits for its end
+    (the latest one is sent then, by a timer). The message text names the condition; the numbers
+    go in KeyValue pairs. ``force``: sent at once (a run's outcome)."""
 
     def __init__(self, node: Node, name: str, period: float = 1.0) -> None:
         self.node, self.name, self.period = node, name, period
         self.pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.last = None
         self.last_time = -math.inf
+        self.last_wall = -math.inf
+        self.pending: DiagnosticArray | None = None
+        self.timer = None
 
-    def report(self, level: str, message: str, t: float, **values: Any) -> None:
+    def report(self, level: str, message: str, t: float, force: bool = False,
+               **values: Any) -> None:
         key = (level, message)
-        if key == self.last and t - self.last_time < self.period:
+        if key == self.last and t - self.last_time < self.period and not force:
             return
         self.last, self.last_time = key, t
         status = DiagnosticStatus(level=LEVELS[level], name=f"{self.node.get_name()}: {self.name}",
@@ -202,5 +224,24 @@ class Diagnostics:
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         array = DiagnosticArray(status=[status])
         array.header.stamp = stamp(t)
+        wait = self.last_wall + 1.0 / DIAGNOSTICS_HZ - time.monotonic()
+        if wait > 0.0 and not force:
+            self.pending = array
+            if self.timer is None:
+                self.timer = self.node.create_timer(
+                    wait, self._flush, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            return
+        self.pending = None
+        self._send(array)
+
+    def _flush(self) -> None:
+        self.node.destroy_timer(self.timer)
+        self.timer = None
+        if self.pending is not None:
+            array, self.pending = self.pending, None
+            self._send(array)
+
+    def _send(self, array: DiagnosticArray) -> None:
+        self.last_wall = time.monotonic()
         self.pub.publish(array)
 

@@ -7,23 +7,40 @@ from collections.abc import Callable
 from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
-from rclpy.executors import ExternalShutdownException
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 
 from ..core.config import ConfigError
 from ..core.scenario import Scenario, load_scenario
 from ..paths import scenario_path
+from .interrupt import first_ctrl_c
 
 _TYPES = {str: ParameterType.PARAMETER_STRING, float: ParameterType.PARAMETER_DOUBLE,
           bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER}
 
 
-def declare(node: Node, name: str, default: Any, description: str, *, read_only: bool = False,
+def declare(node: Node, name: str, default: Any, description: str, *,
+            read_only: bool | None = None, live: Callable[[Any], None] | None = None,
             low: float | None = None, high: float | None = None) -> Any:
     """Declare one parameter with its descriptor (description, range, read_only); returns its
-    value."""
-    desc = ParameterDescriptor(name=name, description=description, read_only=read_only)
+    value.
+
+    A parameter is read-only (``ros2 param set`` is refused with that reason) unless it acts
+    when set: ``live`` is called with the new value once a set is accepted, or ``read_only=False``
+    says the node's own set-parameters callback applies it (the controller's gains). A double
+    or a double array takes integers too (``[1, 0, 0]``); an array keeps its length, and a set
+    of another length is refused naming both."""
+    writable = live is not None or read_only is False
+    desc = ParameterDescriptor(name=name, description=description, read_only=not writable)
     if isinstance(default, list):
         desc.type = (ParameterType.PARAMETER_STRING_ARRAY
                      if default and isinstance(default[0], str)
@@ -35,7 +52,59 @@ def declare(node: Node, name: str, default: Any, description: str, *, read_only:
     elif low is not None and high is not None:
         desc.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high),
                                                         step=0.0)]
+    if writable:
+        rules = _rules(node)
+        if desc.type in (ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_DOUBLE_ARRAY):
+            rules.doubles.add(name)
+        if desc.type == ParameterType.PARAMETER_DOUBLE_ARRAY:
+            rules.lengths[name] = len(default)
+        if live is not None:
+            rules.live[name] = live
     return node.declare_parameter(name, default, desc).value
+
+
+class _Rules:
+    """A node's rules for its writable parameters, applied by three callbacks of its own."""
+
+    def __init__(self, node: Node) -> None:
+        self.doubles: set[str] = set()
+        self.lengths: dict[str, int] = {}
+        self.live: dict[str, Callable[[Any], None]] = {}
+        node.add_pre_set_parameters_callback(self.as_doubles)
+        node.add_on_set_parameters_callback(self.check_lengths)
+        node.add_post_set_parameters_callback(self.apply)
+
+    def as_doubles(self, params: list[Parameter]) -> list[Parameter]:
+        """Integers for a double (array) become doubles: ``[1, 0, 0]`` is ``[1.0, 0.0, 0.0]``."""
+        out = []
+        for p in params:
+            if p.name in self.doubles and p.type_ == Parameter.Type.INTEGER:
+                p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+            elif p.name in self.doubles and p.type_ == Parameter.Type.INTEGER_ARRAY:
+                p = Parameter(p.name, Parameter.Type.DOUBLE_ARRAY, [float(v) for v in p.value])
+            out.append(p)
+        return out
+
+    def check_lengths(self, params: list[Parameter]) -> SetParametersResult:
+        for p in params:
+            n = self.lengths.get(p.name)
+            if n is not None and p.type_ == Parameter.Type.DOUBLE_ARRAY and len(p.value) != n:
+                return SetParametersResult(successful=False, reason=f"{p.name} needs {n} values, "
+                                           f"got {len(p.value)}")
+        return SetParametersResult(successful=True)
+
+    def apply(self, params: list[Parameter]) -> None:
+        for p in params:
+            setter = self.live.get(p.name)
+            if setter is not None:
+                setter(list(p.value) if isinstance(p.value, (list, tuple)) else p.value)
+
+
+def _rules(node: Node) -> _Rules:
+    rules = getattr(node, "_parameter_rules", None)
+    if rules is None:
+        rules = node._parameter_rules = _Rules(node)
+    return rules
 
 
 def declare_choice(node: Node, name: str, default: str, options: tuple[str, ...],
@@ -63,19 +132,39 @@ def scenario_of(node: Node, default: str = "") -> Scenario:
 def run_node(factory: Callable[[], Node], args: list[str] | None = None, *,
              spin: Callable[[Node], None] | None = None) -> int:
     """``main()`` of a node: init, build it (a bad parameter or scenario exits with code 2 and a
-    message saying what is wrong, no traceback), spin until Ctrl-C or shutdown, clean exit."""
-    rclpy.init(args=args)
+    message saying what is wrong, no traceback), spin until the node is ``finished`` (where it
+    has that attribute) or Ctrl-C, clean exit with the node's ``exit_code()`` (default 0).
+
+    Ctrl-C (to the whole process group, as a terminal sends it) calls the node's
+    ``interrupt()`` where it has one (the plant ends its run as ``interrupted``), else ends the
+    spin; the node is then destroyed cleanly (the recorder closes its bag). A second Ctrl-C
+    aborts what is left of that (docs/ros.md, "Exit codes and Ctrl-C")."""
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = factory()
     except (ConfigError, ValueError, FileExistsError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         rclpy.try_shutdown()
         return 2
+    stop = getattr(node, "interrupt", None) or (lambda: setattr(node, "finished", True))
     try:
-        (spin or rclpy.spin)(node)
+        with first_ctrl_c(stop, f"{node.get_name()}'s clean shutdown"):
+            (spin or spin_node)(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        node.destroy_node()
+        try:
+            node.destroy_node()
+        except KeyboardInterrupt:       # a second Ctrl-C while closing
+            pass
         rclpy.try_shutdown()
-    return 0
+    return int(getattr(node, "exit_code", lambda: 0)())
+
+
+def spin_node(node: Node) -> None:
+    """Spin until the node is ``finished`` (its attribute, where it has one) or ROS shuts down."""
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    while node.context.ok() and not getattr(node, "finished", False):
+        executor.spin_once(timeout_sec=0.1)
+    executor.remove_node(node)

@@ -21,11 +21,11 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-import rclpy
 import yaml
 from geometry_msgs.msg import AccelStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -68,8 +68,16 @@ class PlantSimulatorNode(Node):
                                  "subscribes to every topic the plant publishes", low=0, high=16,
                                  read_only=True)
         self.step_timeout = declare(self, "step_timeout_s", 5.0, "wall-clock time a participant "
-                                    "may take to answer a state before the run ends with status "
-                                    "timeout (s)", low=0.001, high=3600.0)
+                                    "may take to answer a state, from the first state on, before "
+                                    "the run ends with status timeout (s); acts at once",
+                                    low=0.001, high=3600.0,
+                                    live=lambda v: setattr(self, "step_timeout", v))
+        self.wait_timeout = declare(self, "wait_timeout_s", 0.0, "wall-clock time to wait for "
+                                    "the participants before the first state, then the run ends "
+                                    "with status timeout (s; 0: forever); acts at once",
+                                    low=0.0, high=86400.0,
+                                    live=lambda v: setattr(self, "wait_timeout", v))
+        self.started = False
         self.scenario, self.dt, self.steps = s, s.dt, s.steps
         self.loop = ClosedLoop([s], check_every=CHECK)
         self.lifts = [self.loop.params.hover_lift] * 4
@@ -103,27 +111,72 @@ class PlantSimulatorNode(Node):
         convert.subscribe(self, Vector3Stamped, "fault/injected", cdr.vector, self.on_fault)
         convert.subscribe(self, Vector3Stamped, "fault_estimate", cdr.vector, self.on_estimate)
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
-        if self.mode == "lockstep":
-            self.create_timer(min(0.5, self.step_timeout / 4), self.check_timeout,
-                              clock=self.steady)
+        if self.mode == "lockstep":     # the step timeout, checked 20 times a second
+            self.create_timer(0.05, self.check_timeout, clock=self.steady)
+        self.get_logger().info(
+            f"{s.name}: {self.mode}, dt {s.dt:g} s, {s.duration:g} s; waits for "
+            f"{', '.join(self.participants) or 'no participant'}"
+            + (f" and {self.recorders} recorder(s)" if self.recorders else ""))
+
+    def missing(self) -> list[str]:
+        """The participants (and recorders) not yet there. A participant is a node that reads
+        its input (``state``; ``/clock`` for the fault injector; also ``arm/joint_states`` for
+        the observer where the plant publishes it) and publishes its answer (:data:`PARTICIPANTS`),
+        whatever its name; a ``ros2 topic echo /state`` or rviz reads but answers nothing, and
+        does not count. A recorder is a node other than those that reads every topic of the
+        plant."""
+        def nodes(infos):
+            return {(i.node_namespace, i.node_name) for i in infos}
+
+        def readers(topic):
+            return nodes(self.get_subscriptions_info_by_topic(topic))
+        absent = []
+        taken: set = set()
+        for p in self.participants:
+            inputs = ["/clock"] if p == "fault_injector" else ["state"]
+            if p == "observer" and self.joint_out is not None:
+                inputs.append("arm/joint_states")
+            able = nodes(self.get_publishers_info_by_topic(PARTICIPANTS[p]))
+            for topic in inputs:
+                able &= readers(topic)
+            if not able:
+                absent.append(p)
+            taken |= able
+        if self.recorders:
+            every = readers("state") & readers("/clock") & readers("ground_truth/state") \
+                & readers("ground_truth/disturbance")
+            if self.joint_out is not None:
+                every &= readers("arm/joint_states")
+            short = self.recorders - len(every - taken)
+            if short > 0:
+                absent.append(f"{short} recorder(s)")
+        return absent
 
     def participants_listening(self) -> bool:
-        """The controller and the observer read ``state``, the fault injector ``/clock``, and
-        each recorder every topic of the plant."""
-        on_state = sum(p in self.participants for p in ("controller", "observer")) + self.recorders
-        on_clock = ("fault_injector" in self.participants) + self.recorders
-        joints = (self.joint_out is None or self.joint_out.get_subscription_count()
-                  >= ("observer" in self.participants) + self.recorders)
-        return (joints and self.state_out.pub.get_subscription_count() >= on_state
-                and self.clock_out.pub.get_subscription_count() >= on_clock
-                and all(t.pub.get_subscription_count() >= self.recorders
-                        for t in (self.truth_out, self.dist_out)))
+        """Every participant and recorder is there (:meth:`missing`) and matched."""
+        return not self.missing()
+
+    @property
+    def finished(self) -> bool:
+        """The run has ended (run_node stops spinning)."""
+        return self.done
+
+    def interrupt(self) -> None:
+        """Ctrl-C: the run ends as interrupted (before the first state too)."""
+        self.stop("interrupted", f"stopped by the user (Ctrl-C) at t = {self.k * self.dt:.3f} s"
+                  if self.started else "stopped by the user (Ctrl-C) before the first state")
+
+    def exit_code(self) -> int:
+        """0: the run completed (ok); 130: interrupted by Ctrl-C; 1: it ended diverged, lost or
+        timeout (docs/ros.md, "Exit codes and Ctrl-C")."""
+        return {"ok": 0, "interrupted": 130}.get(self.status, 1) if self.done else 130
 
     def start(self) -> None:
         """Publish the first state. Lockstep: the participants' answers drive the rest; real
         time: a wall timer steps the plant from now on (never before: nothing is integrated
         until the run is started)."""
         self.wall_start = time.perf_counter()
+        self.started = True
         self.publish_state()
         if self.mode == "realtime":
             self.create_timer(self.dt, self.tick, clock=self.steady)
@@ -219,8 +272,8 @@ class PlantSimulatorNode(Node):
         return int(self.loop.valid_until[0]) if self.status in ("diverged", "lost") else self.k
 
     def check_timeout(self) -> None:
-        if self.done or self.mode != "lockstep":
-            return
+        if self.done or self.mode != "lockstep" or not self.started:
+            return                  # the timeout counts from the first state
         waited = time.monotonic() - self.waiting_since
         if waited > self.step_timeout:
             missing = [p for p in self.participants if not self.answered_for.get(p)]
@@ -239,35 +292,47 @@ class PlantSimulatorNode(Node):
         outcome = {"status": status, "reason": reason, "steps": self.steps_run,
                    "wall_time_s": repr(self.wall), "mode": self.mode}
         if status == "ok":
-            self.diag.report("ok", "run complete", t, **outcome)
+            self.diag.report("ok", "run complete", t, force=True, **outcome)
+            self.get_logger().info(f"run complete: {self.steps} steps, {self.wall:.1f} s wall")
         else:
             self.diag.report("error",
                              f"{'lockstep timeout' if status == 'timeout' else status}: {reason}",
-                             t, **outcome)
-            self.get_logger().error(f"run ended ({status}): {reason}")
+                             t, force=True, **outcome)
+            log = self.get_logger().warning if status == "interrupted" else self.get_logger().error
+            log(f"run ended ({status}): {reason}")
         if self.on_done is not None:
             self.on_done()
 
 
 def _run(node: PlantSimulatorNode):
-    """As its own process: wait until every participant listens, then run the scenario once."""
-    waited = time.monotonic()
-    while rclpy.ok() and not node.participants_listening():
-        rclpy.spin_once(node, timeout_sec=0.1)
-        if time.monotonic() - waited > 5.0:
-            node.get_logger().info(f"waiting for the participants {node.participants} to "
-                                   "subscribe to state")
-            waited = time.monotonic()
-    if node.recorders:
+    """As its own process: wait until every participant is there (forever, or
+    ``wait_timeout_s``), saying every 5 s who is missing, then run the scenario once."""
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    began = said = time.monotonic()
+    while node.context.ok() and not node.done:
+        missing = node.missing()
+        if not missing:
+            break
+        executor.spin_once(timeout_sec=0.1)
+        now = time.monotonic()
+        if node.wait_timeout > 0.0 and now - began > node.wait_timeout:
+            node.stop("timeout", f"before the first state: {', '.join(missing)} did not come "
+                      f"within wait_timeout_s = {node.wait_timeout:g} s")
+        elif now - said > 5.0:
+            node.get_logger().info(f"waiting for {', '.join(missing)} (for {now - began:.0f} s)")
+            said = now
+    if node.recorders and not node.done:
         # the participants' publishers must reach the recorders too, which the plant cannot
         # see: give that discovery the time it takes on one host (docs/recording.md)
         settle = time.monotonic() + 1.0
-        while rclpy.ok() and time.monotonic() < settle:
-            rclpy.spin_once(node, timeout_sec=0.05)
-    node.start()
-    while rclpy.ok() and not node.done:
-        rclpy.spin_once(node, timeout_sec=0.1)
-    node.get_logger().info(f"run ended: {node.status} {node.reason}".strip())
+        while node.context.ok() and time.monotonic() < settle:
+            executor.spin_once(timeout_sec=0.05)
+    if not node.done:
+        node.start()
+    while node.context.ok() and not node.done:
+        executor.spin_once(timeout_sec=0.1)
+    executor.remove_node(node)
 
 
 def main(args: list[str] | None = None) -> int:

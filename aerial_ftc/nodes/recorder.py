@@ -38,6 +38,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -123,8 +124,8 @@ class RecorderNode(Node):
         compress = declare(self, "compress", True,
                            "zstd-compress the MCAP chunks (as ros2 bag does)", read_only=True)
         self.flush_period = declare(self, "flush_period_s", 1.0, "wall time between two flushes "
-                                    "to the file; a crash loses at most this much (s)", low=0.01,
-                                    high=600.0)
+                                    "to the file; a crash loses at most this much (s); acts at "
+                                    "once", low=0.01, high=600.0, live=self._set_flush_period)
         drain = declare(self, "drain_period_s", 0.02, "wall time between two passes that take the "
                         "waiting messages (s)", low=0.001, high=1.0, read_only=True)
         self.path = Path(path)
@@ -149,9 +150,31 @@ class RecorderNode(Node):
         self.discover()
         self.create_timer(0.1, self.discover)
         self.create_timer(drain, self.drain)
-        self.create_timer(self.flush_period, self.flush)
+        self.flush_timer = self.create_timer(self.flush_period, self.flush)
+        #: the bag is complete: run_node stops spinning and closes it (Ctrl-C, or the run's end)
+        self.finished = False
+        if declare(self, "stop_on_run_end", True, "close the bag and exit when the plant "
+                   "simulator reports the run ended (its outcome on /diagnostics)"):
+            self.create_subscription(DiagnosticArray, "/diagnostics", self.on_diagnostics, 10)
         self.get_logger().info(f"recording {len(self.topic_names)} topics to {self.path} "
                                f"({storage})")
+
+    def on_diagnostics(self, msg: DiagnosticArray) -> None:
+        """The plant's outcome (a status of the plant_simulator with the key ``status``): the
+        run is over; what is still in flight arrives within half a second, then the bag closes."""
+        for status in msg.status:
+            if status.name.startswith("plant_simulator") and any(
+                    kv.key == "status" for kv in status.values):
+                outcome = next(kv.value for kv in status.values if kv.key == "status")
+                self.get_logger().info(f"the run ended ({outcome}): closing the bag")
+                self.create_timer(0.5, lambda: setattr(self, "finished", True))
+                return
+
+    def _set_flush_period(self, seconds: float) -> None:
+        self.flush_period = seconds
+        if getattr(self, "flush_timer", None) is not None:
+            self.destroy_timer(self.flush_timer)
+            self.flush_timer = self.create_timer(seconds, self.flush)
 
     # --- topics
     def discover(self) -> int:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import faulthandler
 import json
+import os
 import resource
 import signal
 import sys
@@ -204,23 +205,51 @@ def cmd_sim(args) -> int:
         result = simulate(scenario, progress=_progress_bar(scenario.name))
     write_run(result, out, figures=not args.no_figures, series=args.save_series)
     _summary(result, out)
-    return 0 if result.status is Status.OK else 1
+    return exit_code(result.status)
+
+
+def exit_code(status: Status) -> int:
+    """0: the run completed ok; 130: interrupted (Ctrl-C); 1: diverged, lost, timeout or
+    failsafe (README, "Exit codes")."""
+    return {Status.OK: 0, Status.INTERRUPTED: 130}.get(status, 1)
 
 
 def ros_sim(argv: list[str] | None = None) -> int:
-    """``ros2 run aerial_ftc sim [aerial-ftc sim options] [--ros-args ...]``."""
-    argv = sys.argv[1:] if argv is None else argv
+    """``ros2 run aerial_ftc sim [aerial-ftc sim options] [--ros-args ...]``. Without ``--out``
+    each run writes a fresh directory, ``runs/ros_sim/YYYYMMDD_HHMMSS`` under the current
+    directory, and says so; an existing ``--out`` is overwritten only with ``--force``."""
+    argv = sys.argv[1:] if argv is None else list(argv)
     if "--ros-args" in argv:
         argv = argv[:argv.index("--ros-args")]
-    if "--out" not in argv:
-        argv = [*argv, "--out", "runs/ros_sim", "--force"]
+    if not any(a == "--out" or a.startswith("--out=") for a in argv):
+        base = Path("runs") / "ros_sim"
+        stamp = time.strftime("%Y%m%d_%H%M%S")
+        out, n = base / stamp, 1
+        while out.exists():                 # two runs in one second
+            n += 1
+            out = base / f"{stamp}_{n}"
+        print(f"aerial-ftc: writing to {out} (--out DIR to choose)", file=sys.stderr)
+        argv = [*argv, "--out", str(out)]
     return main(["sim", *argv])
 
 
 def _output_dir(out: Path, force: bool) -> Path:
+    """``--out``, created before anything runs. A file, a directory this user cannot write, or
+    (without ``force``) a directory that is not empty is refused with one line, exit code 2."""
+    if out.exists() and not out.is_dir():
+        raise ConfigError("", f"--out {out} is {'a file' if out.is_file() else 'not a directory'}")
+    nearest = next(p for p in (out, *out.parents) if p.exists())     # what mkdir starts from
+    if not nearest.is_dir():
+        raise ConfigError("", f"--out {out}: {nearest} is a file")
+    if not os.access(nearest, os.R_OK | os.W_OK | os.X_OK):
+        raise ConfigError("", f"--out {out} is not writable" + (
+            "" if nearest == out else f" (this user cannot create it in {nearest})"))
     if out.exists() and any(out.iterdir()) and not force:
         raise FileExistsError(f"{out} exists and is not empty; pass --force to overwrite it")
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:              # a read-only file system, a race with another writer
+        raise ConfigError("", f"--out {out} is not writable: {exc.strerror}") from None
     return out
 
 
@@ -381,16 +410,19 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_check(args) -> int:
+    """Each file in turn: ok, or what is wrong with it (and on to the next). Exit code 2 if any
+    file is bad, as for every refused input."""
     failed = 0
     for path in args.files:
         try:
             s = load_scenario(scenario_path(path))
-            print(f"{path}: ok ({s.name}: {s.duration:g} s at dt {s.dt:g} s, {s.plant.model}, "
-                  f"{s.controller.type})")
         except ConfigError as exc:
             failed += 1
             print(f"{path}: {exc}", file=sys.stderr)
-    return 1 if failed else 0
+            continue
+        print(f"{path}: ok ({s.name}: {s.duration:g} s at dt {s.dt:g} s, {s.plant.model}, "
+              f"{s.controller.type})")
+    return 2 if failed else 0
 
 
 if __name__ == "__main__":

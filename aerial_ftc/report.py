@@ -14,13 +14,19 @@ the last digit.
 
 from __future__ import annotations
 
+import struct
 from collections import defaultdict
+from io import BytesIO
 from pathlib import Path
 
 import yaml
+import zstandard
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
-from mcap.reader import NonSeekingReader
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, Message, Schema
+from mcap.stream_reader import breakup_chunk
 from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import Reader, ReaderError
 from std_msgs.msg import String
@@ -49,7 +55,7 @@ def read_run(path: Path, scenario_file: Path | None = None) -> RunResult:
     if missing:
         raise BagError(f"{path}: no messages on {', '.join(missing)}, needed to rebuild the run "
                        f"(the bag has {', '.join(sorted(topics)) or 'no topics'}); record the "
-                       "topics of DESIGN §4 (aerial-ftc sim records them all)")
+                       "topics of docs/ros.md, Topics (aerial-ftc sim records them all)")
     scenario = _scenario(path, found, messages, scenario_file)
     series, counts = {}, {}
     for topic, name in wanted.items():
@@ -137,15 +143,24 @@ def _read(path: Path) -> tuple[dict[str, str], dict[str, list[bytes]]]:
     if not path.exists():
         raise BagError(f"{path}: no such bag (give a bag directory with metadata.yaml, or its "
                        ".mcap or .db3 file)")
-    if path.is_dir() and (path / "metadata.yaml").exists():
+    files = [path] if path.is_file() else sorted(path.glob("*.mcap"),
+                                                 key=lambda f: (len(f.name), f.name))
+    # an MCAP bag cut short has no footer, whether metadata.yaml was written or not: rosbags
+    # needs the footer, the record reader does not
+    if path.is_dir() and (path / "metadata.yaml").exists() and not any(map(_cut, files)):
         return _read_rosbags(path)
-    files = [path] if path.is_file() else sorted(path.glob("*.mcap"))
     if not files:
         raise BagError(f"{path}: holds no bag (no metadata.yaml and no .mcap file)")
     if files[0].suffix != ".mcap":
         raise BagError(f"{path}: a {files[0].suffix or 'plain'} file without the bag's "
                        "metadata.yaml; give the bag directory")
-    return _read_mcap(files[0])
+    types, messages = {}, defaultdict(list)
+    for file in files:
+        _read_mcap(file, types, messages)
+    if not any(messages.values()):
+        raise BagError(f"{path}: no messages: the file holds no complete message (cut before "
+                       "its first chunk ends, or nothing was recorded)")
+    return types, messages
 
 
 def _read_rosbags(path: Path):
@@ -166,25 +181,57 @@ def _read_rosbags(path: Path):
     return types, messages
 
 
-def _read_mcap(file: Path):
-    """An MCAP file record by record, also one without its summary and footer (a recorder
-    killed before it closed the bag): everything up to the last complete record."""
-    types, messages = {}, defaultdict(list)
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+_RECORD = struct.Struct("<BQ")          # an MCAP record's opcode and the length of its body
+_FOOTER = _RECORD.size + 20             # the footer record: two offsets and a CRC
+_READ = {Opcode.CHUNK: lambda stream, _: breakup_chunk(Chunk.read(stream), validate_crc=True),
+         Opcode.MESSAGE: lambda stream, length: [Message.read(stream, length)],
+         Opcode.SCHEMA: lambda stream, _: [Schema.read(stream)],
+         Opcode.CHANNEL: lambda stream, _: [Channel.read(stream)]}
+
+
+def _cut(file: Path) -> bool:
+    """Whether an MCAP file lacks its footer and closing magic (a writer killed before it
+    closed the file, or a copy cut short)."""
+    tail = len(MCAP_MAGIC) + _FOOTER
+    with file.open("rb") as f:
+        f.seek(max(0, file.stat().st_size - tail))
+        end = f.read()
+    return file.stat().st_size < len(MCAP_MAGIC) + tail or not (
+        end[0] == Opcode.FOOTER and end.endswith(MCAP_MAGIC))
+
+
+def _read_mcap(file: Path, types: dict, messages: dict) -> None:
+    """Every complete message of an MCAP file, into ``types`` and ``messages``: the file is
+    read as a stream of records, up to its footer or to the first record it does not hold
+    whole (a file cut short: the writer killed, a copy interrupted). A chunk counts whole or
+    not at all: its compressed bytes decode only whole, and its CRC is checked."""
     if file.stat().st_size == 0:
         raise BagError(f"{file}: the file is empty")
+    schemas, channels = {}, {}
     with file.open("rb") as f:
-        try:
-            for schema, channel, message in NonSeekingReader(f).iter_messages(log_time_order=False):
-                types[channel.topic] = schema.name if schema else ""
-                messages[channel.topic].append(message.data)
-        except (McapError, EOFError, ValueError) as exc:
-            if not any(messages.values()):
-                raise BagError(f"{file}: not a readable MCAP bag "
-                               f"({type(exc).__name__}: {exc})") from None
-            # the end of a file cut short by a crash: keep what came before it
-    if not any(messages.values()):
-        raise BagError(f"{file}: the bag holds no messages")
-    return types, messages
+        if not MCAP_MAGIC.startswith(f.read(len(MCAP_MAGIC))):
+            raise BagError(f"{file}: not a readable MCAP bag (it does not start with the MCAP "
+                           "magic bytes)")
+        while len(head := f.read(_RECORD.size)) == _RECORD.size:
+            opcode, length = _RECORD.unpack(head)
+            body = f.read(length)
+            if opcode == Opcode.FOOTER or len(body) < length:
+                return
+            if opcode not in _READ:                 # indexes, statistics: the report needs none
+                continue
+            try:
+                records = _READ[opcode](ReadDataStream(BytesIO(body)), length)
+            except (McapError, ValueError, struct.error, zstandard.ZstdError):
+                return                              # a damaged record ends the file as a cut does
+            for record in records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record.name
+                elif isinstance(record, Channel):
+                    channels[record.id] = record.topic
+                    types[record.topic] = schemas.get(record.schema_id, "")
+                elif record.channel_id in channels:
+                    messages[channels[record.channel_id]].append(record.data)
 
 
 def _match(topics, names) -> dict[str, str]:

@@ -195,7 +195,7 @@ def test_the_documented_example_plant_flies_from_the_cli(tmp_path):
     env.pop("PYTHONPATH")                       # my_plants no longer on the path
     bad = subprocess.run([sys.executable, "-m", "aerial_ftc", "check", str(scenario)],
                          capture_output=True, text=True, env=env, cwd=ROOT)
-    assert bad.returncode == 1
+    assert bad.returncode == 2          # bad input
     assert "plant.model: cannot load the plant 'my_plants:DraggedQuadrotor'" in bad.stderr
 
 

@@ -57,7 +57,7 @@ def test_bad_scenario_is_named_and_nothing_runs(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "faults[0].schedule[0][1]: must be <= 1" in err
     assert not (tmp_path / "out").exists()
-    assert main(["check", str(bad), str(CONTROLLER)]) == 1
+    assert main(["check", str(bad), str(CONTROLLER)]) == 2      # bad input
 
 
 def test_diverged_run_still_writes_metrics(tmp_path):

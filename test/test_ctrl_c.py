@@ -60,7 +60,8 @@ def _interrupt(proc) -> str:
         return proc.communicate(timeout=GUARD_S)[0]
     except subprocess.TimeoutExpired:
         os.killpg(proc.pid, signal.SIGKILL)
-        raise AssertionError(f"{proc.args} did not end after Ctrl-C: {proc.communicate()[0]}")
+        text = proc.communicate()[0]
+        raise AssertionError(f"{proc.args} did not end after Ctrl-C: {text}") from None
 
 
 def _start(cmd, env, **kw):

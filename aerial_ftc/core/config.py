@@ -1,18 +1,23 @@
-"""Checked reading of configuration mappings (scenario files, gains).
+"""Checked reading of configuration files and mappings (scenario files, gains).
 
 Every reader takes the dotted path of the field it reads, so an error names the field,
 says what is wrong and what is accepted, e.g.
-``plant.mass: must be > 0 (kg), got -1.0``.
+``plant.mass: must be > 0 (kg), got -1.0``. :func:`read_yaml` reads every configuration file
+by the rules of docs/scenarios.md ("The file"): UTF-8, no anchors, aliases, merge keys nor
+duplicate keys, and ``1e9`` a number.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
 
 class ConfigError(ValueError):
@@ -24,6 +29,85 @@ class ConfigError(ValueError):
     def __init__(self, field: str, message: str) -> None:
         self.field = field
         super().__init__(f"{field}: {message}" if field else message)
+
+
+class _Loader(yaml.SafeLoader):
+    """YAML 1.1 safe loading, stricter where a configuration file gains nothing from the
+    freedom: an anchor or alias (a few lines of aliases expand to gigabytes, the "billion
+    laughs") and a merge key are refused, a duplicate key is an error where YAML keeps the
+    last, and ``1e9`` is a number where YAML 1.1 wants ``1.0e+9``."""
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        event = self.peek_event()
+        if isinstance(event, yaml.AliasEvent) or event.anchor is not None:
+            sign = "*" if isinstance(event, yaml.AliasEvent) else "&"
+            raise ConfigError("", f"{_where(event.start_mark)}: YAML anchors and aliases are not "
+                              f"accepted ({sign}{event.anchor}); write the value out")
+        return super().compose_node(parent, index)
+
+    def construct_mapping(self, node: Any, deep: bool = False) -> Any:
+        seen: dict[Any, Any] = {}
+        for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                raise ConfigError("", f"{_where(key_node.start_mark)}: YAML merge keys (<<) are "
+                                  "not accepted; write the keys out")
+            key = self.construct_object(key_node, deep=True)
+            try:
+                first = seen.setdefault(key, key_node.start_mark)
+            except TypeError:           # an unhashable key: the constructor names it
+                continue
+            if first is not key_node.start_mark:
+                raise ConfigError("", f"{_where(key_node.start_mark)}: duplicate key {key!r} "
+                                  f"(first at line {first.line + 1})")
+        return super().construct_mapping(node, deep=deep)
+
+
+# an exponent without a dot or without a sign (1e9, 3e0, 1.5e3): YAML 1.1 reads them as strings
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."))
+
+
+def _where(mark: Any) -> str:
+    return f"{mark.name}, line {mark.line + 1}"
+
+
+def read_yaml(path: str | Path, what: str = "file") -> Any:
+    """The YAML document of the file at ``path`` (``what`` names it in errors: ``scenario
+    file``), read by :func:`parse_yaml`; a :class:`ConfigError` says what is wrong with the
+    file: missing, a directory, unreadable, not UTF-8."""
+    path = Path(path)
+    if path.is_dir():
+        raise ConfigError("", f"{what} {path} is a directory, not a file")
+    if not path.exists():
+        raise ConfigError("", f"{what} {path} does not exist")
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError("", f"{what} {path} cannot be read: {exc.strerror}") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        utf16 = " (it looks like UTF-16)" if data[:2] in (b"\xff\xfe", b"\xfe\xff") else ""
+        raise ConfigError("", f"{path} is not UTF-8 text: byte {exc.start} is "
+                          f"{data[exc.start:exc.start + 1]!r}{utf16}; save it as UTF-8") from None
+    return parse_yaml(text, str(path))
+
+
+def parse_yaml(text: str, source: str) -> Any:
+    """The YAML document in ``text`` (``source`` names it in errors: a file, a topic), by the
+    rules of :class:`_Loader`; a :class:`ConfigError` says where it is not valid YAML."""
+    loader = _Loader(text)
+    loader.name = source
+    try:
+        return loader.get_single_data()
+    except yaml.YAMLError as exc:
+        raise ConfigError("", f"{source} is not valid YAML: {exc}") from None
+    except RecursionError:
+        raise ConfigError("", f"{source} nests its lists or mappings too deeply") from None
+    finally:
+        loader.dispose()
 
 
 def join(path: str, key: str | int) -> str:
@@ -54,8 +138,11 @@ def mapping(value: Any, path: str, allowed: Iterable[str] | None = None,
 
 
 def number(value: Any, path: str, *, low: float | None = None, high: float | None = None,
-           low_open: bool = False, high_open: bool = False, unit: str = "") -> float:
-    """A finite real number, optionally inside a range (closed unless ``*_open``)."""
+           low_open: bool = False, high_open: bool = False, unit: str = "",
+           physical: tuple[float, float] | None = None) -> float:
+    """A finite real number, optionally inside a range (closed unless ``*_open``) and inside
+    ``physical``, the closed range of values a real vehicle has (docs/scenarios.md, "Bounds"):
+    outside it no run means anything, and the float math of the run breaks."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ConfigError(path, f"must be a number, got {type(value).__name__} {value!r}")
     value = float(value)
@@ -68,6 +155,9 @@ def number(value: Any, path: str, *, low: float | None = None, high: float | Non
     if high is not None and (value >= high if high_open else value > high):
         raise ConfigError(path, f"must be {'<' if high_open else '<='} {high:g}{suffix}, "
                           f"got {value:g}")
+    if physical is not None and not physical[0] <= value <= physical[1]:
+        raise ConfigError(path, f"must be in [{physical[0]:g}, {physical[1]:g}]{suffix}, the "
+                          f"physical range (docs/scenarios.md, Bounds), got {value:g}")
     return value
 
 

@@ -102,17 +102,21 @@ class PlantConfig:
                                   "(docs/architecture.md says how to write a plant)") from None
         values: dict[str, Any] = {}
         defaults = base.as_mapping() if base is not None else {**TABLE1, **REALISM}
+        # the values a real vehicle has, from a 1 g micro drone to a 1 t lifter (docs/scenarios.md,
+        # Bounds): outside them the float math of a run breaks (a mass of 1e-300 kg divides by 0)
+        physical = {"mass": (1e-3, 1e3), "arm_length": (1e-3, 10.0), "inertia": (1e-7, 1e3),
+                    "gravity": (0.0, 100.0), "yaw_coefficient": (1e-4, 1.0),
+                    "lift_max": (1e-3, 1e4), "motor_tau": (0.0, 1.0), "drag": (0.0, 1e3)}
         for key in (*TABLE1, *REALISM):
             field_path, given = cfg.join(path, key), v.get(key, defaults[key])
             if key in ("inertia", "drag"):
                 values[key] = tuple(cfg.vector(given, field_path, 3, low=0.0,
-                                               low_open=key == "inertia",
-                                               unit=_UNITS[key]).tolist())
-            elif key == "motor_tau":
-                values[key] = cfg.number(given, field_path, low=0.0, high=1.0, unit="s")
+                                               low_open=key == "inertia", unit=_UNITS[key],
+                                               physical=physical[key]).tolist())
             else:
-                values[key] = cfg.number(given, field_path, low=0.0, low_open=key != "gravity",
-                                         unit=_UNITS[key])
+                values[key] = cfg.number(given, field_path, low=0.0,
+                                         low_open=key not in ("gravity", "motor_tau"),
+                                         unit=_UNITS[key], physical=physical[key])
         # the lags the plant can fly (its first, the default); a nominal model may believe any
         lags = getattr(factory, "motor_lags", MOTOR_LAGS)
         lag_path = cfg.join(path, "motor_lag")

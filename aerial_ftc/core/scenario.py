@@ -14,7 +14,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from . import config as cfg
 from .arm import SwingingLink
@@ -31,6 +30,13 @@ TOP_KEYS = ("name", "description", "duration", "dt", "seed", "plant", "nominal",
             "observer")
 #: the fly-away criterion's default: a run whose vehicle is this far from the reference is lost
 GEOFENCE_M = 5.0
+#: the range of dt (s): below a microsecond the float time grid loses its steps
+DT_RANGE = (1e-6, 0.1)
+#: the most steps (duration / dt) a run may have: 2.8 h at the default dt of 1 ms
+MAX_STEPS = 10_000_000
+#: float64 numbers a run keeps per step, its series (measured: 89 with the ANFTSM controller and
+#: the adaptive observer, 71 with PID and none); about 0.7 kB, 7 GB at MAX_STEPS
+NUMBERS_PER_STEP = 89
 
 
 @dataclass(frozen=True)
@@ -162,12 +168,7 @@ class Scenario:
 def load_scenario(path: str | Path, **overrides: Any) -> Scenario:
     """Read and validate a scenario YAML file; ``overrides`` replace top-level fields."""
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError("", f"scenario file {path} does not exist")
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ConfigError("", f"{path} is not valid YAML: {exc}") from None
+    raw = cfg.read_yaml(path, "scenario file")
     if not isinstance(raw, dict):
         raise ConfigError("", f"{path} must hold a mapping of scenario fields")
     raw.update({k: v for k, v in overrides.items() if v is not None})
@@ -179,8 +180,15 @@ def parse_scenario(raw: dict[str, Any]) -> Scenario:
     raw = copy.deepcopy(raw)
     cfg.mapping(raw, "", TOP_KEYS, required=("duration",))
     duration = cfg.number(raw["duration"], "duration", low=0.0, low_open=True, unit="s")
-    dt = cfg.number(raw.get("dt", 0.001), "dt", low=0.0, high=0.1, low_open=True, unit="s")
+    dt = cfg.number(raw.get("dt", 0.001), "dt", low=0.0, high=0.1, low_open=True, unit="s",
+                    physical=DT_RANGE)
     steps = duration / dt
+    if steps > MAX_STEPS:
+        gigabytes = steps * NUMBERS_PER_STEP * 8 / 1e9
+        raise ConfigError("duration", f"{duration:g} s at dt = {dt:g} s is {steps:.3g} steps, more "
+                          f"than the {MAX_STEPS:.0e} a run may have: a run keeps about "
+                          f"{NUMBERS_PER_STEP} numbers per step ({NUMBERS_PER_STEP * 8} bytes), "
+                          f"{gigabytes:.3g} GB for this one; shorten duration or raise dt")
     if abs(steps - round(steps)) > 1e-6 * steps:
         raise ConfigError("duration", f"must be a whole number of steps dt={dt:g} s, "
                           f"got {duration:g} s")

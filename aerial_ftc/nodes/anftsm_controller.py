@@ -137,6 +137,8 @@ class ControllerNode(Node):
         for p in params:
             loop, _, gain = p.name.partition(".")
             if gain and isinstance(section.get(loop), dict) and gain in section[loop]:
+                if len(p.value) != len(section[loop][gain]):
+                    continue            # the length check of params.declare names it
                 section[loop][gain] = list(p.value)
         if section == cfg.as_mapping(self.config):
             return SetParametersResult(successful=True)

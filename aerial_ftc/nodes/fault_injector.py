@@ -3,9 +3,10 @@
 Publishes ``fault/injected`` (ground truth, what the plant applies), answering every sample
 of sim time (``/clock``, published with each state) with the value at that time. The fault is
 either the scenario's schedule (eq. 32/33, the 15 % step at 7 s, ...) or the constant ``rho``
-parameter. Services: ``~/inject`` starts the
-schedule now (or applies ``rho`` when the scenario has none), ``~/clear`` makes every channel
-healthy. ``rho`` is refused outside [0, 1], with the reason.
+parameter. Services: ``~/inject`` applies ``rho`` from the next step when it is set (any
+channel above 0), replacing the schedule, and otherwise starts the schedule now; ``~/clear``
+makes every channel healthy. ``rho`` takes integers too ([1, 0, 0]); it is refused outside
+[0, 1] or without exactly 3 values, with the reason.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from geometry_msgs.msg import Vector3Stamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
@@ -24,6 +26,10 @@ from ..core.loop import GridRows
 from ..core.scenario import Scenario
 from . import cdr, convert
 from .params import declare, run_node, scenario_of
+
+#: the services keep every request: with the default depth of 10, a burst of calls (a script
+#: calling ~/inject in a loop) lost all but the 10 newest before the executor took them
+SERVICE_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
 
 
 class FaultInjectorNode(Node):
@@ -35,8 +41,9 @@ class FaultInjectorNode(Node):
         self.has_schedule = any(np.any(
             self.profiles.block(np.linspace(0, s.duration, 2001))["rho"] > 0, axis=0))
         self.rho = declare(self, "rho", [0.0, 0.0, 0.0], "constant loss of effectiveness of roll, "
-                           "pitch, yaw applied by ~/inject when the scenario has no fault schedule "
-                           "(each in [0, 1])", low=0.0, high=1.0)
+                           "pitch, yaw (each in [0, 1]): when any is above 0, ~/inject applies it "
+                           "from the next step in place of the scenario's schedule; all 0: "
+                           "~/inject starts the schedule", low=0.0, high=1.0, read_only=False)
         autostart = declare(self, "autostart", True, "run the scenario's fault schedule from t = 0 "
                             "(its times absolute, as in the scenario file)", read_only=True)
         self.add_on_set_parameters_callback(self.on_parameters)
@@ -49,8 +56,8 @@ class FaultInjectorNode(Node):
         self.outputs = convert.outputs(self.fault_out)
         # it answers every sample of sim time: /clock, which the plant publishes with each state
         convert.subscribe(self, ClockMsg, "/clock", lambda data: (cdr.clock(data),), self.on_clock)
-        self.create_service(Trigger, "~/inject", self.on_inject)
-        self.create_service(Trigger, "~/clear", self.on_clear)
+        self.create_service(Trigger, "~/inject", self.on_inject, qos_profile=SERVICE_QOS)
+        self.create_service(Trigger, "~/clear", self.on_clear, qos_profile=SERVICE_QOS)
 
     def on_parameters(self, params: list[Parameter]) -> SetParametersResult:
         for p in params:
@@ -63,7 +70,7 @@ class FaultInjectorNode(Node):
                 if bad:
                     return SetParametersResult(successful=False, reason=f"rho must be in [0, 1] "
                                                f"(0 healthy, 1 channel lost), got {values}")
-                self.rho = values
+                self.rho = [float(v) for v in values]
         return SetParametersResult(successful=True)
 
     def value(self, t: float) -> list[float]:
@@ -84,12 +91,13 @@ class FaultInjectorNode(Node):
         self.diag.report(*self._status, self.now)
 
     def on_inject(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        if self.has_schedule:
+        if self.has_schedule and not any(self.rho):
             self.mode, self.t0 = "schedule", self.now
             response.message = f"fault schedule started at t = {self.now:.3f} s"
         else:
             self.mode = "constant"
-            response.message = f"constant fault rho = {self.rho} applied at t = {self.now:.3f} s"
+            response.message = (f"constant fault rho = {self.rho} applied from the step after "
+                                f"t = {self.now:.3f} s")
         response.success, self._reported = True, None
         return response
 

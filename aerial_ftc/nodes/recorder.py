@@ -287,6 +287,8 @@ class RecorderNode(Node):
     def close(self) -> dict[str, Any]:
         """Take what is left, write the index and metadata.yaml; returns the bag's path,
         storage, messages per topic and size in bytes."""
+        if not hasattr(self, "closed"):     # refused in __init__ (an existing bag): nothing open
+            return {}
         if self.closed:
             return self.summary
         self.drain()

@@ -1,0 +1,186 @@
+"""Issue 10 in a ROS user's hands: a parameter that says "set" acts (or is refused as read-only),
+the plant waits for its participants whatever starts first and whoever else listens, and the
+controller does not trust what arrives. Each node alone over real topics, in its own domain."""
+
+import math
+from pathlib import Path
+
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from nav_msgs.msg import Odometry
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from sensor_msgs.msg import JointState
+
+from aerial_ftc.core.scenario import load_scenario
+from aerial_ftc.nodes import convert
+from aerial_ftc.nodes.anftsm_controller import ControllerNode
+from aerial_ftc.nodes.plant_simulator import PlantSimulatorNode
+from aerial_ftc.nodes.recorder import RecorderNode
+
+ROOT = Path(__file__).resolve().parent.parent
+CONTROLLER = ROOT / "config" / "scenarios" / "paper_controller.yaml"
+HOVER = 1.121 * 9.8 / 4
+
+
+def state(t, quaternion=None, z=0.5):
+    msg = convert.odometry(convert.stamp(t), [0.0, 0.0, z] + [0.0] * 9)
+    if quaternion is not None:
+        o = msg.pose.pose.orientation
+        o.x, o.y, o.z, o.w = quaternion
+    return msg
+
+
+@pytest.fixture
+def controller(bench):
+    s = load_scenario(CONTROLLER)
+    node = bench.add(ControllerNode(s, context=bench.context, parameter_overrides=[
+        Parameter("state_timeout_s", value=0.0)]))
+    bench.listen(JointState, "rotor_lifts")
+    bench.listen(DiagnosticArray, "/diagnostics")
+    pub = bench.publisher(Odometry, "state")
+    bench.connected(pub)
+    return node, pub
+
+
+def _statuses(bench, level):
+    return [st for a in bench.received["/diagnostics"] for st in a.status if st.level == level]
+
+
+def _answer(bench, pub, msg):
+    n = len(bench.received["rotor_lifts"])
+    pub.publish(msg)
+    assert bench.spin_until(lambda: len(bench.received["rotor_lifts"]) > n)
+    return list(bench.received["rotor_lifts"][-1].effort)
+
+
+def _writable(node):
+    return sorted(name for name, p in node._parameters.items()
+                  if not node.describe_parameter(name).read_only and name != "use_sim_time")
+
+
+def test_every_writable_controller_parameter_is_one_that_acts(controller):
+    node, _ = controller
+    gains = [n for n in _writable(node) if "." in n]
+    assert len(gains) >= 10
+    assert [n for n in _writable(node) if "." not in n] == [
+        "failsafe_thrust_ratio", "geofence_m", "state_timeout_s", "use_fault_estimate"]
+    refused = node.set_parameters([Parameter("control_period_s", value=0.002)])[0]
+    assert not refused.successful and "read-only" in refused.reason
+
+
+def test_the_failsafe_turned_on_in_flight_takes_over(bench, controller):
+    """state_timeout_s off at start, set to 0.05 s while running: with no state coming, the
+    failsafe's equal lifts follow -- at the ratio set live."""
+    node, pub = controller
+    _answer(bench, pub, state(0.0))
+    assert node.set_parameters([Parameter("failsafe_thrust_ratio", value=0.8)])[0].successful
+    assert node.set_parameters([Parameter("state_timeout_s", value=0.05)])[0].successful
+    assert bench.spin_until(lambda: list(bench.received["rotor_lifts"][-1].effort)
+                            == pytest.approx([0.8 * HOVER] * 4), timeout=30.0)
+    assert node.failsafe
+    assert node.exit_code() == 1
+    # and turned off again: no more failsafe lifts once the states are back
+    assert node.set_parameters([Parameter("state_timeout_s", value=0.0)])[0].successful
+    assert node.stale_timer is None
+    _answer(bench, pub, state(0.001))
+    assert not node.failsafe
+
+
+def test_a_geofence_and_the_estimate_switch_set_live_act_at_the_next_state(bench, controller):
+    node, pub = controller
+    node.on_estimate((0, 0), (0.5, 0.5, 0.5))
+    with_estimate = _answer(bench, pub, state(0.0, z=0.2))
+    assert node.set_parameters([Parameter("use_fault_estimate", value=False)])[0].successful
+    node.controller.reset()
+    without = _answer(bench, pub, state(0.0, z=0.2))
+    assert with_estimate != pytest.approx(without)
+    assert node.set_parameters([Parameter("geofence_m", value=0.1)])[0].successful
+    lifts = _answer(bench, pub, state(0.001, z=0.2))        # 0.2 m off the 0.3 m reference z
+    assert node.lost and lifts == pytest.approx([0.95 * HOVER] * 4)
+
+
+def test_array_parameters_take_integers_and_name_a_wrong_length(controller):
+    node, _ = controller
+    ok = node.set_parameters([Parameter("attitude.xi2", value=[2, 2, 2])])[0]
+    assert ok.successful, ok.reason
+    assert list(node.get_parameter("attitude.xi2").value) == [2.0, 2.0, 2.0]
+    short = node.set_parameters([Parameter("attitude.xi2", value=[2.0, 2.0])])[0]
+    assert not short.successful and short.reason == "attitude.xi2 needs 3 values, got 2"
+
+
+@pytest.mark.parametrize("quaternion", [(0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 5.0),
+                                        (0.0, 0.0, 0.0, math.nan)])
+def test_a_state_whose_orientation_is_no_unit_quaternion_is_rejected(bench, controller,
+                                                                      quaternion):
+    node, pub = controller
+    good = _answer(bench, pub, state(0.0))
+    held = _answer(bench, pub, state(0.001, quaternion))
+    assert held == good                           # the last safe command, held
+    errors = _statuses(bench, DiagnosticStatus.ERROR)
+    assert bench.spin_until(lambda: any("no unit quaternion" in e.message
+                                        for e in _statuses(bench, DiagnosticStatus.ERROR)),
+                            timeout=10.0), errors
+
+
+def test_a_fault_estimate_out_of_range_is_clamped_and_reported(bench, controller):
+    node, pub = controller
+    node.on_estimate((0, 0), (1.0, 1.2, 0.0))
+    lifts = _answer(bench, pub, state(0.0))
+    assert all(math.isfinite(v) and 0.0 <= v <= 7.0 for v in lifts)
+    node.on_estimate((0, 0), (math.nan, 0.0, 0.0))
+    assert node.rho_hat == [1.0, 1.2, 0.0]              # the non-finite one dropped
+    assert bench.spin_until(lambda: any("clamped" in w.message for w in
+                                        _statuses(bench, DiagnosticStatus.WARN)), timeout=10.0)
+    assert bench.spin_until(lambda: any("fault_estimate rejected" in e.message for e in
+                                        _statuses(bench, DiagnosticStatus.ERROR)), timeout=10.0)
+
+
+def plant(bench, **params):
+    s = load_scenario(CONTROLLER, duration=0.05)
+    return bench.add(PlantSimulatorNode(s, context=bench.context, parameter_overrides=[
+        Parameter(k, value=v) for k, v in params.items()]))
+
+
+def test_a_plant_started_first_waits_and_its_step_timeout_counts_from_the_first_state(bench):
+    node = plant(bench, step_timeout_s=0.01)
+    assert node.missing() == ["controller", "fault_injector", "observer"]
+    # far longer than its step timeout, nobody there: no timeout, no run
+    bench.spin_until(lambda: node.done, timeout=0.5)
+    assert not node.done and not node.started
+    assert node.set_parameters([Parameter("step_timeout_s", value=2.5)])[0].successful
+    assert node.step_timeout == 2.5
+    assert node.set_parameters([Parameter("mode", value="realtime")])[0].successful is False
+
+
+def test_a_topic_echo_is_no_participant_and_the_participants_are_found_by_what_they_do(bench):
+    node = plant(bench)
+    bench.probe.create_subscription(Odometry, "state", lambda _: None, QoSProfile(depth=10))
+    bench.spin_until(lambda: node.state_out.pub.get_subscription_count() >= 1)
+    assert "controller" in node.missing() and "observer" in node.missing()
+    s = load_scenario(CONTROLLER)
+    bench.add(ControllerNode(s, context=bench.context))
+    assert bench.spin_until(lambda: "controller" not in node.missing(), timeout=20.0)
+    assert "observer" in node.missing()
+
+
+def test_the_plant_waits_for_a_recorder_that_reads_every_topic(bench, tmp_path):
+    node = plant(bench, recorders=1, participants=["controller"])
+    s = load_scenario(CONTROLLER)
+    bench.add(ControllerNode(s, context=bench.context))
+    assert bench.spin_until(lambda: node.missing() == ["1 recorder(s)"], timeout=20.0)
+    bench.add(RecorderNode(str(tmp_path / "bag"), context=bench.context))
+    assert bench.spin_until(lambda: not node.missing(), timeout=20.0)
+
+
+def test_the_plant_exit_code_says_how_the_run_ended(bench):
+    node = plant(bench)
+    assert node.exit_code() == 130             # nothing ran yet
+    node.interrupt()
+    assert node.done and node.status == "interrupted" and node.exit_code() == 130
+    other = plant(bench)
+    other.stop("timeout", "test")
+    assert other.exit_code() == 1
+    done = plant(bench)
+    done.stop("ok", "")
+    assert done.exit_code() == 0

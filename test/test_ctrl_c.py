@@ -104,11 +104,13 @@ def test_ctrl_c_to_the_nodes_as_separate_processes_closes_the_bag(tmp_path, doma
     recorder = _start([str(BIN / "recorder"), "--ros-args", "-p", f"bag:={bag}"], env,
                       process_group=0)
     group = {"process_group": recorder.pid}
-    plant = _start([str(BIN / "plant_simulator"), *args, "-p", "recorders:=1"], env, **group)
-    others = [_start([str(BIN / n), *args], env, **group)
-              for n in ("anftsm_controller", "fault_observer", "fault_injector")]
-    procs = [recorder, plant, *others]
+    procs = [recorder]
     try:
+        plant = _start([str(BIN / "plant_simulator"), *args, "-p", "recorders:=1"], env, **group)
+        procs.append(plant)
+        for n in ("anftsm_controller", "fault_observer", "fault_injector"):
+            procs.append(_start([str(BIN / n), *args], env, **group))
+        others = procs[2:]
         _wait_for_data(bag, procs)
     finally:
         os.killpg(recorder.pid, signal.SIGINT)

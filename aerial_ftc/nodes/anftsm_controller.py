@@ -74,7 +74,8 @@ class ControllerNode(Node):
         self.surface_out = convert.Topic(self, TwistStamped, "controller/sliding_surface")
         self.gain_out = convert.Topic(self, AccelStamped, "controller/adaptive_gain")
         self.outputs = convert.outputs(self.lifts_out, self.surface_out, self.gain_out)
-        convert.subscribe(self, Odometry, "state", cdr.odometry, self.on_state)
+        convert.subscribe(self, Odometry, "state", cdr.odometry, self.on_state,
+                          convert.STATE_QOS)
         convert.subscribe(self, Vector3Stamped, "fault_estimate", cdr.vector, self.on_estimate)
         self.reference_source = declare_choice(self, "reference_source", "scenario",
                                                ("scenario", "topic"),

@@ -27,6 +27,11 @@ ROTORS = ["rotor_1", "rotor_2", "rotor_3", "rotor_4"]
 #: every data topic: reliable and deep enough that lockstep never drops a sample
 DATA_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                       depth=100)
+#: what the controller and the observer read ``state`` with: the newest state only. In lockstep
+#: there is never more than one in flight (the plant waits for the answers); in real time a
+#: stall must not leave a backlog of stale states to work through (docs/ros.md, QoS)
+STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                       depth=1)
 #: the name of the arm's joint in ``arm/joint_states``
 ARM_JOINT = "arm_joint"
 #: latched setpoints (the reference): the last one reaches late joiners

@@ -99,14 +99,23 @@ def _flight(scenario, series, counts, found, messages) -> RunResult:
                       hold=hold)
 
 
+#: the KeyValue key of the controller's failsafe reports on /diagnostics (docs/ros.md)
+FAILSAFE_KEY = "failsafe"
+
+
 def _failsafe(found, messages) -> str | None:
     """The first failsafe report of the controller on /diagnostics, if any."""
     if "diagnostics" not in found:
         return None
     for data in messages[found["diagnostics"]]:
         for st in deserialize_message(data, DiagnosticArray).status:
+            # by key: the controller's failsafe reports carry ``failsafe`` (stale, geofence)
+            if st.level == DiagnosticStatus.ERROR and any(kv.key == FAILSAFE_KEY
+                                                          for kv in st.values):
+                return st.message
+            # bags recorded before the key existed: the message of the controller's report
             if (st.level == DiagnosticStatus.ERROR and "failsafe" in st.message
-                    and "controller" in st.name):
+                    and "controller" in st.name and not st.values):
                 return st.message
     return None
 

@@ -52,6 +52,42 @@ def test_every_node_runs_as_its_own_process_with_the_params_file(tmp_path, domai
     assert run.metrics["status"] == "ok" and run.metrics["steps"] == 300
 
 
+def test_the_plant_started_first_waits_for_the_others_and_then_flies(tmp_path, domain_id):
+    """Start-up order does not matter: the plant alone first, for longer than its step timeout
+    (until it has said twice whom it waits for), the participants later."""
+    raw = yaml.safe_load((ROOT / "config" / "scenarios" / "paper_controller.yaml").read_text())
+    raw["duration"] = 0.2
+    scenario = tmp_path / "short.yaml"
+    scenario.write_text(yaml.safe_dump(raw))
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id),
+           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    args = ["--ros-args", "--params-file", str(ROOT / "config" / "sim.yaml"),
+            "-p", f"scenario:={scenario}"]
+    # wait_timeout_s: a guard against a hang (the default waits forever), not a deadline
+    plant = subprocess.Popen([str(BIN / "plant_simulator"), *args, "-p", "step_timeout_s:=0.5",
+                              "-p", "wait_timeout_s:=120.0"],
+                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    others = []
+    try:
+        seen = []
+        for line in plant.stdout:       # until it says it waits, and then once more, 5 s later
+            seen.append(line)
+            if "waiting for controller, observer, fault_injector (for 5 s)" in line:
+                break
+        else:
+            raise AssertionError("".join(seen))
+        others = [subprocess.Popen([str(BIN / n), *args], env=env, stdout=subprocess.PIPE,
+                                   stderr=subprocess.STDOUT, text=True) for n in NODES]
+        out = "".join(seen) + plant.communicate(timeout=120)[0]
+    finally:
+        for p in others + [plant]:
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+            p.communicate(timeout=30)
+    assert plant.returncode == 0, out
+    assert "run complete: 200 steps" in out and "timeout" not in out, out
+
+
 def test_a_node_without_its_scenario_says_what_to_do(domain_id):
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id)}
     out = subprocess.run([str(BIN / "anftsm_controller"), "--ros-args", "-p",

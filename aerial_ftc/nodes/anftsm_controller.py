@@ -178,7 +178,7 @@ class ControllerNode(Node):
         now = self.get_clock().now().seconds_nanoseconds()
         self.send_lifts(now, self.failsafe_lifts)
         self.diag.report("error", "state stale: failsafe descent, equal lifts",
-                         convert.seconds(now), failsafe="stale", age_s=f"{age:.2f}",
+                         convert.seconds(now), log=False, failsafe="stale", age_s=f"{age:.2f}",
                          state_timeout_s=self.state_timeout)
 
     def on_estimate(self, stamp: tuple[int, int], values: tuple[float, ...]) -> None:
@@ -229,7 +229,7 @@ class ControllerNode(Node):
             self.lost = self.failsafe = self.ever_failsafe = True
             self.send_lifts(stamp, self.failsafe_lifts)
             self.diag.report("error", "left the geofence: failsafe descent (latched)", t,
-                             failsafe="geofence", geofence_m=self.geofence)
+                             log=False, failsafe="geofence", geofence_m=self.geofence)
             return
         lifts = self.controller.update(t, y, ref, self.rho_hat if self.use_estimate else None)
         self.last_lifts = list(lifts)

@@ -218,9 +218,13 @@ class Diagnostics:
         self.pending: DiagnosticArray | None = None
         self.timer = None
 
-    def report(self, level: str, message: str, t: float, force: bool = False,
+    def report(self, level: str, message: str, t: float, force: bool = False, log: bool = True,
                **values: Any) -> None:
+        """``log``: an ERROR also goes to the node's log (once per change of message, at most
+        once a second), unless the caller logs it itself."""
         key = (level, message)
+        if log and not force and level == "error" and key != self.last:
+            self.node.get_logger().error(message, throttle_duration_sec=1.0)
         if key == self.last and t - self.last_time < self.period and not force:
             return
         self.last, self.last_time = key, t

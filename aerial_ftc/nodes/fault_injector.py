@@ -58,6 +58,10 @@ class FaultInjectorNode(Node):
         convert.subscribe(self, ClockMsg, "/clock", lambda data: (cdr.clock(data),), self.on_clock)
         self.create_service(Trigger, "~/inject", self.on_inject, qos_profile=SERVICE_QOS)
         self.create_service(Trigger, "~/clear", self.on_clear, qos_profile=SERVICE_QOS)
+        self.get_logger().info(f"fault injection on {s.name}: "
+                               + ("the scenario's schedule from t = 0" if self.mode == "schedule"
+                                  else "healthy until ~/inject")
+                               + "; answers each /clock sample with fault/injected")
 
     def on_parameters(self, params: list[Parameter]) -> SetParametersResult:
         for p in params:

@@ -67,6 +67,10 @@ class FaultObserverNode(Node):
         if arm is not None:
             self.create_subscription(JointState, "arm/joint_states", self.on_joint,
                                      convert.DATA_QOS)
+        self.get_logger().info(f"{kind} observer on {s.name}: answers each state with "
+                               f"fault_estimate (period {period:g} s"
+                               + (", the arm's joint state measured" if arm is not None else "")
+                               + ")")
 
     def on_joint(self, msg: JointState) -> None:
         t = convert.seconds((msg.header.stamp.sec, msg.header.stamp.nanosec))

@@ -568,7 +568,8 @@ def _faults_figure(view) -> Figure:
 
 
 def _internals_figure(view) -> Figure:
-    # s in velocity units, D̂ in acceleration units, as the ROS topics carry them (DESIGN.md §4)
+    # s in velocity units, D̂ in acceleration units, as the ROS topics carry them
+    # (docs/ros.md, Topics)
     rows = [(key, text, units) for key, text, units in (
         ("sliding_surface", "sliding surface $s$", ("m/s", "rad/s")),
         ("adaptive_gain", r"adaptive gain $\hat D$", ("m/s²", "rad/s²"))) if key in view.series]

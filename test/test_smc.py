@@ -39,7 +39,8 @@ def test_reaching_laws_stay_finite_up_to_1e3(literal):
 
 
 def test_literal_reaching_law_is_unusable_as_the_paper_prints_it():
-    """DESIGN §3 fact 2: in the paper's y channel at t = 0, e = -0.5 gives s = -23.9 and a
+    """A measured fact of the paper's equations: in its y channel at t = 0, e = -0.5 gives
+    s = -23.9 and a
     control of order 1e10 N; the closed loop with the literal law diverges at once."""
     e = -0.5
     s0 = 10 * e + 50 * abs(e) ** 1.4 * np.sign(e)
@@ -72,7 +73,8 @@ def test_sliding_variable_reaches_zero_in_finite_time_then_the_error_converges()
 
 
 def test_decoupled_plant_with_table_2_gains_reproduces_the_measured_facts():
-    """DESIGN §3 fact 3: all six channels settle in 0.6-1.2 s, D-hat reaches about 66, the
+    """A measured fact of the paper's equations: all six channels settle in 0.6-1.2 s, D-hat
+    reaches about 66, the
     peak virtual force about 130 N (odd reaching law, noise on)."""
     s = load_scenario(CONTROLLER, duration=10.0).with_overrides(plant={"model": "decoupled"},
                                                                 controller={"type": "anftsm"})

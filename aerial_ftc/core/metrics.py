@@ -1,4 +1,4 @@
-"""Flight metrics of a batch of runs, accumulated block by block (DESIGN.md §5).
+"""Flight metrics of a batch of runs, accumulated block by block (docs/metrics.md).
 
 A batch simulation holds N runs along a trailing run axis and produces 30,000 steps, too
 many to keep; :class:`MetricsAccumulator` takes the samples block by block and keeps only
@@ -359,7 +359,7 @@ class MetricsAccumulator:
             ``result()[j]`` has the keys ``events``, ``settling_time_s``,
             ``fault_recovery_time_s``, ``max_deviation_m``, ``rmse``, ``iae``,
             ``chattering_N_per_s``, ``saturation_fraction`` and ``fault_estimation``
-            (definitions in DESIGN.md §5). Times in s, position errors in m, angles in rad,
+            (definitions in docs/metrics.md). Times in s, position errors in m, angles in rad,
             lifts in N; None where a metric is undefined: never settled or recovered, no
             valid sample in a window, an input not given.
         """

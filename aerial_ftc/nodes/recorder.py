@@ -1,7 +1,7 @@
 """``recorder``: the configured topics to a rosbag2 bag (version 9, MCAP or sqlite3), via
 rosbags.
 
-The default topics (those of DESIGN §4, plus ``ground_truth/state``, ``scenario`` and, for
+The default topics (those of docs/ros.md, Topics, plus ``ground_truth/state``, ``scenario`` and, for
 flights, ``mocap/pose``, ``imu/data`` and ``motor_commands``) are
 subscribed raw at start, with the QoS the nodes offer, so a run started after the recorder is
 recorded from its first message; any other configured topic is subscribed as soon as a
@@ -45,7 +45,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from . import bag_writer, cdr
 from .params import declare, declare_choice, run_node
 
-#: the topics recorded by default: DESIGN §4, the true state and the scenario
+#: the topics recorded by default: docs/ros.md, Topics, the true state and the scenario
 DEFAULT_TOPICS = ["state", "reference", "rotor_lifts", "fault_estimate", "disturbance_estimate",
                   "fault/injected", "ground_truth/state", "ground_truth/disturbance",
                   "controller/sliding_surface", "controller/adaptive_gain", "/diagnostics",

@@ -184,3 +184,18 @@ def test_the_plant_exit_code_says_how_the_run_ended(bench):
     done = plant(bench)
     done.stop("ok", "")
     assert done.exit_code() == 0
+
+
+def test_diagnostics_come_at_most_ten_times_a_second_whatever_changes(bench, controller):
+    """States alternating between two conditions (tracking, rejected) at every step: the node's
+    /diagnostics stay within 10 per second of wall time (the last change still sent)."""
+    import time
+    node, pub = controller
+    start = time.monotonic()
+    for k in range(200):
+        _answer(bench, pub, state(0.001 * k, (0.0, 0.0, 0.0, 5.0) if k % 2 else None))
+    assert bench.spin_until(lambda: bench.received["/diagnostics"]
+                            and "no unit quaternion"
+                            in bench.received["/diagnostics"][-1].status[0].message, timeout=10.0)
+    elapsed = time.monotonic() - start
+    assert 2 <= len(bench.received["/diagnostics"]) <= 10.0 * elapsed + 2

@@ -198,7 +198,8 @@ def test_fly_runs_bridge_observer_and_controller_and_commands_the_motors(bench, 
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             # as from a terminal: a suite started in the background (nohup, &)
                             # ignores SIGINT, and a child inherits that
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+                            process_group=0)        # its own group: Ctrl-C reaches all of it
     try:
         bench.listen(Float64MultiArray, "motor_commands")
         bench.listen(JointState, "rotor_lifts")
@@ -226,7 +227,7 @@ def test_fly_runs_bridge_observer_and_controller_and_commands_the_motors(bench, 
         lifts = list(bench.received["rotor_lifts"][-1].effort)
         assert max(lifts) - min(lifts) < 1e-12
     finally:
-        proc.send_signal(signal.SIGINT)
+        os.killpg(proc.pid, signal.SIGINT)        # as a terminal: the bag writer gets it too
         try:
             # a guard against a hang, not a deadline: a loaded 2-core machine took over 30 s
             out = proc.communicate(timeout=120)[0]

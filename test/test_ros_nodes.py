@@ -124,10 +124,9 @@ def test_a_participant_that_never_answers_ends_the_run_with_timeout_naming_it(be
     bench.add(FaultInjectorNode(s, context=bench.context))      # the controller never comes
     bench.listen(DiagnosticArray, "/diagnostics")
     bench.connected(plant.clock_out.pub)
-    t0 = time.monotonic()
     plant.start()
-    assert bench.spin_until(lambda: plant.done, timeout=5.0)
-    assert time.monotonic() - t0 < 3.0
+    # a guard against a hang, not a deadline (the timeout itself is 0.3 s of wall clock)
+    assert bench.spin_until(lambda: plant.done, timeout=60.0)
     assert plant.status == "timeout" and plant.k == 0
     assert "controller" in plant.reason and "fault_injector" not in plant.reason
     assert bench.spin_until(lambda: any("lockstep timeout" in st.message

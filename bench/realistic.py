@@ -162,7 +162,7 @@ def main(which: list[str], plant_model: str | None = None, joint_states: bool = 
         on += ", the arm's joint state measured"
     sensor = {"joint_states": True} if joint_states else None
     if "family" in which:
-        family = {p.stem: on_plant(load_scenario(p, sensor=sensor), plant_model)
+        family = {p.stem: told(on_plant(load_scenario(p, sensor=sensor), plant_model))
                   for p in sorted(SCENARIOS.glob("realistic_*.yaml"))}
         table(f"The realistic scenario family{on}", family)
     if "observer" in which:

@@ -199,3 +199,14 @@ def test_diagnostics_come_at_most_ten_times_a_second_whatever_changes(bench, con
                             in bench.received["/diagnostics"][-1].status[0].message, timeout=10.0)
     elapsed = time.monotonic() - start
     assert 2 <= len(bench.received["/diagnostics"]) <= 10.0 * elapsed + 2
+
+
+def test_a_new_run_from_t_0_starts_the_controller_afresh(bench, controller):
+    """A plant started again against running participants: the controller's state (D-hat,
+    filters) from the last run does not carry over."""
+    node, pub = controller
+    first = _answer(bench, pub, state(0.0, z=0.2))
+    for k in range(1, 50):
+        _answer(bench, pub, state(0.001 * k, z=0.2))
+    again = _answer(bench, pub, state(0.0, z=0.2))
+    assert again == first

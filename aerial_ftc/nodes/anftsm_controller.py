@@ -15,6 +15,7 @@ and a controlled descent at (1 - ratio) g -- at 100 Hz, and reports ERROR until 
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -104,6 +105,7 @@ class ControllerNode(Node):
                                 live=lambda v: setattr(self, "geofence", v))
         self.lost = False               # latched: the vehicle left the geofence
         self.ever_failsafe = False      # the exit code says whether the failsafe took over
+        self.last_t = -math.inf         # scenario time of the last state (s)
         if declare(self, "publish_scenario", False, "publish the scenario, latched, on `scenario`, "
                    "so a bag of the flight holds it (the plant simulator does this in simulation)",
                    read_only=True):
@@ -160,6 +162,10 @@ class ControllerNode(Node):
         elif seconds <= 0.0 and self.stale_timer is not None:
             self.destroy_timer(self.stale_timer)
             self.stale_timer = None
+            if self.failsafe and not self.lost:
+                self.failsafe = False
+                self.get_logger().info("stale-state failsafe turned off: no failsafe lifts "
+                                       "until states come")
 
     def _set_failsafe_ratio(self, ratio: float) -> None:
         self.failsafe_lifts = [ratio * self.hover_lift] * 4
@@ -209,6 +215,13 @@ class ControllerNode(Node):
         if self.t0 is None:
             self.t0 = t
         t -= self.t0
+        # a new run (a plant started again): time back at 0 after later states
+        if t < self.last_t and t <= 0.5 * self.period:
+            self.get_logger().info(f"state time went back ({self.last_t:.3f} s -> {t:.3f} s): "
+                                   "a new run, the controller starts again")
+            self.controller.reset()
+            self.rho_hat = [0.0, 0.0, 0.0]
+        self.last_t = t
         if not convert.unit_quaternion(pose[3:7]):
             self.send_lifts(stamp, self.last_lifts)
             self.diag.report("error", "state rejected: its orientation is no unit quaternion "

@@ -18,6 +18,7 @@ velocity is dropped and reported on /diagnostics.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from geometry_msgs.msg import Vector3Stamped
@@ -49,6 +50,7 @@ class FaultObserverNode(Node):
         period = declare(self, "control_period_s", s.dt, "the interval between two states (s): "
                          "the scenario's dt in simulation, the mocap period on hardware",
                          low=1e-5, high=0.1, read_only=True)
+        self.period = period
         arm = s.measured_arm()
         self.observer = make_observer([s.observer], params, period, s.plant.model,
                                       [arm] if arm is not None else None)
@@ -56,6 +58,7 @@ class FaultObserverNode(Node):
         self.joints: list[tuple[int, tuple[float, float]]] = []
         # the last rotor_lifts: the command acting since the last state
         self.command: list[float] | None = None
+        self.last_t = -math.inf         # the stamp of the last state (s)
         self.diag = convert.Diagnostics(self, "fault estimation")
         self.rho_out = convert.Topic(self, Vector3Stamped, "fault_estimate")
         self.d_out = convert.Topic(self, Vector3Stamped, "disturbance_estimate")
@@ -106,6 +109,13 @@ class FaultObserverNode(Node):
     def on_state(self, stamp: tuple[int, int], pose: tuple[float, ...],
                  twist: tuple[float, ...]) -> None:
         t = convert.seconds(stamp)
+        # a new run (a plant started again): time back at 0 after later states
+        if t < self.last_t and t <= 0.5 * self.period:
+            self.get_logger().info(f"state time went back ({self.last_t:.3f} s -> {t:.3f} s): "
+                                   "a new run, the estimates start again")
+            self.observer.reset()
+            self.command, self.joints = None, []
+        self.last_t = t
         y = convert.state_from(pose, twist)
         if not convert.finite(y):
             self.diag.report("error", "non-finite state rejected; estimates held", t)

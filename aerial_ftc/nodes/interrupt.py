@@ -16,10 +16,12 @@ from contextlib import contextmanager
 
 
 @contextmanager
-def first_ctrl_c(stop: Callable[[], None], abandons: str) -> Iterator[None]:
+def first_ctrl_c(stop: Callable[[], None], abandons: str,
+                 doing: str = "stopping, keeping what ran") -> Iterator[None]:
     """Within the block, the first SIGINT calls ``stop()`` (which must only ask the run to end:
     it runs in the signal handler, between two Python bytecodes) and says so on stderr; the
-    second raises KeyboardInterrupt after saying it abandons ``abandons``. Outside the main
+    second raises KeyboardInterrupt after saying it abandons ``abandons``. ``doing``: what the
+    first one does, as the message says it. Outside the main
     thread (where Python delivers no signal) the block runs as it is."""
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -30,8 +32,8 @@ def first_ctrl_c(stop: Callable[[], None], abandons: str) -> Iterator[None]:
         nonlocal count
         count += 1
         if count == 1:
-            print(f"aerial-ftc: Ctrl-C: stopping, keeping what ran (Ctrl-C again abandons "
-                  f"{abandons})", file=sys.stderr, flush=True)
+            print(f"aerial-ftc: Ctrl-C: {doing} (Ctrl-C again abandons {abandons})",
+                  file=sys.stderr, flush=True)
             stop()
             return
         print(f"aerial-ftc: second Ctrl-C: abandoning {abandons}", file=sys.stderr, flush=True)

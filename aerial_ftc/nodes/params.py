@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import faulthandler
+import os
+import signal
 import sys
 from collections.abc import Callable
 from typing import Any
@@ -146,19 +149,38 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, *,
         print(f"error: {exc}", file=sys.stderr)
         rclpy.try_shutdown()
         return 2
-    stop = getattr(node, "interrupt", None) or (lambda: setattr(node, "finished", True))
+    interrupt = getattr(node, "interrupt", None)
+    stop = interrupt or (lambda: setattr(node, "finished", True))
+    doing = ("ending the run as interrupted" if interrupt is not None
+             else "closing the bag" if hasattr(node, "writer") else "shutting down")
     try:
-        with first_ctrl_c(stop, f"{node.get_name()}'s clean shutdown"):
+        with first_ctrl_c(stop, f"{node.get_name()}'s clean shutdown", doing):
             (spin or spin_node)(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        _shut_down(node)
+    return int(getattr(node, "exit_code", lambda: 0)())
+
+
+#: wall time the middleware gets to tear a node down before the process exits anyway
+SHUTDOWN_GUARD_S = 20.0
+
+
+def _shut_down(node: Node) -> None:
+    """Destroy the node (the recorder closes its bag here) and shut ROS down. A Ctrl-C now
+    aborts at once (SIGINT at its default: the main thread may be inside the middleware, where
+    no Python handler runs), and a teardown that hangs -- Fast DDS 3.2's participant teardown
+    can deadlock while other processes leave at the same moment (eProsima/Fast-DDS#6513) -- ends
+    the process after SHUTDOWN_GUARD_S, which faulthandler's own thread does without the GIL."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    with open(os.devnull, "w") as quiet:
+        faulthandler.dump_traceback_later(SHUTDOWN_GUARD_S, exit=True, file=quiet)
         try:
             node.destroy_node()
-        except KeyboardInterrupt:       # a second Ctrl-C while closing
-            pass
-        rclpy.try_shutdown()
-    return int(getattr(node, "exit_code", lambda: 0)())
+            rclpy.try_shutdown()
+        finally:
+            faulthandler.cancel_dump_traceback_later()
 
 
 def spin_node(node: Node) -> None:

@@ -177,6 +177,13 @@ class PlantSimulatorNode(Node):
         until the run is started)."""
         self.wall_start = time.perf_counter()
         self.started = True
+        for p in self.participants:        # two controllers answering at once: say so
+            answering = sorted({i.node_name for i in
+                                self.get_publishers_info_by_topic(PARTICIPANTS[p])})
+            if len(answering) > 1:
+                self.get_logger().warning(f"{len(answering)} nodes publish {PARTICIPANTS[p]} "
+                                          f"({', '.join(answering)}): the {p}'s answers may be "
+                                          "any of theirs")
         self.publish_state()
         if self.mode == "realtime":
             self.create_timer(self.dt, self.tick, clock=self.steady)

@@ -32,7 +32,11 @@ def test_every_node_runs_as_its_own_process_with_the_params_file(tmp_path, domai
         plant = subprocess.run([str(BIN / "plant_simulator"), *args, "-p", "recorders:=1"],
                                env=env, capture_output=True, text=True, timeout=120)
         assert plant.returncode == 0, plant.stdout + plant.stderr
-        assert "run complete: 300 steps" in plant.stdout + plant.stderr
+        said = plant.stdout + plant.stderr
+        assert "run complete: 300 steps" in said
+        # the outcome is logged once, and not as an error
+        assert said.count("run complete") == 1 and "run ended" not in said and "ERROR" not in said
+        assert "waits for controller, observer, fault_injector and 1 recorder(s)" in said
         # the recorder closes its bag and exits by itself when the plant reports the end
         recorded = recorder.communicate(timeout=60)[0]
     finally:

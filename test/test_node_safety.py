@@ -210,3 +210,18 @@ def test_a_new_run_from_t_0_starts_the_controller_afresh(bench, controller):
         _answer(bench, pub, state(0.001 * k, z=0.2))
     again = _answer(bench, pub, state(0.0, z=0.2))
     assert again == first
+
+
+def test_after_a_stall_the_controller_answers_the_newest_state_not_a_backlog(bench, controller):
+    """states keep coming while the controller is not spun (a stall): it then answers the
+    newest, and does not work through the stale ones (QoS keep last 1 on ``state``)."""
+    node, pub = controller
+    _answer(bench, pub, state(0.0))
+    n = len(bench.received["rotor_lifts"])
+    for k in range(1, 51):
+        pub.publish(state(0.001 * k))
+    newest = convert.stamp(0.05)
+    assert bench.spin_until(lambda: bench.received["rotor_lifts"][-1].header.stamp == newest,
+                            timeout=30.0)
+    bench.spin_until(lambda: False, timeout=0.2)            # nothing more is on its way
+    assert len(bench.received["rotor_lifts"]) - n < 10

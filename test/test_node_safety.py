@@ -225,3 +225,17 @@ def test_after_a_stall_the_controller_answers_the_newest_state_not_a_backlog(ben
                             timeout=30.0)
     bench.spin_until(lambda: False, timeout=0.2)            # nothing more is on its way
     assert len(bench.received["rotor_lifts"]) - n < 10
+
+
+def test_integers_given_at_start_for_doubles_are_taken_as_doubles(bench):
+    """``-p state_timeout_s:=1`` or ``rho:=[1, 0, 0]`` on the command line (integers in YAML or
+    on the command line are the common case): taken, not a traceback at start."""
+    from aerial_ftc.nodes.fault_injector import FaultInjectorNode
+    s = load_scenario(CONTROLLER)
+    node = bench.add(ControllerNode(s, context=bench.context, parameter_overrides=[
+        Parameter("state_timeout_s", value=1), Parameter("attitude.xi2", value=[2, 2, 2])]))
+    assert node.state_timeout == 1.0 and isinstance(node.state_timeout, float)
+    assert list(node.get_parameter("attitude.xi2").value) == [2.0, 2.0, 2.0]
+    injector = bench.add(FaultInjectorNode(s, context=bench.context, parameter_overrides=[
+        Parameter("rho", value=[1, 0, 0])]))
+    assert list(injector.get_parameter("rho").value) == [1.0, 0.0, 0.0]

@@ -100,3 +100,13 @@ def test_a_node_without_its_scenario_says_what_to_do(domain_id):
     assert out.returncode == 2
     assert "error: scenario file /nonexistent.yaml does not exist" in out.stderr
     assert "Traceback" not in out.stderr
+
+
+def test_a_parameter_of_the_wrong_type_at_start_says_so_without_a_traceback(domain_id):
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id)}
+    out = subprocess.run([str(BIN / "anftsm_controller"), "--ros-args", "-p",
+                          "scenario:=paper_controller", "-p", "state_timeout_s:=abc"], env=env,
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2
+    assert "error: Trying to set parameter 'state_timeout_s' to 'abc'" in out.stderr
+    assert "Traceback" not in out.stderr

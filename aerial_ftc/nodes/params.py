@@ -17,6 +17,7 @@ from rcl_interfaces.msg import (
     ParameterType,
     SetParametersResult,
 )
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -55,6 +56,7 @@ def declare(node: Node, name: str, default: Any, description: str, *,
     elif low is not None and high is not None:
         desc.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high),
                                                         step=0.0)]
+    _doubles_from_integers(node, name, desc.type)
     if writable:
         rules = _rules(node)
         if desc.type in (ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_DOUBLE_ARRAY):
@@ -64,6 +66,22 @@ def declare(node: Node, name: str, default: Any, description: str, *,
         if live is not None:
             rules.live[name] = live
     return node.declare_parameter(name, default, desc).value
+
+
+def _doubles_from_integers(node: Node, name: str, kind: int) -> None:
+    """An override from the command line or a params file (``-p state_timeout_s:=1``,
+    ``rho:=[1, 0, 0]``) gives integers where a double is declared: take them as doubles, as a
+    set does (rclpy would refuse the node's start with a traceback)."""
+    given = node._parameter_overrides.get(name)
+    if given is None:
+        return
+    if kind == ParameterType.PARAMETER_DOUBLE and given.type_ == Parameter.Type.INTEGER:
+        node._parameter_overrides[name] = Parameter(name, Parameter.Type.DOUBLE,
+                                                    float(given.value))
+    elif (kind == ParameterType.PARAMETER_DOUBLE_ARRAY
+          and given.type_ == Parameter.Type.INTEGER_ARRAY):
+        node._parameter_overrides[name] = Parameter(name, Parameter.Type.DOUBLE_ARRAY,
+                                                    [float(v) for v in given.value])
 
 
 class _Rules:
@@ -145,7 +163,7 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, *,
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = factory()
-    except (ConfigError, ValueError, FileExistsError) as exc:
+    except (ConfigError, ValueError, FileExistsError, ParameterException) as exc:
         print(f"error: {exc}", file=sys.stderr)
         rclpy.try_shutdown()
         return 2

@@ -45,7 +45,9 @@ class Bench:
         from aerial_ftc.nodes import convert
         return self.probe.create_publisher(kind, topic, qos or convert.DATA_QOS)
 
-    def spin_until(self, condition, timeout=5.0):
+    def spin_until(self, condition, timeout=30.0):
+        """Spin until ``condition()``; ``timeout``: a guard against a hang (generous: a busy
+        machine is slower, not wrong)."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             self.executor.spin_once(timeout_sec=0.01)

@@ -161,7 +161,7 @@ def test_a_run_killed_mid_way_leaves_a_complete_bag(tmp_path, domain_id):
     the bag, with everything the recorder had taken."""
     proc, bag, flushed = _start_run(tmp_path, domain_id)
     os.kill(proc.pid, signal.SIGKILL)
-    proc.wait(timeout=10)
+    proc.wait(timeout=60)
     proc.stderr.read()
     deadline = time.monotonic() + 30
     while not (bag / "metadata.yaml").exists() and time.monotonic() < deadline:
@@ -184,7 +184,7 @@ def test_a_recorder_killed_with_its_writer_leaves_a_readable_bag(tmp_path, domai
     reader and report read every message up to the last flush."""
     proc, bag, flushed = _start_run(tmp_path, domain_id)
     os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait(timeout=10)
+    proc.wait(timeout=60)
     assert not (bag / "metadata.yaml").exists()
     count = 0
     with open(next(bag.glob("*.mcap")), "rb") as f:

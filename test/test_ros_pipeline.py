@@ -60,6 +60,7 @@ def test_a_participant_that_never_answers_ends_the_launcher_run_with_timeout(dom
     from aerial_ftc.nodes.fault_injector import FaultInjectorNode
     monkeypatch.setattr(FaultInjectorNode, "on_clock", lambda self, stamp: None)
     s = load_scenario(CONTROLLER, duration=0.5)
-    r = run_ros(s, domain_id=domain_id, step_timeout_s=0.3)
+    # generous: the others answer in time even on a busy machine; only the injector never does
+    r = run_ros(s, domain_id=domain_id, step_timeout_s=3.0)
     assert r.status is Status.TIMEOUT
-    assert "no answer from fault_injector within 0.3 s" in r.metrics["status_reason"]
+    assert "no answer from fault_injector within 3 s" in r.metrics["status_reason"]

@@ -149,6 +149,7 @@ def example_plant(tmp_path, monkeypatch):
     sys.modules.pop("my_plants", None)
 
 
+@pytest.mark.slow
 def test_the_documented_example_plant_flies_in_the_core(example_plant, tmp_path):
     from aerial_ftc.core.backend import SCALAR
     from aerial_ftc.core.model import PlantParams, QuadrotorPlant, plant_factory

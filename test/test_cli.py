@@ -72,6 +72,7 @@ def test_diverged_run_still_writes_metrics(tmp_path):
     assert m["status"] == "diverged" and m["diverged_at_s"] > 2.0
 
 
+@pytest.mark.slow
 def test_bench_prints_its_numbers(tmp_path):
     out = subprocess.run([sys.executable, "-m", "aerial_ftc", "bench", "--runs", "4",
                           "--duration", "0.2", "--json", str(tmp_path / "b.json")],

@@ -3,12 +3,15 @@
 import json
 from pathlib import Path
 
+import pytest
+
 from aerial_ftc.compare import METHODS, compare, fmt, worst
 from aerial_ftc.core.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
+@pytest.mark.slow
 def test_compare_writes_the_table_and_the_overlays(tmp_path):
     s = load_scenario(ROOT / "config" / "scenarios" / "paper_controller.yaml", duration=8.0)
     table = compare(s, tmp_path, seeds=(1, 2), workers=2)
@@ -30,6 +33,7 @@ def test_worst_and_fmt():
     assert fmt(None) == "never" and fmt(0.0123, 100) == "1.23" and fmt(None, none="n/a") == "n/a"
 
 
+@pytest.mark.slow
 def test_compare_over_ros_records_a_bag_per_run_and_equals_the_core(tmp_path, domain_id,
                                                                      monkeypatch):
     monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id))

@@ -156,6 +156,7 @@ def test_fault_and_arm_windows_are_shaded_in_their_own_colours(shaded, plain):
         assert pixels_of(without, fault) < 1e-4 and pixels_of(without, arm) < 1e-4, name
 
 
+@pytest.mark.slow
 def test_the_same_run_gives_the_same_pixels_even_from_threads(tmp_path, shaded):
     run = make_run(internals=True)
     threads = [threading.Thread(target=write_run_figures, args=(run, tmp_path / f"thread{i}"))

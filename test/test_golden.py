@@ -5,6 +5,8 @@ import importlib.util
 import json
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -15,6 +17,7 @@ def _golden_module():
     return module
 
 
+@pytest.mark.slow
 def test_every_shipped_scenario_is_bit_identical_to_the_recorded_numbers():
     golden = _golden_module()
     recorded = json.loads(golden.GOLDEN.read_text())

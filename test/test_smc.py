@@ -86,6 +86,7 @@ def test_decoupled_plant_with_table_2_gains_reproduces_the_measured_facts():
     assert 110.0 < np.abs(r.series["u"][:, :3]).max() < 150.0
 
 
+@pytest.mark.slow
 def test_adaptive_gain_stays_bounded_under_noise_for_60s():
     s = load_scenario(CONTROLLER, duration=60.0, faults=[], arm=None, controller={"type": "anftsm"})
     r = simulate(s)

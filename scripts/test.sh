@@ -6,4 +6,5 @@ bash "$root/scripts/setup.sh"
 cd "$root"
 # ROS tests talk over DDS on loopback only; each test picks its own ROS domain (test/conftest.py)
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-exec .venv/bin/python -m pytest -q "$@"
+# one worker per core, at most 4 (pytest-xdist); each worker has a band of ROS domains of its own
+exec .venv/bin/python -m pytest -q --numprocesses=auto --maxprocesses=4 "$@"

@@ -7,13 +7,22 @@ import time
 import pytest
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-# domains 1..100, offset by the process id so parallel pytest runs never meet
+# domains 1..100: each pytest-xdist worker has a band of its own (workers never meet), offset
+# within it by the process id (so two pytest runs side by side seldom meet)
 _domains = itertools.count()
+
+
+def new_domain() -> int:
+    """A ROS domain for one test (or one module's fixture) that no other running test uses."""
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    worker = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0")[2:])
+    band = 100 // workers
+    return 1 + worker * band + (os.getpid() * 7 + next(_domains)) % band
 
 
 @pytest.fixture
 def domain_id():
-    return 1 + (os.getpid() * 7 + next(_domains)) % 100
+    return new_domain()
 
 
 class Bench:

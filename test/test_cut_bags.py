@@ -8,6 +8,7 @@ import struct
 from pathlib import Path
 
 import pytest
+from conftest import new_domain
 
 from aerial_ftc.cli import main
 from aerial_ftc.core.scenario import load_scenario
@@ -26,7 +27,7 @@ def bag(tmp_path_factory):
     s = load_scenario(CONTROLLER, duration=1.0)
     bag = tmp_path_factory.mktemp("run") / "bag"
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    result = run_ros(s, bag=bag, domain_id=201 + os.getpid() % 10)
+    result = run_ros(s, bag=bag, domain_id=new_domain())
     return bag, result
 
 

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from conftest import new_domain
 from mcap.reader import NonSeekingReader, make_reader
 from mcap_ros2.decoder import DecoderFactory
 
@@ -42,7 +43,7 @@ def recorded(tmp_path_factory):
         faults=[{"channel": "roll", "profile": "step", "schedule": [[0.3, 0.15]]}])
     bag = tmp_path_factory.mktemp("run") / "bag"
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    result = run_ros(s, bag=bag, domain_id=90 + os.getpid() % 9)
+    result = run_ros(s, bag=bag, domain_id=new_domain())
     return result, bag
 
 
@@ -247,7 +248,7 @@ def test_an_existing_bag_or_report_is_never_overwritten_without_force(recorded, 
 
     from aerial_ftc.nodes.recorder import RecorderNode
     context = Context()
-    rclpy.init(context=context, domain_id=99)
+    rclpy.init(context=context, domain_id=new_domain())
     try:
         with pytest.raises(FileExistsError, match="force"):
             RecorderNode(str(bag), context=context)

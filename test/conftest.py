@@ -64,6 +64,14 @@ class Bench:
                 return True
         return False
 
+    def answer(self, pub, msg, topic):
+        """Publish ``msg`` and spin until the node under test answers it on ``topic``; returns
+        that answer (the newest message there)."""
+        n = len(self.received[topic])
+        pub.publish(msg)
+        assert self.spin_until(lambda: len(self.received[topic]) > n), f"no answer on {topic}"
+        return self.received[topic][-1]
+
     def connected(self, pub, n=1):
         assert self.spin_until(lambda: pub.get_subscription_count() >= n), "discovery failed"
 

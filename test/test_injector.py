@@ -34,10 +34,8 @@ def injector(bench):
 
     def answer(t):
         """The injected fault the node answers the sample of sim time ``t`` with."""
-        n = len(bench.received["fault/injected"])
-        pub.publish(ClockMsg(clock=convert.stamp(t)))
-        assert bench.spin_until(lambda: len(bench.received["fault/injected"]) > n)
-        return convert.values_of(bench.received["fault/injected"][-1])
+        return convert.values_of(bench.answer(pub, ClockMsg(clock=convert.stamp(t)),
+                                              "fault/injected"))
 
     return node, answer
 

@@ -48,10 +48,7 @@ def _statuses(bench, level):
 
 
 def _answer(bench, pub, msg):
-    n = len(bench.received["rotor_lifts"])
-    pub.publish(msg)
-    assert bench.spin_until(lambda: len(bench.received["rotor_lifts"]) > n)
-    return list(bench.received["rotor_lifts"][-1].effort)
+    return list(bench.answer(pub, msg, "rotor_lifts").effort)
 
 
 def _writable(node):

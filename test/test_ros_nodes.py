@@ -91,10 +91,8 @@ def test_injector_services_change_the_injected_fault(bench):
     bench.connected(pub)
 
     def answer(t):
-        n = len(bench.received["fault/injected"])
-        pub.publish(ClockMsg(clock=convert.stamp(t)))
-        assert bench.spin_until(lambda: len(bench.received["fault/injected"]) > n)
-        return convert.values_of(bench.received["fault/injected"][-1])
+        return convert.values_of(bench.answer(pub, ClockMsg(clock=convert.stamp(t)),
+                                              "fault/injected"))
 
     assert answer(0.0) == [0.0, 0.0, 0.0]
     for service, expected in (("inject", [0.2, 0.0, 0.4]), ("clear", [0.0, 0.0, 0.0])):

@@ -14,15 +14,21 @@ BIN = Path(sys.executable).parent
 NODES = ("anftsm_controller", "fault_observer", "fault_injector")
 
 
-def test_every_node_runs_as_its_own_process_with_the_params_file(tmp_path, domain_id):
+def _short_run(tmp_path, domain_id, duration):
+    """(environment, ros args) of ``ros2 run aerial_ftc <node>`` with config/sim.yaml flying
+    paper_controller.yaml shortened to ``duration`` s, in the test's own ROS domain."""
     raw = yaml.safe_load((ROOT / "config" / "scenarios" / "paper_controller.yaml").read_text())
-    raw["duration"] = 0.3
+    raw["duration"] = duration
     scenario = tmp_path / "short.yaml"
     scenario.write_text(yaml.safe_dump(raw))
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id),
            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    args = ["--ros-args", "--params-file", str(ROOT / "config" / "sim.yaml"),
-            "-p", f"scenario:={scenario}"]
+    return env, ["--ros-args", "--params-file", str(ROOT / "config" / "sim.yaml"),
+                 "-p", f"scenario:={scenario}"]
+
+
+def test_every_node_runs_as_its_own_process_with_the_params_file(tmp_path, domain_id):
+    env, args = _short_run(tmp_path, domain_id, 0.3)
     bag = tmp_path / "bag"
     recorder = subprocess.Popen([str(BIN / "recorder"), "--ros-args", "-p", f"bag:={bag}"], env=env,
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -59,14 +65,7 @@ def test_every_node_runs_as_its_own_process_with_the_params_file(tmp_path, domai
 def test_the_plant_started_first_waits_for_the_others_and_then_flies(tmp_path, domain_id):
     """Start-up order does not matter: the plant alone first, for longer than its step timeout
     (until it has said twice whom it waits for), the participants later."""
-    raw = yaml.safe_load((ROOT / "config" / "scenarios" / "paper_controller.yaml").read_text())
-    raw["duration"] = 0.2
-    scenario = tmp_path / "short.yaml"
-    scenario.write_text(yaml.safe_dump(raw))
-    env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id),
-           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    args = ["--ros-args", "--params-file", str(ROOT / "config" / "sim.yaml"),
-            "-p", f"scenario:={scenario}"]
+    env, args = _short_run(tmp_path, domain_id, 0.2)
     # wait_timeout_s: a guard against a hang (the default waits forever), not a deadline
     plant = subprocess.Popen([str(BIN / "plant_simulator"), *args, "-p", "step_timeout_s:=0.5",
                               "-p", "wait_timeout_s:=120.0"],

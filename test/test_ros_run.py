@@ -64,10 +64,10 @@ def test_every_node_runs_as_its_own_process_with_the_params_file(tmp_path, domai
 
 def test_the_plant_started_first_waits_for_the_others_and_then_flies(tmp_path, domain_id):
     """Start-up order does not matter: the plant alone first, for longer than its step timeout
-    (until it has said twice whom it waits for), the participants later."""
+    (it has said whom it waits for after 5 s), the participants later."""
     env, args = _short_run(tmp_path, domain_id, 0.2)
     # wait_timeout_s: a guard against a hang (the default waits forever), not a deadline
-    plant = subprocess.Popen([str(BIN / "plant_simulator"), *args, "-p", "step_timeout_s:=0.5",
+    plant = subprocess.Popen([str(BIN / "plant_simulator"), *args, "-p", "step_timeout_s:=4.0",
                               "-p", "wait_timeout_s:=120.0"],
                              env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     others = []

@@ -40,6 +40,10 @@ from .params import declare, declare_choice, run_node, scenario_of
 #: participant -> the topic whose message answers a state
 PARTICIPANTS = {"controller": "rotor_lifts", "observer": "fault_estimate",
                 "fault_injector": "fault/injected"}
+#: wall time (s) the plant gives the participants' publishers to reach a separate recorder
+#: process before the first state (a discovery the plant cannot see): 1 s lost the controller's
+#: rotor_lifts once in four runs with two test workers beside it
+RECORDER_SETTLE_S = 3.0
 #: steps between two divergence checks (the core's criteria, vectorized, on the states sent)
 CHECK = 100
 
@@ -107,9 +111,14 @@ class PlantSimulatorNode(Node):
         # the scenario itself, latched: a bag of the run holds everything needed to report on it
         self.scenario_pub = self.create_publisher(String, "scenario", convert.LATCHED_QOS)
         self.scenario_pub.publish(String(data=yaml.safe_dump(s.raw, sort_keys=False)))
-        convert.subscribe(self, JointState, "rotor_lifts", cdr.efforts, self.on_lifts)
-        convert.subscribe(self, Vector3Stamped, "fault/injected", cdr.vector, self.on_fault)
-        convert.subscribe(self, Vector3Stamped, "fault_estimate", cdr.vector, self.on_estimate)
+        # the answers, per participant's answer topic (PARTICIPANTS)
+        self.answers_in = {
+            "rotor_lifts": convert.subscribe(self, JointState, "rotor_lifts", cdr.efforts,
+                                             self.on_lifts),
+            "fault/injected": convert.subscribe(self, Vector3Stamped, "fault/injected",
+                                                cdr.vector, self.on_fault),
+            "fault_estimate": convert.subscribe(self, Vector3Stamped, "fault_estimate",
+                                                cdr.vector, self.on_estimate)}
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         if self.mode == "lockstep":     # the step timeout, checked 20 times a second
             self.create_timer(0.05, self.check_timeout, clock=self.steady)
@@ -150,10 +159,28 @@ class PlantSimulatorNode(Node):
             short = self.recorders - len(every - taken)
             if short > 0:
                 absent.append(f"{short} recorder(s)")
+        if not absent and not self._matched():
+            absent.append("the matching of their subscriptions to this plant")
         return absent
 
+    def _matched(self) -> bool:
+        """Every participant and recorder seen in the graph is also matched, both ways: the
+        plant's publishers to their readers (at least as many matched readers as those need),
+        and each participant's answer to the plant's subscription. The graph shows an endpoint
+        before DDS has matched it, and a state or an answer sent before would be lost."""
+        on_state = sum(p in self.participants for p in ("controller", "observer")) + self.recorders
+        on_clock = ("fault_injector" in self.participants) + self.recorders
+        joints = (self.joint_out is None or self.joint_out.get_subscription_count()
+                  >= ("observer" in self.participants) + self.recorders)
+        answers = all(self.answers_in[PARTICIPANTS[p]].get_publisher_count() >= 1
+                      for p in self.participants)
+        return (joints and answers and self.state_out.pub.get_subscription_count() >= on_state
+                and self.clock_out.pub.get_subscription_count() >= on_clock
+                and all(t.pub.get_subscription_count() >= self.recorders
+                        for t in (self.truth_out, self.dist_out)))
+
     def participants_listening(self) -> bool:
-        """Every participant and recorder is there (:meth:`missing`) and matched."""
+        """Every participant and recorder is there and matched (:meth:`missing`)."""
         return not self.missing()
 
     @property
@@ -332,7 +359,7 @@ def _run(node: PlantSimulatorNode):
     if node.recorders and not node.done:
         # the participants' publishers must reach the recorders too, which the plant cannot
         # see: give that discovery the time it takes on one host (docs/recording.md)
-        settle = time.monotonic() + 1.0
+        settle = time.monotonic() + RECORDER_SETTLE_S
         while node.context.ok() and time.monotonic() < settle:
             executor.spin_once(timeout_sec=0.05)
     if not node.done:

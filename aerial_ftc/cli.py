@@ -24,6 +24,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import yaml
+
 from .compare import EXPERIMENTS, compare
 from .core.config import ConfigError
 from .core.controllers import CONTROLLERS
@@ -128,8 +130,15 @@ def _parser() -> argparse.ArgumentParser:
                        help="worker processes of the batch (default: one per CPU)")
     bench.add_argument("--json", type=Path, help="also write the numbers to this file")
     bench.add_argument("--ros", action="store_true",
-                       help="also run the scenario over ROS (lockstep, in-process) and report its "
-                            "real-time factor")
+                       help="also run the scenario over ROS: every node in one process (lockstep, "
+                            "not recording and recording), every node a process of its own as "
+                            "ros2 run starts them (lockstep, recording, and real time with its "
+                            "deadlines), and the latency of one hop between two processes")
+    bench.add_argument("--ros-duration", type=float,
+                       help="simulated seconds of each ROS run (default: the scenario's)")
+    bench.add_argument("--compare", metavar="REV",
+                       help="run REV's bench (a worktree of this repository) and then this tree's, "
+                            "with the same options, and print the ratios (docs/performance.md)")
     bench.set_defaults(func=cmd_bench)
 
     comp = sub.add_parser("compare",
@@ -313,6 +322,21 @@ BENCH_CASES = (("plant + cascaded PID + metrics", "pid", "none"),
 
 def cmd_bench(args) -> int:
     scenario = load_scenario(scenario_path(args.scenario))
+    if args.compare:
+        from .benchmarks import compare_commits
+        with tempfile.TemporaryDirectory() as tmp:
+            file = scenario_path(args.scenario).resolve()
+            if args.ros_duration is not None:     # REV's bench may not know --ros-duration
+                file = Path(tmp) / file.name
+                file.write_text(yaml.safe_dump({**scenario.raw, "duration": args.ros_duration},
+                                               sort_keys=False))
+            passed = ["--scenario", str(file), "--runs", str(args.runs), "--duration",
+                      str(args.duration), *(["--workers", str(args.workers)] if args.workers
+                                            else []), *(["--ros"] if args.ros else [])]
+            numbers = compare_commits(args.compare, passed, file, processes=args.ros)
+        if args.json:
+            args.json.write_text(json.dumps(numbers, indent=2) + "\n")
+        return 0
     numbers = {"scenario": scenario.name, "single": {}, "batch": {}}
     simulate(scenario.with_overrides(duration=1.0))     # warm-up (imports, caches)
     for label, controller, observer in BENCH_CASES:
@@ -341,9 +365,11 @@ def cmd_bench(args) -> int:
         from .launcher import (
             run_ros,  # rclpy only when a ROS backend runs: the core works without ROS
         )
+        ros_scenario = (scenario if args.ros_duration is None
+                        else scenario.with_overrides(duration=args.ros_duration))
         with tempfile.TemporaryDirectory() as tmp:
             for key, bag in (("ros", None), ("ros_recording", Path(tmp) / "bag")):
-                run = run_ros(scenario, bag=bag)
+                run = run_ros(ros_scenario, bag=bag)
                 m = run.metrics
                 numbers[key] = {"steps": m["steps"], "wall_s": m["wall_time_s"],
                                 "real_time_factor": m["real_time_factor"],
@@ -358,6 +384,7 @@ def cmd_bench(args) -> int:
                     numbers[key]["bag_messages"] = sum(r["messages"].values())
                     print(f"bag         : {sum(r['messages'].values())} messages, "
                           f"{r['size_bytes'] / 2**20:.1f} MiB")
+        _bench_processes(scenario_path(args.scenario), args.ros_duration, numbers)
     numbers["peak_memory_MiB"] = max(resource.getrusage(who).ru_maxrss
                                      for who in (resource.RUSAGE_SELF,
                                                  resource.RUSAGE_CHILDREN)) / 1024
@@ -365,6 +392,36 @@ def cmd_bench(args) -> int:
     if args.json:
         args.json.write_text(json.dumps(numbers, indent=2) + "\n")
     return 0
+
+
+def _bench_processes(scenario_file: Path, duration: float | None, numbers: dict) -> None:
+    """The bench's rows of nodes as separate processes (``ros2 run``): lockstep, recording, real
+    time with its deadlines, and one hop's latency per executor."""
+    from .benchmarks import hop_latency, separate_processes
+    for key, what, options in (("processes", "lockstep, not recording", {}),
+                               ("processes_recording", "lockstep, recording every topic",
+                                {"recording": True}),
+                               ("processes_realtime", "real time (the plant on the wall clock)",
+                                {"realtime": True})):
+        m = numbers[key] = separate_processes(scenario_file, duration=duration, **options)
+        realtime = options.get("realtime", False)
+        print(f"ROS {'real time' if realtime else 'lockstep'}: every node a process of its "
+              f"own, {what}: {m['steps']} steps in {m['wall_s']:.2f} s = "
+              f"{m['real_time_factor']:.2f}x real time")
+        if realtime:
+            print(f"deadlines   : {m['steps_late_over_dt']:.0f} of {m['realtime_steps']:.0f} steps "
+                  f"integrated more than dt late (lateness p50 {m['lateness_ms_p50']:.3f} ms, p99 "
+                  f"{m['lateness_ms_p99']:.3f}, max {m['lateness_ms_max']:.3f}); the controller's "
+                  f"answer came after the next step {m['answers_missed']:.0f} times (latency "
+                  f"p50 {m['answer_latency_ms_p50']:.3f} ms, p99 {m['answer_latency_ms_p99']:.3f}, "
+                  f"max {m['answer_latency_ms_max']:.3f}); stalls slipped the schedule by "
+                  f"{m['slipped_ms']:.1f} ms")
+    for kind in ("events", "single"):
+        h = numbers[f"hop_latency_{kind}"] = hop_latency(kind)
+        name = "EventsExecutor" if kind == "events" else "SingleThreadedExecutor"
+        print(f"one hop     : between two processes, {name}: p50 {h['p50_us']:.0f} us, p90 "
+              f"{h['p90_us']:.0f}, p99 {h['p99_us']:.0f}, max {h['max_us']:.0f} "
+              f"({h['hops']} hops)")
 
 
 def _seeds(text: str) -> tuple[int, ...]:

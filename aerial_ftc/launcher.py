@@ -9,14 +9,13 @@ returns a :class:`RunResult` built from what went over the topics, with the core
 from __future__ import annotations
 
 import gc
-import sys
 import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import Executor, SingleThreadedExecutor
+from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
@@ -27,6 +26,7 @@ from .core.scenario import Scenario
 from .core.simulate import RunResult
 from .nodes.anftsm_controller import ControllerNode
 from .nodes.convert import Tap
+from .nodes.executors import make_executor, spin_until
 from .nodes.fault_injector import FaultInjectorNode
 from .nodes.fault_observer import FaultObserverNode
 from .nodes.interrupt import first_ctrl_c
@@ -57,21 +57,6 @@ class Collector:
     @property
     def count(self) -> dict[str, int]:
         return {name: len(log) for name, log in self.logs.items()}
-
-
-def make_executor(context: Context) -> Executor:
-    """The EventsExecutor (about twice the SingleThreadedExecutor's lockstep rate here, see
-    docs/ros.md), or the SingleThreadedExecutor where rclpy has none."""
-    try:
-        from rclpy.experimental import EventsExecutor  # not in every rclpy
-    except ImportError:
-        return SingleThreadedExecutor(context=context)
-    # it enables faulthandler on sys.stderr, which need not be a real file (pytest, notebooks)
-    stderr, sys.stderr = sys.stderr, sys.__stderr__
-    try:
-        return EventsExecutor(context=context)
-    finally:
-        sys.stderr = stderr
 
 
 def run_ros(scenario: Scenario, *, progress: Callable[[float], None] | None = None,
@@ -138,14 +123,6 @@ def fly_plant(executor: Executor, plant: PlantSimulatorNode,
         spin_until(executor, finished)
     if progress is not None:
         progress(1.0)
-
-
-def spin_until(executor: Executor, future: Future, period: float = 0.5) -> None:
-    """Spin ``executor`` until ``future`` is done, timers included: with no timeout the
-    EventsExecutor of rclpy 9.1 never runs a timer (measured: a real-time plant stopped after
-    one step), and the plant's step timeout is a timer (docs/ros.md)."""
-    while not future.done():
-        executor.spin_until_future_complete(future, timeout_sec=period)
 
 
 def _wait_for_matching(named: dict, executor, timeout: float = 10.0):

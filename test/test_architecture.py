@@ -22,8 +22,9 @@ LAZY_IMPORTS = {
     # rclpy only when a ROS backend runs or a bag is read: the core CLI works without ROS 2
     ("aerial_ftc.cli", "aerial_ftc.flight"), ("aerial_ftc.cli", "aerial_ftc.launcher"),
     ("aerial_ftc.cli", "aerial_ftc.report"), ("aerial_ftc.compare", "aerial_ftc.launcher"),
+    ("aerial_ftc.cli", "aerial_ftc.benchmarks"),
     # optional: only some rclpy versions have it; only a colcon install has the ament index
-    ("aerial_ftc.launcher", "rclpy.experimental"),
+    ("aerial_ftc.nodes.executors", "rclpy.experimental"),
     ("aerial_ftc.paths", "ament_index_python.packages"),
     # optional: RotorPy only where plant.model: rotorpy is built; the core imports without it
     ("aerial_ftc.core.rotorpy_plant", "rotorpy.vehicles"),

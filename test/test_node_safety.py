@@ -86,14 +86,14 @@ def test_the_failsafe_turned_on_in_flight_takes_over(bench, controller):
 
 def test_a_geofence_and_the_estimate_switch_set_live_act_at_the_next_state(bench, controller):
     node, pub = controller
-    node.on_estimate((0, 0), (0.5, 0.5, 0.5))
-    with_estimate = _answer(bench, pub, state(0.0, z=0.2))
+    node.on_estimate((0, 0), (0.5, 0.5, 0.5))           # the answer to state 0: acts from 1 on
+    with_estimate = _answer(bench, pub, state(0.001, z=0.2))
     assert node.set_parameters([Parameter("use_fault_estimate", value=False)])[0].successful
     node.controller.reset()
-    without = _answer(bench, pub, state(0.0, z=0.2))
+    without = _answer(bench, pub, state(0.001, z=0.2))
     assert with_estimate != pytest.approx(without)
     assert node.set_parameters([Parameter("geofence_m", value=0.1)])[0].successful
-    lifts = _answer(bench, pub, state(0.001, z=0.2))        # 0.2 m off the 0.3 m reference z
+    lifts = _answer(bench, pub, state(0.002, z=0.2))        # 0.2 m off the 0.3 m reference z
     assert node.lost and lifts == pytest.approx([0.95 * HOVER] * 4)
 
 
@@ -123,7 +123,7 @@ def test_a_state_whose_orientation_is_no_unit_quaternion_is_rejected(bench, cont
 def test_a_fault_estimate_out_of_range_is_clamped_and_reported(bench, controller):
     node, pub = controller
     node.on_estimate((0, 0), (1.0, 1.2, 0.0))
-    lifts = _answer(bench, pub, state(0.0))
+    lifts = _answer(bench, pub, state(0.001))
     assert all(math.isfinite(v) and 0.0 <= v <= 7.0 for v in lifts)
     node.on_estimate((0, 0), (math.nan, 0.0, 0.0))
     assert node.rho_hat == [1.0, 1.2, 0.0]              # the non-finite one dropped

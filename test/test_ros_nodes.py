@@ -225,8 +225,11 @@ def test_realtime_mode_steps_on_the_wall_clock_with_the_inputs_held(bench):
     assert plant.status == "ok" and plant.k == s.steps
     # a wall timer, not lockstep: it cannot run ahead of real time (400 steps of 1 ms)
     assert wall >= 0.5 * s.duration
-    # volatile QoS: discovery may miss the first
-    assert len(bench.received["state"]) >= s.steps - 2
+    # the states went out in order, on the steps' stamps (how many a probe in this process
+    # takes depends on the machine's speed: a late tick sends its steps at once, as a burst)
+    steps = [convert.step_index(m.header.stamp, s.dt) for m in bench.received["state"]]
+    assert steps and steps == sorted(set(steps)) and steps[-1] <= s.steps
+    assert plant.deadlines.summary()["steps"] == str(s.steps)
     # the controller's commands reached the plant and were held
     assert plant.lifts != [HOVER] * 4
 

@@ -68,6 +68,9 @@ class ControllerNode(Node):
         self.config = s.controller
         self._declare_gains()
         self.rho_hat = [0.0, 0.0, 0.0]
+        #: estimates received and not yet used, (stamp, values): the answer to state k acts
+        #: from state k + 1 on, whichever of the two arrives first (separate processes race)
+        self.estimates: list[tuple[tuple[int, int], list[float]]] = []
         self.scenario_reference = GridRows(s.reference.rows, s.dt)
         self.last_lifts = [params.hover_lift] * 4        # safe until a first good state arrives
         self.diag = convert.Diagnostics(self, "control")
@@ -199,7 +202,7 @@ class ControllerNode(Node):
         if not all(0.0 <= v < 1.0 for v in values):
             self.diag.report("warn", "fault_estimate outside [0, 1) clamped by the controller's "
                              "bound", t, received=list(values))
-        self.rho_hat = list(values)
+        self.estimates = [*self.estimates[-7:], (stamp, list(values))]     # a few steps' worth
 
     def exit_code(self) -> int:
         """1 if the failsafe took over at any time (stale states or a fly-away), else 0."""
@@ -221,7 +224,13 @@ class ControllerNode(Node):
                                    "a new run, the controller starts again")
             self.controller.reset()
             self.rho_hat = [0.0, 0.0, 0.0]
+            self.estimates = [e for e in self.estimates if e[0] <= stamp]
         self.last_t = t
+        # the latest estimate of an earlier state (the lockstep's k - 1); later ones wait
+        earlier = [e for e in self.estimates if e[0] < stamp]
+        if earlier:
+            self.rho_hat = max(earlier)[1]
+            self.estimates = [e for e in self.estimates if e[0] >= stamp]
         if not convert.unit_quaternion(pose[3:7]):
             self.send_lifts(stamp, self.last_lifts)
             self.diag.report("error", "state rejected: its orientation is no unit quaternion "

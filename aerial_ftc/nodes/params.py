@@ -18,7 +18,7 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
@@ -26,6 +26,7 @@ from rclpy.signals import SignalHandlerOptions
 from ..core.config import ConfigError
 from ..core.scenario import Scenario, load_scenario
 from ..paths import scenario_path
+from .executors import make_executor, spin_while
 from .interrupt import first_ctrl_c
 
 _TYPES = {str: ParameterType.PARAMETER_STRING, float: ParameterType.PARAMETER_DOUBLE,
@@ -203,8 +204,7 @@ def _shut_down(node: Node) -> None:
 
 def spin_node(node: Node) -> None:
     """Spin until the node is ``finished`` (its attribute, where it has one) or ROS shuts down."""
-    executor = SingleThreadedExecutor(context=node.context)
+    executor = make_executor(node.context)
     executor.add_node(node)
-    while node.context.ok() and not getattr(node, "finished", False):
-        executor.spin_once(timeout_sec=0.1)
+    spin_while(executor, node.context, lambda: not getattr(node, "finished", False))
     executor.remove_node(node)

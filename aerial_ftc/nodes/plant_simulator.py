@@ -21,11 +21,11 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
 import yaml
 from geometry_msgs.msg import AccelStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -35,6 +35,7 @@ from ..core.loop import ClosedLoop, Status, ended
 from ..core.model import takes_lifts
 from ..core.scenario import Scenario
 from . import cdr, convert
+from .executors import make_executor, spin_while
 from .params import declare, declare_choice, run_node, scenario_of
 
 #: participant -> the topic whose message answers a state
@@ -46,6 +47,72 @@ PARTICIPANTS = {"controller": "rotor_lifts", "observer": "fault_estimate",
 RECORDER_SETTLE_S = 3.0
 #: steps between two divergence checks (the core's criteria, vectorized, on the states sent)
 CHECK = 100
+#: real time: the most steps one late tick catches up at once (the rest of a stall slips)
+CATCH_UP = 10
+
+
+class Deadlines:
+    """Real time: how well the loop kept its deadlines. Per step, how late the plant's tick came
+    against its schedule (wall start + k dt) and how long the controller took to answer the
+    state (publish to the arrival of the rotor lifts stamped with it); an answer that had not
+    arrived when the next step was integrated is a missed deadline (the plant held the lifts
+    before). ``clock``: wall seconds (a test's own clock)."""
+
+    def __init__(self, dt: float, clock: Callable[[], float] = time.perf_counter) -> None:
+        self.dt, self.clock = dt, clock
+        self.lateness: list[float] = []     # s, per step integrated
+        self.latency: list[float] = []      # s, per answered state
+        self.missed = 0
+        self.start = self.sent = clock()
+        self.answered = True
+        self.slipped = 0.0                  # s the schedule was moved on by after stalls
+
+    def published(self) -> None:
+        self.sent, self.answered = self.clock(), False
+
+    def answer(self) -> None:
+        """The controller's answer to the latest state arrived (the first one counts)."""
+        if not self.answered:
+            self.latency.append(self.clock() - self.sent)
+            self.answered = True
+
+    def due(self) -> int:
+        """The step the schedule has reached: states up to this one should have been sent. The
+        timer ticks on the schedule's boundaries, jittered both ways: a tick up to dt/2 early
+        is that step's tick (else every early tick would be followed by two steps at once)."""
+        return int((self.clock() - self.start) / self.dt + 0.5)
+
+    def behind(self, k: int) -> int:
+        """Steps due now, the state of step k the latest sent. More than :data:`CATCH_UP`: a
+        stall (of this process, or the machine), which the plant does not integrate in one
+        burst of held inputs -- the schedule slips by the rest, and the run's real-time
+        factor shows it."""
+        due = self.due() - k
+        if due > CATCH_UP:
+            self.start += (due - CATCH_UP) * self.dt
+            self.slipped += (due - CATCH_UP) * self.dt
+            due = CATCH_UP
+        return due
+
+    def integrating(self, k: int) -> None:
+        """Step k is integrated now (its state was the latest published)."""
+        self.lateness.append(self.clock() - (self.start + (k + 1) * self.dt))
+        self.missed += not self.answered
+
+    def summary(self) -> dict[str, str]:
+        """Percentiles in ms, the counts, for /diagnostics and the log."""
+        def ms(values: list[float], q: float) -> str:
+            return f"{1e3 * float(np.percentile(values, q)):.3f}" if values else "nan"
+        late = sum(v > self.dt for v in self.lateness)
+        return {"steps": str(len(self.lateness)), "steps_late_over_dt": str(late),
+                "lateness_ms_p50": ms(self.lateness, 50),
+                "lateness_ms_p99": ms(self.lateness, 99),
+                "lateness_ms_max": ms(self.lateness, 100),
+                "answers_missed": str(self.missed),
+                "answer_latency_ms_p50": ms(self.latency, 50),
+                "answer_latency_ms_p99": ms(self.latency, 99),
+                "answer_latency_ms_max": ms(self.latency, 100),
+                "slipped_ms": f"{1e3 * self.slipped:.3f}"}
 
 
 class PlantSimulatorNode(Node):
@@ -82,6 +149,8 @@ class PlantSimulatorNode(Node):
                                     low=0.0, high=86400.0,
                                     live=lambda v: setattr(self, "wait_timeout", v))
         self.started = False
+        #: real time: the deadlines kept and missed (from the first state on)
+        self.deadlines: Deadlines | None = None
         self.scenario, self.dt, self.steps = s, s.dt, s.steps
         self.loop = ClosedLoop([s], check_every=CHECK)
         self.lifts = [self.loop.params.hover_lift] * 4
@@ -204,6 +273,8 @@ class PlantSimulatorNode(Node):
         until the run is started)."""
         self.wall_start = time.perf_counter()
         self.started = True
+        if self.mode == "realtime":
+            self.deadlines = Deadlines(self.dt)
         for p in self.participants:        # two controllers answering at once: say so
             answering = sorted({i.node_name for i in
                                 self.get_publishers_info_by_topic(PARTICIPANTS[p])})
@@ -226,10 +297,13 @@ class PlantSimulatorNode(Node):
             msg.header.stamp.sec, msg.header.stamp.nanosec = stamp
             msg.position, msg.velocity = [q], [q_dot]
             self.joint_out.publish(msg)
+        # the state first: the controller's answer to it is the loop's critical path
+        self.state_out.send(stamp, measured)
+        if self.deadlines is not None:
+            self.deadlines.published()
         self.clock_out.send(stamp, ())
         self.truth_out.send(stamp, truth)
         self.dist_out.send(stamp, self.loop.disturbance())
-        self.state_out.send(stamp, measured)
         self.answered_for = {}
         self.waiting_since = time.monotonic()
 
@@ -239,6 +313,9 @@ class PlantSimulatorNode(Node):
         return self.loop.k
 
     def _answer(self, who: str, stamp):
+        if self.deadlines is not None and who == "controller" and not self.done \
+                and convert.step_index(stamp, self.dt) == self.k:
+            self.deadlines.answer()
         if self.mode != "lockstep" or self.done:
             return
         if convert.step_index(stamp, self.dt) == self.k:
@@ -276,8 +353,14 @@ class PlantSimulatorNode(Node):
 
     def tick(self) -> None:
         """Real time: step with the inputs last received (zero-order hold) and publish the
-        next state."""
-        self.advance()
+        next state, as many steps as the schedule (t = wall time since the start) has reached:
+        a late tick catches up, so simulated time keeps to the wall clock, and each step that
+        ran late is counted (:class:`Deadlines`); after a longer stall the schedule slips."""
+        for _ in range(self.deadlines.behind(self.k)):
+            if self.done:
+                break
+            self.deadlines.integrating(self.k)
+            self.advance()
 
     def advance(self) -> None:
         """Step the plant over [t_k, t_k+1) with the inputs held, then publish state k + 1."""
@@ -325,9 +408,20 @@ class PlantSimulatorNode(Node):
         # the run's outcome, also for a report built from a bag (docs/recording.md)
         outcome = {"status": status, "reason": reason, "steps": self.steps_run,
                    "wall_time_s": repr(self.wall), "mode": self.mode}
+        if self.deadlines is not None:
+            kept = self.deadlines.summary()
+            outcome.update({f"realtime_{k}": v for k, v in kept.items()})
+            self.get_logger().info(
+                f"real time: {kept['steps']} steps, {kept['steps_late_over_dt']} integrated more "
+                f"than dt late (lateness p50 {kept['lateness_ms_p50']} ms, p99 "
+                f"{kept['lateness_ms_p99']} ms, max {kept['lateness_ms_max']} ms); the "
+                f"controller's answer came after the next step {kept['answers_missed']} times "
+                f"(latency p50 {kept['answer_latency_ms_p50']} ms, p99 "
+                f"{kept['answer_latency_ms_p99']} ms, max {kept['answer_latency_ms_max']} ms); "
+                f"stalls slipped the schedule by {kept['slipped_ms']} ms")
         if status == "ok":
             self.diag.report("ok", "run complete", t, force=True, **outcome)
-            self.get_logger().info(f"run complete: {self.steps} steps, {self.wall:.1f} s wall")
+            self.get_logger().info(f"run complete: {self.steps} steps, {self.wall:.3f} s wall")
         else:
             self.diag.report("error",
                              f"{'lockstep timeout' if status == 'timeout' else status}: {reason}",
@@ -341,14 +435,15 @@ class PlantSimulatorNode(Node):
 def _run(node: PlantSimulatorNode):
     """As its own process: wait until every participant is there (forever, or
     ``wait_timeout_s``), saying every 5 s who is missing, then run the scenario once."""
-    executor = SingleThreadedExecutor(context=node.context)
+    executor = make_executor(node.context)
     executor.add_node(node)
     began = said = time.monotonic()
-    while node.context.ok() and not node.done:
+
+    def waiting() -> bool:
+        nonlocal said
         missing = node.missing()
-        if not missing:
-            break
-        executor.spin_once(timeout_sec=0.1)
+        if not missing or node.done:
+            return False
         now = time.monotonic()
         if node.wait_timeout > 0.0 and now - began > node.wait_timeout:
             node.stop("timeout", f"before the first state: {', '.join(missing)} did not come "
@@ -356,16 +451,17 @@ def _run(node: PlantSimulatorNode):
         elif now - said > 5.0:
             node.get_logger().info(f"waiting for {', '.join(missing)} (for {now - began:.0f} s)")
             said = now
+        return True
+
+    spin_while(executor, node.context, waiting)
     if node.recorders and not node.done:
         # the participants' publishers must reach the recorders too, which the plant cannot
         # see: give that discovery the time it takes on one host (docs/recording.md)
         settle = time.monotonic() + RECORDER_SETTLE_S
-        while node.context.ok() and time.monotonic() < settle:
-            executor.spin_once(timeout_sec=0.05)
+        spin_while(executor, node.context, lambda: time.monotonic() < settle, period=0.05)
     if not node.done:
         node.start()
-    while node.context.ok() and not node.done:
-        executor.spin_once(timeout_sec=0.1)
+    spin_while(executor, node.context, lambda: not node.done)
     executor.remove_node(node)
 
 

@@ -29,8 +29,9 @@ from .core.loop import Status
 from .core.scenario import Scenario
 from .core.sensors import StreamConfig
 from .core.simulate import RunResult
-from .launcher import NO_SIGNALS, Collector, fly_plant, make_executor
+from .launcher import NO_SIGNALS, Collector, fly_plant
 from .nodes.anftsm_controller import ControllerNode
+from .nodes.executors import make_executor
 from .nodes.fault_injector import FaultInjectorNode
 from .nodes.fault_observer import FaultObserverNode
 from .nodes.interrupt import first_ctrl_c
@@ -118,24 +119,36 @@ def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, us
         rclpy.try_shutdown(context=context)
 
 
+def flight_nodes(config: Path, context: Context, ros_args: Sequence[str] = ()) -> list:
+    """The flight's stages, each with ``config`` and ``ros_args``: mocap_bridge, fault_observer,
+    anftsm_controller, and motor_commands where ``config`` has that section. None has parameter
+    services: nothing on the ROS graph can set (or list) a parameter in flight, so nobody can
+    retune the controller of a flying vehicle; tuning happens in simulation (docs/security.md)."""
+    stages = [MocapBridgeNode, FaultObserverNode, ControllerNode]
+    if "motor_commands" in (yaml.safe_load(config.read_text()) or {}):
+        stages.append(MotorCommandsNode)
+    cli = [*_params(config), *ros_args]
+    nodes = [factory(context=context, cli_args=cli, start_parameter_services=False)
+             for factory in stages]
+    controller = next(n for n in nodes if isinstance(n, ControllerNode))
+    controller.single_source = True        # in flight, whatever the file says
+    return nodes
+
+
 def fly(config: Path, *, ros_args: Sequence[str] = (), bag: Path | None = None,
         domain_id: int | None = None) -> int:
     """The bridge, the observer and the controller on a real vehicle, until Ctrl-C, and the
     motor-command stage where ``config`` has a ``motor_commands`` section; every node takes
     ``config`` and ``ros_args`` (remaps, e.g. ``-r mocap/pose:=/vrpn_mocap/qd/pose``);
     ``bag``: record the flight there."""
-    stages = [MocapBridgeNode, FaultObserverNode, ControllerNode]
-    if "motor_commands" in (yaml.safe_load(config.read_text()) or {}):
-        stages.append(MotorCommandsNode)
     context = Context()
     rclpy.init(context=context, domain_id=domain_id, signal_handler_options=NO_SIGNALS)
     nodes = []
     try:
-        cli = [*_params(config), *ros_args]
-        for factory in stages:
-            nodes.append(factory(context=context, cli_args=cli))
+        nodes = flight_nodes(config, context, ros_args)
         if bag is not None:
-            nodes.append(RecorderNode(str(bag), context=context, cli_args=list(ros_args)))
+            nodes.append(RecorderNode(str(bag), context=context, cli_args=list(ros_args),
+                                      start_parameter_services=False))
         executor = make_executor(context)
         for n in nodes:
             executor.add_node(n)

@@ -33,6 +33,10 @@ anftsm_controller:
     control_period_s: 0.008333333  # 1 / 120 Hz
     time_origin: first_state       # the scenario's times count from the first state
     reference_source: topic        # fly to the latest PoseStamped on `reference` (the scenario's until then)
+    reference_min: [-2.0, -2.0, 0.2]   # m, world: the room's box a `reference` must lie in (z: the floor)
+    reference_max: [2.0, 2.0, 2.0]
+    reference_max_step_m: 1.0      # m: one `reference` moves the target at most this far
+    single_source_failsafe: true   # a second publisher on state, fault_estimate or reference: failsafe
     state_timeout_s: 0.1           # s; no state for this long -> failsafe descent
     failsafe_thrust_ratio: 0.95
     publish_scenario: true         # latched on `scenario`: a bag of the flight is self-contained

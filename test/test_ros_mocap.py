@@ -39,6 +39,9 @@ def pose_msg(t, p, q):
 
 
 def start_bridge(bench, namespace="", **params):
+    """The bridge, fed by a probe; the probe's streams run faster than real time (as a replay
+    at a higher rate), so the check of stamps ahead of the clock is off unless a test sets it."""
+    params = {"max_stamp_lead_s": 1e6, **params}
     node = bench.add(MocapBridgeNode(context=bench.context, namespace=namespace,
                                      parameter_overrides=[Parameter(k, value=v)
                                                           for k, v in params.items()]))
@@ -142,10 +145,8 @@ def test_a_pose_jump_is_flagged_and_not_differentiated(bench):
 
 
 def test_y_up_poses_give_the_same_state_as_z_up(bench):
-    start_bridge(bench, namespace="enu", use_imu=False)
+    _, z_poses, _ = start_bridge(bench, namespace="enu", use_imu=False)
     _, y_poses, _ = start_bridge(bench, namespace="motive", use_imu=False, frame="y_up")
-    z_poses = bench.publisher(PoseStamped, "/enu/mocap/pose", SENSOR_QOS)
-    bench.connected(z_poses)
     for k in range(50):
         t = k / 120
         p, q = truth(t)

@@ -199,12 +199,13 @@ def test_controller_follows_a_setpoint_on_the_reference_topic(bench):
     assert node.reference(0.0)[:3] == pytest.approx([-0.1, 0.5, 0.3])
     msg = PoseStamped()
     msg.header.frame_id = "world"
-    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = 1.0, 2.0, 1.5
+    # (within reference_max_step_m = 1 m of the scenario's target: docs/security.md)
+    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = 0.4, 0.9, 0.8
     q = msg.pose.orientation
     q.x, q.y, q.z, q.w = quaternion_from_euler(0.0, 0.0, 0.7)
     ref.publish(msg)
     assert bench.spin_until(lambda: node.setpoint is not None)
-    assert node.reference(3.0) == pytest.approx((1.0, 2.0, 1.5, 0.7, 0.0, 0.0, 0.0, 0.0))
+    assert node.reference(3.0) == pytest.approx((0.4, 0.9, 0.8, 0.7, 0.0, 0.0, 0.0, 0.0))
 
 
 def test_realtime_mode_steps_on_the_wall_clock_with_the_inputs_held(bench):

@@ -87,6 +87,21 @@ class ControllerNode(Node):
                                                "waypoints); topic: the latest PoseStamped on "
                                                "`reference` (the scenario's until one arrives)")
         self.setpoint: tuple[float, ...] | None = None
+        # where a reference from the graph may put the vehicle (docs/security.md): a box (the
+        # room), and how far one reference may move the target at once
+        self.reference_min = declare(self, "reference_min", [-5.0, -5.0, 0.1], "the least x, y, "
+                                     "z (m, world) a reference on `reference` may ask for; "
+                                     "z: the minimum altitude", read_only=True)
+        self.reference_max = declare(self, "reference_max", [5.0, 5.0, 3.0], "the largest x, y, "
+                                     "z (m, world) a reference on `reference` may ask for",
+                                     read_only=True)
+        self.reference_step = declare(self, "reference_max_step_m", 1.0, "the farthest (m) a "
+                                      "reference on `reference` may move the target from the "
+                                      "current one", low=0.0, high=1000.0, read_only=True)
+        if any(lo > hi for lo, hi in zip(self.reference_min, self.reference_max)) or \
+                len(self.reference_min) != 3 or len(self.reference_max) != 3:
+            raise ValueError(f"reference_min {list(self.reference_min)} and reference_max "
+                             f"{list(self.reference_max)} must be 3 values each, min <= max")
         if self.reference_source == "topic":
             self.create_subscription(PoseStamped, "reference", self.on_reference,
                                      convert.LATCHED_QOS)
@@ -107,6 +122,15 @@ class ControllerNode(Node):
                                 low=0.01, high=1000.0,
                                 live=lambda v: setattr(self, "geofence", v))
         self.lost = False               # latched: the vehicle left the geofence
+        # inputs that must have one source: a second publisher is another participant feeding
+        # the controller (docs/security.md); in flight it sends the controller to its failsafe
+        self.single_source = declare(self, "single_source_failsafe", False, "failsafe descent "
+                                     "while an input that must have one source (state, "
+                                     "fault_estimate, reference) has more than one publisher "
+                                     "(true in flight: config/fly.yaml, aerial-ftc fly)",
+                                     read_only=True)
+        self.sources = {name: 1 for name in ("state", "fault_estimate", "reference")}
+        self.create_timer(0.1, self.check_sources, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.ever_failsafe = False      # the exit code says whether the failsafe took over
         self.last_t = -math.inf         # scenario time of the last state (s)
         if declare(self, "publish_scenario", False, "publish the scenario, latched, on `scenario`, "
@@ -176,6 +200,22 @@ class ControllerNode(Node):
     def send_lifts(self, stamp: tuple[int, int], lifts: Sequence[float]) -> None:
         self.lifts_out.send(stamp, lifts)
 
+    def crowded(self) -> list[str]:
+        """The inputs with more than one publisher (as of the last check)."""
+        return [name for name, n in self.sources.items() if n > 1]
+
+    def check_sources(self) -> None:
+        """Count the publishers of each single-source input; say so when one gets a second."""
+        for name in self.sources:
+            n = self.count_publishers(self.resolve_topic_name(name))
+            if n > 1 and self.sources[name] <= 1:
+                self.get_logger().error(
+                    f"{n} publishers on {name}, which must have one source"
+                    + (": failsafe descent until one is left" if self.single_source else ""))
+                self.diag.report("error", f"{n} publishers on {name}", max(self.last_t, 0.0),
+                                 force=True, log=False)
+            self.sources[name] = n
+
     def check_stale(self) -> None:
         age = time.monotonic() - self.last_state_wall
         if age <= self.state_timeout:
@@ -215,6 +255,13 @@ class ControllerNode(Node):
             self.get_logger().info("states are back: failsafe ended, controlling again")
         self.failsafe = self.lost
         t = convert.seconds(stamp)
+        if self.single_source and self.crowded():
+            self.failsafe = self.ever_failsafe = True
+            self.send_lifts(stamp, self.failsafe_lifts)
+            self.diag.report("error", "more than one publisher on "
+                             f"{', '.join(self.crowded())}: failsafe descent", t, log=False,
+                             failsafe="sources", **{k: str(v) for k, v in self.sources.items()})
+            return
         if self.t0 is None:
             self.t0 = t
         t -= self.t0
@@ -254,6 +301,13 @@ class ControllerNode(Node):
                              log=False, failsafe="geofence", geofence_m=self.geofence)
             return
         lifts = self.controller.update(t, y, ref, self.rho_hat if self.use_estimate else None)
+        if not convert.finite(lifts):       # never sent: the failsafe's equal lifts instead,
+            self.failsafe = self.ever_failsafe = True      # and a law whose state is not
+            self.controller.reset()                        # poisoned from the next state on
+            self.send_lifts(stamp, self.failsafe_lifts)
+            self.diag.report("error", "the control law gave a non-finite command: failsafe "
+                             "descent", t, failsafe="non-finite", lifts=list(lifts))
+            return
         self.last_lifts = list(lifts)
         self.send_lifts(stamp, lifts)
         surface = getattr(self.controller, "sliding_surface", None)
@@ -269,6 +323,21 @@ class ControllerNode(Node):
         if not convert.finite(values) or abs(sum(v * v for v in values[3:]) - 1.0) > 1e-3:
             self.diag.report("error", "reference rejected (needs a finite position and a unit "
                              "quaternion)", convert.seconds(msg.header.stamp))
+            return
+        t = convert.seconds(msg.header.stamp)
+        outside = [f"{axis} {v:g} not in [{lo:g}, {hi:g}]" for axis, v, lo, hi in
+                   zip("xyz", values[:3], self.reference_min, self.reference_max)
+                   if not lo <= v <= hi]
+        if outside:
+            self.diag.report("error", "reference rejected: outside the flight's box "
+                             f"(reference_min/max): {', '.join(outside)}; keeping the last", t)
+            return
+        now = self.reference(max(self.last_t, 0.0))[:3]
+        step = math.dist(values[:3], now)
+        if step > self.reference_step:
+            self.diag.report("error", f"reference rejected: {step:.2f} m from the current "
+                             f"target, more than reference_max_step_m = {self.reference_step:g}; "
+                             "keeping the last", t)
             return
         yaw = euler_from_quaternion(*values[3:])[2]
         self.setpoint = (p.x, p.y, p.z, yaw, 0.0, 0.0, 0.0, 0.0)

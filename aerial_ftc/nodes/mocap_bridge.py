@@ -91,6 +91,17 @@ class MocapBridgeNode(Node):
                               read_only=True))
         self.timeout = declare(self, "timeout_s", 0.1, "wall time without a pose after which the "
                                "stream is stale (s)", low=0.005, high=10.0)
+        self.max_lead = declare(self, "max_stamp_lead_s", 0.05, "a pose stamped this much (s) "
+                                "ahead of the stream's clock (stamp - wall time, the least seen "
+                                "so far) is rejected: no driver stamps the future (a replay "
+                                "faster than real time needs more)", low=0.0, high=1e6,
+                                read_only=True)
+        #: the stream's clock: the least (stamp - wall time) of the poses taken. A pose ahead of
+        #: it by more than max_stamp_lead_s is refused, so stamps cannot walk the filter's clock
+        #: away from real time (docs/security.md)
+        self.clock_offset: float | None = None
+        #: poses refused by each check, also on /diagnostics
+        self.refused = {"invalid": 0, "ahead": 0, "publishers": 0}
         self.estimator = PoseEstimator(cfg)
         self.diag = convert.Diagnostics(self, "mocap")
         self.state_pub = self.create_publisher(Odometry, "state", convert.DATA_QOS)
@@ -105,6 +116,8 @@ class MocapBridgeNode(Node):
         self.last_wall, self.last_stamp = None, 0.0
         self.stale = False
         self.published = 0
+        #: publishers on mocap/pose: one driver, or a second participant feeding poses
+        self.sources = 1
         self.create_timer(self.timeout / 4, self.check_stale,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
 
@@ -120,11 +133,29 @@ class MocapBridgeNode(Node):
         position, quaternion = (p.x, p.y, p.z), (o.x, o.y, o.z, o.w)
         if (not convert.finite(position + quaternion)
                 or abs(sum(v * v for v in quaternion) - 1.0) > 0.01):
-            self.diag.report("error", "pose rejected: non-finite, or not a unit quaternion", t)
+            self.refused["invalid"] += 1
+            self.diag.report("error", "pose rejected: non-finite, or not a unit quaternion", t,
+                             **self.refused)
             return
+        wall = time.monotonic()
+        lead = 0.0 if self.clock_offset is None else (t - wall) - self.clock_offset
+        if lead > self.max_lead:
+            self.refused["ahead"] += 1
+            self.diag.report("error", f"pose rejected: stamped {1e3 * lead:.1f} ms ahead of the "
+                             f"stream's clock (max_stamp_lead_s {self.max_lead:g})",
+                             self.last_stamp, **self.refused)
+            return
+        if self.sources > 1:
+            self.refused["publishers"] += 1
+            self.diag.report("error", f"{self.sources} publishers on mocap/pose: no state until "
+                             "one is left (the controller fails safe)", self.last_stamp,
+                             **self.refused)
+            return
+        self.clock_offset = t - wall if self.clock_offset is None else min(self.clock_offset,
+                                                                           t - wall)
         if self.frame == "y_up":
             position, quaternion = z_up(position, quaternion)
-        self.last_wall, self.last_stamp = time.monotonic(), t
+        self.last_wall, self.last_stamp = wall, t
         was_stale, self.stale = self.stale, False
         result = self.estimator.pose(t, position, quaternion)
         counts = self.estimator.counts
@@ -163,6 +194,11 @@ class MocapBridgeNode(Node):
                               (*position, *q, tw.linear.x, tw.linear.y, tw.linear.z, *rates))
 
     def check_stale(self) -> None:
+        sources = self.count_publishers(self.resolve_topic_name("mocap/pose"))
+        if sources > 1 and self.sources <= 1:
+            self.get_logger().error(f"{sources} publishers on mocap/pose (one driver expected): "
+                                    "no state until one is left")
+        self.sources = sources
         if self.last_wall is None:
             self.diag.report("stale", "no mocap pose received yet on mocap/pose", 0.0)
             return

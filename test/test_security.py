@@ -1,0 +1,221 @@
+"""Secure flight (docs/security.md): what another participant on the ROS graph sends cannot make
+a flying vehicle unsafe."""
+
+from pathlib import Path
+
+import pytest
+from rclpy.parameter import Parameter
+
+from aerial_ftc.flight import flight_nodes
+
+ROOT = Path(__file__).resolve().parent.parent
+FLY = ROOT / "config" / "fly.yaml"
+
+
+def test_nothing_is_tunable_in_flight(bench):
+    """`fly`'s nodes have no parameter services: a SetParameters from the graph (the attack
+    that retuned attitude.lambda x 100 and climbed to 40 m) has nobody to reach."""
+    nodes = [bench.add(n) for n in flight_nodes(FLY, bench.context)]
+    assert [n.get_name() for n in nodes] == ["mocap_bridge", "fault_observer",
+                                             "anftsm_controller", "motor_commands"]
+    for node in nodes:
+        services = {s.srv_name for s in node.services}
+        assert not any("parameter" in name for name in services), (node.get_name(), services)
+    # in simulation the same controller stays tunable (docs/ros.md, "Parameters")
+    from aerial_ftc.core.scenario import load_scenario
+    from aerial_ftc.nodes.anftsm_controller import ControllerNode
+    sim = ControllerNode(load_scenario(ROOT / "config" / "scenarios" / "paper_controller.yaml"),
+                         context=bench.context)
+    bench.add(sim)
+    assert any(s.srv_name.endswith("/set_parameters") for s in sim.services)
+    assert sim.set_parameters([Parameter("attitude.lambda", value=[31.0, 30.0, 15.0])])[0]\
+        .successful
+
+
+def _controller(bench, **params):
+    from aerial_ftc.core.scenario import load_scenario
+    from aerial_ftc.nodes.anftsm_controller import ControllerNode
+    s = load_scenario(ROOT / "config" / "scenarios" / "paper_controller.yaml")
+    return bench.add(ControllerNode(s, context=bench.context, parameter_overrides=[
+        Parameter(k, value=v) for k, v in params.items()]))
+
+
+def _pose(x, y, z):
+    from geometry_msgs.msg import PoseStamped
+    msg = PoseStamped()
+    msg.header.frame_id = "world"
+    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = x, y, z
+    msg.pose.orientation.w = 1.0
+    return msg
+
+
+def _errors(bench):
+    from diagnostic_msgs.msg import DiagnosticStatus
+    return [st.message for a in bench.received["/diagnostics"] for st in a.status
+            if st.level == DiagnosticStatus.ERROR]
+
+
+def test_a_reference_outside_the_flights_box_or_too_far_a_step_is_refused(bench):
+    """The attack: a latched `reference` at (20, 0, 0.3) flew the vehicle towards x = 20."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    node = _controller(bench, reference_source="topic", reference_min=[-2.0, -2.0, 0.2],
+                       reference_max=[2.0, 2.0, 2.0], reference_max_step_m=1.0)
+    bench.listen(DiagnosticArray, "/diagnostics")
+    start = tuple(node.reference(0.0))
+    node.on_reference(_pose(20.0, 0.0, 0.3))
+    node.on_reference(_pose(0.0, 0.0, 0.05))          # below the floor
+    assert node.setpoint is None and tuple(node.reference(0.0)) == start
+    node.on_reference(_pose(-1.5, 1.5, 1.9))           # in the box, 2.2 m from the target
+    assert node.setpoint is None
+    node.on_reference(_pose(0.5, 0.3, 0.8))            # in the box, a step of 0.6 m
+    assert node.setpoint[:3] == (0.5, 0.3, 0.8)
+    assert bench.spin_until(lambda: len([e for e in _errors(bench) if "reference rejected"
+                                         in e]) >= 1, timeout=10.0)
+    said = " ".join(_errors(bench))
+    assert "outside the flight's box" in said and "x 20 not in [-2, 2]" in said
+
+
+def test_a_box_with_min_above_max_is_refused_at_start(bench):
+    with pytest.raises(ValueError, match="min <= max"):
+        _controller(bench, reference_min=[0.0, 0.0, 3.0], reference_max=[1.0, 1.0, 2.0])
+
+
+def test_a_non_finite_command_never_leaves_the_controller(bench):
+    """A control law that gives NaN (whatever made it) sends the failsafe's equal lifts, and
+    the law starts again from the next state."""
+    import math
+
+    from diagnostic_msgs.msg import DiagnosticArray
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import JointState
+
+    from aerial_ftc.nodes import convert
+    node = _controller(bench, state_timeout_s=0.0)
+    bench.listen(JointState, "rotor_lifts")
+    bench.listen(DiagnosticArray, "/diagnostics")
+    pub = bench.publisher(Odometry, "state")
+    bench.connected(pub)
+    update, resets = node.controller.update, []
+    node.controller.update = lambda *a: [math.nan] * 4
+    node.controller.reset = lambda: resets.append(True)
+    lifts = bench.answer(pub, convert.odometry(convert.stamp(0.0), [0.0, 0.0, 0.5] + [0.0] * 9),
+                         "rotor_lifts")
+    assert list(lifts.effort) == pytest.approx(node.failsafe_lifts) and resets
+    assert node.ever_failsafe
+    node.controller.update = update
+    lifts = bench.answer(pub, convert.odometry(convert.stamp(0.001), [0.0, 0.0, 0.5] + [0.0] * 9),
+                         "rotor_lifts")
+    assert all(math.isfinite(v) for v in lifts.effort)
+    assert bench.spin_until(lambda: any("non-finite command" in e for e in _errors(bench)),
+                            timeout=10.0)
+
+
+def _bridge(bench, **params):
+    """The bridge with a probe's pose stream on mocap/pose (no gyro); returns (node, poses)."""
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Odometry
+
+    from aerial_ftc.nodes.mocap_bridge import SENSOR_QOS, MocapBridgeNode
+    node = bench.add(MocapBridgeNode(context=bench.context, parameter_overrides=[
+        Parameter("use_imu", value=False), *(Parameter(k, value=v) for k, v in params.items())]))
+    bench.listen(Odometry, "state")
+    poses = bench.publisher(PoseStamped, "mocap/pose", SENSOR_QOS)
+    bench.connected(poses)
+    return node, poses
+
+
+def _at(t, x=0.0):
+    msg = _pose(x, 0.0, 0.5)
+    from aerial_ftc.nodes import convert
+    msg.header.stamp = convert.stamp(t)
+    return msg
+
+
+def _feed(bench, pub, msg):
+    n = len(bench.received["state"])
+    pub.publish(msg)
+    return bench.spin_until(lambda: len(bench.received["state"]) > n, timeout=10.0)
+
+
+def test_poses_stamped_ahead_of_the_clock_are_refused_and_cannot_walk_it_away(bench):
+    """The attacks: poses stamped 2.5 s ahead each (the bridge's clock ran to 1006 s and then
+    dropped the real poses as out of order), and poses stamped ahead to lead the filter. The
+    stream's own stamps follow the wall clock here, as a driver's do; the margin (1 s) is far
+    beyond any delivery jitter, so the machine's speed does not matter."""
+    import time
+    node, poses = _bridge(bench, max_stamp_lead_s=1.0)
+    t0 = time.monotonic()
+    for _ in range(5):
+        assert _feed(bench, poses, _at(time.monotonic() - t0))
+    taken = node.estimator.counts
+    for k in range(1, 4):           # each 2.5 s further ahead: all refused
+        poses.publish(_at(time.monotonic() - t0 + 2.5 * k, x=0.3))
+    assert bench.spin_until(lambda: node.refused["ahead"] == 3, timeout=10.0)
+    assert node.estimator.counts == taken
+    for _ in range(5):              # the real stream goes on, its clock where it was
+        assert _feed(bench, poses, _at(time.monotonic() - t0))
+    last = bench.received["state"][-1].pose.pose.position
+    assert abs(last.x) < 1e-6
+
+
+def test_a_second_publisher_on_mocap_pose_stops_the_state(bench):
+    """Poses from a second participant (the attack fed poses drifting 0.3 m/s inside the jump
+    gate): while mocap/pose has two publishers no state goes out, so the controller's stale
+    check takes it to its failsafe; the states come back when one is left."""
+    import time
+
+    from geometry_msgs.msg import PoseStamped
+
+    from aerial_ftc.nodes.mocap_bridge import SENSOR_QOS
+    node, poses = _bridge(bench, max_stamp_lead_s=1e6)
+    t0 = time.monotonic()
+    assert _feed(bench, poses, _at(time.monotonic() - t0))
+    intruder = bench.probe.create_publisher(PoseStamped, "mocap/pose", SENSOR_QOS)
+    assert bench.spin_until(lambda: node.sources == 2, timeout=20.0)
+    n = len(bench.received["state"])
+    poses.publish(_at(time.monotonic() - t0))
+    assert bench.spin_until(lambda: node.refused["publishers"] >= 1, timeout=10.0)
+    assert len(bench.received["state"]) == n
+    bench.probe.destroy_publisher(intruder)
+    assert bench.spin_until(lambda: node.sources == 1, timeout=20.0)
+    assert _feed(bench, poses, _at(time.monotonic() - t0))
+
+
+@pytest.mark.parametrize("in_flight", [True, False], ids=["flight", "simulation"])
+def test_a_second_publisher_on_state_is_reported_and_in_flight_fails_safe(bench, in_flight):
+    """The attack: a second `state` publisher with z off by 0.5 m at 1 kHz flipped the
+    vehicle. Two publishers on an input that must have one source: in flight the controller
+    commands its failsafe descent while they last; in simulation it says so and goes on."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import JointState
+
+    from aerial_ftc.nodes import convert
+    node = _controller(bench, state_timeout_s=0.0, single_source_failsafe=in_flight)
+    bench.listen(JointState, "rotor_lifts")
+    bench.listen(DiagnosticArray, "/diagnostics")
+    pub = bench.publisher(Odometry, "state")
+    bench.connected(pub)
+    hover = [0.0, 0.0, 0.5] + [0.0] * 9
+    normal = bench.answer(pub, convert.odometry(convert.stamp(0.0), hover), "rotor_lifts")
+    assert list(normal.effort) != pytest.approx(node.failsafe_lifts)
+    intruder = bench.publisher(Odometry, "state")
+    assert bench.spin_until(lambda: node.sources["state"] == 2, timeout=20.0)
+    lifts = bench.answer(pub, convert.odometry(convert.stamp(0.001), hover), "rotor_lifts")
+    assert (list(lifts.effort) == pytest.approx(node.failsafe_lifts)) is in_flight
+    assert bench.spin_until(lambda: any("2 publishers on state" in e for e in _errors(bench)),
+                            timeout=10.0)
+    bench.probe.destroy_publisher(intruder)
+    assert bench.spin_until(lambda: node.sources["state"] == 1, timeout=20.0)
+    lifts = bench.answer(pub, convert.odometry(convert.stamp(0.002), hover), "rotor_lifts")
+    assert list(lifts.effort) != pytest.approx(node.failsafe_lifts)
+
+
+def test_fly_fails_safe_on_a_second_source_whatever_its_file_says(bench, tmp_path):
+    import yaml
+    raw = yaml.safe_load(FLY.read_text())
+    raw["anftsm_controller"]["ros__parameters"]["single_source_failsafe"] = False
+    config = tmp_path / "fly.yaml"
+    config.write_text(yaml.safe_dump(raw))
+    nodes = [bench.add(n) for n in flight_nodes(config, bench.context)]
+    assert [n for n in nodes if n.get_name() == "anftsm_controller"][0].single_source

@@ -219,3 +219,23 @@ def test_fly_fails_safe_on_a_second_source_whatever_its_file_says(bench, tmp_pat
     config.write_text(yaml.safe_dump(raw))
     nodes = [bench.add(n) for n in flight_nodes(config, bench.context)]
     assert [n for n in nodes if n.get_name() == "anftsm_controller"][0].single_source
+
+
+def test_the_plant_reports_a_second_publisher_on_its_inputs(bench):
+    """The attack: zero lifts for 0.5 s from another participant dropped the simulated vehicle
+    1.66 m with status ok. The plant counts the publishers of each input from the first state
+    on; more than one is logged, reported and named in the run's outcome on /diagnostics."""
+    from sensor_msgs.msg import JointState
+
+    from aerial_ftc.core.scenario import load_scenario
+    from aerial_ftc.nodes.plant_simulator import PlantSimulatorNode
+    plant = bench.add(PlantSimulatorNode(load_scenario(
+        ROOT / "config" / "scenarios" / "paper_controller.yaml", duration=0.05),
+        context=bench.context))
+    plant.started = True                        # as from the first state on
+    controller = bench.publisher(JointState, "rotor_lifts")
+    bench.connected(controller)
+    assert bench.spin_until(lambda: plant.sources["rotor_lifts"] == 1, timeout=20.0)
+    intruder = bench.publisher(JointState, "rotor_lifts")
+    bench.connected(intruder)
+    assert bench.spin_until(lambda: plant.sources["rotor_lifts"] == 2, timeout=20.0)

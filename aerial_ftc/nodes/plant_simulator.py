@@ -189,6 +189,10 @@ class PlantSimulatorNode(Node):
             "fault_estimate": convert.subscribe(self, Vector3Stamped, "fault_estimate",
                                                 cdr.vector, self.on_estimate)}
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        #: the most publishers seen on each answer topic during the run: more than one is
+        #: another participant feeding the plant (docs/security.md), logged and reported
+        self.sources = {topic: 0 for topic in self.answers_in}
+        self.create_timer(0.1, self.check_sources, clock=self.steady)
         if self.mode == "lockstep":     # the step timeout, checked 20 times a second
             self.create_timer(0.05, self.check_timeout, clock=self.steady)
         self.get_logger().info(
@@ -247,6 +251,21 @@ class PlantSimulatorNode(Node):
                 and self.clock_out.pub.get_subscription_count() >= on_clock
                 and all(t.pub.get_subscription_count() >= self.recorders
                         for t in (self.truth_out, self.dist_out)))
+
+    def check_sources(self) -> None:
+        """From the first state on: a second publisher on an answer topic is said once, and
+        the run's outcome keeps the most seen (the simulated vehicle takes what arrives, as a
+        vehicle's motors would; the flight's defence is the controller's, docs/security.md)."""
+        if not self.started or self.done:
+            return
+        for topic, most in self.sources.items():
+            n = self.answers_in[topic].get_publisher_count()
+            if n > 1 and n > most:
+                self.get_logger().error(f"{n} publishers on {topic}: another participant is "
+                                        "feeding the simulated vehicle")
+                self.diag.report("error", f"{n} publishers on {topic}", self.k * self.dt,
+                                 force=True, log=False)
+            self.sources[topic] = max(most, n)
 
     def participants_listening(self) -> bool:
         """Every participant and recorder is there and matched (:meth:`missing`)."""
@@ -408,6 +427,9 @@ class PlantSimulatorNode(Node):
         # the run's outcome, also for a report built from a bag (docs/recording.md)
         outcome = {"status": status, "reason": reason, "steps": self.steps_run,
                    "wall_time_s": repr(self.wall), "mode": self.mode}
+        crowded = {t: n for t, n in self.sources.items() if n > 1}
+        if crowded:
+            outcome["publishers"] = ", ".join(f"{t}: {n}" for t, n in crowded.items())
         if self.deadlines is not None:
             kept = self.deadlines.summary()
             outcome.update({f"realtime_{k}": v for k, v in kept.items()})

@@ -108,6 +108,10 @@ def _parser() -> argparse.ArgumentParser:
                      help="ROS parameters file of the three nodes (default config/fly.yaml)")
     fly.add_argument("--bag", type=Path,
                      help="record the flight to this bag (docs/recording.md)")
+    fly.add_argument("--secure", type=Path, metavar="KEYSTORE",
+                     help="SROS2: fly with the enclave /aerial_ftc/flight of this keystore, "
+                          "security enforced; refuses to start where the middleware has no "
+                          "security or the enclave is missing (docs/security.md)")
     fly.set_defaults(func=cmd_fly)
 
     report = sub.add_parser("report", help="metrics.json and figures from a recorded bag alone")
@@ -296,10 +300,14 @@ def _summary(result: RunResult, out: Path) -> None:
 
 
 def cmd_fly(args) -> int:
-    from .flight import fly  # rclpy only when a ROS backend runs: the core works without ROS
+    from .flight import InsecureError, fly  # rclpy only when a ROS backend runs
     if not args.config.exists():
         raise ConfigError("--config", f"{args.config} does not exist; start from config/fly.yaml")
-    return fly(args.config, ros_args=args.ros_args, bag=args.bag)
+    try:
+        return fly(args.config, ros_args=args.ros_args, bag=args.bag, keystore=args.secure)
+    except InsecureError as exc:
+        print(f"aerial-ftc: error: {exc}", file=sys.stderr)
+        return 2
 
 
 def cmd_report(args) -> int:

@@ -14,6 +14,7 @@ they fly on hardware, over topics, on the wall clock.
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -22,6 +23,7 @@ import rclpy
 import yaml
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.parameter import Parameter
 from rclpy.task import Future
 
@@ -135,17 +137,53 @@ def flight_nodes(config: Path, context: Context, ros_args: Sequence[str] = ()) -
     return nodes
 
 
+#: the flight process's SROS2 enclave (docs/security.md has the others)
+ENCLAVE = "/aerial_ftc/flight"
+
+
+class InsecureError(ValueError):
+    """``fly --secure`` cannot be secured here: it refuses to start (exit code 2)."""
+
+
+def secure(keystore: Path) -> list[str]:
+    """SROS2 for this process: the environment (security on, strategy Enforce: no unsecured
+    fallback) and the ``--enclave`` argument of its context's init. Refuses a keystore without
+    the flight's enclave."""
+    enclave = Path(keystore) / "enclaves" / ENCLAVE.strip("/")
+    missing = [f for f in ("cert.pem", "key.pem", "governance.p7s", "permissions.p7s",
+                           "identity_ca.cert.pem", "permissions_ca.cert.pem")
+               if not (enclave / f).is_file()]
+    if not enclave.is_dir() or missing:
+        raise InsecureError(f"--secure {keystore}: the enclave {ENCLAVE} is "
+                            f"{'missing' if not enclave.is_dir() else 'incomplete'} (need "
+                            f"{enclave}/ with {', '.join(missing)}); make it with `ros2 security "
+                            f"create_enclave {keystore} {ENCLAVE}` (docs/security.md)")
+    os.environ.update(ROS_SECURITY_KEYSTORE=str(Path(keystore).resolve()),
+                      ROS_SECURITY_ENABLE="true", ROS_SECURITY_STRATEGY="Enforce")
+    return ["--ros-args", "--enclave", ENCLAVE]
+
+
 def fly(config: Path, *, ros_args: Sequence[str] = (), bag: Path | None = None,
-        domain_id: int | None = None) -> int:
+        domain_id: int | None = None, keystore: Path | None = None) -> int:
     """The bridge, the observer and the controller on a real vehicle, until Ctrl-C, and the
     motor-command stage where ``config`` has a ``motor_commands`` section; every node takes
     ``config`` and ``ros_args`` (remaps, e.g. ``-r mocap/pose:=/vrpn_mocap/qd/pose``);
-    ``bag``: record the flight there."""
+    ``bag``: record the flight there; ``keystore``: SROS2, enforced (:func:`secure`)."""
     context = Context()
-    rclpy.init(context=context, domain_id=domain_id, signal_handler_options=NO_SIGNALS)
+    init_args = secure(keystore) if keystore is not None else None
+    rclpy.init(args=init_args, context=context, domain_id=domain_id,
+               signal_handler_options=NO_SIGNALS)
     nodes = []
     try:
-        nodes = flight_nodes(config, context, ros_args)
+        try:
+            nodes = flight_nodes(config, context, ros_args)
+        except rclpy_implementation.RCLError as exc:
+            if keystore is None or "security" not in str(exc):
+                raise
+            raise InsecureError(f"--secure {keystore}: this ROS 2 middleware has no security "
+                                f"({str(exc).splitlines()[0]}); the PyPI wheels are built "
+                                "without it: fly --secure on a system ROS 2 (docs/security.md). "
+                                "Refusing to fly unsecured.") from None
         if bag is not None:
             nodes.append(RecorderNode(str(bag), context=context, cli_args=list(ros_args),
                                       start_parameter_services=False))

@@ -239,3 +239,36 @@ def test_the_plant_reports_a_second_publisher_on_its_inputs(bench):
     intruder = bench.publisher(JointState, "rotor_lifts")
     bench.connected(intruder)
     assert bench.spin_until(lambda: plant.sources["rotor_lifts"] == 2, timeout=20.0)
+
+
+def _fly_secure(keystore, domain_id):
+    import os
+    import subprocess
+    import sys
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id),
+           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    return subprocess.run([sys.executable, "-m", "aerial_ftc", "fly", "--config", str(FLY),
+                           "--secure", str(keystore)], env=env, capture_output=True, text=True,
+                          timeout=120)
+
+
+def test_fly_secure_without_the_enclave_refuses_to_start(tmp_path, domain_id):
+    out = _fly_secure(tmp_path / "keystore", domain_id)
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert "the enclave /aerial_ftc/flight is missing" in out.stderr
+    assert "ros2 security create_enclave" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_fly_secure_on_a_middleware_without_security_refuses_to_fly_unsecured(tmp_path,
+                                                                             domain_id):
+    """The PyPI wheels' Fast DDS has no security: never an unsecured fallback."""
+    enclave = tmp_path / "keystore" / "enclaves" / "aerial_ftc" / "flight"
+    enclave.mkdir(parents=True)
+    for name in ("cert.pem", "key.pem", "governance.p7s", "permissions.p7s",
+                 "identity_ca.cert.pem", "permissions_ca.cert.pem"):
+        (enclave / name).write_text("")
+    out = _fly_secure(tmp_path / "keystore", domain_id)
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert "middleware has no security" in out.stderr and "Refusing to fly unsecured" in \
+        out.stderr
+    assert "flying with" not in out.stdout + out.stderr        # no node ever started

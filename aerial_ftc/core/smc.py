@@ -268,6 +268,8 @@ def reaching(xp: Backend, s: Value, literal: bool) -> Value:
 
 def saturation(xp: Backend, s: Value, width: Value) -> Value:
     """sat(s / width), the boundary-layer sign; the plain sign where width = 0."""
+    if isinstance(width, float):    # one width for every run: one branch, not both and a select
+        return xp.clip(s / max(width, 1e-300), -1.0, 1.0) if width > 0.0 else xp.sign(s)
     return xp.where(width > 0.0, xp.clip(s / xp.maximum(width, 1e-300), -1.0, 1.0), xp.sign(s))
 
 
@@ -386,10 +388,12 @@ class SlidingModeController(Component):
         """Acceleration asked of channel i, and its s (eq. 17/23, or the SMC law), less the
         channel's bias estimate; ``v`` the channel's measured rate (the bias's hover gate)."""
         a, s = self._law(i, e, de, drift, a_d)
+        b = self.bias[i]
+        if isinstance(self.bias_gain[i], float) and self.bias_gain[i] == 0.0:
+            return a - b, s             # a zero gain holds the estimate (most channels)
         # the constant acceleration the model lacks, integrated from s while the mixer can act
         # and only near hover (|v| below bias_speed), as PX4's hover-thrust estimator: on the way
         # to a far target s holds the path's transient, not the model's error
-        b = self.bias[i]
         self.bias[i] = self.xp.clip(
             b + self.dt * self.xp.where(self.desaturated | (self.xp.abs(v) > self.bias_speed[i]),
                                         0.0, self.bias_gain[i] * s),

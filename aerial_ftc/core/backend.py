@@ -129,9 +129,10 @@ class _Array:
     sign = staticmethod(np.sign)
     where = staticmethod(np.where)
 
-    @staticmethod
-    def clip(x: Value, lo: Value, hi: Value) -> np.ndarray:
-        return np.minimum(np.maximum(x, lo), hi)
+    # numpy's clip ufunc itself (np.clip wraps it in Python): one pass instead of maximum then
+    # minimum, and x where x equals a bound, as the scalar clip (maximum gives 0.0 for
+    # max(-0.0, 0.0)); private in numpy 2.4 (requirements.txt pins it)
+    clip = staticmethod(np._core.umath.clip)
 
     @staticmethod
     def vector(rows: Sequence[Value]) -> np.ndarray:

@@ -437,14 +437,16 @@ class FaultObserver(Component):
         self.x_hat, self.innovation = (a_new, w_new), (e_a, e_w)
         self.de_w = [d + self.fafe_alpha * ((ew - pw) / dt - d)
                      for d, ew, pw in zip(self.de_w, e_w, prev_e_w)]
-        # how much rho_hat can be trusted: the share of the last CONFIDENCE_S in which the channel
-        # was excited past the gate (at hover u_i ~ 0 and rho_i is not identifiable)
-        self.confidence = [c + self.confidence_alpha * (xp.where(xp.abs(ui) > umin, 1.0, 0.0) - c)
-                           for c, ui, umin in zip(self.confidence, u, self.u_min)]
+        # the gate: 1 where the channel is excited past u_min (at hover u_i ~ 0 and rho_i is not
+        # identifiable)
+        excited = [xp.where(xp.abs(ui) > umin, 1.0, 0.0) for ui, umin in zip(u, self.u_min)]
+        # how much rho_hat can be trusted: the share of the last CONFIDENCE_S the channel was open
+        self.confidence = [c + self.confidence_alpha * (x - c)
+                           for c, x in zip(self.confidence, excited)]
         # eq. (9) (+ FAFE term) with the gate on |u_i| and the projection into [0, rho_max]
-        step = [dt * xp.where(xp.abs(ui) > umin, 1.0, 0.0) * self.rate_gain
-                * (ew + self.fafe * dew) * ui / (1.0 + self.inv_un2 * ui * ui)
-                for ui, umin, ew, dew in zip(u, self.u_min, e_w, self.de_w)]
+        step = [dt * x * self.rate_gain * (ew + self.fafe * dew) * ui
+                / (1.0 + self.inv_un2 * ui * ui)
+                for x, ui, ew, dew in zip(excited, u, e_w, self.de_w)]
         if self.calibrates:
             # the healthy start: the same gradient learns the input's gain (w' = g u), rho-hat
             # stays 0; after it rho-hat is the loss of effectiveness against that gain

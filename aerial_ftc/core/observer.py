@@ -273,6 +273,7 @@ class FaultObserver(Component):
         # samples of the healthy start in which each channel's input gain is learned
         self.calibration_steps = per_run(round(c.calibration_s / dt) for c in configs)
         self.calibrates = any(c.calibration_s > 0 for c in configs)
+        self.calibration_end = float(np.max(self.calibration_steps))     # of the last run
         self.fafe_alpha = 1.0 - np.exp(-2.0 * np.pi * per_run(c.fafe_filter_hz for c in configs)
                                        * dt)
         if any(c.input_filter_hz != configs[0].input_filter_hz for c in configs):
@@ -447,9 +448,10 @@ class FaultObserver(Component):
         step = [dt * x * self.rate_gain * (ew + self.fafe * dew) * ui
                 / (1.0 + self.inv_un2 * ui * ui)
                 for x, ui, ew, dew in zip(excited, u, e_w, self.de_w)]
-        if self.calibrates:
+        if self.calibrates and self.samples < self.calibration_end:
             # the healthy start: the same gradient learns the input's gain (w' = g u), rho-hat
-            # stays 0; after it rho-hat is the loss of effectiveness against that gain
+            # stays 0; after it rho-hat is the loss of effectiveness against that gain (and this
+            # block, once every run's start is over, would change nothing)
             healthy = xp.where(self.samples < self.calibration_steps, 1.0, 0.0)
             self.samples += 1
             self.input_gain = [

@@ -123,9 +123,9 @@ def simulate_batch(scenarios: list[Scenario], *, chunk: int = 100,
     if workers <= 1:
         return _batch_share((scenarios, chunk))
     shares = np.array_split(np.arange(len(scenarios)), workers)
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork")) as pool:
-        parts = pool.map(_batch_share, [([scenarios[i] for i in idx], chunk) for idx in shares])
-        return [m for part in parts for m in part]
+    parts = _forked(_batch_share, [([scenarios[i] for i in idx], chunk) for idx in shares],
+                    workers)
+    return [m for part in parts for m in part]
 
 
 def simulate_many(scenarios: list[Scenario], *, workers: int | None = None) -> list[RunResult]:
@@ -135,8 +135,29 @@ def simulate_many(scenarios: list[Scenario], *, workers: int | None = None) -> l
     workers = min(workers or os.cpu_count() or 1, len(scenarios))
     if workers <= 1:
         return [simulate(s) for s in scenarios]
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork")) as pool:
-        return list(pool.map(simulate, scenarios))
+    return _forked(simulate, scenarios, workers)
+
+
+#: (function, jobs) of the running _forked call, which its forked workers inherit
+_JOBS: tuple[Callable[[Any], Any], Sequence[Any]] | None = None
+
+
+def _forked(function: Callable[[Any], Any], jobs: Sequence[Any], workers: int) -> list[Any]:
+    """``[function(job) for job in jobs]`` over ``workers`` forked processes. The jobs reach the
+    workers through the fork, not through a pipe (pickling the bench's thousand scenarios to two
+    workers cost 0.2-0.7 s, docs/performance.md)."""
+    global _JOBS
+    _JOBS = (function, jobs)
+    try:
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork")) as pool:
+            return list(pool.map(_forked_job, range(len(jobs))))
+    finally:
+        _JOBS = None
+
+
+def _forked_job(index: int) -> Any:
+    function, jobs = _JOBS
+    return function(jobs[index])
 
 
 def _batch_share(job: tuple[list[Scenario], int]) -> list[dict[str, Any]]:

@@ -34,8 +34,6 @@ from .scenario import Scenario
 DIVERGED_PITCH = 1.5        # rad
 DIVERGED_DISTANCE = 100.0   # m from the reference
 DIVERGED_SPEED = 100.0      # m/s
-#: steps of measurement noise the sensor draws per run at once (at least a chunk)
-NOISE_AHEAD = 1000
 #: what float math raises when a run leaves every sensible range (one run of Python floats)
 FLOAT_ERRORS = (ValueError, OverflowError, ZeroDivisionError)
 
@@ -142,20 +140,12 @@ class NoisySensor:
         self.rows = None
         self.delay = int(round(loop.scenarios[0].sensor.delay_s / loop.dt))
         self.past: list = []
-        self.steps = loop.steps
-        self.drawn, self.drawn_k0 = np.zeros((0, 12, len(self.streams))), 0
 
     def block(self, k0: int, n: int) -> None:
-        if k0 + n > self.drawn_k0 + len(self.drawn):
-            # at least NOISE_AHEAD steps per draw: a batch's chunks are short, and each draw
-            # costs every run a call (a stream cut anywhere gives the same numbers)
-            m = min(max(n, NOISE_AHEAD), self.steps - k0)
-            runs = np.empty((len(self.streams), m, 12))
-            for j, stream in enumerate(self.streams):
-                runs[j] = stream.sample(m)
-            self.drawn = np.ascontiguousarray(runs.transpose(1, 2, 0))      # (m, 12, N)
-            self.drawn_k0 = k0
-        self.noise = self.drawn[k0 - self.drawn_k0:k0 - self.drawn_k0 + n]   # (n, 12, N)
+        runs = np.empty((len(self.streams), n, 12))
+        for j, stream in enumerate(self.streams):
+            runs[j] = stream.sample(n)
+        self.noise = np.ascontiguousarray(runs.transpose(1, 2, 0))      # (n, 12, N)
         self.rows = self.noise[..., 0].tolist() if self.xp is SCALAR else self.noise
         self.k0 = k0
 

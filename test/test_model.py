@@ -206,6 +206,17 @@ def test_scalar_and_array_backends_agree_bit_for_bit():
         np.testing.assert_array_equal(np.array(x), xb[:, j])
 
 
+def test_clip_gives_the_same_bits_on_both_backends_at_its_edges():
+    """x equal to a bound is kept (the sign of a zero too), NaN passes through, and crossed
+    bounds give the upper one: where a batch clips, a run alone gets the same bits."""
+    values = [-0.0, 0.0, math.nan, math.inf, -math.inf, -1.5, 0.3, 1.0, -1.0]
+    for lo, hi in ((0.0, 1.0), (-1.0, 1.0), (-0.0, 0.0), (0.0, -0.0), (1.0, 0.0)):
+        alone = np.array([SCALAR.clip(v, lo, hi) for v in values])
+        batch = ARRAY.clip(np.array(values), lo, hi)
+        np.testing.assert_array_equal(batch, alone)
+        np.testing.assert_array_equal(np.signbit(batch), np.signbit(alone))
+
+
 def test_wrap_angle():
     np.testing.assert_allclose(wrap_angle(np.array([0.0, 3.5, -3.5, 2 * np.pi])),
                                [0.0, 3.5 - 2 * np.pi, -3.5 + 2 * np.pi, 0.0], atol=1e-15)

@@ -83,8 +83,10 @@ def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, us
             ("position_noise_m", max(stream.position_noise_m, 1e-5)),
             ("angle_noise_deg", max(stream.angle_noise_rad * 57.29577951308232, 1e-3)),
             ("gyro_noise_rad_s", stream.gyro_noise_rad_s)])
+        # the flight's controller: a second source on its inputs fails safe (docs/security.md)
         controller = make(ControllerNode, scenario, params=[("control_period_s", period),
-                                                            ("state_timeout_s", 0.2)])
+                                                            ("state_timeout_s", 0.2),
+                                                            ("single_source_failsafe", True)])
         named = {"plant": plant, "controller": controller,
                  "injector": make(FaultInjectorNode, scenario)}
         if scenario.observer.type != "none":
@@ -106,8 +108,11 @@ def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, us
                 raise RuntimeError("ROS discovery did not connect the nodes within 10 s")
         plant.start()
         fly_plant(executor, plant, progress)
-        result = run_result(scenario, collector.logs, plant.steps_run, Status(plant.status),
-                            plant.wall, plant.reason, collector.count, backend="ros-realtime",
+        status, reason = Status(plant.status), plant.reason
+        if controller.failsafe_in_flight and status is Status.OK:
+            status, reason = Status.FAILSAFE, "the controller's failsafe engaged in the flight"
+        result = run_result(scenario, collector.logs, plant.steps_run, status, plant.wall,
+                            reason, collector.count, backend="ros-realtime",
                             hold=held_start(scenario))
         result.recording = recorder.close() if recorder is not None else None
         result.metrics["mocap"] = {"mocap_hz": stream.mocap_hz,

@@ -6,6 +6,7 @@ import math
 from pathlib import Path
 
 import pytest
+from conftest import level_descent
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
@@ -68,13 +69,13 @@ def test_every_writable_controller_parameter_is_one_that_acts(controller):
 
 def test_the_failsafe_turned_on_in_flight_takes_over(bench, controller):
     """state_timeout_s off at start, set to 0.05 s while running: with no state coming, the
-    failsafe's equal lifts follow -- at the ratio set live."""
+    failsafe's level descent follows -- at the ratio set live."""
     node, pub = controller
     _answer(bench, pub, state(0.0))
     assert node.set_parameters([Parameter("failsafe_thrust_ratio", value=0.8)])[0].successful
     assert node.set_parameters([Parameter("state_timeout_s", value=0.05)])[0].successful
-    assert bench.spin_until(lambda: list(bench.received["rotor_lifts"][-1].effort)
-                            == pytest.approx([0.8 * HOVER] * 4), timeout=30.0)
+    assert bench.spin_until(lambda: level_descent(bench.received["rotor_lifts"][-1].effort, 0.8),
+                            timeout=30.0)
     assert node.failsafe
     assert node.exit_code() == 1
     # and turned off again: no more failsafe lifts once the states are back

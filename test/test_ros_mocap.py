@@ -222,11 +222,12 @@ def test_fly_runs_bridge_observer_and_controller_and_commands_the_motors(bench, 
         commands = [list(m.data) for m in bench.received["motor_commands"]]
         assert all(len(c) == 4 and all(0.05 <= u <= 1.0 for u in c) for c in commands)
         assert len(bench.received["rotor_lifts"]) == len(commands)
-        # the mocap stops: within the state timeout, equal lifts of the failsafe descent
+        # the mocap stops: within the state timeout, the failsafe's level descent (0.95 m g,
+        # the attitude predicted from the last state brought level: core/failsafe.py)
         n = len(bench.received["rotor_lifts"])
         assert bench.spin_until(lambda: len(bench.received["rotor_lifts"]) > n + 5, timeout=30.0)
         lifts = list(bench.received["rotor_lifts"][-1].effort)
-        assert max(lifts) - min(lifts) < 1e-12
+        assert sum(lifts) == pytest.approx(0.95 * 1.121 * 9.8)
     finally:
         os.killpg(proc.pid, signal.SIGINT)        # as a terminal: the bag writer gets it too
         try:

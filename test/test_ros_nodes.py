@@ -6,6 +6,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import level_descent
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
@@ -163,7 +164,7 @@ def test_stale_state_triggers_the_failsafe_descent(bench):
     # no more states: within one timeout (plus a timer period) the failsafe takes over
     assert bench.spin_until(lambda: node.failsafe, timeout=30.0)
     assert bench.spin_until(lambda: len(bench.received["rotor_lifts"]) >= 3)
-    assert list(bench.received["rotor_lifts"][-1].effort) == pytest.approx([0.95 * HOVER] * 4)
+    assert level_descent(bench.received["rotor_lifts"][-1].effort, 0.95)
     assert bench.spin_until(lambda: any("failsafe" in st.message
                                         for a in bench.received["/diagnostics"]
                                         for st in a.status))

@@ -100,7 +100,7 @@ def test_a_non_finite_command_never_leaves_the_controller(bench):
     node.controller.reset = lambda: resets.append(True)
     lifts = bench.answer(pub, convert.odometry(convert.stamp(0.0), [0.0, 0.0, 0.5] + [0.0] * 9),
                          "rotor_lifts")
-    assert list(lifts.effort) == pytest.approx(node.failsafe_lifts) and resets
+    assert list(lifts.effort) == pytest.approx(node.failsafe_lifts) and resets   # level: equal
     assert node.ever_failsafe
     node.controller.update = update
     lifts = bench.answer(pub, convert.odometry(convert.stamp(0.001), [0.0, 0.0, 0.5] + [0.0] * 9),
@@ -171,13 +171,14 @@ def test_a_second_publisher_on_mocap_pose_stops_the_state(bench):
     t0 = time.monotonic()
     assert _feed(bench, poses, _at(time.monotonic() - t0))
     intruder = bench.probe.create_publisher(PoseStamped, "mocap/pose", SENSOR_QOS)
-    assert bench.spin_until(lambda: node.sources == 2, timeout=20.0)
+    assert bench.spin_until(lambda: node.pose_sub.get_publisher_count() == 2, timeout=20.0)
     n = len(bench.received["state"])
+    intruder.publish(_at(time.monotonic() - t0, x=0.3))     # its very first pose is refused
     poses.publish(_at(time.monotonic() - t0))
-    assert bench.spin_until(lambda: node.refused["publishers"] >= 1, timeout=10.0)
-    assert len(bench.received["state"]) == n
+    assert bench.spin_until(lambda: node.refused["publishers"] == 2, timeout=10.0)
+    assert len(bench.received["state"]) == n and node.sources == 2
     bench.probe.destroy_publisher(intruder)
-    assert bench.spin_until(lambda: node.sources == 1, timeout=20.0)
+    assert bench.spin_until(lambda: node.pose_sub.get_publisher_count() == 1, timeout=20.0)
     assert _feed(bench, poses, _at(time.monotonic() - t0))
 
 
@@ -200,13 +201,19 @@ def test_a_second_publisher_on_state_is_reported_and_in_flight_fails_safe(bench,
     normal = bench.answer(pub, convert.odometry(convert.stamp(0.0), hover), "rotor_lifts")
     assert list(normal.effort) != pytest.approx(node.failsafe_lifts)
     intruder = bench.publisher(Odometry, "state")
-    assert bench.spin_until(lambda: node.sources["state"] == 2, timeout=20.0)
-    lifts = bench.answer(pub, convert.odometry(convert.stamp(0.001), hover), "rotor_lifts")
-    assert (list(lifts.effort) == pytest.approx(node.failsafe_lifts)) is in_flight
+    reader = node.inputs["state"]
+    assert bench.spin_until(lambda: reader.get_publisher_count() == 2, timeout=20.0)
+    # the intruder's very first state is caught: in flight it never acts
+    hovering_off = [0.0, 0.0, 1.0] + [0.0] * 9
+    lifts = bench.answer(intruder, convert.odometry(convert.stamp(0.001), hovering_off),
+                         "rotor_lifts")
+    assert node.failsafe is in_flight        # the level descent (core/failsafe.py), or the law
+    assert (sum(lifts.effort) == pytest.approx(sum(node.failsafe_lifts))) is in_flight
+    assert node.sources["state"] == 2
     assert bench.spin_until(lambda: any("2 publishers on state" in e for e in _errors(bench)),
                             timeout=10.0)
     bench.probe.destroy_publisher(intruder)
-    assert bench.spin_until(lambda: node.sources["state"] == 1, timeout=20.0)
+    assert bench.spin_until(lambda: reader.get_publisher_count() == 1, timeout=20.0)
     lifts = bench.answer(pub, convert.odometry(convert.stamp(0.002), hover), "rotor_lifts")
     assert list(lifts.effort) != pytest.approx(node.failsafe_lifts)
 
@@ -221,10 +228,10 @@ def test_fly_fails_safe_on_a_second_source_whatever_its_file_says(bench, tmp_pat
     assert [n for n in nodes if n.get_name() == "anftsm_controller"][0].single_source
 
 
-def test_the_plant_reports_a_second_publisher_on_its_inputs(bench):
+def test_a_second_publisher_on_the_plants_inputs_ends_the_run_as_interfered(bench):
     """The attack: zero lifts for 0.5 s from another participant dropped the simulated vehicle
     1.66 m with status ok. The plant counts the publishers of each input from the first state
-    on; more than one is logged, reported and named in the run's outcome on /diagnostics."""
+    on; a second one ends the run as interfered (its numbers are no longer the method's)."""
     from sensor_msgs.msg import JointState
 
     from aerial_ftc.core.scenario import load_scenario
@@ -232,13 +239,20 @@ def test_the_plant_reports_a_second_publisher_on_its_inputs(bench):
     plant = bench.add(PlantSimulatorNode(load_scenario(
         ROOT / "config" / "scenarios" / "paper_controller.yaml", duration=0.05),
         context=bench.context))
+    from aerial_ftc.nodes import convert
     plant.started = True                        # as from the first state on
     controller = bench.publisher(JointState, "rotor_lifts")
     bench.connected(controller)
-    assert bench.spin_until(lambda: plant.sources["rotor_lifts"] == 1, timeout=20.0)
+    controller.publish(convert.lifts_msg(convert.stamp(0.0), [2.0] * 4))
+    assert bench.spin_until(lambda: plant.lifts == [2.0] * 4, timeout=10.0)
     intruder = bench.publisher(JointState, "rotor_lifts")
-    bench.connected(intruder)
-    assert bench.spin_until(lambda: plant.sources["rotor_lifts"] == 2, timeout=20.0)
+    reader = plant.answers_in["rotor_lifts"]
+    assert bench.spin_until(lambda: reader.get_publisher_count() == 2, timeout=20.0)
+    intruder.publish(convert.lifts_msg(convert.stamp(0.0), [0.0] * 4))
+    assert bench.spin_until(lambda: plant.done, timeout=20.0)
+    assert plant.lifts == [2.0] * 4             # its first message never acted
+    assert plant.status == "interfered" and "2 publishers on rotor_lifts" in plant.reason
+    assert plant.exit_code() == 1
 
 
 def _fly_secure(keystore, domain_id):
@@ -272,3 +286,76 @@ def test_fly_secure_on_a_middleware_without_security_refuses_to_fly_unsecured(tm
     assert "middleware has no security" in out.stderr and "Refusing to fly unsecured" in \
         out.stderr
     assert "flying with" not in out.stdout + out.stderr        # no node ever started
+
+
+#: the attacks replayed against a whole simulated flight, and the statuses the run may end with
+ATTACKS = {"estimate_once": {"failsafe", "interfered"},
+           "estimate_flood": {"failsafe", "interfered"},
+           "state_offset": {"failsafe"}, "pose_ahead": {"failsafe"},
+           "pose_runaway": {"failsafe"}, "lifts_zero": {"interfered"}}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("attack", sorted(ATTACKS))
+def test_an_attack_on_the_simulated_flight_neither_flips_it_nor_is_reported_ok(attack,
+                                                                               domain_id):
+    """`sim --mocap` (plant in real time -> mocap -> bridge -> observer + controller), and a
+    separate process on loopback that attacks from 2 s of simulated time on for 0.5 s: no
+    process crashes, the vehicle stays upright and within its geofence, and the run says what
+    happened instead of `ok`."""
+    import os
+    import subprocess
+    import sys
+
+    import numpy as np
+
+    from aerial_ftc.core.scenario import load_scenario
+    from aerial_ftc.flight import run_mocap_loop
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id),
+           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    intruder = subprocess.Popen([sys.executable, str(ROOT / "test" / "tools" / "attacker.py"),
+                                 attack, "2.0", "0.5"], env=env, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
+    assert intruder.stdout.readline().strip() == "ready"     # listening before the flight starts
+    try:
+        s = load_scenario(ROOT / "config" / "scenarios" / "paper_controller.yaml", duration=4.0)
+        r = run_mocap_loop(s, domain_id=domain_id)
+    finally:
+        said = intruder.communicate(timeout=120)[0]
+    assert intruder.returncode == 0, said
+    assert r.status.value in ATTACKS[attack], (r.status, r.metrics.get("status_reason"))
+    state = r.series["state"]
+    upright = np.abs(state[:, 3:5]).max()
+    assert upright < 0.8, f"roll/pitch reached {upright:.2f} rad"
+    start = state[0, :3]
+    # no fly-away: the level descent keeps the speed it began with, but never leaves the
+    # geofence (5 m) in the 2 s after the attack
+    assert np.linalg.norm(state[:, :3] - start, axis=1).max() < s.safety.geofence_m
+
+
+def test_the_failsafe_levels_a_tilted_vehicle_it_cannot_see():
+    """core.failsafe.Leveler flying the core's plant open loop, from a 0.3 / -0.2 rad tilt at
+    rest, no noise: level within 0.02 rad after 1.5 s, at the descent's thrust; four equal
+    lifts (the old failsafe) keep the tilt."""
+    from aerial_ftc.core.failsafe import Leveler
+    from aerial_ftc.core.loop import ClosedLoop
+    from aerial_ftc.core.scenario import load_scenario
+    s = load_scenario(ROOT / "config" / "scenarios" / "paper_controller.yaml", duration=2.0,
+                      initial_state={"position": [0, 0, 1], "attitude": [0.3, -0.2, 0.0],
+                                     "velocity": [0, 0, 0], "attitude_rate": [0, 0, 0]},
+                      noise={"type": "none"})
+    for leveling in (True, False):
+        loop = ClosedLoop([s])
+        leveler = Leveler(loop.params, 0.95)
+        leveler.start(loop.truth())
+        lifts = leveler.lifts(0.0) if leveling else [0.95 * loop.params.hover_lift] * 4
+        for k in range(1500):
+            loop.advance(lifts)
+            if leveling and k % 10 == 9:            # at 100 Hz, as the node does
+                lifts = leveler.lifts(0.01)
+        roll, pitch = loop.truth()[3:5]
+        if leveling:
+            assert abs(roll) < 0.02 and abs(pitch) < 0.02 and leveler.level
+            assert sum(lifts) == pytest.approx(0.95 * loop.params.mass * loop.params.gravity)
+        else:
+            assert abs(roll) > 0.25 and abs(pitch) > 0.15

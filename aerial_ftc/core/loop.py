@@ -53,6 +53,7 @@ class Status(str, Enum):
     TIMEOUT = "timeout"
     LOST = "lost"                   # left the geofence: a fly-away (docs/metrics.md)
     INTERRUPTED = "interrupted"     # stopped by the user (Ctrl-C); metrics cover what ran
+    INTERFERED = "interfered"       # another participant fed the run's inputs (docs/security.md)
 
 
 def healthy(state: np.ndarray, ref: np.ndarray) -> np.ndarray:

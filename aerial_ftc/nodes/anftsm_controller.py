@@ -8,9 +8,11 @@ time (the lockstep contract), plus ``controller/sliding_surface`` and
 and ERROR goes to /diagnostics.
 
 Failsafe: when no state has arrived for ``state_timeout_s`` (wall clock; 0 disables it, as the
-lockstep launcher does, where the plant's own timeout applies), the node commands four equal
-lifts of ``failsafe_thrust_ratio`` x m g / 4 -- no torque, so the attitude is held as it was,
-and a controlled descent at (1 - ratio) g -- at 100 Hz, and reports ERROR until states return.
+lockstep launcher does, where the plant's own timeout applies), or the states cannot be trusted
+(a second source in flight, a fly-away, a non-finite command), the node commands the level
+descent of :class:`.core.failsafe.Leveler` -- ``failsafe_thrust_ratio`` x m g, a descent at
+(1 - ratio) g, with the torques that bring the attitude predicted from the last good state
+level -- at 100 Hz (at each state while they come), and reports ERROR until states return.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from std_msgs.msg import String
 from ..core import config as cfg
 from ..core.config import ConfigError
 from ..core.controllers import CONTROLLERS, make_controller, parse_controller
+from ..core.failsafe import Leveler
 from ..core.loop import GridRows, left_geofence
 from ..core.model import PlantParams
 from ..core.rotations import euler_from_quaternion
@@ -78,9 +81,11 @@ class ControllerNode(Node):
         self.surface_out = convert.Topic(self, TwistStamped, "controller/sliding_surface")
         self.gain_out = convert.Topic(self, AccelStamped, "controller/adaptive_gain")
         self.outputs = convert.outputs(self.lifts_out, self.surface_out, self.gain_out)
-        convert.subscribe(self, Odometry, "state", cdr.odometry, self.on_state,
-                          convert.STATE_QOS)
-        convert.subscribe(self, Vector3Stamped, "fault_estimate", cdr.vector, self.on_estimate)
+        self.inputs = {}
+        self.inputs["state"] = convert.subscribe(self, Odometry, "state", cdr.odometry,
+                                                 self.on_state, convert.STATE_QOS)
+        self.inputs["fault_estimate"] = convert.subscribe(self, Vector3Stamped, "fault_estimate",
+                                                          cdr.vector, self.on_estimate)
         self.reference_source = declare_choice(self, "reference_source", "scenario",
                                                ("scenario", "topic"),
                                                "scenario: fly the scenario's reference (setpoint, "
@@ -103,14 +108,20 @@ class ControllerNode(Node):
             raise ValueError(f"reference_min {list(self.reference_min)} and reference_max "
                              f"{list(self.reference_max)} must be 3 values each, min <= max")
         if self.reference_source == "topic":
-            self.create_subscription(PoseStamped, "reference", self.on_reference,
-                                     convert.LATCHED_QOS)
+            self.inputs["reference"] = self.create_subscription(
+                PoseStamped, "reference", self.on_reference, convert.LATCHED_QOS)
         self.stale_timer = None
         self.state_timeout = declare(self, "state_timeout_s", 0.2, "wall-clock age of the last "
                                      "state after which the failsafe descent takes over "
                                      "(s; 0: off); acts at once", low=0.0, high=60.0,
                                      live=self._set_state_timeout)
         self.hover_lift = params.hover_lift
+        self.leveler = Leveler(params, 0.95)
+        self.leveling = False           # the failsafe's prediction runs (since failsafe_wall)
+        self.failsafe_in_flight = False
+        self.failsafe_wall = 0.0
+        self.last_trusted = [0.0] * 12  # the last state the law flew with, and when
+        self.last_trusted_wall = time.monotonic()
         ratio = declare(self, "failsafe_thrust_ratio", 0.95, "failsafe thrust as a share of the "
                         "hover thrust (below 1: a controlled descent); acts at once", low=0.5,
                         high=1.0, live=self._set_failsafe_ratio)
@@ -129,8 +140,7 @@ class ControllerNode(Node):
                                      "fault_estimate, reference) has more than one publisher "
                                      "(true in flight: config/fly.yaml, aerial-ftc fly)",
                                      read_only=True)
-        self.sources = {name: 1 for name in ("state", "fault_estimate", "reference")}
-        self.create_timer(0.1, self.check_sources, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.sources = {name: 1 for name in self.inputs}
         self.ever_failsafe = False      # the exit code says whether the failsafe took over
         self.last_t = -math.inf         # scenario time of the last state (s)
         if declare(self, "publish_scenario", False, "publish the scenario, latched, on `scenario`, "
@@ -195,7 +205,27 @@ class ControllerNode(Node):
                                        "until states come")
 
     def _set_failsafe_ratio(self, ratio: float) -> None:
-        self.failsafe_lifts = [ratio * self.hover_lift] * 4
+        self.failsafe_lifts = [ratio * self.hover_lift] * 4      # the same, level
+        self.leveler.set_ratio(ratio)
+
+    def fail_safe(self, stamp: tuple[int, int], trusted: Sequence[float] | None = None) -> None:
+        """Send the failsafe descent's lifts (:class:`.core.failsafe.Leveler`: level, ratio x
+        m g): predicted from ``trusted`` (a state that may be used now), else on from the last
+        trusted state, whatever arrives meanwhile."""
+        now = time.monotonic()
+        if trusted is not None:
+            self.leveler.start(trusted)
+            self.failsafe_wall = now
+        elif not self.leveling:         # from the last good state, under the lifts held since
+            self.leveler.start(self.last_trusted)
+            self.leveler.held(self.last_lifts)
+            self.failsafe_wall = self.last_trusted_wall
+        elapsed = min(max(now - self.failsafe_wall, 0.0), 1.0)
+        self.leveling, self.failsafe_wall = True, now
+        self.failsafe = self.ever_failsafe = True
+        # after a first state: the failsafe took over a flying vehicle, not one waiting
+        self.failsafe_in_flight |= self.last_t > -math.inf
+        self.send_lifts(stamp, self.leveler.lifts(elapsed))
 
     def send_lifts(self, stamp: tuple[int, int], lifts: Sequence[float]) -> None:
         self.lifts_out.send(stamp, lifts)
@@ -204,17 +234,19 @@ class ControllerNode(Node):
         """The inputs with more than one publisher (as of the last check)."""
         return [name for name, n in self.sources.items() if n > 1]
 
-    def check_sources(self) -> None:
-        """Count the publishers of each single-source input; say so when one gets a second."""
-        for name in self.sources:
-            n = self.count_publishers(self.resolve_topic_name(name))
-            if n > 1 and self.sources[name] <= 1:
-                self.get_logger().error(
-                    f"{n} publishers on {name}, which must have one source"
-                    + (": failsafe descent until one is left" if self.single_source else ""))
-                self.diag.report("error", f"{n} publishers on {name}", max(self.last_t, 0.0),
-                                 force=True, log=False)
-            self.sources[name] = n
+    def count_sources(self, name: str) -> int:
+        """The publishers matched to this input's reader, counted as each message arrives (a
+        message comes only from a matched publisher, so a second one's first message is
+        seen); said when an input gets a second."""
+        n = self.inputs[name].get_publisher_count()
+        if n > 1 and self.sources[name] <= 1:
+            self.get_logger().error(
+                f"{n} publishers on {name}, which must have one source"
+                + (": failsafe descent until one is left" if self.single_source else ""))
+            self.diag.report("error", f"{n} publishers on {name}", max(self.last_t, 0.0),
+                             force=True, log=False)
+        self.sources[name] = n
+        return n
 
     def check_stale(self) -> None:
         age = time.monotonic() - self.last_state_wall
@@ -222,11 +254,10 @@ class ControllerNode(Node):
             return
         if not self.failsafe:
             self.get_logger().error(f"no state for {age:.2f} s (state_timeout_s "
-                                    f"{self.state_timeout:g}): failsafe descent, equal lifts")
-        self.failsafe = self.ever_failsafe = True
+                                    f"{self.state_timeout:g}): failsafe descent, level")
         now = self.get_clock().now().seconds_nanoseconds()
-        self.send_lifts(now, self.failsafe_lifts)
-        self.diag.report("error", "state stale: failsafe descent, equal lifts",
+        self.fail_safe(now)
+        self.diag.report("error", "state stale: failsafe descent, level",
                          convert.seconds(now), log=False, failsafe="stale", age_s=f"{age:.2f}",
                          state_timeout_s=self.state_timeout)
 
@@ -235,6 +266,8 @@ class ControllerNode(Node):
         whatever arrives); a non-finite one is dropped, one outside [0, 1) is clamped, and both
         are reported on /diagnostics."""
         t = convert.seconds(stamp)
+        if self.count_sources("fault_estimate") > 1 and self.single_source:
+            return              # not from the observer alone: the failsafe is on (on_state)
         if not convert.finite(values) or len(values) != 3:
             self.diag.report("error", "fault_estimate rejected (needs 3 finite values); keeping "
                              "the last", t, received=list(values))
@@ -255,9 +288,9 @@ class ControllerNode(Node):
             self.get_logger().info("states are back: failsafe ended, controlling again")
         self.failsafe = self.lost
         t = convert.seconds(stamp)
+        self.count_sources("state")
         if self.single_source and self.crowded():
-            self.failsafe = self.ever_failsafe = True
-            self.send_lifts(stamp, self.failsafe_lifts)
+            self.fail_safe(stamp)           # none of these states can be trusted
             self.diag.report("error", "more than one publisher on "
                              f"{', '.join(self.crowded())}: failsafe descent", t, log=False,
                              failsafe="sources", **{k: str(v) for k, v in self.sources.items()})
@@ -295,20 +328,20 @@ class ControllerNode(Node):
                 where = [round(float(v), 3) for v in y[:3]]
                 self.get_logger().error(f"fly-away: {where} is {self.geofence:g} m or more from "
                                         "the reference; failsafe descent, latched")
-            self.lost = self.failsafe = self.ever_failsafe = True
-            self.send_lifts(stamp, self.failsafe_lifts)
+            self.lost = True
+            self.fail_safe(stamp, trusted=y)
             self.diag.report("error", "left the geofence: failsafe descent (latched)", t,
                              log=False, failsafe="geofence", geofence_m=self.geofence)
             return
         lifts = self.controller.update(t, y, ref, self.rho_hat if self.use_estimate else None)
-        if not convert.finite(lifts):       # never sent: the failsafe's equal lifts instead,
-            self.failsafe = self.ever_failsafe = True      # and a law whose state is not
-            self.controller.reset()                        # poisoned from the next state on
-            self.send_lifts(stamp, self.failsafe_lifts)
+        if not convert.finite(lifts):       # never sent: the failsafe's lifts instead, and a
+            self.controller.reset()         # law whose state is not poisoned from the next on
+            self.fail_safe(stamp, trusted=y)
             self.diag.report("error", "the control law gave a non-finite command: failsafe "
                              "descent", t, failsafe="non-finite", lifts=list(lifts))
             return
-        self.last_lifts = list(lifts)
+        self.last_lifts, self.last_trusted, self.leveling = list(lifts), y, False
+        self.last_trusted_wall = time.monotonic()
         self.send_lifts(stamp, lifts)
         surface = getattr(self.controller, "sliding_surface", None)
         if surface is not None:
@@ -318,6 +351,8 @@ class ControllerNode(Node):
                          "mixer saturated" if self.controller.desaturated else "tracking", t)
 
     def on_reference(self, msg: PoseStamped) -> None:
+        if self.count_sources("reference") > 1 and self.single_source:
+            return              # not from the operator alone: the failsafe is on (on_state)
         p, o = msg.pose.position, msg.pose.orientation
         values = [p.x, p.y, p.z, o.x, o.y, o.z, o.w]
         if not convert.finite(values) or abs(sum(v * v for v in values[3:]) - 1.0) > 1e-3:

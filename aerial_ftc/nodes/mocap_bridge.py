@@ -107,7 +107,8 @@ class MocapBridgeNode(Node):
         self.state_pub = self.create_publisher(Odometry, "state", convert.DATA_QOS)
         self.msg = Odometry()
         self.msg.header.frame_id, self.msg.child_frame_id = convert.WORLD, convert.BODY
-        self.create_subscription(PoseStamped, "mocap/pose", self.on_pose, SENSOR_QOS)
+        self.pose_sub = self.create_subscription(PoseStamped, "mocap/pose", self.on_pose,
+                                                 SENSOR_QOS)
         if self.use_imu:
             self.create_subscription(Imu, "imu/data", self.on_imu, SENSOR_QOS)
         # (stamp, Odometry numbers) of every state, when asked
@@ -145,6 +146,11 @@ class MocapBridgeNode(Node):
                              f"stream's clock (max_stamp_lead_s {self.max_lead:g})",
                              self.last_stamp, **self.refused)
             return
+        sources = self.pose_sub.get_publisher_count()      # a second's first pose is seen
+        if sources > 1 and self.sources <= 1:
+            self.get_logger().error(f"{sources} publishers on mocap/pose (one driver expected): "
+                                    "no state until one is left")
+        self.sources = sources
         if self.sources > 1:
             self.refused["publishers"] += 1
             self.diag.report("error", f"{self.sources} publishers on mocap/pose: no state until "
@@ -194,11 +200,6 @@ class MocapBridgeNode(Node):
                               (*position, *q, tw.linear.x, tw.linear.y, tw.linear.z, *rates))
 
     def check_stale(self) -> None:
-        sources = self.count_publishers(self.resolve_topic_name("mocap/pose"))
-        if sources > 1 and self.sources <= 1:
-            self.get_logger().error(f"{sources} publishers on mocap/pose (one driver expected): "
-                                    "no state until one is left")
-        self.sources = sources
         if self.last_wall is None:
             self.diag.report("stale", "no mocap pose received yet on mocap/pose", 0.0)
             return

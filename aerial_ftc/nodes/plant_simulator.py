@@ -189,10 +189,9 @@ class PlantSimulatorNode(Node):
             "fault_estimate": convert.subscribe(self, Vector3Stamped, "fault_estimate",
                                                 cdr.vector, self.on_estimate)}
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
-        #: the most publishers seen on each answer topic during the run: more than one is
-        #: another participant feeding the plant (docs/security.md), logged and reported
+        #: the most publishers seen on each answer topic: more than one, from the first state
+        #: on, is another participant feeding the plant (:meth:`interfered`)
         self.sources = {topic: 0 for topic in self.answers_in}
-        self.create_timer(0.1, self.check_sources, clock=self.steady)
         if self.mode == "lockstep":     # the step timeout, checked 20 times a second
             self.create_timer(0.05, self.check_timeout, clock=self.steady)
         self.get_logger().info(
@@ -252,20 +251,18 @@ class PlantSimulatorNode(Node):
                 and all(t.pub.get_subscription_count() >= self.recorders
                         for t in (self.truth_out, self.dist_out)))
 
-    def check_sources(self) -> None:
-        """From the first state on: a second publisher on an answer topic is said once, and
-        the run's outcome keeps the most seen (the simulated vehicle takes what arrives, as a
-        vehicle's motors would; the flight's defence is the controller's, docs/security.md)."""
-        if not self.started or self.done:
-            return
-        for topic, most in self.sources.items():
-            n = self.answers_in[topic].get_publisher_count()
-            if n > 1 and n > most:
-                self.get_logger().error(f"{n} publishers on {topic}: another participant is "
-                                        "feeding the simulated vehicle")
-                self.diag.report("error", f"{n} publishers on {topic}", self.k * self.dt,
-                                 force=True, log=False)
-            self.sources[topic] = max(most, n)
+    def interfered(self, topic: str) -> bool:
+        """Whether another participant publishes on this answer topic, the controller's, the
+        observer's or the injector's: then, from the first state on, the run ends as
+        ``interfered`` before that message acts (its numbers would not be the method's). The
+        reader's matched publishers: a message comes only from a matched one, so the first of
+        a second publisher is caught (docs/security.md)."""
+        n = self.answers_in[topic].get_publisher_count()
+        self.sources[topic] = max(self.sources[topic], n)
+        if n > 1 and self.started and not self.done:
+            self.stop("interfered", f"{n} publishers on {topic} at t = {self.k * self.dt:.3f} s: "
+                      "another participant fed the run")
+        return n > 1 and self.started
 
     def participants_listening(self) -> bool:
         """Every participant and recorder is there and matched (:meth:`missing`)."""
@@ -348,7 +345,7 @@ class PlantSimulatorNode(Node):
         return self.mode != "lockstep" or convert.step_index(stamp, self.dt) == self.k
 
     def on_lifts(self, stamp: tuple[int, int], effort: tuple[float, ...]) -> None:
-        if not self._current(stamp):
+        if not self._current(stamp) or self.interfered("rotor_lifts"):
             return
         if len(effort) == 4 and convert.finite(effort):
             self.lifts = list(effort)
@@ -358,7 +355,7 @@ class PlantSimulatorNode(Node):
         self._answer("controller", stamp)
 
     def on_fault(self, stamp: tuple[int, int], rho: tuple[float, ...]) -> None:
-        if not self._current(stamp):
+        if not self._current(stamp) or self.interfered("fault/injected"):
             return
         if convert.finite(rho) and all(0.0 <= v <= 1.0 for v in rho):
             self.rho = list(rho)
@@ -368,7 +365,8 @@ class PlantSimulatorNode(Node):
         self._answer("fault_injector", stamp)
 
     def on_estimate(self, stamp: tuple[int, int], values: tuple[float, ...]) -> None:
-        self._answer("observer", stamp)
+        if not self.interfered("fault_estimate"):
+            self._answer("observer", stamp)
 
     def tick(self) -> None:
         """Real time: step with the inputs last received (zero-order hold) and publish the
@@ -427,9 +425,6 @@ class PlantSimulatorNode(Node):
         # the run's outcome, also for a report built from a bag (docs/recording.md)
         outcome = {"status": status, "reason": reason, "steps": self.steps_run,
                    "wall_time_s": repr(self.wall), "mode": self.mode}
-        crowded = {t: n for t, n in self.sources.items() if n > 1}
-        if crowded:
-            outcome["publishers"] = ", ".join(f"{t}: {n}" for t, n in crowded.items())
         if self.deadlines is not None:
             kept = self.deadlines.summary()
             outcome.update({f"realtime_{k}": v for k, v in kept.items()})

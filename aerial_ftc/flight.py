@@ -40,6 +40,7 @@ from .nodes.interrupt import first_ctrl_c
 from .nodes.mocap_bridge import MocapBridgeNode
 from .nodes.mocap_simulator import MocapSimulatorNode
 from .nodes.motor_commands import MotorCommandsNode
+from .nodes.params import FLIGHT_ENV
 from .nodes.plant_simulator import PlantSimulatorNode
 from .nodes.recorder import RecorderNode
 from .runs import held_start, run_result
@@ -128,17 +129,28 @@ def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, us
 
 def flight_nodes(config: Path, context: Context, ros_args: Sequence[str] = ()) -> list:
     """The flight's stages, each with ``config`` and ``ros_args``: mocap_bridge, fault_observer,
-    anftsm_controller, and motor_commands where ``config`` has that section. None has parameter
-    services: nothing on the ROS graph can set (or list) a parameter in flight, so nobody can
-    retune the controller of a flying vehicle; tuning happens in simulation (docs/security.md)."""
-    stages = [MocapBridgeNode, FaultObserverNode, ControllerNode]
-    if "motor_commands" in (yaml.safe_load(config.read_text()) or {}):
-        stages.append(MotorCommandsNode)
+    anftsm_controller, and motor_commands where ``config`` has that section, passing their data
+    to each other in this process. None has parameter services: nothing on the ROS graph can
+    set (or list) a parameter in flight, so nobody can retune the controller of a flying
+    vehicle; tuning happens in simulation (docs/security.md)."""
     cli = [*_params(config), *ros_args]
-    nodes = [factory(context=context, cli_args=cli, start_parameter_services=False)
-             for factory in stages]
-    controller = next(n for n in nodes if isinstance(n, ControllerNode))
+    kw = {"context": context, "cli_args": cli, "start_parameter_services": False}
+    bridge = MocapBridgeNode(**kw)
+    # bridge -> observer -> controller (-> motor commands) in this process: they still publish
+    # state, fault_estimate and rotor_lifts, for recording and monitoring, but read them from
+    # no one else; the graph's only inputs are mocap/pose, imu/data and reference
+    observer = FaultObserverNode(local=True, **kw)
+    controller = ControllerNode(local=True, **kw)
     controller.single_source = True        # in flight, whatever the file says
+    nodes = [bridge, observer, controller]
+    # the lockstep's order: the observer answers state k with the lifts of k - 1, the
+    # controller takes the estimate of k from state k + 1 on
+    bridge.state_listeners += [observer.on_state, controller.on_state]
+    observer.rho_out.listeners.append(controller.on_estimate)
+    controller.lifts_out.listeners.append(observer.on_lifts)
+    if "motor_commands" in (yaml.safe_load(config.read_text()) or {}):
+        nodes.append(MotorCommandsNode(local=True, **kw))
+        controller.lifts_out.listeners.append(nodes[-1].on_lifts)
     return nodes
 
 
@@ -174,6 +186,7 @@ def fly(config: Path, *, ros_args: Sequence[str] = (), bag: Path | None = None,
     motor-command stage where ``config`` has a ``motor_commands`` section; every node takes
     ``config`` and ``ros_args`` (remaps, e.g. ``-r mocap/pose:=/vrpn_mocap/qd/pose``);
     ``bag``: record the flight there; ``keystore``: SROS2, enforced (:func:`secure`)."""
+    os.environ[FLIGHT_ENV] = "1"      # no simulation node in this process (docs/security.md)
     context = Context()
     init_args = secure(keystore) if keystore is not None else None
     rclpy.init(args=init_args, context=context, domain_id=domain_id,

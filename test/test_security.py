@@ -359,3 +359,26 @@ def test_the_failsafe_levels_a_tilted_vehicle_it_cannot_see():
             assert sum(lifts) == pytest.approx(0.95 * loop.params.mass * loop.params.gravity)
         else:
             assert abs(roll) > 0.25 and abs(pitch) > 0.15
+
+
+def test_in_flight_the_only_inputs_from_the_graph_are_the_mocap_the_gyro_and_the_reference(bench):
+    """bridge -> observer -> controller -> motor commands pass their data in `fly`'s process:
+    a second `state`, `fault_estimate` or `rotor_lifts` on the graph reaches none of them."""
+    nodes = [bench.add(n) for n in flight_nodes(FLY, bench.context)]
+    read = {s.topic_name for n in nodes for s in n.subscriptions}
+    assert read == {"/mocap/pose", "/imu/data", "/reference"}, read
+    written = {p.topic_name for n in nodes for p in n.publishers}
+    assert {"/state", "/fault_estimate", "/rotor_lifts", "/motor_commands"} <= written
+
+
+@pytest.mark.parametrize("node", ["plant_simulator", "fault_injector"])
+def test_the_simulation_nodes_refuse_to_start_in_flight_mode(node, domain_id):
+    import os
+    import subprocess
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id), "AERIAL_FTC_FLIGHT": "1"}
+    out = subprocess.run([str(ROOT / ".venv" / "bin" / node), "--ros-args", "-p",
+                          "scenario:=paper_controller"], env=env, capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert f"{node} is a simulation node and AERIAL_FTC_FLIGHT is set" in out.stderr
+    assert "Traceback" not in out.stderr

@@ -45,7 +45,10 @@ from .params import declare, declare_choice, run_node, scenario_of
 
 
 class ControllerNode(Node):
-    def __init__(self, scenario: Scenario | None = None, **kwargs: Any) -> None:
+    def __init__(self, scenario: Scenario | None = None, *, local: bool = False,
+                 **kwargs: Any) -> None:
+        """``local``: ``state`` and ``fault_estimate`` come from nodes of this process (their
+        outputs call :meth:`on_state`, :meth:`on_estimate`), not from the graph."""
         super().__init__("anftsm_controller", **kwargs)
         s = scenario or scenario_of(self)
         kind = declare_choice(self, "controller", s.controller.type, CONTROLLERS,
@@ -81,11 +84,13 @@ class ControllerNode(Node):
         self.surface_out = convert.Topic(self, TwistStamped, "controller/sliding_surface")
         self.gain_out = convert.Topic(self, AccelStamped, "controller/adaptive_gain")
         self.outputs = convert.outputs(self.lifts_out, self.surface_out, self.gain_out)
+        # the inputs read from the graph (each must have one source: count_sources)
         self.inputs = {}
-        self.inputs["state"] = convert.subscribe(self, Odometry, "state", cdr.odometry,
-                                                 self.on_state, convert.STATE_QOS)
-        self.inputs["fault_estimate"] = convert.subscribe(self, Vector3Stamped, "fault_estimate",
-                                                          cdr.vector, self.on_estimate)
+        if not local:
+            self.inputs["state"] = convert.subscribe(self, Odometry, "state", cdr.odometry,
+                                                     self.on_state, convert.STATE_QOS)
+            self.inputs["fault_estimate"] = convert.subscribe(
+                self, Vector3Stamped, "fault_estimate", cdr.vector, self.on_estimate)
         self.reference_source = declare_choice(self, "reference_source", "scenario",
                                                ("scenario", "topic"),
                                                "scenario: fly the scenario's reference (setpoint, "
@@ -238,6 +243,8 @@ class ControllerNode(Node):
         """The publishers matched to this input's reader, counted as each message arrives (a
         message comes only from a matched publisher, so a second one's first message is
         seen); said when an input gets a second."""
+        if name not in self.inputs:         # taken in-process: no graph source to count
+            return 1
         n = self.inputs[name].get_publisher_count()
         if n > 1 and self.sources[name] <= 1:
             self.get_logger().error(

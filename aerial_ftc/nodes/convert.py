@@ -151,6 +151,9 @@ class Topic(Tap):
         frame = WORLD if kind is Odometry else frame
         self.encode = cdr.Encoder(kind, frame, BODY).encode
         self.numbers = pose_twist if kind is Odometry else _same
+        #: called with (stamp, the message's numbers) after each publish: a node of the same
+        #: process taking this output directly, not from the graph (``fly``, docs/security.md)
+        self.listeners: list[Callable[[tuple[int, int], Sequence[float]], None]] = []
         super().__init__(name)
 
     def send(self, stamp: tuple[int, int], values: Sequence[float] | np.ndarray) -> None:
@@ -159,6 +162,8 @@ class Topic(Tap):
         self.publish(self.encode(stamp[0], stamp[1], numbers))
         if self.log is not None:
             self.log.append((stamp, tuple(numbers)))
+        for listener in self.listeners:
+            listener(stamp, tuple(numbers))
 
 
 def _same(values):

@@ -25,7 +25,7 @@ from std_srvs.srv import Trigger
 from ..core.loop import GridRows
 from ..core.scenario import Scenario
 from . import cdr, convert
-from .params import declare, run_node, scenario_of
+from .params import declare, run_node, scenario_of, simulation_only
 
 #: the services keep every request: with the default depth of 10, a burst of calls (a script
 #: calling ~/inject in a loop) lost all but the 10 newest before the executor took them
@@ -34,6 +34,7 @@ SERVICE_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=Reliability
 
 class FaultInjectorNode(Node):
     def __init__(self, scenario: Scenario | None = None, **kwargs: Any) -> None:
+        simulation_only("fault_injector")
         super().__init__("fault_injector", **kwargs)
         s = scenario or scenario_of(self)
         self.profiles = s.exogenous

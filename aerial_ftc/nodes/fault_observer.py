@@ -37,7 +37,10 @@ CONFIDENCE_KEYS = ("confidence_roll", "confidence_pitch", "confidence_yaw")
 
 
 class FaultObserverNode(Node):
-    def __init__(self, scenario: Scenario | None = None, **kwargs: Any) -> None:
+    def __init__(self, scenario: Scenario | None = None, *, local: bool = False,
+                 **kwargs: Any) -> None:
+        """``local``: ``state`` and ``rotor_lifts`` come from nodes of this process (their
+        :meth:`on_state`, :meth:`on_lifts` called directly), not from the graph."""
         super().__init__("fault_observer", **kwargs)
         s = scenario or scenario_of(self)
         kind = declare_choice(self, "observer",
@@ -65,8 +68,9 @@ class FaultObserverNode(Node):
         # how much rho_hat can be trusted, per channel in [0, 1] (FaultObserver.confidence)
         self.confidence_out = convert.Topic(self, Vector3Stamped, "fault_estimate/confidence")
         self.outputs = convert.outputs(self.rho_out, self.d_out, self.confidence_out)
-        convert.subscribe(self, Odometry, "state", cdr.odometry, self.on_state)
-        convert.subscribe(self, JointState, "rotor_lifts", cdr.efforts, self.on_lifts)
+        if not local:
+            convert.subscribe(self, Odometry, "state", cdr.odometry, self.on_state)
+            convert.subscribe(self, JointState, "rotor_lifts", cdr.efforts, self.on_lifts)
         if arm is not None:
             self.create_subscription(JointState, "arm/joint_states", self.on_joint,
                                      convert.DATA_QOS)

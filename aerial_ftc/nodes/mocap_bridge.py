@@ -113,6 +113,9 @@ class MocapBridgeNode(Node):
             self.create_subscription(Imu, "imu/data", self.on_imu, SENSOR_QOS)
         # (stamp, Odometry numbers) of every state, when asked
         self.state_log = convert.Tap("state")
+        #: called with (stamp, pose, twist) of each state: the nodes of the same process that
+        #: take it directly (``fly``: the observer, then the controller; docs/security.md)
+        self.state_listeners: list = []
         self.outputs = convert.outputs(self.state_log)
         self.last_wall, self.last_stamp = None, 0.0
         self.stale = False
@@ -196,8 +199,11 @@ class MocapBridgeNode(Node):
         msg.twist.covariance = _diagonal(twist_var)
         self.state_pub.publish(msg)
         self.published += 1
-        self.state_log.record((msg.header.stamp.sec, msg.header.stamp.nanosec),
-                              (*position, *q, tw.linear.x, tw.linear.y, tw.linear.z, *rates))
+        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        numbers = (*position, *q, tw.linear.x, tw.linear.y, tw.linear.z, *rates)
+        self.state_log.record(stamp, numbers)
+        for listener in self.state_listeners:
+            listener(stamp, numbers[:7], numbers[7:])
 
     def check_stale(self) -> None:
         if self.last_wall is None:

@@ -22,7 +22,9 @@ from .params import declare, run_node
 
 
 class MotorCommandsNode(Node):
-    def __init__(self, **kwargs: Any) -> None:
+    def __init__(self, *, local: bool = False, **kwargs: Any) -> None:
+        """``local``: ``rotor_lifts`` come from the controller of this process (:meth:`on_lifts`
+        called directly), not from the graph."""
         super().__init__("motor_commands", **kwargs)
         self.curve = ThrustCurve(
             lift_max=declare(self, "thrust_curve.lift_max", float(TABLE1["lift_max"]),
@@ -36,7 +38,8 @@ class MotorCommandsNode(Node):
         self.curve.check()
         self.diag = convert.Diagnostics(self, "motor commands")
         self.motors = self.create_publisher(Float64MultiArray, "motor_commands", convert.DATA_QOS)
-        convert.subscribe(self, JointState, "rotor_lifts", cdr.efforts, self.on_lifts)
+        if not local:
+            convert.subscribe(self, JointState, "rotor_lifts", cdr.efforts, self.on_lifts)
 
     def on_lifts(self, stamp: tuple[int, int], effort: tuple[float, ...]) -> None:
         if len(effort) != 4 or not convert.finite(effort):

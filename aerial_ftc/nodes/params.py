@@ -151,6 +151,18 @@ def scenario_of(node: Node, default: str = "") -> Scenario:
     return load_scenario(scenario_path(path))
 
 
+#: set on a vehicle's computer (``aerial-ftc fly`` sets it for its own process): the simulation's
+#: nodes refuse to start there, where a plant or an injector on the graph could feed the flight
+FLIGHT_ENV = "AERIAL_FTC_FLIGHT"
+
+
+def simulation_only(name: str) -> None:
+    """Refuse to build a simulation node in flight mode (:data:`FLIGHT_ENV` set)."""
+    if os.environ.get(FLIGHT_ENV, "") not in ("", "0"):
+        raise ValueError(f"{name} is a simulation node and {FLIGHT_ENV} is set: this is a "
+                         "vehicle in flight mode, where it must not run (docs/security.md)")
+
+
 def run_node(factory: Callable[[], Node], args: list[str] | None = None, *,
              spin: Callable[[Node], None] | None = None) -> int:
     """``main()`` of a node: init, build it (a bad parameter or scenario exits with code 2 and a

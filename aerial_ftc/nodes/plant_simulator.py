@@ -36,7 +36,7 @@ from ..core.model import takes_lifts
 from ..core.scenario import Scenario
 from . import cdr, convert
 from .executors import make_executor, spin_while
-from .params import declare, declare_choice, run_node, scenario_of
+from .params import declare, declare_choice, run_node, scenario_of, simulation_only
 
 #: participant -> the topic whose message answers a state
 PARTICIPANTS = {"controller": "rotor_lifts", "observer": "fault_estimate",
@@ -117,6 +117,7 @@ class Deadlines:
 
 class PlantSimulatorNode(Node):
     def __init__(self, scenario: Scenario | None = None, **kwargs: Any) -> None:
+        simulation_only("plant_simulator")
         super().__init__("plant_simulator", **kwargs)
         s = scenario or scenario_of(self)
         if not takes_lifts(s.plant.model):

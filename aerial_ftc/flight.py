@@ -88,6 +88,7 @@ def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, us
         controller = make(ControllerNode, scenario, params=[("control_period_s", period),
                                                             ("state_timeout_s", 0.2),
                                                             ("single_source_failsafe", True)])
+        bridge.refusal_listeners.append(controller.stream_refused)
         named = {"plant": plant, "controller": controller,
                  "injector": make(FaultInjectorNode, scenario)}
         if scenario.observer.type != "none":
@@ -147,6 +148,7 @@ def flight_nodes(config: Path, context: Context, ros_args: Sequence[str] = ()) -
     # controller takes the estimate of k from state k + 1 on
     bridge.state_listeners += [observer.on_state, controller.on_state]
     observer.rho_out.listeners.append(controller.on_estimate)
+    bridge.refusal_listeners.append(controller.stream_refused)
     controller.lifts_out.listeners.append(observer.on_lifts)
     if "motor_commands" in (yaml.safe_load(config.read_text()) or {}):
         nodes.append(MotorCommandsNode(local=True, **kw))

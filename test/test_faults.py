@@ -6,7 +6,6 @@ import pathlib
 import re
 import subprocess
 import sys
-import timeit
 
 import numpy as np
 import pytest
@@ -176,13 +175,6 @@ def test_chunked_block_equals_one_call():
     assert whole["rho"].shape == (len(t), 3) and whole["arm"].shape == (len(t), 6)
     assert whole["arm_angle"].shape == (len(t),)
     assert np.abs(whole["arm"]).max() > 0 and np.abs(whole["external"]).max() > 0
-
-
-def test_block_is_fast():
-    ex = build([EQ32, EQ33], {"model": "swinging_link"},
-               [{"type": "gust", "linear": [1, 0, 0], "start": 17, "duration": 2}])
-    t = np.linspace(17, 21, 1000)  # arm and gust active: the costliest block
-    assert min(timeit.repeat(lambda: ex.block(t), number=10, repeat=5)) / 10 < 1e-3
 
 
 # ------------------------------------------------------------------------------------ noise

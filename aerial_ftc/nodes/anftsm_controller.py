@@ -235,6 +235,18 @@ class ControllerNode(Node):
     def send_lifts(self, stamp: tuple[int, int], lifts: Sequence[float]) -> None:
         self.lifts_out.send(stamp, lifts)
 
+    def stream_refused(self) -> None:
+        """The bridge of this process refused a pose (a second source on mocap/pose): fail
+        safe now, as the state timeout would later (the lifts held meanwhile are the
+        law's last, which could roll the vehicle)."""
+        if not self.failsafe:
+            self.get_logger().error("the mocap bridge refuses the poses (a second source): "
+                                    "failsafe descent, level")
+        now = self.get_clock().now().seconds_nanoseconds()
+        self.fail_safe(now)
+        self.diag.report("error", "mocap refused (a second source): failsafe descent, level",
+                         convert.seconds(now), log=False, failsafe="mocap")
+
     def crowded(self) -> list[str]:
         """The inputs with more than one publisher (as of the last check)."""
         return [name for name, n in self.sources.items() if n > 1]

@@ -116,6 +116,9 @@ class MocapBridgeNode(Node):
         #: called with (stamp, pose, twist) of each state: the nodes of the same process that
         #: take it directly (``fly``: the observer, then the controller; docs/security.md)
         self.state_listeners: list = []
+        #: called when a pose is refused because mocap/pose has a second source: the
+        #: controller of the same process fails safe at once, not after its state timeout
+        self.refusal_listeners: list = []
         self.outputs = convert.outputs(self.state_log)
         self.last_wall, self.last_stamp = None, 0.0
         self.stale = False
@@ -155,6 +158,8 @@ class MocapBridgeNode(Node):
                                     "no state until one is left")
         self.sources = sources
         if self.sources > 1:
+            for listener in self.refusal_listeners:
+                listener()
             self.refused["publishers"] += 1
             self.diag.report("error", f"{self.sources} publishers on mocap/pose: no state until "
                              "one is left (the controller fails safe)", self.last_stamp,

@@ -227,6 +227,10 @@ class PlantSimulatorNode(Node):
         if self.recorders:
             every = readers("state") & readers("/clock") & readers("ground_truth/state") \
                 & readers("ground_truth/disturbance")
+            # and the participants' answers (a recorder that took the injector's first
+            # fault/injected late missed steps of the run: its bag could not be reported)
+            for p in self.participants:
+                every &= readers(PARTICIPANTS[p])
             if self.joint_out is not None:
                 every &= readers("arm/joint_states")
             short = self.recorders - len(every - taken)

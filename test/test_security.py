@@ -382,3 +382,22 @@ def test_the_simulation_nodes_refuse_to_start_in_flight_mode(node, domain_id):
     assert out.returncode == 2, out.stdout + out.stderr
     assert f"{node} is a simulation node and AERIAL_FTC_FLIGHT is set" in out.stderr
     assert "Traceback" not in out.stderr
+
+
+def test_a_run_on_the_rotors_limits_is_not_ok():
+    """A run that ended but saturated the mixer on most of its steps is `saturated`; the same
+    run under a laxer `safety.max_saturation` is `ok`; a run that flies on its law is `ok`."""
+    from aerial_ftc.core.scenario import load_scenario
+    from aerial_ftc.core.simulate import simulate
+    base = ROOT / "config" / "scenarios" / "paper_controller.yaml"
+    clean = simulate(load_scenario(base, duration=2.0))
+    assert clean.status.value == "ok" and clean.metrics["saturation_fraction"] < 0.5
+    # rotors that give 2.8 N at most: hover takes 2.75 N, so any torque saturates them
+    weak = {"plant": {"lift_max": 2.8}, "nominal": {"lift_max": 2.8}}
+    run = simulate(load_scenario(base, duration=2.0, **weak))
+    assert run.metrics["saturation_fraction"] > 0.5, run.metrics["saturation_fraction"]
+    assert run.status.value == "saturated" and "safety.max_saturation" in \
+        run.metrics["status_reason"]
+    lax = simulate(load_scenario(base, duration=2.0, safety={"max_saturation": 1.0}, **weak))
+    assert lax.status.value == "ok" and lax.metrics["saturation_fraction"] == \
+        run.metrics["saturation_fraction"]

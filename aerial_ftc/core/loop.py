@@ -54,6 +54,7 @@ class Status(str, Enum):
     LOST = "lost"                   # left the geofence: a fly-away (docs/metrics.md)
     INTERRUPTED = "interrupted"     # stopped by the user (Ctrl-C); metrics cover what ran
     INTERFERED = "interfered"       # another participant fed the run's inputs (docs/security.md)
+    SATURATED = "saturated"         # ended, but the mixer saturated most of the time
 
 
 def healthy(state: np.ndarray, ref: np.ndarray) -> np.ndarray:

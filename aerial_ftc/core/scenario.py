@@ -53,9 +53,11 @@ class SensorConfig:
 @dataclass(frozen=True)
 class SafetyConfig:
     """The ``safety`` section: geofence_m, the distance from the reference (m) past which a run
-    ends with status ``lost`` (docs/metrics.md)."""
+    ends with status ``lost``; max_saturation, the share of steps with the mixer saturated past
+    which a run that ended well is ``saturated``, not ``ok`` (docs/metrics.md)."""
 
     geofence_m: float = GEOFENCE_M
+    max_saturation: float = 0.5
 
 
 @dataclass
@@ -215,7 +217,7 @@ def parse_scenario(raw: dict[str, Any]) -> Scenario:
     if abs(delay / dt - round(delay / dt)) > 1e-6:
         raise ConfigError("sensor.delay_s",
                           f"must be a whole number of steps dt={dt:g} s, got {delay:g} s")
-    safety = cfg.mapping(raw.get("safety"), "safety", ("geofence_m",))
+    safety = cfg.mapping(raw.get("safety"), "safety", ("geofence_m", "max_saturation"))
     observer_config = parse_observer(observer, "observer", plant.model)
     joint_states = cfg.boolean(sensor.get("joint_states", False), "sensor.joint_states")
     if joint_states and exogenous.arm is None:
@@ -231,7 +233,10 @@ def parse_scenario(raw: dict[str, Any]) -> Scenario:
         sensor=SensorConfig(delay_s=delay, joint_states=joint_states),
         safety=SafetyConfig(geofence_m=cfg.number(safety.get("geofence_m", GEOFENCE_M),
                                                   "safety.geofence_m", low=0.0, low_open=True,
-                                                  unit="m")),
+                                                  unit="m"),
+                            max_saturation=cfg.number(safety.get("max_saturation", 0.5),
+                                                      "safety.max_saturation", low=0.0,
+                                                      high=1.0)),
         raw=raw)
 
 

@@ -250,11 +250,12 @@ def _run(scenarios: list[Scenario], *, batch: bool, record: bool, chunk: int,
     extra = loop.sensor.summary() if hasattr(loop.sensor, "summary") else None
     for j, (s, m) in enumerate(zip(scenarios, acc.result())):
         valid_steps = int(loop.valid_until[j])
-        status = Status(loop.outcome[j])
+        status, why = judged(s, Status(loop.outcome[j]), m)
         if extra is None:
-            head = run_head(s, status, valid_steps, steps=steps, wall=wall, batch_size=n_runs)
+            head = run_head(s, status, valid_steps, steps=steps, wall=wall, batch_size=n_runs,
+                            extra={"status_reason": why} if why else None)
         else:      # as the real-time flights report: the steps that ran, no wall clock
-            reason = None if status is Status.OK else ended(status, valid_steps * dt)
+            reason = why or (None if status is Status.OK else ended(status, valid_steps * dt))
             head = run_head(s, status, valid_steps, steps=valid_steps, wall=None, backend="mocap",
                             reason=reason, extra={"mocap": extra})
         head.update(m)
@@ -265,6 +266,19 @@ def _run(scenarios: list[Scenario], *, batch: bool, record: bool, chunk: int,
             t = np.arange(len(series["state"])) * dt
         results.append(RunResult(s, status, t, series, loop.events[j], loop.windows[j], head))
     return results
+
+
+def judged(scenario: Scenario, status: Status, metrics: dict[str, Any]
+           ) -> tuple[Status, str | None]:
+    """A run that ended ``ok`` with the mixer saturated on more than the scenario's
+    ``safety.max_saturation`` of its steps is ``saturated``: it flew on the rotors' limits, not
+    on its control law (docs/metrics.md); else the status as it was, and no reason."""
+    share = metrics.get("saturation_fraction")
+    if status is Status.OK and share is not None and share > scenario.safety.max_saturation:
+        limit = scenario.safety.max_saturation
+        return Status.SATURATED, (f"the mixer saturated on {100 * share:.1f} % of the steps, "
+                                  f"more than safety.max_saturation = {limit:g}")
+    return status, None
 
 
 def run_head(scenario: Scenario, status: Status, valid_steps: int, *, steps: int,
@@ -312,8 +326,9 @@ def result_from_series(scenario: Scenario, data: dict[str, np.ndarray], steps: i
     metrics = metrics_from_series(scenario.dt, events, error, lifts=data["command"],
                                   saturated=saturated, rho=data["rho"],
                                   rho_hat=data.get("rho_hat"))
+    status, why = judged(scenario, status, metrics)
     head = run_head(scenario, status, ended_at, steps=steps, wall=wall, backend=backend,
-                    reason=reason, extra=extra)
+                    reason=why or reason, extra=extra)
     head.update(metrics)
     block = exo.block(t)
     series = {"state": data["state"], "measured": data["measured"], "command": data["command"],

@@ -261,42 +261,54 @@ def _dig(numbers: dict, path: tuple[str, ...]) -> float | None:
 
 
 def compare_commits(rev: str, bench_args: list[str], scenario_file: Path, *,
-            processes: bool) -> dict[str, Any]:
-    """Run REV's ``aerial-ftc bench`` (its own code, from a worktree) and then this tree's, with
-    the same arguments, and the separate-process rows of either where its bench has none with
-    this harness; print the rows both have and their ratios (this tree / REV)."""
+                    processes: bool, repeat: int = 1) -> dict[str, Any]:
+    """Run REV's ``aerial-ftc bench`` (its own code, from a worktree) and this tree's, with the
+    same arguments, alternately ``repeat`` times (the machine's load changes between runs: a
+    ratio is only as good as the pairs it comes from), and the separate-process rows of either
+    where its bench has none with this harness; print each row both have, its values, and the
+    ratio (this tree / REV) of every pair with their median."""
     root = SOURCE_ROOT
+    results: dict[str, list[dict]] = {"base": [], "this": []}
     with tempfile.TemporaryDirectory() as tmp:
         base_root = checkout(rev, Path(tmp) / "base")
         try:
-            results = {}
-            for name, where in (("base", base_root), ("this", root)):
-                out = Path(tmp) / f"{name}.json"
-                print(f"--- {name} ({_describe(where)}) ---", flush=True)
-                run = subprocess.run([sys.executable, "-m", "aerial_ftc", "bench", *bench_args,
-                                      "--json", str(out)], cwd=tmp,
-                                     env={**os.environ, "PYTHONPATH": str(where)})
-                if run.returncode != 0:
-                    raise RuntimeError(f"the bench of {name} failed (exit {run.returncode})")
-                results[name] = json.loads(out.read_text())
-                if processes and "processes" not in results[name]:
-                    for key, recording in (("processes", False), ("processes_recording", True)):
-                        results[name][key] = separate_processes(scenario_file, root=where,
-                                                                duration=None,
-                                                                recording=recording)
+            for i in range(repeat):
+                for name, where in (("base", base_root), ("this", root)):
+                    out = Path(tmp) / f"{name}.json"
+                    print(f"--- {name} ({_describe(where)}), run {i + 1} of {repeat} ---",
+                          flush=True)
+                    run = subprocess.run([sys.executable, "-m", "aerial_ftc", "bench",
+                                          *bench_args, "--json", str(out)], cwd=tmp,
+                                         env={**os.environ, "PYTHONPATH": str(where)})
+                    if run.returncode != 0:
+                        raise RuntimeError(f"the bench of {name} failed (exit {run.returncode})")
+                    numbers = json.loads(out.read_text())
+                    if processes and "processes" not in numbers:
+                        for key, recording in (("processes", False),
+                                               ("processes_recording", True)):
+                            numbers[key] = separate_processes(scenario_file, root=where,
+                                                              duration=None,
+                                                              recording=recording)
+                    results[name].append(numbers)
         finally:
             subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force",
                             str(base_root)], capture_output=True)
     rows = []
     for path, label, unit in COMPARED:
-        a, b = _dig(results["base"], path), _dig(results["this"], path)
-        if a is not None and b is not None:
-            rows.append({"row": label, "unit": unit, "base": a, "this": b, "ratio": b / a})
-    print(f"\n| row | {rev} | this tree | ratio |\n|---|---|---|---|")
+        pairs = [(_dig(a, path), _dig(b, path)) for a, b in zip(results["base"], results["this"])]
+        pairs = [(a, b) for a, b in pairs if a is not None and b is not None]
+        if pairs:
+            ratios = [b / a for a, b in pairs]
+            rows.append({"row": label, "unit": unit, "base": [a for a, _ in pairs],
+                         "this": [b for _, b in pairs], "ratios": ratios,
+                         "ratio": float(np.median(ratios))})
+    print(f"\n| row | {rev} | this tree | ratio of each pair | median |\n|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['row']} ({r['unit']}) | {r['base']:,.2f} | {r['this']:,.2f} | "
-              f"{r['ratio']:.2f} |")
-    return {"rev": rev, "rows": rows, "base": results["base"], "this": results["this"]}
+        print(f"| {r['row']} ({r['unit']}) | {' / '.join(f'{v:,.2f}' for v in r['base'])} | "
+              f"{' / '.join(f'{v:,.2f}' for v in r['this'])} | "
+              f"{' / '.join(f'{v:.2f}' for v in r['ratios'])} | {r['ratio']:.2f} |")
+    return {"rev": rev, "repeat": repeat, "rows": rows, "base": results["base"],
+            "this": results["this"]}
 
 
 def _describe(root: Path) -> str:

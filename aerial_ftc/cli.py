@@ -143,6 +143,9 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--compare", metavar="REV",
                        help="run REV's bench (a worktree of this repository) and then this tree's, "
                             "with the same options, and print the ratios (docs/performance.md)")
+    bench.add_argument("--repeat", type=int, default=1,
+                       help="with --compare: run the two benches alternately this many times "
+                            "(default 1)")
     bench.set_defaults(func=cmd_bench)
 
     comp = sub.add_parser("compare",
@@ -341,7 +344,8 @@ def cmd_bench(args) -> int:
             passed = ["--scenario", str(file), "--runs", str(args.runs), "--duration",
                       str(args.duration), *(["--workers", str(args.workers)] if args.workers
                                             else []), *(["--ros"] if args.ros else [])]
-            numbers = compare_commits(args.compare, passed, file, processes=args.ros)
+            numbers = compare_commits(args.compare, passed, file, processes=args.ros,
+                                      repeat=max(1, args.repeat))
         if args.json:
             args.json.write_text(json.dumps(numbers, indent=2) + "\n")
         return 0

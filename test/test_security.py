@@ -69,6 +69,7 @@ def test_a_reference_outside_the_flights_box_or_too_far_a_step_is_refused(bench)
     assert node.setpoint is None
     node.on_reference(_pose(0.5, 0.3, 0.8))            # in the box, a step of 0.6 m
     assert node.setpoint[:3] == (0.5, 0.3, 0.8)
+    assert node.refused["reference"] == 3               # each refusal counted, on /diagnostics
     assert bench.spin_until(lambda: len([e for e in _errors(bench) if "reference rejected"
                                          in e]) >= 1, timeout=10.0)
     said = " ".join(_errors(bench))
@@ -321,7 +322,12 @@ def test_an_attack_on_the_simulated_flight_neither_flips_it_nor_is_reported_ok(a
         s = load_scenario(ROOT / "config" / "scenarios" / "paper_controller.yaml", duration=4.0)
         r = run_mocap_loop(s, domain_id=domain_id)
     finally:
-        said = intruder.communicate(timeout=120)[0]
+        try:
+            said = intruder.communicate(timeout=120)[0]
+        finally:
+            if intruder.poll() is None:         # never left behind, whatever failed
+                intruder.kill()
+                intruder.wait()
     assert intruder.returncode == 0, said
     assert r.status.value in ATTACKS[attack], (r.status, r.metrics.get("status_reason"))
     state = r.series["state"]
@@ -401,3 +407,28 @@ def test_a_run_on_the_rotors_limits_is_not_ok():
     lax = simulate(load_scenario(base, duration=2.0, safety={"max_saturation": 1.0}, **weak))
     assert lax.status.value == "ok" and lax.metrics["saturation_fraction"] == \
         run.metrics["saturation_fraction"]
+
+
+def test_a_run_below_the_floor_is_lost_and_the_controller_fails_safe_there(bench):
+    """`safety.floor_m`: a vehicle below it has hit the ground (or is about to), the run is
+    lost as a fly-away is, and the controller takes the failsafe there; no floor by default."""
+    from aerial_ftc.core.scenario import load_scenario
+    from aerial_ftc.core.simulate import simulate
+    base = ROOT / "config" / "scenarios" / "paper_controller.yaml"
+    # the paper's start is 0.6 m up and its target 0.3 m: a floor at 0.45 m is crossed
+    low = simulate(load_scenario(base, duration=3.0, safety={"floor_m": 0.45}))
+    assert low.status.value == "lost" and 0.0 < low.metrics["diverged_at_s"] < 3.0
+    assert simulate(load_scenario(base, duration=3.0)).status.value == "ok"
+    from aerial_ftc.nodes.anftsm_controller import ControllerNode
+    node = bench.add(ControllerNode(load_scenario(base, safety={"floor_m": 0.1}),
+                                    context=bench.context))
+    node.on_state(*_state_at(0.0, z=0.5))
+    assert not node.failsafe
+    node.on_state(*_state_at(0.001, z=0.05))
+    assert node.failsafe and node.lost
+
+
+def _state_at(t, z):
+    from aerial_ftc.nodes import convert
+    numbers = convert.pose_twist([0.0, 0.0, z] + [0.0] * 9)
+    return convert.stamp_pair(t), numbers[:7], numbers[7:]

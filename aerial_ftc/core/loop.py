@@ -72,20 +72,25 @@ def healthy(state: np.ndarray, ref: np.ndarray) -> np.ndarray:
 def ended(status: Status, t: float) -> str:
     """Why a run that left the healthy envelope or the geofence ended, for ``status_reason``."""
     if status is Status.LOST:
-        return f"the vehicle left the geofence at t = {t:.3f} s (docs/metrics.md)"
+        return (f"the vehicle left the geofence (or went below the floor) at t = {t:.3f} s "
+                "(docs/metrics.md)")
     return f"the vehicle diverged at t = {t:.3f} s (docs/model.md)"
 
 
-def fenced(state: np.ndarray, ref: np.ndarray, geofence_m: float | np.ndarray) -> np.ndarray:
-    """Per step (and run): the vehicle within ``geofence_m`` of the reference position; outside
-    it a run is a fly-away, status ``lost``. ``state`` (n, 12[, N]), ``ref`` (n, >=3[, N])."""
-    return np.linalg.norm(state[:, 0:3] - ref[:, 0:3], axis=1) < geofence_m
+def fenced(state: np.ndarray, ref: np.ndarray, geofence_m: float | np.ndarray,
+           floor_m: float | np.ndarray = -math.inf) -> np.ndarray:
+    """Per step (and run): the vehicle within ``geofence_m`` of the reference position and
+    above the floor (``safety.floor_m``); outside it a run is a fly-away, status ``lost``.
+    ``state`` (n, 12[, N]), ``ref`` (n, >=3[, N])."""
+    return ((np.linalg.norm(state[:, 0:3] - ref[:, 0:3], axis=1) < geofence_m)
+            & (state[:, 2] > floor_m))
 
 
-def left_geofence(state: Vector, ref: Vector, geofence_m: float) -> bool:
+def left_geofence(state: Vector, ref: Vector, geofence_m: float,
+                  floor_m: float = -math.inf) -> bool:
     """One state (a list of floats): the vehicle has left the geofence, :func:`fenced`'s
     criterion for the node that checks every state it gets (the controller's failsafe)."""
-    return math.dist(state[:3], ref[:3]) >= geofence_m
+    return math.dist(state[:3], ref[:3]) >= geofence_m or state[2] <= floor_m
 
 
 def _first_false(ok: np.ndarray) -> np.ndarray:
@@ -201,6 +206,7 @@ class ClosedLoop:
         #: each run's status: ok, or why it ended (diverged, lost) at valid_until
         self.outcome = np.full(len(self.scenarios), Status.OK.value, dtype=object)
         self.geofence = np.array([s.safety.geofence_m for s in self.scenarios])
+        self.floor = np.array([s.safety.floor for s in self.scenarios])
         self._checked = 0              # first step not yet checked for divergence
         self._truths: list = []        # true states since the last check
         self.sensor = sensor if sensor is not None else NoisySensor()
@@ -284,7 +290,7 @@ class ClosedLoop:
         states = states if self.xp is ARRAY else states[..., None]
         ref = self._ref_position(k0, n)
         first_unhealthy = _first_false(healthy(states, ref))
-        first_outside = _first_false(fenced(states, ref, self.geofence))
+        first_outside = _first_false(fenced(states, ref, self.geofence, self.floor))
         first = np.minimum(first_unhealthy, first_outside)
         ends = (first < n) & (self.valid_until >= self.steps)
         self.outcome[ends & (first_outside < first_unhealthy)] = Status.LOST.value

@@ -53,11 +53,18 @@ class SensorConfig:
 @dataclass(frozen=True)
 class SafetyConfig:
     """The ``safety`` section: geofence_m, the distance from the reference (m) past which a run
-    ends with status ``lost``; max_saturation, the share of steps with the mixer saturated past
-    which a run that ended well is ``saturated``, not ``ok`` (docs/metrics.md)."""
+    ends with status ``lost``, as does one below floor_m (none by default); max_saturation, the
+    share of steps with the mixer saturated past which a run that ended well is ``saturated``,
+    not ``ok`` (docs/metrics.md)."""
 
     geofence_m: float = GEOFENCE_M
     max_saturation: float = 0.5
+    floor_m: float | None = None    # m: a run whose vehicle goes below this altitude is lost
+
+    @property
+    def floor(self) -> float:
+        """The floor as a number (-inf: none)."""
+        return -math.inf if self.floor_m is None else self.floor_m
 
 
 @dataclass
@@ -217,7 +224,8 @@ def parse_scenario(raw: dict[str, Any]) -> Scenario:
     if abs(delay / dt - round(delay / dt)) > 1e-6:
         raise ConfigError("sensor.delay_s",
                           f"must be a whole number of steps dt={dt:g} s, got {delay:g} s")
-    safety = cfg.mapping(raw.get("safety"), "safety", ("geofence_m", "max_saturation"))
+    safety = cfg.mapping(raw.get("safety"), "safety", ("geofence_m", "max_saturation",
+                                                       "floor_m"))
     observer_config = parse_observer(observer, "observer", plant.model)
     joint_states = cfg.boolean(sensor.get("joint_states", False), "sensor.joint_states")
     if joint_states and exogenous.arm is None:
@@ -236,7 +244,9 @@ def parse_scenario(raw: dict[str, Any]) -> Scenario:
                                                   unit="m"),
                             max_saturation=cfg.number(safety.get("max_saturation", 0.5),
                                                       "safety.max_saturation", low=0.0,
-                                                      high=1.0)),
+                                                      high=1.0),
+                            floor_m=None if safety.get("floor_m") is None else cfg.number(
+                                safety["floor_m"], "safety.floor_m", unit="m")),
         raw=raw)
 
 

@@ -317,7 +317,7 @@ def result_from_series(scenario: Scenario, data: dict[str, np.ndarray], steps: i
     error[:, 3:6] = wrap_angle(error[:, 3:6])
     saturated = at_limit(data["command"], scenario.plant.lift_max)
     inside = fenced(data["state"][..., None], reference[..., None],
-                    scenario.safety.geofence_m)[:, 0]
+                    scenario.safety.geofence_m, scenario.safety.floor)[:, 0]
     ended_at = steps         # a plant that stopped the run (diverged, lost) sent no state after
     if status is Status.OK and not inside.all():      # a flight's bag: no plant said it was lost
         ended_at = int(inside.argmin())

@@ -146,6 +146,8 @@ class ControllerNode(Node):
                                      "(true in flight: config/fly.yaml, aerial-ftc fly)",
                                      read_only=True)
         self.sources = {name: 1 for name in self.inputs}
+        #: inputs refused so far, by input (on /diagnostics with every refusal)
+        self.refused = {"state": 0, "fault_estimate": 0, "reference": 0}
         self.ever_failsafe = False      # the exit code says whether the failsafe took over
         self.last_t = -math.inf         # scenario time of the last state (s)
         if declare(self, "publish_scenario", False, "publish the scenario, latched, on `scenario`, "
@@ -247,6 +249,12 @@ class ControllerNode(Node):
         self.diag.report("error", "mocap refused (a second source): failsafe descent, level",
                          convert.seconds(now), log=False, failsafe="mocap")
 
+    def refuse(self, name: str, message: str, t: float, **values: Any) -> None:
+        """Count a refused ``name`` input and report it, with the counts so far."""
+        self.refused[name] += 1
+        self.diag.report("error", message, t, **values,
+                         **{f"refused_{k}": v for k, v in self.refused.items()})
+
     def crowded(self) -> list[str]:
         """The inputs with more than one publisher (as of the last check)."""
         return [name for name, n in self.sources.items() if n > 1]
@@ -286,10 +294,11 @@ class ControllerNode(Node):
         are reported on /diagnostics."""
         t = convert.seconds(stamp)
         if self.count_sources("fault_estimate") > 1 and self.single_source:
-            return              # not from the observer alone: the failsafe is on (on_state)
+            self.refused["fault_estimate"] += 1     # not from the observer alone: the failsafe
+            return                                  # is on (on_state says so)
         if not convert.finite(values) or len(values) != 3:
-            self.diag.report("error", "fault_estimate rejected (needs 3 finite values); keeping "
-                             "the last", t, received=list(values))
+            self.refuse("fault_estimate", "fault_estimate rejected (needs 3 finite values); "
+                        "keeping the last", t, received=list(values))
             return
         if not all(0.0 <= v < 1.0 for v in values):
             self.diag.report("warn", "fault_estimate outside [0, 1) clamped by the controller's "
@@ -332,17 +341,17 @@ class ControllerNode(Node):
             self.estimates = [e for e in self.estimates if e[0] >= stamp]
         if not convert.unit_quaternion(pose[3:7]):
             self.send_lifts(stamp, self.last_lifts)
-            self.diag.report("error", "state rejected: its orientation is no unit quaternion "
-                             f"(tolerance {convert.QUATERNION_TOLERANCE:g}); holding the last safe "
-                             "command", t, quaternion=[round(v, 6) for v in pose[3:7]])
+            self.refuse("state", "state rejected: its orientation is no unit quaternion "
+                        f"(tolerance {convert.QUATERNION_TOLERANCE:g}); holding the last safe "
+                        "command", t, quaternion=[round(v, 6) for v in pose[3:7]])
             return
         y = convert.state_from(pose, twist)
         if not convert.finite(y):
             self.send_lifts(stamp, self.last_lifts)
-            self.diag.report("error", "non-finite state rejected; holding the last safe command", t)
+            self.refuse("state", "non-finite state rejected; holding the last safe command", t)
             return
         ref = self.reference(t)
-        if self.lost or left_geofence(y, ref, self.geofence):
+        if self.lost or left_geofence(y, ref, self.geofence, self.scenario.safety.floor):
             if not self.lost:
                 where = [round(float(v), 3) for v in y[:3]]
                 self.get_logger().error(f"fly-away: {where} is {self.geofence:g} m or more from "
@@ -371,27 +380,28 @@ class ControllerNode(Node):
 
     def on_reference(self, msg: PoseStamped) -> None:
         if self.count_sources("reference") > 1 and self.single_source:
-            return              # not from the operator alone: the failsafe is on (on_state)
+            self.refused["reference"] += 1          # not from the operator alone: the failsafe
+            return                                  # is on (on_state says so)
         p, o = msg.pose.position, msg.pose.orientation
         values = [p.x, p.y, p.z, o.x, o.y, o.z, o.w]
         if not convert.finite(values) or abs(sum(v * v for v in values[3:]) - 1.0) > 1e-3:
-            self.diag.report("error", "reference rejected (needs a finite position and a unit "
-                             "quaternion)", convert.seconds(msg.header.stamp))
+            self.refuse("reference", "reference rejected (needs a finite position and a unit "
+                        "quaternion)", convert.seconds(msg.header.stamp))
             return
         t = convert.seconds(msg.header.stamp)
         outside = [f"{axis} {v:g} not in [{lo:g}, {hi:g}]" for axis, v, lo, hi in
                    zip("xyz", values[:3], self.reference_min, self.reference_max)
                    if not lo <= v <= hi]
         if outside:
-            self.diag.report("error", "reference rejected: outside the flight's box "
-                             f"(reference_min/max): {', '.join(outside)}; keeping the last", t)
+            self.refuse("reference", "reference rejected: outside the flight's box "
+                        f"(reference_min/max): {', '.join(outside)}; keeping the last", t)
             return
         now = self.reference(max(self.last_t, 0.0))[:3]
         step = math.dist(values[:3], now)
         if step > self.reference_step:
-            self.diag.report("error", f"reference rejected: {step:.2f} m from the current "
-                             f"target, more than reference_max_step_m = {self.reference_step:g}; "
-                             "keeping the last", t)
+            self.refuse("reference", f"reference rejected: {step:.2f} m from the current "
+                        f"target, more than reference_max_step_m = {self.reference_step:g}; "
+                        "keeping the last", t)
             return
         yaw = euler_from_quaternion(*values[3:])[2]
         self.setpoint = (p.x, p.y, p.z, yaw, 0.0, 0.0, 0.0, 0.0)

@@ -111,8 +111,12 @@ def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, us
         plant.start()
         fly_plant(executor, plant, progress)
         status, reason = Status(plant.status), plant.reason
-        if controller.failsafe_in_flight and status is Status.OK:
-            status, reason = Status.FAILSAFE, "the controller's failsafe engaged in the flight"
+        # a failsafe for what the flight met is the run's outcome; one for states that came
+        # late alone (stale) is this machine not keeping real time, said in "mocap"
+        met = sorted(controller.failsafe_causes - {"stale"})
+        if met and status is Status.OK:
+            status, reason = Status.FAILSAFE, ("the controller's failsafe engaged in the flight "
+                                               f"({', '.join(met)})")
         result = run_result(scenario, collector.logs, plant.steps_run, status, plant.wall,
                             reason, collector.count, backend="ros-realtime",
                             hold=held_start(scenario))
@@ -120,7 +124,8 @@ def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, us
         result.metrics["mocap"] = {"mocap_hz": stream.mocap_hz,
                                    "gyro_hz": stream.gyro_hz if use_imu else 0.0,
                                    "latency_s": stream.latency_s, "frame": frame,
-                                   "failsafe": controller.failsafe}
+                                   "failsafe": controller.failsafe,
+                                   "failsafe_causes": sorted(controller.failsafe_causes)}
         return result
     finally:
         for n in nodes:

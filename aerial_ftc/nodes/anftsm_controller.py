@@ -123,7 +123,9 @@ class ControllerNode(Node):
         self.hover_lift = params.hover_lift
         self.leveler = Leveler(params, 0.95)
         self.leveling = False           # the failsafe's prediction runs (since failsafe_wall)
-        self.failsafe_in_flight = False
+        #: why the failsafe took over after a first state: stale, sources, mocap, geofence,
+        #: non-finite (the flight's report says which)
+        self.failsafe_causes: set[str] = set()
         self.failsafe_wall = 0.0
         self.last_trusted = [0.0] * 12  # the last state the law flew with, and when
         self.last_trusted_wall = time.monotonic()
@@ -215,7 +217,8 @@ class ControllerNode(Node):
         self.failsafe_lifts = [ratio * self.hover_lift] * 4      # the same, level
         self.leveler.set_ratio(ratio)
 
-    def fail_safe(self, stamp: tuple[int, int], trusted: Sequence[float] | None = None) -> None:
+    def fail_safe(self, stamp: tuple[int, int], cause: str,
+                  trusted: Sequence[float] | None = None) -> None:
         """Send the failsafe descent's lifts (:class:`.core.failsafe.Leveler`: level, ratio x
         m g): predicted from ``trusted`` (a state that may be used now), else on from the last
         trusted state, whatever arrives meanwhile."""
@@ -231,7 +234,8 @@ class ControllerNode(Node):
         self.leveling, self.failsafe_wall = True, now
         self.failsafe = self.ever_failsafe = True
         # after a first state: the failsafe took over a flying vehicle, not one waiting
-        self.failsafe_in_flight |= self.last_t > -math.inf
+        if self.last_t > -math.inf:
+            self.failsafe_causes.add(cause)
         self.send_lifts(stamp, self.leveler.lifts(elapsed))
 
     def send_lifts(self, stamp: tuple[int, int], lifts: Sequence[float]) -> None:
@@ -245,7 +249,7 @@ class ControllerNode(Node):
             self.get_logger().error("the mocap bridge refuses the poses (a second source): "
                                     "failsafe descent, level")
         now = self.get_clock().now().seconds_nanoseconds()
-        self.fail_safe(now)
+        self.fail_safe(now, "mocap")
         self.diag.report("error", "mocap refused (a second source): failsafe descent, level",
                          convert.seconds(now), log=False, failsafe="mocap")
 
@@ -283,7 +287,7 @@ class ControllerNode(Node):
             self.get_logger().error(f"no state for {age:.2f} s (state_timeout_s "
                                     f"{self.state_timeout:g}): failsafe descent, level")
         now = self.get_clock().now().seconds_nanoseconds()
-        self.fail_safe(now)
+        self.fail_safe(now, "stale")
         self.diag.report("error", "state stale: failsafe descent, level",
                          convert.seconds(now), log=False, failsafe="stale", age_s=f"{age:.2f}",
                          state_timeout_s=self.state_timeout)
@@ -318,7 +322,7 @@ class ControllerNode(Node):
         t = convert.seconds(stamp)
         self.count_sources("state")
         if self.single_source and self.crowded():
-            self.fail_safe(stamp)           # none of these states can be trusted
+            self.fail_safe(stamp, "sources")        # none of these states can be trusted
             self.diag.report("error", "more than one publisher on "
                              f"{', '.join(self.crowded())}: failsafe descent", t, log=False,
                              failsafe="sources", **{k: str(v) for k, v in self.sources.items()})
@@ -357,14 +361,14 @@ class ControllerNode(Node):
                 self.get_logger().error(f"fly-away: {where} is {self.geofence:g} m or more from "
                                         "the reference; failsafe descent, latched")
             self.lost = True
-            self.fail_safe(stamp, trusted=y)
+            self.fail_safe(stamp, "geofence", trusted=y)
             self.diag.report("error", "left the geofence: failsafe descent (latched)", t,
                              log=False, failsafe="geofence", geofence_m=self.geofence)
             return
         lifts = self.controller.update(t, y, ref, self.rho_hat if self.use_estimate else None)
         if not convert.finite(lifts):       # never sent: the failsafe's lifts instead, and a
             self.controller.reset()         # law whose state is not poisoned from the next on
-            self.fail_safe(stamp, trusted=y)
+            self.fail_safe(stamp, "non-finite", trusted=y)
             self.diag.report("error", "the control law gave a non-finite command: failsafe "
                              "descent", t, failsafe="non-finite", lifts=list(lifts))
             return

@@ -45,6 +45,11 @@ PARTICIPANTS = {"controller": "rotor_lifts", "observer": "fault_estimate",
 #: process before the first state (a discovery the plant cannot see): 1 s lost the controller's
 #: rotor_lifts once in four runs with two test workers beside it
 RECORDER_SETTLE_S = 3.0
+#: wall time the participants' answer publishers get to match the plant's readers from their
+#: side, which the plant cannot see, before the first state: the plant sees its readers know
+#: the writer, and an answer sent before the writer knows them is lost (a step-0 timeout once
+#: in three loaded suite runs without it)
+PARTICIPANT_SETTLE_S = 1.0
 #: steps between two divergence checks (the core's criteria, vectorized, on the states sent)
 CHECK = 100
 #: real time: the most steps one late tick catches up at once (the rest of a stall slips)
@@ -476,10 +481,12 @@ def _run(node: PlantSimulatorNode):
         return True
 
     spin_while(executor, node.context, waiting)
-    if node.recorders and not node.done:
-        # the participants' publishers must reach the recorders too, which the plant cannot
-        # see: give that discovery the time it takes on one host (docs/recording.md)
-        settle = time.monotonic() + RECORDER_SETTLE_S
+    if not node.done:
+        # the participants' publishers must reach this plant's readers (and the recorders)
+        # from their side too, which the plant cannot see: give that discovery the time it
+        # takes on one host (docs/recording.md)
+        settle = time.monotonic() + (RECORDER_SETTLE_S if node.recorders
+                                     else PARTICIPANT_SETTLE_S)
         spin_while(executor, node.context, lambda: time.monotonic() < settle, period=0.05)
     if not node.done:
         node.start()

@@ -141,6 +141,11 @@ def separate_processes(scenario_file: Path, *, root: Path | None = None, duratio
 
 # -- the latency of one hop between two processes ----------------------------------------------
 
+def _executor(kind: str, context: Context):
+    """``events``: the nodes' EventsExecutor; ``single``: rclpy's SingleThreadedExecutor."""
+    return make_executor(context) if kind == "events" else SingleThreadedExecutor(context=context)
+
+
 def _echo(executor_kind: str, domain: int, count: int) -> None:
     """The far end of :func:`hop_latency`: answer every ``ping`` with the same bytes on
     ``pong``, ``count`` times, then exit."""
@@ -155,8 +160,7 @@ def _echo(executor_kind: str, domain: int, count: int) -> None:
         seen[0] += 1
 
     node.create_subscription(Vector3Stamped, "ping", answer, convert.DATA_QOS, raw=True)
-    executor = (make_executor(context) if executor_kind == "events"
-                else SingleThreadedExecutor(context=context))
+    executor = _executor(executor_kind, context)
     executor.add_node(node)
     if executor_kind == "events":
         spin_while(executor, context, lambda: seen[0] < count)
@@ -187,8 +191,7 @@ def hop_latency(executor_kind: str, *, count: int = 2000,
         back: list[float] = []
         node.create_subscription(Vector3Stamped, "pong", lambda data: back.append(
             time.perf_counter()), convert.DATA_QOS, raw=True)
-        executor = (make_executor(context) if executor_kind == "events"
-                    else SingleThreadedExecutor(context=context))
+        executor = _executor(executor_kind, context)
         executor.add_node(node)
         deadline = time.monotonic() + 60.0
         while ping.get_subscription_count() < 1 or node.count_publishers("pong") < 1 \

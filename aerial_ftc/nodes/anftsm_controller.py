@@ -120,7 +120,6 @@ class ControllerNode(Node):
                                      "state after which the failsafe descent takes over "
                                      "(s; 0: off); acts at once", low=0.0, high=60.0,
                                      live=self._set_state_timeout)
-        self.hover_lift = params.hover_lift
         self.leveler = Leveler(params, 0.95)
         self.leveling = False           # the failsafe's prediction runs (since failsafe_wall)
         #: why the failsafe took over after a first state: stale, sources, mocap, geofence,
@@ -214,8 +213,12 @@ class ControllerNode(Node):
                                        "until states come")
 
     def _set_failsafe_ratio(self, ratio: float) -> None:
-        self.failsafe_lifts = [ratio * self.hover_lift] * 4      # the same, level
         self.leveler.set_ratio(ratio)
+
+    @property
+    def failsafe_lifts(self) -> list[float]:
+        """The failsafe descent's lifts for a level vehicle at rest: four equal ones."""
+        return [0.25 * self.leveler.thrust] * 4
 
     def fail_safe(self, stamp: tuple[int, int], cause: str,
                   trusted: Sequence[float] | None = None) -> None:

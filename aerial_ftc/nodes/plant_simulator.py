@@ -195,9 +195,6 @@ class PlantSimulatorNode(Node):
             "fault_estimate": convert.subscribe(self, Vector3Stamped, "fault_estimate",
                                                 cdr.vector, self.on_estimate)}
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
-        #: the most publishers seen on each answer topic: more than one, from the first state
-        #: on, is another participant feeding the plant (:meth:`interfered`)
-        self.sources = {topic: 0 for topic in self.answers_in}
         if self.mode == "lockstep":     # the step timeout, checked 20 times a second
             self.create_timer(0.05, self.check_timeout, clock=self.steady)
         self.get_logger().info(
@@ -268,7 +265,6 @@ class PlantSimulatorNode(Node):
         reader's matched publishers: a message comes only from a matched one, so the first of
         a second publisher is caught (docs/security.md)."""
         n = self.answers_in[topic].get_publisher_count()
-        self.sources[topic] = max(self.sources[topic], n)
         if n > 1 and self.started and not self.done:
             self.stop("interfered", f"{n} publishers on {topic} at t = {self.k * self.dt:.3f} s: "
                       "another participant fed the run")
@@ -339,12 +335,12 @@ class PlantSimulatorNode(Node):
         return self.loop.k
 
     def _answer(self, who: str, stamp):
-        if self.deadlines is not None and who == "controller" and not self.done \
-                and convert.step_index(stamp, self.dt) == self.k:
-            self.deadlines.answer()
-        if self.mode != "lockstep" or self.done:
+        if self.done:
             return
-        if convert.step_index(stamp, self.dt) == self.k:
+        current = convert.step_index(stamp, self.dt) == self.k
+        if self.deadlines is not None and who == "controller" and current:
+            self.deadlines.answer()
+        if self.mode == "lockstep" and current:
             self.answered_for[who] = True
             if all(self.answered_for.get(p) for p in self.participants):
                 self.advance()

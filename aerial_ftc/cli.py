@@ -8,6 +8,8 @@ Subcommands::
     aerial-ftc compare --scenario FILE --out DIR [--backend ros|core] [--seeds 1-5]
     aerial-ftc reproduce a|b|c|all --out DIR
     aerial-ftc bench [--runs 1000] [--duration 3] [--ros] [--json FILE]
+    aerial-ftc campaign FILE --out DIR [--scheduler ADDRESS] [--resume]
+    aerial-ftc campaign report DIR
     aerial-ftc check FILE...
 """
 
@@ -172,6 +174,30 @@ def _parser() -> argparse.ArgumentParser:
                           "decoupled plant, always runs on the core)")
     rep.add_argument("--force", action="store_true")
     rep.set_defaults(func=cmd_reproduce)
+
+    camp = sub.add_parser(
+        "campaign", help="run a robustness campaign on Dask, or report on one (docs/campaigns.md)",
+        usage="aerial-ftc campaign FILE --out DIR [--scheduler ADDRESS] [--workers N] "
+              "[--task-size N] [--resume | --force] [--no-report]\n"
+              "       aerial-ftc campaign report DIR")
+    camp.add_argument("target", help="a campaign file, or a shipped campaign's name "
+                                     "(config/campaigns/); or `report`")
+    camp.add_argument("directory", nargs="?", type=Path,
+                      help="with report: the campaign's directory (its --out)")
+    camp.add_argument("--out", type=Path, help="the campaign's directory: its table, parts, "
+                                               "summary and figures")
+    camp.add_argument("--scheduler", help="a Dask scheduler's address (tcp://HOST:8786) to run "
+                                          "on; default: a LocalCluster on this machine")
+    camp.add_argument("--workers", type=int, help="LocalCluster worker processes (default: one "
+                                                  "per core)")
+    camp.add_argument("--task-size", type=int, help="the most runs one task batches (default: "
+                      "each batch shared among the workers, at most 1,000 runs a task)")
+    camp.add_argument("--resume", action="store_true",
+                      help="continue the campaign DIR holds: only the tasks not yet written run")
+    camp.add_argument("--force", action="store_true", help="start the campaign in DIR over")
+    camp.add_argument("--no-report", action="store_true",
+                      help="do not write summary.md and figures at the end")
+    camp.set_defaults(func=cmd_campaign)
 
     check = sub.add_parser("check", help="validate scenario files")
     check.add_argument("files", type=Path, nargs="+",
@@ -476,6 +502,53 @@ def cmd_reproduce(args) -> int:
         print((out / f"experiment_{name}" / "compare.md").read_text())
         failed += any(s["status"] != ["ok"] for s in table["methods"].values())
     return 1 if failed else 0
+
+
+def cmd_campaign(args) -> int:
+    """A campaign on Dask (``campaign FILE --out DIR``), or its report (``campaign report DIR``).
+    Exit 130 when interrupted (every finished task is kept: ``--resume`` continues), 1 when a
+    task failed."""
+    from .campaign.report import write_report
+    if args.target == "report":
+        if args.directory is None:
+            raise ConfigError("", "campaign report needs the campaign's directory: "
+                              "aerial-ftc campaign report DIR")
+        summary = write_report(args.directory)
+        print(f"report: {summary}")
+        return 0
+    if args.directory is not None:
+        raise ConfigError("", f"unexpected argument {args.directory}: give the campaign's "
+                          "directory with --out")
+    if args.out is None:
+        raise ConfigError("", "campaign needs --out DIR, the directory for its results")
+    for name in ("workers", "task_size"):
+        if getattr(args, name) is not None and getattr(args, name) < 1:
+            raise ConfigError("", f"--{name.replace('_', '-')} must be >= 1")
+    if args.scheduler is not None and args.workers is not None:
+        raise ConfigError("", "--workers sizes a LocalCluster; with --scheduler the cluster's "
+                          "own workers run the campaign")
+    from .campaign.run import run_campaign
+    from .campaign.spec import load_campaign
+    source = scenario_path(args.target, "campaigns")
+    campaign = load_campaign(source)
+    outcome = run_campaign(campaign, args.out, scheduler=args.scheduler, workers=args.workers,
+                           task_size=args.task_size, resume=args.resume, force=args.force)
+    again = f"aerial-ftc campaign {args.target} --out {args.out} --resume"
+    if outcome.interrupted:
+        print(f"campaign interrupted: {outcome.done:,} of {outcome.total:,} cases done and kept "
+              f"in {args.out / 'results.parquet'}; continue with: {again}", file=sys.stderr)
+        return 130
+    print(f"campaign {campaign.name}: {outcome.done:,} of {outcome.total:,} cases done, "
+          f"{outcome.ran:,} run in {outcome.wall_s:.1f} s; table {args.out / 'results.parquet'}")
+    if outcome.failed:
+        for line in outcome.failed:
+            print(f"aerial-ftc: error: {line}", file=sys.stderr)
+        print(f"{len(outcome.failed)} task(s) failed; the others are kept. Run the rest with: "
+              f"{again}", file=sys.stderr)
+        return 1
+    if not args.no_report:
+        print(f"report: {write_report(args.out)}")
+    return 0
 
 
 def cmd_check(args) -> int:

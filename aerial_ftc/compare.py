@@ -7,6 +7,7 @@ Each method runs the scenario for every seed; the first seed's runs are drawn ov
 
 from __future__ import annotations
 
+import copy
 import json
 import re
 import sys
@@ -18,7 +19,7 @@ import numpy as np
 from .core.config import ConfigError
 from .core.metrics import CHANNELS, estimation_after_steps
 from .core.model import takes_lifts
-from .core.scenario import Scenario
+from .core.scenario import Scenario, parse_scenario
 from .core.simulate import RunResult, simulate_many
 from .figures import write_overlay_figures
 from .runs import write_run
@@ -41,12 +42,19 @@ EXPERIMENTS = {
 
 
 def method_scenario(scenario: Scenario, controller: str, observer: str, seed: int) -> Scenario:
-    raw = scenario.raw
+    """``scenario`` flown by a method with the given seed (see :func:`method_raw`)."""
+    return parse_scenario({**method_raw(scenario.raw, controller, observer), "seed": seed})
+
+
+def method_raw(raw: dict, controller: str, observer: str) -> dict:
+    """The scenario mapping ``raw`` flown by ``controller`` and ``observer``: their defaults,
+    unless ``raw`` already configures that controller or observer type, whose gains are then
+    kept."""
     ctrl = (raw.get("controller") if _type(raw.get("controller"), "pid") == controller
             else {"type": controller})
     obs = (raw.get("observer") if _type(raw.get("observer"), "none") == observer
            else {"type": observer})
-    return scenario.with_overrides(seed=seed, controller=ctrl, observer=obs)
+    return copy.deepcopy({**raw, "controller": ctrl, "observer": obs})
 
 
 def _type(section, default: str) -> str:

@@ -20,10 +20,11 @@ def config_dir() -> Path:
         return Path(sys.prefix) / "share" / PACKAGE / "config"
 
 
-def scenario_path(name: str | Path) -> Path:
-    """A scenario file: a path as given, or a shipped scenario's name (``paper_controller``)."""
+def scenario_path(name: str | Path, folder: str = "scenarios") -> Path:
+    """A scenario file: a path as given, or a shipped scenario's name (``paper_controller``);
+    ``folder``: the shipped files' folder of ``config/`` (``campaigns`` for campaign files)."""
     path = Path(name)
     if path.is_file():
         return path
-    shipped = config_dir() / "scenarios" / (path.name if path.suffix else f"{path.name}.yaml")
+    shipped = config_dir() / folder / (path.name if path.suffix else f"{path.name}.yaml")
     return shipped if shipped.is_file() else path

@@ -21,7 +21,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import Enum
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -355,26 +355,38 @@ class GridRows:
         return self.cache[k - self.k0]
 
 
+#: what the runs of one batch must share: (field, its value for a scenario); the first group
+#: is the code path and the time grid, the second what the plant's and the sensor's state hold
+BATCH_FIELDS = (
+    (("dt", lambda s: s.dt), ("duration", lambda s: s.duration),
+     ("plant.model", lambda s: s.plant.model), ("controller.type", lambda s: s.controller.type),
+     ("observer.type", lambda s: s.observer.type)),
+    (("plant.motor_tau", lambda s: s.plant.motor_tau > 0),
+     ("plant.motor_lag", lambda s: s.plant.motor_lag),
+     ("nominal.motor_lag", lambda s: s.nominal.motor_lag),
+     ("sensor.delay_s", lambda s: s.sensor.delay_s)))
+
+
+def batch_key(scenario: Scenario) -> tuple[Any, ...]:
+    """What decides the batch a scenario can run in: scenarios of equal keys batch together."""
+    return tuple(get(scenario) for group in BATCH_FIELDS for _, get in group)
+
+
 def check_batch(scenarios: Sequence[Scenario]) -> None:
     """The runs of one batch must share one code path and one time grid."""
     first = scenarios[0]
+    path, state = BATCH_FIELDS
     for i, s in enumerate(scenarios[1:], 1):
-        for name, a, b in (("dt", s.dt, first.dt), ("duration", s.duration, first.duration),
-                           ("plant.model", s.plant.model, first.plant.model),
-                           ("controller.type", s.controller.type, first.controller.type),
-                           ("observer.type", s.observer.type, first.observer.type)):
-            if a != b:
-                raise ConfigError(name, f"scenario {i} has {a!r} but scenario 0 has {b!r}; "
-                                  "a batch runs one code path with one time grid")
-        for name, a, b in (("plant.motor_tau", s.plant.motor_tau > 0, first.plant.motor_tau > 0),
-                           ("plant.motor_lag", s.plant.motor_lag, first.plant.motor_lag),
-                           ("nominal.motor_lag", s.nominal.motor_lag, first.nominal.motor_lag),
-                           ("sensor.delay_s", s.sensor.delay_s, first.sensor.delay_s)):
-            if a != b:
-                raise ConfigError(name, f"scenario {i} differs from scenario 0 ({a!r} against "
-                                  f"{b!r}): motor lag on or off and what it acts on, and the "
-                                  "measurement delay, "
-                                  "are the same for every run of a batch")
+        for name, get in path:
+            if get(s) != get(first):
+                raise ConfigError(name, f"scenario {i} has {get(s)!r} but scenario 0 has "
+                                  f"{get(first)!r}; a batch runs one code path with one time grid")
+        for name, get in state:
+            if get(s) != get(first):
+                raise ConfigError(name, f"scenario {i} differs from scenario 0 ({get(s)!r} "
+                                  f"against {get(first)!r}): motor lag on or off and what it acts "
+                                  "on, and the measurement delay, are the same for every run of "
+                                  "a batch")
 
 
 def merge_events(events: list[tuple[float, str]]) -> list[tuple[float, str]]:

@@ -48,6 +48,8 @@ class RotorPyPlant:
     """
 
     n_inputs = 4
+    #: one vehicle at a time: a batch of runs flies each alone (a campaign's tasks do)
+    batches = False
     #: RotorPy's motors lag their speed (w' = (w_cmd - w) / tau_m): plant.motor_lag ``speed``
     motor_lags = ("speed",)
 

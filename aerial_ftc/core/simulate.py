@@ -105,23 +105,28 @@ def simulate(scenario: Scenario, *, sensor: Sensor | None = None, chunk: int = 1
 
 
 def simulate_batch(scenarios: list[Scenario], *, chunk: int = 100,
-                   workers: int | None = None) -> list[dict[str, Any]]:
+                   workers: int | None = None,
+                   progress: Callable[[float], None] | None = None) -> list[dict[str, Any]]:
     """Run N scenarios at once along the run axis; returns each run's metrics.
 
     The runs must share ``dt``, ``duration``, plant model and controller type (the code path);
     every parameter, profile, seed and gain may differ. ``workers`` processes (default: one
     per CPU, at most one per 100 runs) each run a contiguous share of the batch, vectorized;
     a run's result does not depend on how the batch is split. Chunks of ``chunk`` steps keep
-    the working set in cache.
+    the working set in cache. ``progress`` is called with the share of the steps done after
+    each chunk; it needs ``workers=1`` (a campaign's task runs in one process).
     """
     scenarios = list(scenarios)
     if not scenarios:
         return []
     check_batch(scenarios)
+    if progress is not None and workers != 1:
+        raise ValueError("simulate_batch reports progress from one process only: give workers=1")
     if workers is None:
         workers = min(os.cpu_count() or 1, max(1, len(scenarios) // 100))
     if workers <= 1:
-        return _batch_share((scenarios, chunk))
+        return [r.metrics for r in _run(scenarios, batch=True, record=False, chunk=chunk,
+                                        progress=progress)]
     shares = np.array_split(np.arange(len(scenarios)), workers)
     parts = _forked(_batch_share, [([scenarios[i] for i in idx], chunk) for idx in shares],
                     workers)

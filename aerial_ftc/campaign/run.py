@@ -1,0 +1,360 @@
+"""Running a campaign on Dask distributed (docs/campaigns.md, "Running").
+
+The cases are split into tasks: batches of runs that share a code path (:func:`batch_key`), each
+run by :func:`simulate_batch` in one worker process. By default a ``LocalCluster`` of one
+single-threaded worker process per core runs them; given a scheduler's address, that cluster
+does. Each finished task's rows are written at once to ``DIR/parts/task-NNNN.parquet``, so an
+interrupted campaign (Ctrl-C, a lost worker, a lost machine) keeps every finished task, and
+``--resume`` runs only the tasks that have no part. The split into tasks is decided once, when
+the campaign starts, and kept in ``DIR/campaign.json``: a resumed campaign runs the same
+batches, so its table is the one a run straight through writes.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import shutil
+import signal
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+
+from ..core.config import ConfigError
+from ..core.loop import batch_key
+from ..core.model import plant_factory
+from ..core.scenario import parse_scenario
+from ..core.simulate import simulate, simulate_batch
+from .spec import Campaign, Case
+from .table import case_columns, flatten, join_parts, read_cases, write_part
+
+#: the Dask event topic the tasks report their progress on
+PROGRESS_TOPIC = "aerial-ftc-campaign-progress"
+#: the most runs one task batches by default: 1,000 ANFTSM runs hold about 250 MiB, and past
+#: that a bigger batch is hardly faster (docs/campaigns.md, "Speed")
+MAX_TASK_RUNS = 1000
+#: runs per task of a plant that flies one run at a time (no batch to share)
+SINGLE_TASK_RUNS = 10
+MANIFEST = "campaign.json"
+RESULTS = "results.parquet"
+PARTS = "parts"
+
+
+class CampaignError(ConfigError):
+    """The campaign cannot run as asked (its directory, its scheduler): says what to do."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__("", message)
+
+
+@dataclass
+class Outcome:
+    """How a campaign run ended: cases done (of all), tasks failed, interrupted."""
+
+    done: int
+    total: int
+    failed: list[str]
+    interrupted: bool
+    wall_s: float
+    ran: int            # cases run by this invocation (a resumed campaign's rest)
+
+    @property
+    def complete(self) -> bool:
+        return self.done == self.total
+
+
+def plan(cases: Sequence[Case], workers: int, task_size: int | None = None) -> list[list[int]]:
+    """The tasks: the cases grouped by the batch they can share, each group split into equal
+    tasks of at most ``task_size`` runs (default: the group shared among the workers, at most
+    :data:`MAX_TASK_RUNS` a task). Costly tasks first, so the last to finish are short."""
+    groups: dict[tuple[Any, ...], list[int]] = {}
+    costs: dict[tuple[Any, ...], float] = {}
+    for case in cases:
+        s = parse_scenario(case.raw)
+        key = batch_key(s)
+        groups.setdefault(key, []).append(case.index)
+        # the sliding-mode laws with an observer cost about twice the PID (docs/performance.md)
+        costs[key] = s.steps * (1.0 if s.controller.type == "pid" else 2.0)
+    tasks = []
+    for key, indices in groups.items():
+        model = key[2]
+        if not getattr(plant_factory(model), "batches", True):
+            size = task_size or SINGLE_TASK_RUNS
+        else:
+            size = task_size or min(MAX_TASK_RUNS, math.ceil(len(indices) / max(workers, 1)))
+        n = math.ceil(len(indices) / size)
+        for part in np.array_split(np.array(indices), n):
+            tasks.append((costs[key] * len(part), [int(i) for i in part]))
+    tasks.sort(key=lambda t: -t[0])
+    return [t[1] for t in tasks]
+
+
+def run_task(task: int, raws: list[dict[str, Any]], topic: str | None = None
+             ) -> list[dict[str, Any]]:
+    """Run one task's scenarios (on a worker) and return each run's flattened metrics, in
+    order; progress goes to the Dask event ``topic`` at most twice a second."""
+    scenarios = [parse_scenario(r) for r in raws]
+    report = _reporter(task, topic)
+    if getattr(plant_factory(scenarios[0].plant.model), "batches", True):
+        metrics = simulate_batch(scenarios, workers=1, progress=report)
+    else:                     # a plant of one run at a time: each alone, as simulate_many does
+        metrics = []
+        for i, s in enumerate(scenarios):
+            metrics.append(simulate(s).metrics)
+            if report is not None:
+                report((i + 1) / len(scenarios))
+    return [flatten(m) for m in metrics]
+
+
+def _reporter(task: int, topic: str | None) -> Callable[[float], None] | None:
+    if topic is None:
+        return None
+    try:
+        from distributed import get_worker
+        worker = get_worker()
+    except (ImportError, ValueError):       # not on a Dask worker
+        return None
+    last = [-math.inf]
+
+    def report(fraction: float) -> None:
+        now = time.monotonic()
+        if now - last[0] >= 0.5 or fraction >= 1.0:
+            last[0] = now
+            worker.log_event(topic, {"task": task, "done": float(fraction)})
+    return report
+
+
+def run_campaign(campaign: Campaign, out: Path, *, scheduler: str | None = None,
+                 workers: int | None = None, task_size: int | None = None,
+                 resume: bool = False, force: bool = False, stream: TextIO | None = None,
+                 source: str | None = None) -> Outcome:
+    """Run ``campaign`` into ``out`` (docs/campaigns.md): a LocalCluster of ``workers`` processes
+    (default: one per core), or the Dask cluster at ``scheduler``. ``resume`` continues a
+    campaign ``out`` already holds; ``force`` starts it over. ``source``: the campaign file,
+    for the messages that say how to resume."""
+    stream = stream or sys.stderr
+    out = Path(out)
+    cases = campaign.cases()
+    manifest = _prepare(campaign, out, resume=resume, force=force)
+    parts = out / PARTS
+    done_tasks = {int(p.stem.split("-")[1]) for p in parts.glob("task-*.parquet")}
+    t0 = time.perf_counter()
+    client, cluster = _connect(scheduler, workers)
+    try:
+        n_workers = max(1, sum(client.nthreads().values()))
+        if manifest.get("tasks") is None:
+            manifest["tasks"] = plan(cases, n_workers, task_size)
+            _write_manifest(out, manifest)
+        tasks = manifest["tasks"]
+        todo = [i for i in range(len(tasks)) if i not in done_tasks]
+        done = sum(len(read_cases(parts / _part_name(i))) for i in done_tasks)
+        where = scheduler or f"a LocalCluster of {n_workers} worker process(es)"
+        print(f"campaign {campaign.name}: {len(cases):,} cases in {len(tasks)} tasks on {where}"
+              + (f"; {done:,} done before, {len(todo)} tasks to run" if done else ""),
+              file=stream, flush=True)
+        bar = Progress(len(cases), done, stream)
+        failed, interrupted = _execute(client, campaign, cases, tasks, todo, parts, bar)
+    finally:
+        _close(client, cluster)
+    total_done = sum(len(read_cases(p)) for p in parts.glob("task-*.parquet"))
+    join_parts(parts.glob("task-*.parquet"), out / RESULTS)
+    manifest["complete"] = total_done == len(cases)
+    _write_manifest(out, manifest)
+    return Outcome(total_done, len(cases), failed, interrupted, time.perf_counter() - t0,
+                   bar.ran)
+
+
+def _execute(client: Any, campaign: Campaign, cases: list[Case], tasks: list[list[int]],
+             todo: list[int], parts: Path, bar: Progress) -> tuple[list[str], bool]:
+    from distributed import wait
+
+    fractions: dict[int, float] = {}
+
+    def on_progress(event: Any) -> None:
+        msg = event[1] if isinstance(event, tuple) else event
+        fractions[int(msg["task"])] = float(msg["done"])
+
+    client.subscribe_topic(PROGRESS_TOPIC, on_progress)
+    futures = {}
+    for rank, i in enumerate(todo):
+        raws = [cases[c].raw for c in tasks[i]]
+        futures[client.submit(run_task, i, raws, PROGRESS_TOPIC, key=f"campaign-task-{i}",
+                              pure=False, priority=len(todo) - rank)] = i
+    failed: list[str] = []
+    pending = set(futures)
+    try:
+        while pending:
+            try:
+                finished, pending = wait(pending, timeout=0.5, return_when="FIRST_COMPLETED")
+            except TimeoutError:             # none finished in this half second
+                finished = set()
+            for future in finished:
+                i = futures[future]
+                fractions.pop(i, None)
+                if future.status != "finished":
+                    failed.append(f"task {i} (cases {tasks[i][0]}-{tasks[i][-1]}): "
+                                  f"{_error(future)}")
+                    continue
+                rows = [{**case_columns(c, cases[c].point, cases[c].method.label,
+                                        cases[c].values), **m}
+                        for c, m in zip(tasks[i], future.result())]
+                write_part(rows, parts / _part_name(i))
+                bar.finished(len(rows))
+            running = sum(len(tasks[i]) * f for i, f in list(fractions.items()))
+            bar.show(running)
+    except KeyboardInterrupt:
+        # the second Ctrl-C abandons the clean-up (every finished task is already written)
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        client.cancel(list(pending), force=True)
+        bar.close()
+        return failed, True
+    bar.close()
+    return failed, False
+
+
+def _error(future: Any) -> str:
+    try:
+        exc = future.exception()
+    except Exception as exc2:           # cancelled: no exception to fetch
+        return type(exc2).__name__
+    return f"{type(exc).__name__}: {exc}"
+
+
+def _part_name(task: int) -> str:
+    return f"task-{task:04d}.parquet"
+
+
+def _prepare(campaign: Campaign, out: Path, *, resume: bool, force: bool) -> dict[str, Any]:
+    """The campaign's manifest in ``out``: made for a new campaign, read for a resumed one."""
+    path = out / MANIFEST
+    if path.exists() and not force:
+        manifest = json.loads(path.read_text())
+        if not resume:
+            raise CampaignError(f"{out} already holds campaign {manifest.get('name')!r}: continue "
+                                "it with --resume, start it over with --force, or give another "
+                                "--out")
+        if manifest.get("fingerprint") != campaign.fingerprint:
+            raise CampaignError(f"{out} holds another definition of campaign "
+                                f"{manifest.get('name')!r} (the cases differ from this file's); "
+                                "--resume needs the same campaign: start over with --force, or "
+                                "give another --out")
+        return manifest
+    if resume and not force:
+        raise CampaignError(f"nothing to resume: {out} holds no campaign ({MANIFEST} is missing); "
+                            "run it without --resume")
+    if out.exists() and any(out.iterdir()) and not path.exists() and not force:
+        raise CampaignError(f"{out} exists and is not a campaign's directory; give a new --out, "
+                            "or --force to write into it")
+    if force:
+        for name in (PARTS, RESULTS, MANIFEST, "summary.md", "figures", "worst"):
+            target = out / name
+            if target.is_dir():
+                shutil.rmtree(target)
+            elif target.exists():
+                target.unlink()
+    (out / PARTS).mkdir(parents=True, exist_ok=True)
+    manifest = {"name": campaign.name, "fingerprint": campaign.fingerprint,
+                "cases": len(campaign), "spec": campaign.spec,
+                "envelope": list(campaign.envelope) if campaign.envelope else None,
+                "description": campaign.description, "tasks": None, "complete": False}
+    _write_manifest(out, manifest)
+    return manifest
+
+
+def _write_manifest(out: Path, manifest: dict[str, Any]) -> None:
+    tmp = out / (MANIFEST + ".tmp")
+    tmp.write_text(json.dumps(manifest, indent=1, default=str))
+    tmp.replace(out / MANIFEST)
+
+
+def _connect(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
+    """A Dask client: on the scheduler at ``scheduler``, or on a new LocalCluster of
+    ``workers`` single-threaded processes that ignore Ctrl-C (the campaign's process answers
+    it, and closes them)."""
+    from distributed import Client, LocalCluster
+    if scheduler is not None:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError) as exc:
+            raise CampaignError(f"cannot reach the Dask scheduler at {scheduler} ({exc}); start "
+                                "one with `dask scheduler` and workers with `dask worker "
+                                f"{scheduler}` (docs/campaigns.md)") from None
+        try:
+            client.wait_for_workers(1, timeout=60)
+        except TimeoutError:
+            client.close()
+            raise CampaignError(f"the Dask scheduler at {scheduler} has no workers after 60 s; "
+                                f"start them with `dask worker {scheduler}`") from None
+        return client, None
+    n = workers or os.cpu_count() or 1
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)   # the worker processes inherit it
+    try:
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=logging.ERROR)
+        client = Client(cluster)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    return client, cluster
+
+
+def _close(client: Any, cluster: Any) -> None:
+    logging.getLogger("distributed").setLevel(logging.CRITICAL)
+    try:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    except Exception:      # a cluster already gone: nothing of the campaign's is lost
+        pass
+
+
+class Progress:
+    """Cases done / total, rate and ETA: one line redrawn on a terminal, a log line per
+    finished task otherwise."""
+
+    def __init__(self, total: int, done: int, stream: TextIO) -> None:
+        self.total, self.done, self.stream = total, done, stream
+        self.ran = 0
+        self.t0 = time.perf_counter()
+        self.tty = stream.isatty()
+        self._last = -math.inf
+
+    def finished(self, n: int) -> None:
+        self.done += n
+        self.ran += n
+        if not self.tty:
+            print(self._line(0.0), file=self.stream, flush=True)
+
+    def show(self, running: float) -> None:
+        now = time.perf_counter()
+        if self.tty and now - self._last >= 0.2:
+            self._last = now
+            print("\r" + self._line(running), end="", file=self.stream, flush=True)
+
+    def close(self) -> None:
+        if self.tty:
+            print("\r" + self._line(0.0), file=self.stream, flush=True)
+
+    def _line(self, running: float) -> str:
+        elapsed = time.perf_counter() - self.t0
+        ran = self.ran + running
+        rate = ran / elapsed if elapsed > 0 else 0.0
+        left = self.total - self.done - running
+        eta = _clock(left / rate) if rate > 0 else "?"
+        share = (self.done + running) / self.total if self.total else 1.0
+        width = 30
+        filled = int(width * share)
+        bar = "#" * filled + "-" * (width - filled)
+        return (f"[{bar}] {int(self.done + running):,}/{self.total:,} cases "
+                f"({100 * share:5.1f} %), {rate:,.1f} cases/s, ETA {eta}")
+
+
+def _clock(seconds: float) -> str:
+    seconds = int(round(seconds))
+    return f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"

@@ -15,10 +15,14 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
         (f"share/{PACKAGE}/config/scenarios", glob("config/scenarios/*.yaml")),
+        (f"share/{PACKAGE}/config/campaigns", glob("config/campaigns/*.yaml")),
     ],
     install_requires=["setuptools", "numpy", "PyYAML", "matplotlib", "rosbags", "mcap"],
     # the optional independent plant, plant.model: rotorpy (docs/model.md)
-    extras_require={"rotorpy": ["rotorpy==3.0.0"]},
+    # robustness campaigns, aerial-ftc campaign (docs/campaigns.md)
+    extras_require={"rotorpy": ["rotorpy==3.0.0"],
+                    "campaign": ["dask==2026.11.0", "distributed==2026.11.0", "pyarrow==26.0.1",
+                                 "pandas==3.1.2"]},
     zip_safe=True,
     maintainer="aerial_ftc maintainers",
     maintainer_email="maintainers@aerial-ftc.org",

@@ -139,9 +139,10 @@ def _method_table(table: Any, methods: list[str]) -> list[str]:
             f"{_q(rows, 'recovery_s', 50)} / {_q(rows, 'recovery_s', 90)} | "
             f"{_q(rows, 'deviation_m', 50, 3)} / {_q(rows, 'deviation_m', 100, 3)} | "
             f"{_q(rows, 'rho_error', 50, 3)} |")
-    out += ["", "success: the run ended `ok`, settled, and came back into the band (2 cm) after "
-            "every event; `not back`: it ended `ok` without that. Percentiles count a time that "
-            "never came as infinite (∞).", ""]
+    out += ["", "success: the run ended `ok` and came back into the band (2 cm on x, y, z) for "
+            "good after every event inside it (a run without events: it settled); `not back`: "
+            "it ended `ok` without that. Percentiles count a time that never came as "
+            "infinite (∞).", ""]
     return out
 
 

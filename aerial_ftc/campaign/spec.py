@@ -40,8 +40,10 @@ DEFAULT_METHODS = (("anftsm", "adaptive"), ("smc", "adaptive"), ("pid", "none"))
 #: the most cases one campaign may hold
 MAX_CASES = 1_000_000
 #: columns of the results table an axis may not be named after
-RESERVED = ("case", "point", "method", "controller", "observer", "status", "success", "scenario",
-            "plant", "seed")
+RESERVED = ("case", "point", "method", "status", "success", "scenario", "outcome")
+#: columns an axis may be named after only when it sets what they report
+SAME_AS = {"seed": "seed", "controller": "controller.type", "observer": "observer.type",
+           "plant": "plant.model"}
 
 _STEP = re.compile(r"\.?([A-Za-z_][A-Za-z0-9_]*)|\[(\d+)\]")
 
@@ -291,6 +293,10 @@ def _axes(value: Any, base: dict[str, Any]) -> tuple[Axis, ...]:
             raise ConfigError(where, f"{name!r} is a column of the results table; name the axis "
                               "otherwise")
         a = cfg.mapping(item, where, AXIS_KEYS)
+        if name in SAME_AS and [a.get("path")] != [SAME_AS[name]]:
+            raise ConfigError(where, f"{name!r} is a column of the results table (the run's "
+                              f"{SAME_AS[name]}); an axis of that name must set path "
+                              f"{SAME_AS[name]}, or name the axis otherwise")
         if ("path" in a) == ("paths" in a):
             raise ConfigError(where, "give path (one scenario field) or paths (several set "
                               "together), not both and not neither")
@@ -303,6 +309,11 @@ def _axes(value: Any, base: dict[str, Any]) -> tuple[Axis, ...]:
                 raise ConfigError(at, f"must be a dotted path (faults[0].schedule[0][1]), got "
                                   f"{type(p).__name__} {p!r}")
             _check_path(p, at)
+        for other in out:
+            shared = sorted(set(paths) & set(other.paths))
+            if shared:
+                raise ConfigError(where, f"sets {shared[0]}, which axis {other.name!r} sets too; "
+                                  "give each field one axis (or one axis several paths)")
         relative = cfg.boolean(a.get("relative", False), f"{where}.relative")
         kinds = [k for k in ("values", *DISTRIBUTIONS) if k in a]
         if len(kinds) != 1:
@@ -362,8 +373,10 @@ def _numbers(value: Any, at: str) -> Any:
 
 def _validate_cases(campaign: Campaign) -> None:
     """Every case must be a valid scenario: the first error names the case, its values and
-    the field."""
-    for case in campaign.cases():
+    the field. A random axis's whole range must be too (each option of a choice, both ends of
+    a uniform), whether drawn or not, so another seed cannot make a valid file invalid."""
+    cases = campaign.cases()
+    for case in cases:
         try:
             parse_scenario(case.raw)
         except ConfigError as exc:
@@ -371,6 +384,18 @@ def _validate_cases(campaign: Campaign) -> None:
             where = _blame(campaign, exc.field)
             raise ConfigError(where, f"case {case.index} ({case.method.label}; {values}) is not "
                               f"a valid scenario: {exc}") from None
+    first = cases[0]
+    start = method_raw(campaign.base, first.method.controller, first.method.observer)
+    for axis in campaign.random_axes:
+        kind, params = axis.distribution
+        ends = params if kind in ("choice", "uniform") else ()
+        for value in ends:
+            try:
+                parse_scenario(campaign._apply(start, {**first.values,
+                                                       axis.name: _plain(value)}))
+            except ConfigError as exc:
+                raise ConfigError(f"axes.{axis.name}.{kind}", f"{_short(_plain(value))} is not "
+                                  f"valid in this scenario: {exc}") from None
 
 
 def _blame(campaign: Campaign, field: str) -> str:

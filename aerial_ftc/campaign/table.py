@@ -23,6 +23,8 @@ NOT_METRICS = ("wall_time_s", "real_time_factor", "batch_size", "status_reason")
 #: metrics whose null means "never": never back in the band, never within 0.05 of rho
 NEVER_IS_INF = ("settling_time_s", "fault_recovery_time_s", "delay_s")
 POSITION = ("x", "y", "z")
+#: metrics that are a mapping where they apply and null where not (no observer)
+SECTIONS = ("fault_estimation",)
 #: the summary columns, in the order the table has them
 SUMMARY = ("success", "settling_s", "recovery_s", "deviation_m", "rho_error")
 
@@ -31,8 +33,9 @@ def flatten(metrics: Mapping[str, Any]) -> dict[str, Any]:
     """One run's metrics as a flat row: the summary columns, then every metric."""
     row: dict[str, Any] = {}
     for key, value in metrics.items():
-        if key not in NOT_METRICS:
-            _flat(row, key, value, inf=key in NEVER_IS_INF)
+        if key in NOT_METRICS or (key in SECTIONS and value is None):
+            continue             # a section that does not apply: its columns stay empty
+        _flat(row, key, value, inf=key in NEVER_IS_INF)
     return {**summary(metrics), **row}
 
 
@@ -56,8 +59,8 @@ def summary(m: Mapping[str, Any]) -> dict[str, Any]:
     x, y, z (inf: not settled before the first event); ``recovery_s``, the largest recovery time
     of x, y, z over the events inside the run (inf: one never came back; empty: no events); ``deviation_m``,
     the largest deviation over the events; ``rho_error``, the largest RMS error of rho-hat over
-    roll, pitch, yaw (empty: no observer); ``success``: the run ended ``ok``, settled, and came
-    back into the band after every event."""
+    roll, pitch, yaw (empty: no observer); ``success``: the run ended ``ok`` and came back into the
+    band for good after every event inside it (without events: it settled)."""
     settle = m.get("settling_time_s") or {}
     settling = max((_never(settle.get(c)) for c in POSITION), default=math.inf)
     # the events inside the run (a scenario may list one after its end)
@@ -71,8 +74,10 @@ def summary(m: Mapping[str, Any]) -> dict[str, Any]:
                   if d is not None and i in inside]
     estimation = m.get("fault_estimation") or {}
     errors = [v["rmse"] for v in estimation.values() if v and v.get("rmse") is not None]
-    success = (m.get("status") == "ok" and math.isfinite(settling)
-               and (recovery is None or math.isfinite(recovery)))
+    # back in the band after every event; a run without events must have settled (one still
+    # settling when the first event came is judged by its recovery from it)
+    back = math.isfinite(settling) if recovery is None else math.isfinite(recovery)
+    success = m.get("status") == "ok" and back
     return {"success": bool(success), "settling_s": settling, "recovery_s": recovery,
             "deviation_m": max(deviations) if deviations else None,
             "rho_error": max(errors) if errors else None}

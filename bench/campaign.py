@@ -1,0 +1,96 @@
+"""The speed of a campaign on Dask against simulate_batch on the same runs, and two local workers
+against one (docs/campaigns.md, "Speed"). All in one invocation, so the numbers are ratios
+measured side by side.
+
+    .venv/bin/python bench/campaign.py [--runs 400] [--duration 10] [--json FILE]
+
+The runs: the paper's controller scenario across fault magnitudes and seeds, ``--runs`` per
+method, for the paper's method and the PID (two batches of different code paths).
+
+- simulate_batch: each method's runs in one call (its default: one forked process per core),
+  the scenarios parsed beforehand (not timed);
+- campaign: ``run_campaign`` end to end (the LocalCluster's start, the cases' expansion and
+  validation, the tasks, the Parquet parts and the table), the same runs;
+- one worker against two: ``run_campaign`` with the same tasks (``--task-size``: a method's runs
+  in two) on a LocalCluster of one worker, then of two.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from aerial_ftc.campaign.run import run_campaign
+from aerial_ftc.campaign.spec import parse_campaign
+from aerial_ftc.core.simulate import simulate_batch
+
+ROOT = Path(__file__).resolve().parents[1]
+MAGNITUDE = ["faults[0].schedule[0][1]", "faults[1].schedule[0][1]", "faults[2].schedule[0][1]"]
+
+
+def campaign_raw(runs: int, duration: float) -> dict:
+    seeds = max(1, runs // 20)
+    return {"name": "bench", "scenario": str(ROOT / "config" / "scenarios" /
+                                             "paper_controller.yaml"),
+            "overrides": {"duration": duration, "arm.start": min(17.0, 0.7 * duration),
+                          "arm.stop": min(21.0, 0.9 * duration),
+                          **{p.replace("[1]", "[0]"): 0.4 * duration for p in MAGNITUDE}},
+            "methods": [{"controller": "anftsm", "observer": "adaptive"}, {"controller": "pid"}],
+            "axes": {"magnitude": {"paths": MAGNITUDE,
+                                   "values": [round(0.04 * i, 2) for i in range(20)]},
+                     "seed": {"path": "seed", "values": list(range(1, seeds + 1))}}}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--runs", type=int, default=400, help="runs per method (a multiple of 20)")
+    ap.add_argument("--duration", type=float, default=10.0, help="s per run")
+    ap.add_argument("--json", type=Path)
+    args = ap.parse_args(argv)
+    campaign = parse_campaign(campaign_raw(args.runs, args.duration))
+    cases = campaign.cases()
+    steps = len(cases) * int(round(args.duration / 0.001))
+    print(f"{len(cases)} runs ({len(campaign.methods)} methods) of {args.duration:g} s: "
+          f"{steps:,} scenario-steps; {os.cpu_count()} cores")
+    numbers: dict[str, float] = {"runs": len(cases), "scenario_steps": steps}
+    wall = 0.0
+    for method in campaign.methods:
+        scenarios = [c.scenario() for c in cases if c.method == method]
+        t = time.perf_counter()
+        simulate_batch(scenarios)
+        wall += time.perf_counter() - t
+    numbers["simulate_batch_steps_per_s"] = steps / wall
+    print(f"simulate_batch, one call per method      : {wall:6.1f} s, {steps / wall:,.0f} "
+          "scenario-steps/s")
+    quiet = open(os.devnull, "w")
+    half = args.runs // 2
+    for key, label, options in (
+            ("campaign", "campaign, LocalCluster of 2 (default tasks)", {"workers": 2}),
+            ("campaign_1_worker", f"campaign, 1 worker, tasks of {half}",
+             {"workers": 1, "task_size": half}),
+            ("campaign_2_workers", f"campaign, 2 workers, tasks of {half}",
+             {"workers": 2, "task_size": half})):
+        with tempfile.TemporaryDirectory() as out:
+            t = time.perf_counter()
+            outcome = run_campaign(campaign, Path(out) / "c", stream=quiet, **options)
+            w = time.perf_counter() - t
+        assert outcome.complete, outcome
+        numbers[f"{key}_steps_per_s"] = steps / w
+        print(f"{label:41s}: {w:6.1f} s, {steps / w:,.0f} scenario-steps/s")
+    ratio = numbers["campaign_steps_per_s"] / numbers["simulate_batch_steps_per_s"]
+    scaling = numbers["campaign_2_workers_steps_per_s"] / numbers["campaign_1_worker_steps_per_s"]
+    numbers.update(campaign_over_simulate_batch=ratio, two_workers_over_one=scaling)
+    print(f"campaign / simulate_batch: {ratio:.3f} (want >= 0.90); two workers / one: "
+          f"{scaling:.2f}x (want >= 1.8)")
+    if args.json:
+        args.json.write_text(json.dumps(numbers, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

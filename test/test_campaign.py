@@ -328,13 +328,13 @@ def _wait_for(condition, what, timeout=240.0):
 
 def test_a_campaign_interrupted_by_ctrl_c_resumes_to_the_same_table(tmp_path):
     import pandas as pd
-    raw = small(samples=4, overrides={**SHORT, "duration": 3.0})
+    raw = small()
     path = _write(tmp_path, raw)
     straight = tmp_path / "straight"
-    run_campaign(parse_campaign(raw), straight, workers=2, task_size=1,
+    run_campaign(parse_campaign(raw), straight, workers=2, task_size=2,
                  stream=open(os.devnull, "w"))
     out = tmp_path / "out"
-    p = subprocess.Popen([*CLI, "campaign", str(path), "--out", str(out), "--task-size", "1",
+    p = subprocess.Popen([*CLI, "campaign", str(path), "--out", str(out), "--task-size", "2",
                           "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True, start_new_session=True)
     try:
@@ -349,8 +349,8 @@ def test_a_campaign_interrupted_by_ctrl_c_resumes_to_the_same_table(tmp_path):
     assert "Traceback" not in stderr
     assert f"--out {out} --resume" in stderr
     parts = len(list((out / "parts").glob("task-*.parquet")))
-    assert 1 <= parts < 24, "the interrupt came after every task had finished"
-    assert len(pd.read_parquet(out / "results.parquet")) == parts   # what finished is kept
+    assert 1 <= parts < 6, "the interrupt came after every task had finished"
+    assert len(pd.read_parquet(out / "results.parquet")) == 2 * parts   # what finished is kept
     # without --resume the directory is refused; with it, only the rest runs
     again = subprocess.run([*CLI, "campaign", str(path), "--out", str(out)],
                            capture_output=True, text=True, timeout=120)
@@ -358,12 +358,12 @@ def test_a_campaign_interrupted_by_ctrl_c_resumes_to_the_same_table(tmp_path):
     resumed = subprocess.run([*CLI, "campaign", str(path), "--out", str(out), "--resume",
                               "--workers", "2"], capture_output=True, text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stderr
-    assert f"{parts} done before" in resumed.stderr
-    assert f"{24 - parts} run in" in resumed.stdout
+    assert f"{2 * parts} done before" in resumed.stderr
+    assert f"{12 - 2 * parts} run in" in resumed.stdout
     pd.testing.assert_frame_equal(pd.read_parquet(out / "results.parquet"),
                                   pd.read_parquet(straight / "results.parquet"))
     # a resumed campaign whose file changed is refused
-    raw["samples"] = 5
+    raw["samples"] = 3
     _write(tmp_path, raw)
     changed = subprocess.run([*CLI, "campaign", str(path), "--out", str(out), "--resume"],
                              capture_output=True, text=True, timeout=120)
@@ -403,11 +403,11 @@ def test_a_campaign_on_a_scheduler_and_workers_started_here_survives_a_lost_work
         tmp_path, dask_cluster):
     import pandas as pd
     address, workers = dask_cluster
-    raw = small(samples=4, overrides={**SHORT, "duration": 3.0})
+    raw = small()
     path = _write(tmp_path, raw)
     out = tmp_path / "out"
     p = subprocess.Popen([*CLI, "campaign", str(path), "--out", str(out), "--scheduler", address,
-                          "--task-size", "1", "--no-report"], stdout=subprocess.PIPE,
+                          "--task-size", "2", "--no-report"], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         _wait_for(lambda: any((out / "parts").glob("task-*.parquet")) or p.poll() is not None,
@@ -420,7 +420,7 @@ def test_a_campaign_on_a_scheduler_and_workers_started_here_survives_a_lost_work
     assert p.returncode == 0, stderr
     assert address in stderr
     table = pd.read_parquet(out / "results.parquet")
-    assert table["case"].tolist() == list(range(24))
+    assert table["case"].tolist() == list(range(12))
     expected = _expected_rows(parse_campaign(raw))
     for _, row in table.iterrows():
         _same(row, expected[row["case"]])
@@ -428,9 +428,10 @@ def test_a_campaign_on_a_scheduler_and_workers_started_here_survives_a_lost_work
 
 def test_an_unreachable_scheduler_is_a_clear_error(tmp_path):
     path = _write(tmp_path, small())
+    env = {**os.environ, "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "1s"}
     p = subprocess.run([*CLI, "campaign", str(path), "--out", str(tmp_path / "out"),
                         "--scheduler", "tcp://127.0.0.1:9"], capture_output=True, text=True,
-                       timeout=120)
+                       timeout=120, env=env)
     assert p.returncode == 2
     assert "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in p.stderr
     assert "dask scheduler" in p.stderr and "Traceback" not in p.stderr
@@ -440,7 +441,7 @@ def test_progress_is_a_log_line_per_task_when_not_a_terminal(tmp_path):
     raw = small()
     path = _write(tmp_path, raw)
     p = subprocess.run([*CLI, "campaign", str(path), "--out", str(tmp_path / "out"),
-                        "--task-size", "3", "--workers", "1", "--no-report"],
+                        "--task-size", "3", "--workers", "2", "--no-report"],
                        capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     lines = [line for line in p.stderr.splitlines() if " cases (" in line]

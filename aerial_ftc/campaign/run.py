@@ -280,8 +280,8 @@ def _connect(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
     it, and closes them)."""
     from distributed import Client, LocalCluster
     if scheduler is not None:
-        try:
-            client = Client(scheduler, timeout="10s")
+        try:        # how long to try: Dask's distributed.comm.timeouts.connect (30 s)
+            client = Client(scheduler)
         except (OSError, TimeoutError) as exc:
             raise CampaignError(f"cannot reach the Dask scheduler at {scheduler} ({exc}); start "
                                 "one with `dask scheduler` and workers with `dask worker "

@@ -9,8 +9,9 @@ method, for the paper's method and the PID (two batches of different code paths)
 
 - simulate_batch: each method's runs in one call (its default: one forked process per core),
   the scenarios parsed beforehand (not timed);
-- campaign: ``run_campaign`` end to end (the LocalCluster's start, the cases' expansion and
-  validation, the tasks, the Parquet parts and the table), the same runs;
+- campaign: the campaign file read and ``run_campaign`` end to end (the cases' expansion and
+  validation, the LocalCluster's start and close, the tasks, the Parquet parts and the table),
+  the same runs;
 - one worker against two: ``run_campaign`` with the same tasks (``--task-size``: a method's runs
   in two) on a LocalCluster of one worker, then of two.
 """
@@ -77,7 +78,8 @@ def main(argv: list[str] | None = None) -> int:
              {"workers": 2, "task_size": half})):
         with tempfile.TemporaryDirectory() as out:
             t = time.perf_counter()
-            outcome = run_campaign(campaign, Path(out) / "c", stream=quiet, **options)
+            fresh = parse_campaign(campaign_raw(args.runs, args.duration))   # its validation too
+            outcome = run_campaign(fresh, Path(out) / "c", stream=quiet, **options)
             w = time.perf_counter() - t
         assert outcome.complete, outcome
         numbers[f"{key}_steps_per_s"] = steps / w

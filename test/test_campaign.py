@@ -226,14 +226,14 @@ def test_tasks_share_a_code_path_and_split_evenly():
                               "values": [0.0, 0.02]}})
     campaign = parse_campaign(raw)
     cases = campaign.cases()
-    tasks = plan(cases, workers=2)
+    tasks = plan(cases, campaign.scenarios, workers=2)
     assert sorted(i for t in tasks for i in t) == list(range(len(cases)))
     for task in tasks:       # one batch each: the same controller, lag on or off
         keys = {(cases[i].method.controller, cases[i].values["tau"] > 0) for i in task}
         assert len(keys) == 1
     assert len(tasks) == 2 * 2 * 2          # 2 methods x lag on/off, each shared by 2 workers
     assert all(len(t) == 3 for t in tasks)
-    assert all(len(t) <= 2 for t in plan(cases, workers=2, task_size=2))
+    assert all(len(t) <= 2 for t in plan(cases, campaign.scenarios, workers=2, task_size=2))
 
 
 # --- running it ---------------------------------------------------------------------------------

@@ -20,7 +20,7 @@ import shutil
 import signal
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
@@ -30,10 +30,10 @@ import numpy as np
 from ..core.config import ConfigError
 from ..core.loop import batch_key
 from ..core.model import plant_factory
-from ..core.scenario import parse_scenario
-from ..core.simulate import simulate, simulate_batch
+from ..core.scenario import Scenario
 from .spec import Campaign, Case
-from .table import case_columns, flatten, join_parts, read_cases, write_part
+from .table import case_columns, join_parts, read_cases, write_part
+from .task import run_task
 
 #: the Dask event topic the tasks report their progress on
 PROGRESS_TOPIC = "aerial-ftc-campaign-progress"
@@ -42,6 +42,17 @@ PROGRESS_TOPIC = "aerial-ftc-campaign-progress"
 MAX_TASK_RUNS = 1000
 #: runs per task of a plant that flies one run at a time (no batch to share)
 SINGLE_TASK_RUNS = 10
+#: the Dask settings of the LocalCluster's workers. With Dask's defaults a task ran 1.30x as
+#: long as in a plain process: its profiler samples the task's thread every 10 ms, the loop's
+#: health check and the memory monitor wake every 20 and 100 ms, and the nanny starts each
+#: worker with MALLOC_TRIM_THRESHOLD_=65536, which alone made a plain process 1.12x slower
+#: (the batch's arrays go back to the system and are faulted in again). With these and the
+#: trim threshold left at glibc's, as fast as a plain process (docs/campaigns.md, "Speed").
+#: Workers started by hand take the same as environment variables (docs/campaigns.md).
+QUIET_WORKERS = {"distributed.worker.profile.enabled": False,
+                 "distributed.admin.tick.interval": "1s",
+                 "distributed.worker.memory.monitor-interval": "1s",
+                 "distributed.admin.system-monitor.interval": "2s"}
 MANIFEST = "campaign.json"
 RESULTS = "results.parquet"
 PARTS = "parts"
@@ -70,14 +81,15 @@ class Outcome:
         return self.done == self.total
 
 
-def plan(cases: Sequence[Case], workers: int, task_size: int | None = None) -> list[list[int]]:
-    """The tasks: the cases grouped by the batch they can share, each group split into equal
-    tasks of at most ``task_size`` runs (default: the group shared among the workers, at most
-    :data:`MAX_TASK_RUNS` a task). Costly tasks first, so the last to finish are short."""
+def plan(cases: Sequence[Case], scenarios: Sequence[Scenario], workers: int,
+         task_size: int | None = None) -> list[list[int]]:
+    """The tasks: the cases (and their ``scenarios``) grouped by the batch they can share, each
+    group split into equal tasks of at most ``task_size`` runs (default: the group shared among
+    the workers, at most :data:`MAX_TASK_RUNS` a task). Costly tasks first, so the last to
+    finish are short."""
     groups: dict[tuple[Any, ...], list[int]] = {}
     costs: dict[tuple[Any, ...], float] = {}
-    for case in cases:
-        s = parse_scenario(case.raw)
+    for case, s in zip(cases, scenarios):
         key = batch_key(s)
         groups.setdefault(key, []).append(case.index)
         # the sliding-mode laws with an observer cost about twice the PID (docs/performance.md)
@@ -94,41 +106,6 @@ def plan(cases: Sequence[Case], workers: int, task_size: int | None = None) -> l
             tasks.append((costs[key] * len(part), [int(i) for i in part]))
     tasks.sort(key=lambda t: -t[0])
     return [t[1] for t in tasks]
-
-
-def run_task(task: int, raws: list[dict[str, Any]], topic: str | None = None
-             ) -> list[dict[str, Any]]:
-    """Run one task's scenarios (on a worker) and return each run's flattened metrics, in
-    order; progress goes to the Dask event ``topic`` at most twice a second."""
-    scenarios = [parse_scenario(r) for r in raws]
-    report = _reporter(task, topic)
-    if getattr(plant_factory(scenarios[0].plant.model), "batches", True):
-        metrics = simulate_batch(scenarios, workers=1, progress=report)
-    else:                     # a plant of one run at a time: each alone, as simulate_many does
-        metrics = []
-        for i, s in enumerate(scenarios):
-            metrics.append(simulate(s).metrics)
-            if report is not None:
-                report((i + 1) / len(scenarios))
-    return [flatten(m) for m in metrics]
-
-
-def _reporter(task: int, topic: str | None) -> Callable[[float], None] | None:
-    if topic is None:
-        return None
-    try:
-        from distributed import get_worker
-        worker = get_worker()
-    except (ImportError, ValueError):       # not on a Dask worker
-        return None
-    last = [-math.inf]
-
-    def report(fraction: float) -> None:
-        now = time.monotonic()
-        if now - last[0] >= 0.5 or fraction >= 1.0:
-            last[0] = now
-            worker.log_event(topic, {"task": task, "done": float(fraction)})
-    return report
 
 
 def run_campaign(campaign: Campaign, out: Path, *, scheduler: str | None = None,
@@ -150,7 +127,7 @@ def run_campaign(campaign: Campaign, out: Path, *, scheduler: str | None = None,
     try:
         n_workers = max(1, sum(client.nthreads().values()))
         if manifest.get("tasks") is None:
-            manifest["tasks"] = plan(cases, n_workers, task_size)
+            manifest["tasks"] = plan(cases, campaign.scenarios, n_workers, task_size)
             _write_manifest(out, manifest)
         tasks = manifest["tasks"]
         todo = [i for i in range(len(tasks)) if i not in done_tasks]
@@ -293,11 +270,17 @@ def _connect(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
             raise CampaignError(f"the Dask scheduler at {scheduler} has no workers after 60 s; "
                                 f"start them with `dask worker {scheduler}`") from None
         return client, None
+    import dask
     n = workers or os.cpu_count() or 1
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)   # the worker processes inherit it
     try:
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.ERROR)
+        environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ"))
+        environ.pop("MALLOC_TRIM_THRESHOLD_", None)
+        with dask.config.set({**QUIET_WORKERS, "distributed.nanny.pre-spawn-environ": environ}):
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   scheduler_kwargs={"dashboard": False},
+                                   worker_dashboard_address=None, dashboard_address=None,
+                                   silence_logs=logging.ERROR)
         client = Client(cluster)
     finally:
         signal.signal(signal.SIGINT, previous)

@@ -11,6 +11,7 @@ in that order; each is a scenario mapping validated as a scenario file is. Every
 from __future__ import annotations
 
 import copy
+import functools
 import hashlib
 import itertools
 import json
@@ -160,6 +161,21 @@ class Campaign:
                     point = g * n_draws + d
                     out.append(Case(m * self.points + point, point, method, chosen,
                                     self._apply(start, chosen)))
+        return out
+
+    @functools.cached_property
+    def scenarios(self) -> list[Scenario]:
+        """Every case's scenario, parsed once (in case order); a case that is not a valid
+        scenario is an error naming the campaign's field, the case and its values."""
+        out = []
+        for case in self.cases():
+            try:
+                out.append(parse_scenario(case.raw))
+            except ConfigError as exc:
+                values = ", ".join(f"{k}={_short(v)}" for k, v in case.values.items())
+                raise ConfigError(_blame(self, exc.field), f"case {case.index} "
+                                  f"({case.method.label}; {values}) is not a valid scenario: "
+                                  f"{exc}") from None
         return out
 
     def _apply(self, raw: dict[str, Any], chosen: dict[str, Any]) -> dict[str, Any]:
@@ -375,16 +391,9 @@ def _validate_cases(campaign: Campaign) -> None:
     """Every case must be a valid scenario: the first error names the case, its values and
     the field. A random axis's whole range must be too (each option of a choice, both ends of
     a uniform), whether drawn or not, so another seed cannot make a valid file invalid."""
-    cases = campaign.cases()
-    for case in cases:
-        try:
-            parse_scenario(case.raw)
-        except ConfigError as exc:
-            values = ", ".join(f"{k}={_short(v)}" for k, v in case.values.items())
-            where = _blame(campaign, exc.field)
-            raise ConfigError(where, f"case {case.index} ({case.method.label}; {values}) is not "
-                              f"a valid scenario: {exc}") from None
-    first = cases[0]
+    if not campaign.scenarios:  # parses (and keeps) every case's scenario
+        return
+    first = campaign.cases()[0]
     start = method_raw(campaign.base, first.method.controller, first.method.observer)
     for axis in campaign.random_axes:
         kind, params = axis.distribution

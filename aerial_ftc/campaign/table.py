@@ -57,10 +57,11 @@ def _flat(row: dict[str, Any], name: str, value: Any, inf: bool) -> None:
 def summary(m: Mapping[str, Any]) -> dict[str, Any]:
     """The summary of one run (docs/campaigns.md): ``settling_s``, the largest settling time of
     x, y, z (inf: not settled before the first event); ``recovery_s``, the largest recovery time
-    of x, y, z over the events inside the run (inf: one never came back; empty: no events); ``deviation_m``,
-    the largest deviation over the events; ``rho_error``, the largest RMS error of rho-hat over
-    roll, pitch, yaw (empty: no observer); ``success``: the run ended ``ok`` and came back into the
-    band for good after every event inside it (without events: it settled)."""
+    of x, y, z over the events inside the run (inf: one never came back; empty: no events);
+    ``deviation_m``, the largest deviation over those events; ``rho_error``, the largest RMS
+    error of rho-hat over roll, pitch, yaw (empty: no observer); ``success``: the run ended
+    ``ok`` and came back into the band for good after every event inside it (without events:
+    it settled)."""
     settle = m.get("settling_time_s") or {}
     settling = max((_never(settle.get(c)) for c in POSITION), default=math.inf)
     # the events inside the run (a scenario may list one after its end)

@@ -2,7 +2,7 @@
 against one (docs/campaigns.md, "Speed"). All in one invocation, so the numbers are ratios
 measured side by side.
 
-    .venv/bin/python bench/campaign.py [--runs 400] [--duration 10] [--json FILE]
+    .venv/bin/python bench/campaign.py [--runs 500] [--duration 20] [--repeat N] [--json FILE]
 
 The runs: the paper's controller scenario across fault magnitudes and seeds, ``--runs`` per
 method, for the paper's method and the PID (two batches of different code paths).
@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import sys
 import tempfile
 import time
@@ -49,46 +50,52 @@ def campaign_raw(runs: int, duration: float) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--runs", type=int, default=400, help="runs per method (a multiple of 20)")
-    ap.add_argument("--duration", type=float, default=10.0, help="s per run")
+    ap.add_argument("--runs", type=int, default=500, help="runs per method (a multiple of 20)")
+    ap.add_argument("--duration", type=float, default=20.0, help="s per run")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="measure every row this many times, interleaved; the ratios' median")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args(argv)
     campaign = parse_campaign(campaign_raw(args.runs, args.duration))
     cases = campaign.cases()
     steps = len(cases) * int(round(args.duration / 0.001))
+    half = args.runs // 2
     print(f"{len(cases)} runs ({len(campaign.methods)} methods) of {args.duration:g} s: "
           f"{steps:,} scenario-steps; {os.cpu_count()} cores")
-    numbers: dict[str, float] = {"runs": len(cases), "scenario_steps": steps}
-    wall = 0.0
-    for method in campaign.methods:
-        scenarios = [c.scenario() for c in cases if c.method == method]
-        t = time.perf_counter()
-        simulate_batch(scenarios)
-        wall += time.perf_counter() - t
-    numbers["simulate_batch_steps_per_s"] = steps / wall
-    print(f"simulate_batch, one call per method      : {wall:6.1f} s, {steps / wall:,.0f} "
-          "scenario-steps/s")
+    rows = {"simulate_batch": "simulate_batch, one call per method",
+            "campaign": "campaign, LocalCluster of 2 (default tasks)",
+            "campaign_1_worker": f"campaign, 1 worker, tasks of {half}",
+            "campaign_2_workers": f"campaign, 2 workers, tasks of {half}"}
+    options = {"campaign": {"workers": 2}, "campaign_1_worker": {"workers": 1, "task_size": half},
+               "campaign_2_workers": {"workers": 2, "task_size": half}}
+    rates: dict[str, list[float]] = {k: [] for k in rows}
     quiet = open(os.devnull, "w")
-    half = args.runs // 2
-    for key, label, options in (
-            ("campaign", "campaign, LocalCluster of 2 (default tasks)", {"workers": 2}),
-            ("campaign_1_worker", f"campaign, 1 worker, tasks of {half}",
-             {"workers": 1, "task_size": half}),
-            ("campaign_2_workers", f"campaign, 2 workers, tasks of {half}",
-             {"workers": 2, "task_size": half})):
-        with tempfile.TemporaryDirectory() as out:
-            t = time.perf_counter()
-            fresh = parse_campaign(campaign_raw(args.runs, args.duration))   # its validation too
-            outcome = run_campaign(fresh, Path(out) / "c", stream=quiet, **options)
-            w = time.perf_counter() - t
-        assert outcome.complete, outcome
-        numbers[f"{key}_steps_per_s"] = steps / w
-        print(f"{label:41s}: {w:6.1f} s, {steps / w:,.0f} scenario-steps/s")
-    ratio = numbers["campaign_steps_per_s"] / numbers["simulate_batch_steps_per_s"]
-    scaling = numbers["campaign_2_workers_steps_per_s"] / numbers["campaign_1_worker_steps_per_s"]
-    numbers.update(campaign_over_simulate_batch=ratio, two_workers_over_one=scaling)
-    print(f"campaign / simulate_batch: {ratio:.3f} (want >= 0.90); two workers / one: "
-          f"{scaling:.2f}x (want >= 1.8)")
+    for _ in range(args.repeat):
+        for key, label in rows.items():
+            if key == "simulate_batch":
+                wall = 0.0
+                for method in campaign.methods:
+                    scenarios = [c.scenario() for c in cases if c.method == method]
+                    t = time.perf_counter()
+                    simulate_batch(scenarios)
+                    wall += time.perf_counter() - t
+            else:
+                with tempfile.TemporaryDirectory() as out:
+                    t = time.perf_counter()
+                    fresh = parse_campaign(campaign_raw(args.runs, args.duration))  # validated
+                    outcome = run_campaign(fresh, Path(out) / "c", stream=quiet, **options[key])
+                    wall = time.perf_counter() - t
+                assert outcome.complete, outcome
+            rates[key].append(steps / wall)
+            print(f"{label:43s}: {wall:6.1f} s, {steps / wall:,.0f} scenario-steps/s", flush=True)
+    ratio = [c / b for c, b in zip(rates["campaign"], rates["simulate_batch"])]
+    scaling = [t / o for t, o in zip(rates["campaign_2_workers"], rates["campaign_1_worker"])]
+    numbers = {"runs": len(cases), "scenario_steps": steps, "steps_per_s": rates,
+               "campaign_over_simulate_batch": ratio, "two_workers_over_one": scaling}
+    print(f"campaign / simulate_batch: {', '.join(f'{r:.3f}' for r in ratio)}, median "
+          f"{statistics.median(ratio):.3f} (want >= 0.90); two workers / one: "
+          f"{', '.join(f'{r:.2f}' for r in scaling)}, median {statistics.median(scaling):.2f}x "
+          "(want >= 1.8)")
     if args.json:
         args.json.write_text(json.dumps(numbers, indent=1))
     return 0

@@ -524,6 +524,9 @@ def cmd_campaign(args) -> int:
     for name in ("workers", "task_size"):
         if getattr(args, name) is not None and getattr(args, name) < 1:
             raise ConfigError("", f"--{name.replace('_', '-')} must be >= 1")
+    if args.resume and args.force:
+        raise ConfigError("", "--resume continues the campaign in --out and --force starts it "
+                          "over: give one")
     if args.scheduler is not None and args.workers is not None:
         raise ConfigError("", "--workers sizes a LocalCluster; with --scheduler the cluster's "
                           "own workers run the campaign")

@@ -43,6 +43,7 @@ def small(**changes):
            "methods": [{"controller": "anftsm", "observer": "adaptive"},
                        {"controller": "pid"}],
            "axes": {"magnitude": {"paths": MAGNITUDE, "values": [0.0, 0.3, 0.6]},
+                    "profile": {"path": "faults[0].profile", "values": ["step"]},   # a string
                     "start": {"path": "initial_state.position", "relative": True,
                               "uniform": [[-0.5, -0.5, 0.0], [0.5, 0.5, 0.5]]}},
            "samples": 2, "sample_seed": 3}
@@ -231,9 +232,15 @@ def test_tasks_share_a_code_path_and_split_evenly():
     for task in tasks:       # one batch each: the same controller, lag on or off
         keys = {(cases[i].method.controller, cases[i].values["tau"] > 0) for i in task}
         assert len(keys) == 1
-    assert len(tasks) == 2 * 2 * 2          # 2 methods x lag on/off, each shared by 2 workers
-    assert all(len(t) == 3 for t in tasks)
+    assert len(tasks) == 2 * 2              # 2 methods x lag on/off: enough for 2 workers
+    assert all(len(t) == 6 for t in tasks)  # a batch this small is not split
     assert all(len(t) <= 2 for t in plan(cases, campaign.scenarios, workers=2, task_size=2))
+    # one batch is split to keep every worker busy; a large one shared among the workers
+    alone = parse_campaign(small(methods=[{"controller": "pid"}]))
+    assert [len(t) for t in plan(alone.cases(), alone.scenarios, workers=2)] == [3, 3]
+    many = parse_campaign(small(methods=[{"controller": "pid"}], samples=200))
+    assert [len(t) for t in plan(many.cases(), many.scenarios, workers=2)] == [300, 300]
+    assert [len(t) for t in plan(many.cases(), many.scenarios, workers=3)] == [200, 200, 200]
 
 
 # --- running it ---------------------------------------------------------------------------------
@@ -299,7 +306,7 @@ def test_a_campaign_on_a_local_cluster_equals_simulate_batch_run_for_run(tmp_pat
     for m in campaign.methods:
         assert m.label in summary
     for name in ("distributions.png", "envelope.png", "success_magnitude.png",
-                 "success_start.png"):
+                 "success_start.png", "success_profile.png"):
         assert (out / "figures" / name).stat().st_size > 10_000
     worst = sorted((out / "worst").glob("case-*.yaml"))
     assert len(worst) == 2 * 5

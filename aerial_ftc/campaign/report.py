@@ -164,12 +164,17 @@ def _axis_column(table: Any, name: str) -> str | None:
     return None
 
 
+def _numeric(values: Any) -> bool:
+    import pandas as pd
+    return pd.api.types.is_numeric_dtype(values) and not pd.api.types.is_bool_dtype(values)
+
+
 def _success_figure(table: Any, methods: list[str], name: str, column: str,
                     random: bool) -> Figure:
     fig = Figure(figsize=(7.5, 4.5))
     ax = fig.add_subplot()
     values = table[column]
-    numeric = np.issubdtype(values.dtype, np.number)
+    numeric = _numeric(values)
     if numeric and random:
         lo, hi = float(values.min()), float(values.max())
         edges = np.linspace(lo, hi, BINS + 1) if hi > lo else np.array([lo, lo + 1.0])
@@ -227,7 +232,7 @@ def _envelope_pair(campaign: Campaign, table: Any) -> tuple[str, str] | None:
     else:
         names = tuple(a.name for a in campaign.axes
                       if _axis_column(table, a.name) is not None
-                      and np.issubdtype(table[_axis_column(table, a.name)].dtype, np.number))[:2]
+                      and _numeric(table[_axis_column(table, a.name)]))[:2]
     if len(names) != 2:
         return None
     columns = tuple(_axis_column(table, n) for n in names)

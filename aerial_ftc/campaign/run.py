@@ -40,6 +40,9 @@ PROGRESS_TOPIC = "aerial-ftc-campaign-progress"
 #: the most runs one task batches by default: 1,000 ANFTSM runs hold about 250 MiB, and past
 #: that a bigger batch is hardly faster (docs/campaigns.md, "Speed")
 MAX_TASK_RUNS = 1000
+#: the fewest runs a task shares a group's batch with by default: ANFTSM-FTC ran 246 k
+#: steps/s with 250 runs a batch, 81 k with 50 (docs/campaigns.md, "Speed")
+MIN_TASK_RUNS = 250
 #: runs per task of a plant that flies one run at a time (no batch to share)
 SINGLE_TASK_RUNS = 10
 #: the Dask settings of the LocalCluster's workers. With Dask's defaults a task ran 1.30x as
@@ -84,9 +87,11 @@ class Outcome:
 def plan(cases: Sequence[Case], scenarios: Sequence[Scenario], workers: int,
          task_size: int | None = None) -> list[list[int]]:
     """The tasks: the cases (and their ``scenarios``) grouped by the batch they can share, each
-    group split into equal tasks of at most ``task_size`` runs (default: the group shared among
-    the workers, at most :data:`MAX_TASK_RUNS` a task). Costly tasks first, so the last to
-    finish are short."""
+    group split into equal tasks. With ``task_size``, of at most that many runs. By default a
+    group is shared among the workers as long as each share keeps :data:`MIN_TASK_RUNS` runs
+    (a smaller batch runs much slower per run), at most :data:`MAX_TASK_RUNS` a task; then,
+    while there are fewer tasks than workers, the largest is split again. Costly tasks first,
+    so the last to finish are short (docs/campaigns.md, "Running")."""
     groups: dict[tuple[Any, ...], list[int]] = {}
     costs: dict[tuple[Any, ...], float] = {}
     for case, s in zip(cases, scenarios):
@@ -94,15 +99,27 @@ def plan(cases: Sequence[Case], scenarios: Sequence[Scenario], workers: int,
         groups.setdefault(key, []).append(case.index)
         # the sliding-mode laws with an observer cost about twice the PID (docs/performance.md)
         costs[key] = s.steps * (1.0 if s.controller.type == "pid" else 2.0)
+    workers = max(workers, 1)
+    parts: dict[tuple[Any, ...], int] = {}
+    for key, indices in groups.items():
+        n = len(indices)
+        if not getattr(plant_factory(key[2]), "batches", True):
+            parts[key] = math.ceil(n / (task_size or SINGLE_TASK_RUNS))
+        elif task_size is not None:
+            parts[key] = math.ceil(n / task_size)
+        else:
+            shares = max(1, min(workers, n // MIN_TASK_RUNS))
+            parts[key] = max(shares, math.ceil(n / MAX_TASK_RUNS))
+    if task_size is None:
+        while sum(parts.values()) < workers:
+            key = max((k for k in groups if parts[k] < len(groups[k])),
+                      key=lambda k: costs[k] * len(groups[k]) / parts[k], default=None)
+            if key is None:
+                break
+            parts[key] += 1
     tasks = []
     for key, indices in groups.items():
-        model = key[2]
-        if not getattr(plant_factory(model), "batches", True):
-            size = task_size or SINGLE_TASK_RUNS
-        else:
-            size = task_size or min(MAX_TASK_RUNS, math.ceil(len(indices) / max(workers, 1)))
-        n = math.ceil(len(indices) / size)
-        for part in np.array_split(np.array(indices), n):
+        for part in np.array_split(np.array(indices), parts[key]):
             tasks.append((costs[key] * len(part), [int(i) for i in part]))
     tasks.sort(key=lambda t: -t[0])
     return [t[1] for t in tasks]
@@ -153,10 +170,12 @@ def _execute(client: Any, campaign: Campaign, cases: list[Case], tasks: list[lis
     from distributed import wait
 
     fractions: dict[int, float] = {}
+    over: set[int] = set()            # finished tasks: a late progress event is dropped
 
     def on_progress(event: Any) -> None:
         msg = event[1] if isinstance(event, tuple) else event
-        fractions[int(msg["task"])] = float(msg["done"])
+        if int(msg["task"]) not in over:
+            fractions[int(msg["task"])] = float(msg["done"])
 
     client.subscribe_topic(PROGRESS_TOPIC, on_progress)
     futures = {}
@@ -174,6 +193,7 @@ def _execute(client: Any, campaign: Campaign, cases: list[Case], tasks: list[lis
                 finished = set()
             for future in finished:
                 i = futures[future]
+                over.add(i)
                 fractions.pop(i, None)
                 if future.status != "finished":
                     failed.append(f"task {i} (cases {tasks[i][0]}-{tasks[i][-1]}): "
@@ -184,8 +204,8 @@ def _execute(client: Any, campaign: Campaign, cases: list[Case], tasks: list[lis
                         for c, m in zip(tasks[i], future.result())]
                 write_part(rows, parts / _part_name(i))
                 bar.finished(len(rows))
-            running = sum(len(tasks[i]) * f for i, f in list(fractions.items()))
-            bar.show(running)
+                bar.show(_running(tasks, fractions), logged=True)
+            bar.show(_running(tasks, fractions))
     except KeyboardInterrupt:
         # the second Ctrl-C abandons the clean-up (every finished task is already written)
         signal.signal(signal.SIGINT, signal.SIG_DFL)
@@ -194,6 +214,11 @@ def _execute(client: Any, campaign: Campaign, cases: list[Case], tasks: list[lis
         return failed, True
     bar.close()
     return failed, False
+
+
+def _running(tasks: list[list[int]], fractions: dict[int, float]) -> float:
+    """The running tasks' cases, each task's counted by its share of steps done."""
+    return sum(len(tasks[i]) * f for i, f in list(fractions.items()))
 
 
 def _error(future: Any) -> str:
@@ -311,12 +336,15 @@ class Progress:
     def finished(self, n: int) -> None:
         self.done += n
         self.ran += n
-        if not self.tty:
-            print(self._line(0.0), file=self.stream, flush=True)
 
-    def show(self, running: float) -> None:
+    def show(self, running: float, logged: bool = False) -> None:
+        """Redraw the line (``running``: the running tasks' cases times their share done); not
+        on a terminal, a line when ``logged`` (a task finished)."""
         now = time.perf_counter()
-        if self.tty and now - self._last >= 0.2:
+        if not self.tty:
+            if logged:
+                print(self._line(running), file=self.stream, flush=True)
+        elif logged or now - self._last >= 0.2:
             self._last = now
             print("\r" + self._line(running), end="", file=self.stream, flush=True)
 

@@ -271,8 +271,9 @@ def test_a_campaign_on_a_local_cluster_equals_simulate_batch_run_for_run(tmp_pat
     import pandas as pd
     campaign = parse_campaign(small())
     out = tmp_path / "out"
-    # tasks of 2 runs: batches other than simulate_batch's, on two worker processes
-    outcome = run_campaign(campaign, out, workers=2, task_size=2, stream=open(os.devnull, "w"))
+    # tasks of 3 runs: batches other than simulate_batch's, on two worker processes, each
+    # beginning with runs without a fault event and ending with runs that have one
+    outcome = run_campaign(campaign, out, workers=2, task_size=3, stream=open(os.devnull, "w"))
     assert outcome.complete and not outcome.failed and not outcome.interrupted
     table = pd.read_parquet(out / "results.parquet")
     assert table["case"].tolist() == list(range(len(campaign)))
@@ -476,3 +477,13 @@ def test_flatten_writes_never_as_inf_and_keeps_nothing_of_the_batch():
     assert row["success"] is False and row["recovery_s"] == math.inf
     m["fault_recovery_time_s"]["y"] = [0.3]
     assert flatten(m)["success"] is True          # not settled before the fault, but back after
+
+
+def test_a_part_keeps_the_columns_its_first_row_lacks(tmp_path):
+    import pandas as pd
+
+    from aerial_ftc.campaign.table import write_part
+    write_part([{"case": 0, "a": 1.0}, {"case": 1, "a": 2.0, "b[0]": 3.0}], tmp_path / "p.parquet")
+    table = pd.read_parquet(tmp_path / "p.parquet")
+    assert list(table.columns) == ["case", "a", "b[0]"]
+    assert table["b[0]"].isna().tolist() == [True, False] and table["b[0]"][1] == 3.0

@@ -109,8 +109,12 @@ def write_part(rows: list[dict[str, Any]], path: Path) -> None:
     """Write one task's rows to ``path`` (Parquet), atomically: a part is there whole or not."""
     import pyarrow as pa
     import pyarrow.parquet as pq
+    # every column any row has, in the order they first appear (from_pylist would take the
+    # first row's keys only, and drop the columns of an event the first run does not have)
+    columns = dict.fromkeys(k for row in rows for k in row)
+    table = pa.Table.from_pydict({k: [row.get(k) for row in rows] for k in columns})
     tmp = path.with_suffix(".tmp")
-    pq.write_table(pa.Table.from_pylist(rows), tmp)
+    pq.write_table(table, tmp)
     tmp.replace(path)
 
 

@@ -28,6 +28,13 @@ LAZY_IMPORTS = {
     ("aerial_ftc.paths", "ament_index_python.packages"),
     # optional: RotorPy only where plant.model: rotorpy is built; the core imports without it
     ("aerial_ftc.core.rotorpy_plant", "rotorpy.vehicles"),
+    # Dask, pyarrow and pandas only when a campaign runs: the other commands start without them
+    ("aerial_ftc.cli", "aerial_ftc.campaign.run"), ("aerial_ftc.cli", "aerial_ftc.campaign.spec"),
+    ("aerial_ftc.cli", "aerial_ftc.campaign.report"),
+    # a task reports progress where it runs on a Dask worker; a worker imports no pyarrow (the
+    # campaign's process writes the parts)
+    ("aerial_ftc.campaign.task", "distributed"), ("aerial_ftc.campaign.table", "pyarrow"),
+    ("aerial_ftc.campaign.table", "pyarrow.parquet"),
 }
 
 

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 import yaml
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
@@ -46,7 +47,6 @@ DISTRIBUTIONS = (("settling_s", "settling time (s), x y z"),
 def write_report(directory: str | Path) -> Path:
     """Write ``summary.md``, ``figures/`` and ``worst/`` into the campaign's ``directory``;
     returns the summary's path."""
-    import pandas as pd
     directory = Path(directory)
     manifest_path = directory / MANIFEST
     if not manifest_path.is_file():
@@ -165,7 +165,6 @@ def _axis_column(table: Any, name: str) -> str | None:
 
 
 def _numeric(values: Any) -> bool:
-    import pandas as pd
     return pd.api.types.is_numeric_dtype(values) and not pd.api.types.is_bool_dtype(values)
 
 

@@ -25,7 +25,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
+import dask
 import numpy as np
+from distributed import Client, LocalCluster, wait
 
 from ..core.config import ConfigError
 from ..core.loop import batch_key
@@ -167,8 +169,6 @@ def run_campaign(campaign: Campaign, out: Path, *, scheduler: str | None = None,
 
 def _execute(client: Any, campaign: Campaign, cases: list[Case], tasks: list[list[int]],
              todo: list[int], parts: Path, bar: Progress) -> tuple[list[str], bool]:
-    from distributed import wait
-
     fractions: dict[int, float] = {}
     over: set[int] = set()            # finished tasks: a late progress event is dropped
 
@@ -280,7 +280,6 @@ def _connect(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
     """A Dask client: on the scheduler at ``scheduler``, or on a new LocalCluster of
     ``workers`` single-threaded processes that ignore Ctrl-C (the campaign's process answers
     it, and closes them)."""
-    from distributed import Client, LocalCluster
     if scheduler is not None:
         try:        # how long to try: Dask's distributed.comm.timeouts.connect (30 s)
             client = Client(scheduler)
@@ -295,7 +294,6 @@ def _connect(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
             raise CampaignError(f"the Dask scheduler at {scheduler} has no workers after 60 s; "
                                 f"start them with `dask worker {scheduler}`") from None
         return client, None
-    import dask
     n = workers or os.cpu_count() or 1
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)   # the worker processes inherit it
     try:

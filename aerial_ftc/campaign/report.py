@@ -25,6 +25,7 @@ from matplotlib.figure import Figure
 from ..figures import LINE_COLORS
 from .run import MANIFEST, RESULTS, CampaignError
 from .spec import Campaign, campaign_from_spec
+from .table import arrow
 
 DPI = 130
 #: bins of a random axis in the success-rate figures
@@ -56,6 +57,7 @@ def write_report(directory: str | Path) -> Path:
     campaign = campaign_from_spec(manifest["spec"], manifest.get("description", ""),
                                   manifest.get("envelope"))
     table_path = directory / RESULTS
+    arrow()          # pyarrow without its own SIGINT handler, as everywhere in a campaign
     table = pd.read_parquet(table_path) if table_path.is_file() else pd.DataFrame()
     figures = directory / "figures"
     figures.mkdir(exist_ok=True)

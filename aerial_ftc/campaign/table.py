@@ -105,10 +105,19 @@ def case_columns(index: int, point: int, method: str, values: Mapping[str, Any]
     return row
 
 
-def write_part(rows: list[dict[str, Any]], path: Path) -> None:
-    """Write one task's rows to ``path`` (Parquet), atomically: a part is there whole or not."""
+def arrow() -> tuple[Any, Any]:
+    """pyarrow and pyarrow.parquet, with pyarrow's own Ctrl-C handling off: it installs a SIGINT
+    handler while it reads or writes, and a Ctrl-C that came then was taken by it and lost to
+    the campaign, which ran on to the end (seen once in the suite)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
+    pa.enable_signal_handlers(False)
+    return pa, pq
+
+
+def write_part(rows: list[dict[str, Any]], path: Path) -> None:
+    """Write one task's rows to ``path`` (Parquet), atomically: a part is there whole or not."""
+    pa, pq = arrow()
     # every column any row has, in the order they first appear (from_pylist would take the
     # first row's keys only, and drop the columns of an event the first run does not have)
     columns = dict.fromkeys(k for row in rows for k in row)
@@ -121,8 +130,7 @@ def write_part(rows: list[dict[str, Any]], path: Path) -> None:
 def join_parts(parts: Iterable[Path], path: Path) -> int:
     """Join the part files into one table at ``path``, sorted by case (columns a part lacks are
     empty in its rows); returns the number of rows."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
+    pa, pq = arrow()
     tables = [pq.read_table(p) for p in sorted(parts)]
     if not tables:
         return 0
@@ -136,5 +144,5 @@ def join_parts(parts: Iterable[Path], path: Path) -> int:
 
 def read_cases(path: Path) -> list[int]:
     """The case indices a part file holds."""
-    import pyarrow.parquet as pq
+    _, pq = arrow()
     return pq.read_table(path, columns=["case"]).column("case").to_pylist()

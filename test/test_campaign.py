@@ -342,9 +342,12 @@ def test_a_campaign_interrupted_by_ctrl_c_resumes_to_the_same_table(tmp_path):
     run_campaign(parse_campaign(raw), straight, workers=2, task_size=2,
                  stream=open(os.devnull, "w"))
     out = tmp_path / "out"
+    # SIGINT at its default, as a terminal starts a command (a pytest-xdist worker ignores it,
+    # and a child that inherits the ignoring never sees a Ctrl-C)
     p = subprocess.Popen([*CLI, "campaign", str(path), "--out", str(out), "--task-size", "2",
                           "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         text=True, start_new_session=True)
+                         text=True, start_new_session=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         _wait_for(lambda: any((out / "parts").glob("task-*.parquet")) or p.poll() is not None,
                   "the first finished task")

@@ -106,9 +106,9 @@ def case_columns(index: int, point: int, method: str, values: Mapping[str, Any]
 
 
 def arrow() -> tuple[Any, Any]:
-    """pyarrow and pyarrow.parquet, with pyarrow's own Ctrl-C handling off: it installs a SIGINT
-    handler while it reads or writes, and a Ctrl-C that came then was taken by it and lost to
-    the campaign, which ran on to the end (seen once in the suite)."""
+    """pyarrow and pyarrow.parquet, with pyarrow's own Ctrl-C handling off: it would put a SIGINT
+    handler of its own in place of Python's while it reads or writes, and the campaign answers
+    a Ctrl-C itself (docs/campaigns.md, "Interrupted, resumed")."""
     import pyarrow as pa
     import pyarrow.parquet as pq
     pa.enable_signal_handlers(False)

@@ -5,6 +5,7 @@ here, a lost worker, the table and the report."""
 from __future__ import annotations
 
 import copy
+import functools
 import itertools
 import json
 import math
@@ -31,9 +32,9 @@ from aerial_ftc.core.simulate import simulate, simulate_batch
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "config" / "scenarios" / "paper_controller.yaml"
 CLI = [sys.executable, "-m", "aerial_ftc"]
-# a short version of the paper's scenario: the fault at 1 s, no arm
-SHORT = {"duration": 2.0, "faults[0].schedule[0][0]": 1.0, "faults[1].schedule[0][0]": 1.0,
-         "faults[2].schedule[0][0]": 1.0, "arm": None}
+# a short version of the paper's scenario: the fault at 0.5 s, no arm
+SHORT = {"duration": 1.0, "faults[0].schedule[0][0]": 0.5, "faults[1].schedule[0][0]": 0.5,
+         "faults[2].schedule[0][0]": 0.5, "arm": None}
 MAGNITUDE = ["faults[0].schedule[0][1]", "faults[1].schedule[0][1]", "faults[2].schedule[0][1]"]
 
 
@@ -140,15 +141,20 @@ def test_the_cli_refuses_a_bad_campaign_with_exit_2(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
+@functools.cache
+def shipped(name):
+    """A shipped campaign, read (and every case validated) once per test process."""
+    return load_campaign(ROOT / "config" / "campaigns" / f"{name}.yaml")
+
+
 @pytest.mark.parametrize("name", sorted(p.stem for p in (ROOT / "config" / "campaigns")
                                         .glob("*.yaml")))
 def test_every_shipped_campaign_is_valid(name):
-    campaign = load_campaign(ROOT / "config" / "campaigns" / f"{name}.yaml")
-    assert len(campaign) >= 100
+    assert len(shipped(name)) >= 100
 
 
 def test_the_shipped_fault_campaign_has_2000_runs_of_three_methods():
-    campaign = load_campaign(ROOT / "config" / "campaigns" / "fault_magnitude.yaml")
+    campaign = shipped("fault_magnitude")
     assert len(campaign) >= 2000
     assert [(m.controller, m.observer) for m in campaign.methods] == [
         ("anftsm", "adaptive"), ("smc", "adaptive"), ("pid", "none")]
@@ -172,7 +178,7 @@ def test_the_grid_is_the_product_of_its_axes_first_axis_slowest():
         assert case.method.controller == method.split(" ")[0]
         assert case.values == {"magnitude": mag, "noise_bound": bound}
         s = case.scenario()
-        assert s.raw["faults"][1]["schedule"] == [[1.0, mag]]   # every path of the axis set
+        assert s.raw["faults"][1]["schedule"] == [[0.5, mag]]   # every path of the axis set
         assert s.raw["noise"]["bound"] == bound
         assert s.controller.type == case.method.controller
 
@@ -363,9 +369,8 @@ def test_a_campaign_interrupted_by_ctrl_c_resumes_to_the_same_table(tmp_path):
     assert 1 <= parts < 6, "the interrupt came after every task had finished"
     assert len(pd.read_parquet(out / "results.parquet")) == 2 * parts   # what finished is kept
     # without --resume the directory is refused; with it, only the rest runs
-    again = subprocess.run([*CLI, "campaign", str(path), "--out", str(out)],
-                           capture_output=True, text=True, timeout=120)
-    assert again.returncode == 2 and "--resume" in again.stderr
+    with pytest.raises(ConfigError, match="continue it with --resume"):
+        run_campaign(parse_campaign(raw), out)
     resumed = subprocess.run([*CLI, "campaign", str(path), "--out", str(out), "--resume",
                               "--workers", "2"], capture_output=True, text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stderr
@@ -374,11 +379,8 @@ def test_a_campaign_interrupted_by_ctrl_c_resumes_to_the_same_table(tmp_path):
     pd.testing.assert_frame_equal(pd.read_parquet(out / "results.parquet"),
                                   pd.read_parquet(straight / "results.parquet"))
     # a resumed campaign whose file changed is refused
-    raw["samples"] = 3
-    _write(tmp_path, raw)
-    changed = subprocess.run([*CLI, "campaign", str(path), "--out", str(out), "--resume"],
-                             capture_output=True, text=True, timeout=120)
-    assert changed.returncode == 2 and "another definition" in changed.stderr
+    with pytest.raises(ConfigError, match="another definition"):
+        run_campaign(parse_campaign(small(samples=3)), out, resume=True)
 
 
 @pytest.fixture

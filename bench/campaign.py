@@ -3,6 +3,7 @@ against one (docs/campaigns.md, "Speed"). All in one invocation, so the numbers 
 measured side by side.
 
     .venv/bin/python bench/campaign.py [--runs 500] [--duration 20] [--repeat N] [--json FILE]
+    .venv/bin/python bench/campaign.py --shipped fault_magnitude   # 1 worker against 2 on it
 
 The runs: the paper's controller scenario across fault magnitudes and seeds, ``--runs`` per
 method, for the paper's method and the PID (two batches of different code paths).
@@ -55,7 +56,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=1,
                     help="measure every row this many times, interleaved; the ratios' median")
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--shipped", metavar="NAME",
+                    help="instead: one worker against two on a shipped campaign (e.g. "
+                         "fault_magnitude), the same tasks (each method's runs in two)")
     args = ap.parse_args(argv)
+    if args.shipped:
+        return shipped_scaling(args.shipped, args.repeat, args.json)
     campaign = parse_campaign(campaign_raw(args.runs, args.duration))
     cases = campaign.cases()
     steps = len(cases) * int(round(args.duration / 0.001))
@@ -98,6 +104,35 @@ def main(argv: list[str] | None = None) -> int:
           "(want >= 1.8)")
     if args.json:
         args.json.write_text(json.dumps(numbers, indent=1))
+    return 0
+
+
+def shipped_scaling(name: str, repeat: int, json_path: Path | None) -> int:
+    """One worker against two on a shipped campaign, the same tasks, ``repeat`` times."""
+    from aerial_ftc.campaign.spec import load_campaign
+    path = ROOT / "config" / "campaigns" / f"{name}.yaml"
+    first = load_campaign(path)
+    size = -(-first.points // 2)                    # each method's runs in two tasks
+    steps = sum(s.steps for s in first.scenarios)
+    print(f"{name}: {len(first):,} runs, {steps:,} scenario-steps, tasks of {size}")
+    quiet = open(os.devnull, "w")
+    walls: dict[int, list[float]] = {1: [], 2: []}
+    for _ in range(repeat):
+        for workers in (1, 2):
+            with tempfile.TemporaryDirectory() as out:
+                t = time.perf_counter()
+                outcome = run_campaign(load_campaign(path), Path(out) / "c", workers=workers,
+                                       task_size=size, stream=quiet)
+                wall = time.perf_counter() - t
+            assert outcome.complete, outcome
+            walls[workers].append(wall)
+            print(f"{workers} worker(s): {wall:6.1f} s, {steps / wall:,.0f} scenario-steps/s",
+                  flush=True)
+    ratio = [a / b for a, b in zip(walls[1], walls[2])]
+    print(f"two workers / one: {', '.join(f'{r:.2f}' for r in ratio)}, median "
+          f"{statistics.median(ratio):.2f}x (want >= 1.8)")
+    if json_path:
+        json_path.write_text(json.dumps({"walls_s": walls, "two_workers_over_one": ratio}))
     return 0
 
 

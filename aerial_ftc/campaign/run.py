@@ -344,11 +344,17 @@ class Progress:
                 print(self._line(running), file=self.stream, flush=True)
         elif logged or now - self._last >= 0.2:
             self._last = now
-            print("\r" + self._line(running), end="", file=self.stream, flush=True)
+            print("\r" + self._padded(running), end="", file=self.stream, flush=True)
 
     def close(self) -> None:
         if self.tty:
-            print("\r" + self._line(0.0), file=self.stream, flush=True)
+            print("\r" + self._padded(0.0), file=self.stream, flush=True)
+
+    def _padded(self, running: float) -> str:
+        """The line, padded over a longer one drawn before it."""
+        line = self._line(running)
+        self._width = max(getattr(self, "_width", 0), len(line))
+        return line.ljust(self._width)
 
     def _line(self, running: float) -> str:
         elapsed = time.perf_counter() - self.t0

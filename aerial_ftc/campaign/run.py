@@ -330,6 +330,7 @@ class Progress:
         self.t0 = time.perf_counter()
         self.tty = stream.isatty()
         self._last = -math.inf
+        self._width = 0
 
     def finished(self, n: int) -> None:
         self.done += n
@@ -353,7 +354,7 @@ class Progress:
     def _padded(self, running: float) -> str:
         """The line, padded over a longer one drawn before it."""
         line = self._line(running)
-        self._width = max(getattr(self, "_width", 0), len(line))
+        self._width = max(self._width, len(line))
         return line.ljust(self._width)
 
     def _line(self, running: float) -> str:

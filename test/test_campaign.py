@@ -492,3 +492,23 @@ def test_a_part_keeps_the_columns_its_first_row_lacks(tmp_path):
     table = pd.read_parquet(tmp_path / "p.parquet")
     assert list(table.columns) == ["case", "a", "b[0]"]
     assert table["b[0]"].isna().tolist() == [True, False] and table["b[0]"][1] == 3.0
+
+
+def test_a_task_that_fails_on_its_worker_is_reported_and_the_others_kept(tmp_path, monkeypatch):
+    import pandas as pd
+    # the worker processes are spawned with this sys.path, so they import the plant too
+    monkeypatch.syspath_prepend(str(ROOT / "test" / "tools"))
+    raw = small(methods=[{"controller": "pid"}], samples=None,
+                overrides={**SHORT, "plant.model": "failing_plant:FailingPlant"},
+                axes={"mass": {"paths": ["plant.mass", "nominal.mass"],
+                               "values": [1.121, 2.5]}})
+    raw.pop("samples")
+    out = tmp_path / "out"
+    outcome = run_campaign(parse_campaign(raw), out, workers=2, task_size=1,
+                           stream=open(os.devnull, "w"))
+    assert not outcome.interrupted and outcome.done == 1 and outcome.total == 2
+    assert len(outcome.failed) == 1
+    assert "task" in outcome.failed[0] and "RuntimeError: this plant fails above 2 kg" in \
+        outcome.failed[0]
+    table = pd.read_parquet(out / "results.parquet")
+    assert table["mass"].tolist() == [1.121] and table["status"].tolist() == ["ok"]

@@ -301,8 +301,10 @@ def _connect(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
         environ.pop("MALLOC_TRIM_THRESHOLD_", None)
         with dask.config.set({**QUIET_WORKERS, "distributed.nanny.pre-spawn-environ": environ}):
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   # no dashboard; the scheduler's own HTTP routes on a
+                                   # free port (8787 may be another cluster's)
                                    scheduler_kwargs={"dashboard": False},
-                                   worker_dashboard_address=None, dashboard_address=None,
+                                   worker_dashboard_address=None, dashboard_address=":0",
                                    silence_logs=logging.ERROR)
         client = Client(cluster)
     finally:

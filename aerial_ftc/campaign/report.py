@@ -268,7 +268,7 @@ def _worst_lines(campaign: Campaign, table: Any, methods: list[str], directory: 
                  ) -> list[str]:
     worst_dir = directory / "worst"
     worst_dir.mkdir(exist_ok=True)
-    cases = None
+    cases = campaign.cases()
     out = ["## Worst cases", "",
            "Per method, by outcome (the worst first), then the largest deviation. Each replays "
            "alone with the command shown (the core's numbers equal the campaign's row; drop "
@@ -282,8 +282,6 @@ def _worst_lines(campaign: Campaign, table: Any, methods: list[str], directory: 
         out += [f"### {m}", "", "| case | values | outcome | deviation (m) | recovery (s) | "
                 "replay |", "|---|---|---|---|---|---|"]
         for _, r in rows.iterrows():
-            if cases is None:
-                cases = campaign.cases()
             case = cases[int(r["case"])]
             path = worst_dir / f"case-{case.index:06d}.yaml"
             path.write_text(f"# campaign {campaign.name}, case {case.index} ({m})\n"

@@ -31,10 +31,10 @@ from distributed import Client, LocalCluster, wait
 
 from ..core.config import ConfigError
 from ..core.loop import batch_key
-from ..core.model import plant_factory
+from ..core.model import batches
 from ..core.scenario import Scenario
 from .spec import Campaign, Case
-from .table import case_columns, join_parts, read_cases, write_part
+from .table import case_columns, join_parts, write_part
 from .task import run_task
 
 #: the Dask event topic the tasks report their progress on
@@ -96,16 +96,20 @@ def plan(cases: Sequence[Case], scenarios: Sequence[Scenario], workers: int,
     so the last to finish are short (docs/campaigns.md, "Running")."""
     groups: dict[tuple[Any, ...], list[int]] = {}
     costs: dict[tuple[Any, ...], float] = {}
+    batched: dict[tuple[Any, ...], bool] = {}
     for case, s in zip(cases, scenarios):
         key = batch_key(s)
-        groups.setdefault(key, []).append(case.index)
-        # the sliding-mode laws with an observer cost about twice the PID (docs/performance.md)
-        costs[key] = s.steps * (1.0 if s.controller.type == "pid" else 2.0)
+        if key not in groups:
+            groups[key] = []
+            # the sliding-mode laws with an observer cost about twice the PID
+            costs[key] = s.steps * (1.0 if s.controller.type == "pid" else 2.0)
+            batched[key] = batches(s.plant.model)
+        groups[key].append(case.index)
     workers = max(workers, 1)
     parts: dict[tuple[Any, ...], int] = {}
     for key, indices in groups.items():
         n = len(indices)
-        if not getattr(plant_factory(key[2]), "batches", True):
+        if not batched[key]:
             parts[key] = math.ceil(n / (task_size or SINGLE_TASK_RUNS))
         elif task_size is not None:
             parts[key] = math.ceil(n / task_size)
@@ -129,12 +133,11 @@ def plan(cases: Sequence[Case], scenarios: Sequence[Scenario], workers: int,
 
 def run_campaign(campaign: Campaign, out: Path, *, scheduler: str | None = None,
                  workers: int | None = None, task_size: int | None = None,
-                 resume: bool = False, force: bool = False, stream: TextIO | None = None,
-                 source: str | None = None) -> Outcome:
+                 resume: bool = False, force: bool = False,
+                 stream: TextIO | None = None) -> Outcome:
     """Run ``campaign`` into ``out`` (docs/campaigns.md): a LocalCluster of ``workers`` processes
     (default: one per core), or the Dask cluster at ``scheduler``. ``resume`` continues a
-    campaign ``out`` already holds; ``force`` starts it over. ``source``: the campaign file,
-    for the messages that say how to resume."""
+    campaign ``out`` already holds; ``force`` starts it over."""
     stream = stream or sys.stderr
     out = Path(out)
     cases = campaign.cases()
@@ -150,24 +153,23 @@ def run_campaign(campaign: Campaign, out: Path, *, scheduler: str | None = None,
             _write_manifest(out, manifest)
         tasks = manifest["tasks"]
         todo = [i for i in range(len(tasks)) if i not in done_tasks]
-        done = sum(len(read_cases(parts / _part_name(i))) for i in done_tasks)
+        done = sum(len(tasks[i]) for i in done_tasks)     # a part holds its task's cases
         where = scheduler or f"a LocalCluster of {n_workers} worker process(es)"
         print(f"campaign {campaign.name}: {len(cases):,} cases in {len(tasks)} tasks on {where}"
               + (f"; {done:,} done before, {len(todo)} tasks to run" if done else ""),
               file=stream, flush=True)
         bar = Progress(len(cases), done, stream)
-        failed, interrupted = _execute(client, campaign, cases, tasks, todo, parts, bar)
+        failed, interrupted = _execute(client, cases, tasks, todo, parts, bar)
     finally:
         _close(client, cluster)
-    total_done = sum(len(read_cases(p)) for p in parts.glob("task-*.parquet"))
-    join_parts(parts.glob("task-*.parquet"), out / RESULTS)
+    total_done = join_parts(parts.glob("task-*.parquet"), out / RESULTS)
     manifest["complete"] = total_done == len(cases)
     _write_manifest(out, manifest)
     return Outcome(total_done, len(cases), failed, interrupted, time.perf_counter() - t0,
                    bar.ran)
 
 
-def _execute(client: Any, campaign: Campaign, cases: list[Case], tasks: list[list[int]],
+def _execute(client: Any, cases: list[Case], tasks: list[list[int]],
              todo: list[int], parts: Path, bar: Progress) -> tuple[list[str], bool]:
     fractions: dict[int, float] = {}
     over: set[int] = set()            # finished tasks: a late progress event is dropped

@@ -147,7 +147,12 @@ class Campaign:
 
     def cases(self) -> list[Case]:
         """Every case: methods outermost, then the grid (the first axis slowest), then the
-        draws; case ``i`` of method ``m`` at point ``p`` has ``i = m * points + p``."""
+        draws; case ``i`` of method ``m`` at point ``p`` has ``i = m * points + p``. Made once
+        (the validation, the tasks and the report share them)."""
+        return self._cases
+
+    @functools.cached_property
+    def _cases(self) -> list[Case]:
         grid = self.grid_axes
         draws = self.draws()
         n_draws = max(self.samples, 1)

@@ -140,9 +140,3 @@ def join_parts(parts: Iterable[Path], path: Path) -> int:
     pq.write_table(table, tmp)
     tmp.replace(path)
     return table.num_rows
-
-
-def read_cases(path: Path) -> list[int]:
-    """The case indices a part file holds."""
-    _, pq = arrow()
-    return pq.read_table(path, columns=["case"]).column("case").to_pylist()

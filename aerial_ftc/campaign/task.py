@@ -9,7 +9,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from ..core.model import plant_factory
+from ..core.model import batches
 from ..core.scenario import parse_scenario
 from ..core.simulate import simulate, simulate_batch
 from .table import flatten
@@ -21,7 +21,7 @@ def run_task(task: int, raws: list[dict[str, Any]], topic: str | None = None
     order; progress goes to the Dask event ``topic`` at most twice a second."""
     scenarios = [parse_scenario(r) for r in raws]
     report = _reporter(task, topic)
-    if getattr(plant_factory(scenarios[0].plant.model), "batches", True):
+    if batches(scenarios[0].plant.model):
         metrics = simulate_batch(scenarios, workers=1, progress=report)
     else:                     # a plant of one run at a time: each alone, as simulate_many does
         metrics = []

@@ -550,6 +550,12 @@ def plant_factory(model: str) -> Callable[..., Plant]:
     return factory
 
 
+def batches(model: str) -> bool:
+    """Whether the plant ``model`` steps a batch of runs at once (a plant class may say
+    ``batches = False``: RotorPy steps one vehicle at a time)."""
+    return getattr(plant_factory(model), "batches", True)
+
+
 def takes_lifts(model: str) -> bool:
     """Whether the plant ``model`` is commanded with rotor lifts (else with u1..u6 of eq. 5)."""
     return plant_factory(model).n_inputs == 4

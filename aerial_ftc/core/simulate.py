@@ -125,8 +125,7 @@ def simulate_batch(scenarios: list[Scenario], *, chunk: int = 100,
     if workers is None:
         workers = min(os.cpu_count() or 1, max(1, len(scenarios) // 100))
     if workers <= 1:
-        return [r.metrics for r in _run(scenarios, batch=True, record=False, chunk=chunk,
-                                        progress=progress)]
+        return _batch_share((scenarios, chunk), progress)
     shares = np.array_split(np.arange(len(scenarios)), workers)
     parts = _forked(_batch_share, [([scenarios[i] for i in idx], chunk) for idx in shares],
                     workers)
@@ -165,9 +164,11 @@ def _forked_job(index: int) -> Any:
     return function(jobs[index])
 
 
-def _batch_share(job: tuple[list[Scenario], int]) -> list[dict[str, Any]]:
+def _batch_share(job: tuple[list[Scenario], int],
+                 progress: Callable[[float], None] | None = None) -> list[dict[str, Any]]:
     scenarios, chunk = job
-    return [r.metrics for r in _run(scenarios, batch=True, record=False, chunk=chunk)]
+    return [r.metrics for r in _run(scenarios, batch=True, record=False, chunk=chunk,
+                                    progress=progress)]
 
 
 def _run(scenarios: list[Scenario], *, batch: bool, record: bool, chunk: int,

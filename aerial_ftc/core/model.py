@@ -241,9 +241,17 @@ class Mixer:
         """Lifts for the commanded (u0, u4, u5, u6), each kept in [0, lift_max].
 
         Returns ``((L1, L2, L3, L4), saturated)``; ``saturated`` is true where thrust, yaw or
-        roll/pitch had to be given up. Rotor i's lift is T/4 + rp_i + yaw_i with
-        rp = (-b, -a, b, a)/2 and yaw = (-y, y, -y, y)/4 (a = L4 - L2, b = L3 - L1,
-        y = L2 + L4 - L1 - L3).
+        roll/pitch had to be given up (:meth:`allocation` tells which)."""
+        lifts, torque_limited, thrust_limited = self.allocation(u0, u4, u5, u6)
+        return lifts, torque_limited | thrust_limited
+
+    def allocation(self, u0: Value, u4: Value, u5: Value, u6: Value
+                   ) -> tuple[tuple[Value, Value, Value, Value], Value, Value]:
+        """:meth:`allocate`, telling what was given up: ``(lifts, torque_limited,
+        thrust_limited)``, the first true where roll, pitch or yaw was scaled down, the second
+        where the collective thrust was moved off its command. Rotor i's lift is
+        T/4 + rp_i + yaw_i with rp = (-b, -a, b, a)/2 and yaw = (-y, y, -y, y)/4
+        (a = L4 - L2, b = L3 - L1, y = L2 + L4 - L1 - L3).
         """
         xp, lmax = self.xp, self.lift_max
         a, b, y = self._to_a * u4, self._to_b * u5, self._to_y * u6
@@ -271,8 +279,8 @@ class Mixer:
             lo, hi = k_t * lo, lmax - k_t * (lmax - hi)
             k_rp = xp.minimum(k_rp, k_t)
         t4_ok = xp.clip(t4, lo, hi)
-        saturated = (k_rp < 1.0) | (k_y < 1.0) | (t4_ok != t4)
-        return (t4_ok + v1, t4_ok + v2, t4_ok + v3, t4_ok + v4), saturated
+        return ((t4_ok + v1, t4_ok + v2, t4_ok + v3, t4_ok + v4), (k_rp < 1.0) | (k_y < 1.0),
+                t4_ok != t4)
 
 
 # --- plants ---------------------------------------------------------------------------------

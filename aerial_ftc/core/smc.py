@@ -65,12 +65,16 @@ CHANNELS = ("x", "y", "z", "roll", "pitch", "yaw")
 TABLE2 = {"lambda": 10.0, "mu": 50.0, "h": 1.4, "Gamma": 0.6, "eta1": 0.5, "eta2": 0.5,
           "xi1": 0.5, "xi2": 2.0}
 _UNBOUNDED = {"D_max": 1e6, "D0": 0.0, "dead_zone": 0.0, "leakage": 0.0, "boundary": 0.0}
-#: the cascade's estimate of a constant acceleration the model lacks (a heavier vehicle, a
-#: steady wind), per axis: b' = bias_gain s, |b| <= bias_max (docs/method.md, "On a real
-#: vehicle"); none on the attitude loop, nor on the decoupled plant (Table 2 as written)
+#: the cascade's estimate of a constant acceleration the model lacks, per axis:
+#: b' = bias_gain s, |b| <= bias_max (docs/method.md, "On a real vehicle"). On z a heavier or
+#: lighter vehicle; on the attitude a constant torque (a rotor that lost lift, a load off the
+#: centre), which the bounded switching gain D_max of eq. (26) cannot hold beyond Gamma + D_max
+#: (35 rad/s^2 on roll and pitch; a 45 % loss of one rotor asks about 150). None on the
+#: decoupled plant (Table 2 as written)
 _BIAS = {"position": {"bias_gain": [0.0, 0.0, 6.0], "bias_max": [3.0] * 3,
                       "bias_speed": [0.4] * 3},
-         "attitude": {"bias_gain": [0.0] * 3, "bias_max": [0.0] * 3, "bias_speed": [1.0] * 3}}
+         "attitude": {"bias_gain": [20.0] * 3, "bias_max": [300.0, 300.0, 10.0],
+                      "bias_speed": [1000.0] * 3}}
 _NO_BIAS = {"bias_gain": 0.0, "bias_max": 0.0, "bias_speed": 1.0}
 
 ANFTSM_DEFAULTS = {
@@ -381,7 +385,8 @@ class SlidingModeController(Component):
         self.adaptive_gain = tuple(self.d_hat)
         self.u = (zero,) * 6
         self.thrust = zero
-        self.desaturated = zero > 0.0
+        #: the mixer gave up something at the last step / gave up torque (roll, pitch or yaw)
+        self.desaturated = self.torque_limited = zero > 0.0
 
     def _channel(self, i: int, e: Value, de: Value, drift: Value,
                  a_d: Value, v: Value = 0.0) -> tuple[Value, Value]:
@@ -395,10 +400,17 @@ class SlidingModeController(Component):
         # and only near hover (|v| below bias_speed), as PX4's hover-thrust estimator: on the way
         # to a far target s holds the path's transient, not the model's error
         self.bias[i] = self.xp.clip(
-            b + self.dt * self.xp.where(self.desaturated | (self.xp.abs(v) > self.bias_speed[i]),
+            b + self.dt * self.xp.where(self._limited(i) | (self.xp.abs(v) > self.bias_speed[i]),
                                         0.0, self.bias_gain[i] * s),
             -self.bias_max[i], self.bias_max[i])
         return a - b, s
+
+    def _limited(self, i: int) -> Value:
+        """Whether the mixer gave up, at the last step, what channel i acts through: anything
+        for a position channel (the thrust and the tilt), roll, pitch or yaw torque for an
+        attitude channel. A collective thrust the rotors could not give (a lost rotor's
+        partner pinned at lift_max) leaves the attitude loop's estimates free to act."""
+        return self.desaturated if i < 3 else self.torque_limited
 
     def _law(self, i: int, e: Value, de: Value, drift: Value,
              a_d: Value) -> tuple[Value, Value]:
@@ -423,7 +435,7 @@ class SlidingModeController(Component):
         else:
             # no growth inside the dead zone, nor while the mixer had to give something up at
             # the last step: a gain that cannot act must not wind up (docs/method.md)
-            grow = xp.where(self.desaturated, 0.0, xp.where(abs_s > self.dead_zone[i], rate, 0.0))
+            grow = xp.where(self._limited(i), 0.0, xp.where(abs_s > self.dead_zone[i], rate, 0.0))
             rate = grow - self.leak[i] * (self.d_hat[i] - self.d0[i])
             self.d_hat[i] = xp.clip(self.d_hat[i] + self.dt * rate, 0.0, self.d_max[i])
         return a, s
@@ -472,14 +484,15 @@ class SlidingModeController(Component):
             a4, a5, a6 = w4 - g1 * bq * br, w5 - g2 * bp * br, w6 - g3 * bp * bq
         if rho_hat is not None:                                                   # eq. (23)
             self.fault_gain = xp.clip(self.fault_gain + self.dt * xp.where(
-                self.desaturated, -self.gain_drop, self.gain_rise), 1.0, self.gain_max)
+                self.torque_limited, -self.gain_drop, self.gain_rise), 1.0, self.gain_max)
             r4, r5, r6 = (self.bounded(r) for r in rho_hat)
             a4, a5, a6 = a4 / (1.0 - r4), a5 / (1.0 - r5), a6 / (1.0 - r6)
         self.sliding_surface = (sx, sy, sz, s4, s5, s6)
         self.adaptive_gain = tuple(self.d_hat)
         self.u, self.thrust = (u1, u2, u3, a4, a5, a6), u0
         if self.quadrotor:
-            lifts, self.desaturated = self.mixer.allocate(u0, a4, a5, a6)
+            lifts, self.torque_limited, thrust_limited = self.mixer.allocation(u0, a4, a5, a6)
+            self.desaturated = self.torque_limited | thrust_limited
             return lifts
-        self.desaturated = u0 != u0
+        self.desaturated = self.torque_limited = u0 != u0
         return self.u

@@ -81,8 +81,13 @@ def observers():
               f"{fmt(delay, digits=3)} |")
 
 
+def rotor_loss(loss: float) -> dict:
+    """One rotor's loss of lift at 7 s, in place of the paper's attitude-channel fault."""
+    return {"channel": "rotor_1", "profile": "step", "schedule": [[7.0, loss]]}
+
+
 #: the additions for a real vehicle, each taken away alone (docs/method.md, "On a real vehicle"):
-#: (label, scenario file, controller, nominal, observer and sensor changes)
+#: (label, scenario file, controller, nominal, observer and sensor changes[, other overrides])
 REALISTIC_CASES = [
     ("default (observer told of the lag, bounded 1/(1 - rho_hat), keep-thrust allocation, "
      "reference filter, z bias estimate, 2 s calibration)", "realistic_motor40", {}, {}, {}, {}),
@@ -112,6 +117,17 @@ REALISTIC_CASES = [
     ("light vehicle (mass -15 %, inertia -25 %): default", "realistic_light", {}, {}, {}, {}),
     ("light: no calibration (calibration_s 0)", "realistic_light", {}, {},
      {"calibration_s": 0.0}, {}),
+    ("rotor 1 loses 0.5 of its lift at 7 s: default", "paper_controller", {}, {}, {}, {},
+     {"faults": [rotor_loss(0.5)]}),
+    ("rotor 1 at 0.5: no attitude bias estimate (attitude bias_gain 0)", "paper_controller",
+     {"attitude": {"bias_gain": [0.0] * 3}}, {}, {}, {}, {"faults": [rotor_loss(0.5)]}),
+    ("rotor 1 at 0.5: the attitude bias gated at hover (bias_speed 1 rad/s)",
+     "paper_controller", {"attitude": {"bias_speed": [1.0] * 3}}, {}, {}, {},
+     {"faults": [rotor_loss(0.5)]}),
+    ("rotor 1 loses 0.6 of its lift at 7 s: default", "paper_controller", {}, {}, {}, {},
+     {"faults": [rotor_loss(0.6)]}),
+    ("rotor 1 at 0.6: no attitude bias estimate", "paper_controller",
+     {"attitude": {"bias_gain": [0.0] * 3}}, {}, {}, {}, {"faults": [rotor_loss(0.6)]}),
 ]
 
 
@@ -128,8 +144,8 @@ def realistic():
           "fault dev. (cm) | arm dev. (cm) | saturation (%) | max rho_hat 2-7 s | "
           "arm abs(rho_hat - rho) roll, pitch | yaw |")
     print("|---|---|---|---|---|---|---|---|---|---|")
-    for label, name, controller, nominal, observer, sensor in REALISTIC_CASES:
-        base = load_scenario(SCENARIOS / f"{name}.yaml")
+    for label, name, controller, nominal, observer, sensor, *more in REALISTIC_CASES:
+        base = load_scenario(SCENARIOS / f"{name}.yaml", **(more[0] if more else {}))
         runs = simulate_many([base.with_overrides(
             seed=k, controller={"type": "anftsm", **controller},
             nominal={**base.raw.get("nominal", {}), **nominal},

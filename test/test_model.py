@@ -149,6 +149,25 @@ def test_desaturation_keeps_roll_pitch_when_thrust_is_cut():
         assert a4 == pytest.approx(u4, rel=1e-12) and a5 == pytest.approx(u5, rel=1e-12)
 
 
+def test_the_allocation_tells_a_torque_given_up_from_a_thrust_given_up():
+    """What the attitude loop's estimates freeze on (torque) is told apart from what only the
+    position loop's do (thrust): a lost rotor's partner pinned at lift_max cuts the thrust, not
+    the torque the attitude loop asked for."""
+    for keep_thrust in (False, True):
+        mixer = Mixer(P, keep_thrust=keep_thrust)
+        lifts, torque, thrust = mixer.allocation(4 * LMAX, 0.0, 100.0, 0.0)   # thrust only
+        assert thrust and not torque
+        assert mixer.inputs(lifts)[2] == pytest.approx(100.0)
+        _, torque, thrust = mixer.allocation(M * G, 2000.0, 0.0, 0.0)         # roll beyond
+        assert torque
+        _, torque, thrust = mixer.allocation(M * G, 0.0, 0.0, 0.0)            # hover
+        assert not torque and not thrust
+        for command in ((4 * LMAX, 0.0, 100.0, 0.0), (M * G, 2000.0, 0.0, 0.0),
+                        (6.0, 300.0, 0.0, 5.0)):
+            lifts, torque, thrust = mixer.allocation(*command)
+            assert mixer.allocate(*command) == (lifts, torque | thrust)
+
+
 def test_desaturation_order_thrust_then_yaw_then_roll_pitch():
     mixer = Mixer(P)
     # full thrust with a roll command: thrust is given up, roll kept

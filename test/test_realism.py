@@ -221,15 +221,18 @@ def test_adaptive_gains_do_not_wind_up_while_the_mixer_saturates():
     y = [1.0, -1.0, 0.8, 0.3, -0.3, 0.2, 1.0, 1.0, -1.0, 2.0, -2.0, 1.0]   # far off: |s| large
     ref = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
-    def gains_after(desaturated):
+    def gains_after(thrust_limited, torque_limited):
         c = SlidingModeController(s.controller, params, s.dt)
         c.d_hat = [1.0] * 6
-        c.desaturated = desaturated
+        c.desaturated, c.torque_limited = thrust_limited | torque_limited, torque_limited
         c.update(0.0, y, ref, None)
         return np.array(c.d_hat)
-    grown, frozen = gains_after(False), gains_after(True)
+    grown, frozen = gains_after(False, False), gains_after(True, True)
     assert (grown > 1.0).all()
     assert (frozen <= 1.0).all() and (frozen > 0.99).all()     # only the leakage acts
+    # only the thrust given up: the position loop's gains hold, the attitude loop's act
+    thrust_only = gains_after(True, False)
+    assert (thrust_only[:3] <= 1.0).all() and (thrust_only[3:] > 1.0).all()
 
 
 def test_a_recorded_flight_that_left_the_geofence_is_reported_lost():
@@ -393,8 +396,49 @@ def test_a_vehicle_heavier_than_modelled_still_holds_its_altitude():
         assert z_off.min() > 0.03, kind               # the sag the bias estimate removes
 
 
+def test_the_fault_amplification_stays_while_only_the_thrust_is_given_up():
+    """A collective thrust beyond the rotors (a lost rotor's partner at lift_max, a climb asked
+    too fast) is not a torque the rotors cannot give: 1/(1 - rho_hat) keeps its bound."""
+    s = load_scenario(CONTROLLER, controller={"type": "anftsm"})
+    heavy = PlantParams.of(PlantConfig(model="quadrotor", mass=3.0))   # hover asks 29.4 N of 28
+    c = SlidingModeController(s.controller, heavy, s.dt)
+    hover = [0.0, 0.0, 1.0] + [0.0] * 9
+    ref = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    for _ in range(50):
+        lifts = c.update(0.0, hover, ref, [0.6] * 3)
+    assert max(lifts) == pytest.approx(s.plant.lift_max)          # all four at their limit
+    assert c.desaturated and not c.torque_limited
+    assert c.fault_gain == s.controller.fault_gain_max
+
+
+def test_a_rotor_that_lost_half_its_lift_is_held_by_the_attitude_bias_estimate():
+    """Half of rotor 1's lift lost in hover asks the pitch loop for about 150 rad/s^2 of
+    constant torque, beyond what the bounded switching gain of eq. (26) gives (Gamma + D_max =
+    35): without the attitude bias estimate the paper's method loses the vehicle, with it
+    (default) it stays within 0.5 m, a fault during the healthy start (1 s) included."""
+    hover = {"position": [-0.1, 0.5, 0.3], "attitude": [0.0, 0.0, 0.0]}
+    runs, labels = [], []
+    for onset in (1.0, 3.0):
+        base = load_scenario(CONTROLLER, duration=7.0, arm=None, initial_state=hover,
+                             faults=[{"channel": "rotor_1", "profile": "step",
+                                      "schedule": [[onset, 0.5]]}])
+        for gain in (None, 0.0):
+            attitude = {} if gain is None else {"attitude": {"bias_gain": [gain] * 3}}
+            runs.append(base.with_overrides(controller={"type": "anftsm", **attitude}))
+            labels.append((onset, gain))
+    for (onset, gain), m in zip(labels, simulate_batch(runs, workers=1)):
+        if gain is None:
+            assert m["status"] == "ok", onset
+            assert m["max_deviation_m"][0] < 0.5, (onset, m["max_deviation_m"])
+        else:
+            assert m["status"] in ("lost", "diverged"), (onset, m["status"])
+
+
 def test_the_fault_amplification_falls_while_the_mixer_saturates_and_recovers_after():
-    s = load_scenario(CONTROLLER)
+    # the attitude bias estimate off: the states below are held, not flown, and would never
+    # unwind what it integrated from the far one
+    s = load_scenario(CONTROLLER, controller={"type": "anftsm",
+                                              "attitude": {"bias_gain": [0.0] * 3}})
     params = PlantParams.of(s.plant)
     c = SlidingModeController(s.controller, params, s.dt)
     far = [3.0, -3.0, 0.0, 0.6, -0.6, 0.5, 0.0, 0.0, 0.0, 4.0, -4.0, 2.0]   # asks beyond the rotors

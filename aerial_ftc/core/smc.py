@@ -398,7 +398,8 @@ class SlidingModeController(Component):
             return a - b, s             # a zero gain holds the estimate (most channels)
         # the constant acceleration the model lacks, integrated from s while the mixer can act
         # and only near hover (|v| below bias_speed), as PX4's hover-thrust estimator: on the way
-        # to a far target s holds the path's transient, not the model's error
+        # to a far target s holds the path's transient, not the model's error (the attitude's
+        # default has no such gate: its transients are short, and a lost rotor spins it up)
         self.bias[i] = self.xp.clip(
             b + self.dt * self.xp.where(self._limited(i) | (self.xp.abs(v) > self.bias_speed[i]),
                                         0.0, self.bias_gain[i] * s),

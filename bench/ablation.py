@@ -81,9 +81,9 @@ def observers():
               f"{fmt(delay, digits=3)} |")
 
 
-def rotor_loss(loss: float) -> dict:
-    """One rotor's loss of lift at 7 s, in place of the paper's attitude-channel fault."""
-    return {"channel": "rotor_1", "profile": "step", "schedule": [[7.0, loss]]}
+def rotor_loss(loss: float, onset: float = 7.0) -> dict:
+    """One rotor's loss of lift (at 7 s), in place of the paper's attitude-channel fault."""
+    return {"channel": "rotor_1", "profile": "step", "schedule": [[onset, loss]]}
 
 
 #: the additions for a real vehicle, each taken away alone (docs/method.md, "On a real vehicle"):
@@ -124,6 +124,11 @@ REALISTIC_CASES = [
     ("rotor 1 at 0.5: the attitude bias gated at hover (bias_speed 1 rad/s)",
      "paper_controller", {"attitude": {"bias_speed": [1.0] * 3}}, {}, {}, {},
      {"faults": [rotor_loss(0.5)]}),
+    ("rotor 1 at 0.5 from 1 s (the observer's healthy start: rho_hat held at 0): default",
+     "paper_controller", {}, {}, {}, {}, {"faults": [rotor_loss(0.5, 1.0)]}),
+    ("rotor 1 at 0.5 from 1 s: the attitude bias gated at hover (bias_speed 1 rad/s)",
+     "paper_controller", {"attitude": {"bias_speed": [1.0] * 3}}, {}, {}, {},
+     {"faults": [rotor_loss(0.5, 1.0)]}),
     ("rotor 1 loses 0.6 of its lift at 7 s: default", "paper_controller", {}, {}, {}, {},
      {"faults": [rotor_loss(0.6)]}),
     ("rotor 1 at 0.6: no attitude bias estimate", "paper_controller",

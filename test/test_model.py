@@ -162,6 +162,11 @@ def test_the_allocation_tells_a_torque_given_up_from_a_thrust_given_up():
         assert torque
         _, torque, thrust = mixer.allocation(M * G, 0.0, 0.0, 0.0)            # hover
         assert not torque and not thrust
+        # roll that fits only above the commanded thrust: airmode raises it, keep-thrust
+        # shrinks the roll; either way the torques did not fit the command
+        lifts, torque, thrust = mixer.allocation(1.0, 300.0, 0.0, 0.0)
+        assert torque and thrust == (not keep_thrust)
+        assert (mixer.inputs(lifts)[0] > 1.0) == (not keep_thrust)
         for command in ((4 * LMAX, 0.0, 100.0, 0.0), (M * G, 2000.0, 0.0, 0.0),
                         (6.0, 300.0, 0.0, 5.0)):
             lifts, torque, thrust = mixer.allocation(*command)

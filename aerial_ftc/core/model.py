@@ -248,8 +248,10 @@ class Mixer:
     def allocation(self, u0: Value, u4: Value, u5: Value, u6: Value
                    ) -> tuple[tuple[Value, Value, Value, Value], Value, Value]:
         """:meth:`allocate`, telling what was given up: ``(lifts, torque_limited,
-        thrust_limited)``, the first true where roll, pitch or yaw was scaled down, the second
-        where the collective thrust was moved off its command. Rotor i's lift is
+        thrust_limited)``. The first is true where roll, pitch or yaw was scaled down, or where
+        they fit only with more thrust than commanded (airmode: the torques did not fit the
+        command); the second where the collective thrust was moved off its command, up or down
+        (down: a rotor at lift_max, the torques kept). Rotor i's lift is
         T/4 + rp_i + yaw_i with rp = (-b, -a, b, a)/2 and yaw = (-y, y, -y, y)/4
         (a = L4 - L2, b = L3 - L1, y = L2 + L4 - L1 - L3).
         """
@@ -279,8 +281,8 @@ class Mixer:
             lo, hi = k_t * lo, lmax - k_t * (lmax - hi)
             k_rp = xp.minimum(k_rp, k_t)
         t4_ok = xp.clip(t4, lo, hi)
-        return ((t4_ok + v1, t4_ok + v2, t4_ok + v3, t4_ok + v4), (k_rp < 1.0) | (k_y < 1.0),
-                t4_ok != t4)
+        return ((t4_ok + v1, t4_ok + v2, t4_ok + v3, t4_ok + v4),
+                (k_rp < 1.0) | (k_y < 1.0) | (t4_ok > t4), t4_ok != t4)
 
 
 # --- plants ---------------------------------------------------------------------------------

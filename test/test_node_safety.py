@@ -57,6 +57,24 @@ def _writable(node):
                   if not node.describe_parameter(name).read_only and name != "use_sim_time")
 
 
+def test_gains_given_at_start_act_and_bad_ones_are_refused(bench):
+    """A gain in a params file or ``-p`` (config/fly.yaml on a vehicle) is the controller's from
+    the first state: ``ros2 param get`` and the law agree. Before, the parameter reported it and
+    the law ran the scenario's gains."""
+    s = load_scenario(CONTROLLER)
+    node = bench.add(ControllerNode(s, context=bench.context, parameter_overrides=[
+        Parameter("position.bias_gain", value=[6.0, 6.0, 6.0]),
+        Parameter("attitude.lambda", value=[20, 20, 10])]))        # integers, as -p gives them
+    assert node.get_parameter("position.bias_gain").value == [6.0, 6.0, 6.0]
+    assert node.config.position.bias_gain == (6.0, 6.0, 6.0)
+    assert node.controller.bias_gain[:3] == (6.0, 6.0, 6.0)
+    assert node.controller.lam[3:] == (20.0, 20.0, 10.0)
+    assert node.config.attitude.mu == s.controller.attitude.mu       # the others as the file
+    with pytest.raises(ValueError, match=r"attitude\.xi1\[0\]: must be < 1"):
+        ControllerNode(s, context=bench.context,
+                       parameter_overrides=[Parameter("attitude.xi1", value=[2.0, 2.0, 2.0])])
+
+
 def test_every_writable_controller_parameter_is_one_that_acts(controller):
     node, _ = controller
     gains = [n for n in _writable(node) if "." in n]

@@ -209,7 +209,12 @@ def test_fly_runs_bridge_observer_and_controller_and_commands_the_motors(bench, 
         assert bench.spin_until(lambda: (poses.get_subscription_count() >= 2
                                          and imu.get_subscription_count() >= 2),
                                 timeout=20.0), "the bridge and the recorder never subscribed"
-        assert bench.spin_until(lambda: bench.probe.count_publishers("motor_commands") >= 1,
+        # both of the probe's readers matched before the first pose, so it hears every message
+        # of both (one matched later on a busy machine missed the first answers of the other)
+        readers = [sub for sub in bench.probe.subscriptions
+                   if sub.topic_name in ("/motor_commands", "/rotor_lifts")]
+        assert len(readers) == 2
+        assert bench.spin_until(lambda: all(r.get_publisher_count() >= 1 for r in readers),
                                 timeout=15.0)
         t0 = 1_700_000_000.0                  # wall-clock stamps, as a real mocap sends them
         for k in range(120):

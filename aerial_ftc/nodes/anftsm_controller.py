@@ -167,15 +167,29 @@ class ControllerNode(Node):
 
     def _declare_gains(self):
         """Every per-axis gain of the controller as a live parameter ``<loop>.<gain>`` (three
-        values: x y z or roll pitch yaw); structural options stay in the scenario."""
+        values: x y z or roll pitch yaw); structural options stay in the scenario. Gains given
+        at start (a params file, ``-p``) act from the first state, validated as a scenario file
+        is: a bad one is refused (ValueError: exit code 2)."""
         section = cfg.as_mapping(self.config)
         for loop, gains in section.items():
             if loop not in ("position", "attitude", "rate"):      # the per-axis gains only
                 continue
             for gain, value in gains.items():
-                declare(self, f"{loop}.{gain}", [float(v) for v in value],
-                        f"{self.config.type} {loop} gain {gain}, per axis (docs/method.md, "
-                        "docs/baselines.md); changes apply at the next state", read_only=False)
+                given = declare(self, f"{loop}.{gain}", [float(v) for v in value],
+                                f"{self.config.type} {loop} gain {gain}, per axis "
+                                "(docs/method.md, docs/baselines.md); changes apply at the next "
+                                "state", read_only=False)
+                if len(given) != len(value):
+                    raise ValueError(f"{self.get_name()}: parameter '{loop}.{gain}' needs "
+                                     f"{len(value)} values, got {len(given)}")
+                gains[gain] = list(given)
+        if section != cfg.as_mapping(self.config):
+            try:
+                parsed = parse_controller(section, "controller", self.scenario.plant.model)
+            except ConfigError as exc:
+                raise ValueError(f"{self.get_name()}: a gain given at start: {exc}") from exc
+            self.controller.retune(parsed)
+            self.config = parsed
         self.add_on_set_parameters_callback(self.on_parameters)
 
     def on_parameters(self, params: list[Parameter]) -> SetParametersResult:

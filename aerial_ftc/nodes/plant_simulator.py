@@ -43,8 +43,10 @@ PARTICIPANTS = {"controller": "rotor_lifts", "observer": "fault_estimate",
                 "fault_injector": "fault/injected"}
 #: wall time (s) the plant gives the participants' publishers to reach a separate recorder
 #: process before the first state (a discovery the plant cannot see): 1 s lost the controller's
-#: rotor_lifts once in four runs with two test workers beside it
-RECORDER_SETTLE_S = 3.0
+#: rotor_lifts once in four runs with two test workers beside it, and 3 s once (its first 168
+#: steps) in a fresh-clone suite on a quiet machine. A margin, not a guarantee: the guarantee
+#: would be the recorder telling the plant it has matched (not built; docs/recording.md)
+RECORDER_SETTLE_S = 5.0
 #: wall time the participants' answer publishers get to match the plant's readers from their
 #: side, which the plant cannot see, before the first state: the plant sees its readers know
 #: the writer, and an answer sent before the writer knows them is lost (a step-0 timeout once

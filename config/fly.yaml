@@ -42,7 +42,7 @@ anftsm_controller:
     publish_scenario: true         # latched on `scenario`: a bag of the flight is self-contained
     # 1/s: the bias estimate on x and y too (the scenario has it on z only), so a steady draft or
     # a centre of mass off the axis leaves no offset (docs/hardware.md: 0.5 m/s^2 of steady wind
-    # left 2.6 cm without it, 0.08 cm with it); anftsm and smc only
+    # left 2.8 cm without it, 0.07 cm with it); anftsm and smc only
     position.bias_gain: [6.0, 6.0, 6.0]
 
 # rotor_lifts -> motor_commands (std_msgs/Float64MultiArray, rotor 1..4 in [idle, 1]) for the flight

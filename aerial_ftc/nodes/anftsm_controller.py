@@ -175,22 +175,25 @@ class ControllerNode(Node):
             if loop not in ("position", "attitude", "rate"):      # the per-axis gains only
                 continue
             for gain, value in gains.items():
-                given = declare(self, f"{loop}.{gain}", [float(v) for v in value],
-                                f"{self.config.type} {loop} gain {gain}, per axis "
-                                "(docs/method.md, docs/baselines.md); changes apply at the next "
-                                "state", read_only=False)
-                if len(given) != len(value):
-                    raise ValueError(f"{self.get_name()}: parameter '{loop}.{gain}' needs "
-                                     f"{len(value)} values, got {len(given)}")
-                gains[gain] = list(given)
-        if section != cfg.as_mapping(self.config):
-            try:
-                parsed = parse_controller(section, "controller", self.scenario.plant.model)
-            except ConfigError as exc:
-                raise ValueError(f"{self.get_name()}: a gain given at start: {exc}") from exc
-            self.controller.retune(parsed)
-            self.config = parsed
+                # (a given value of another length is refused by declare's own check)
+                gains[gain] = list(declare(
+                    self, f"{loop}.{gain}", [float(v) for v in value],
+                    f"{self.config.type} {loop} gain {gain}, per axis (docs/method.md, "
+                    "docs/baselines.md); changes apply at the next state", read_only=False))
+        try:
+            self._retune(section)
+        except ConfigError as exc:
+            raise ValueError(f"{self.get_name()}: a gain given at start: {exc}") from exc
         self.add_on_set_parameters_callback(self.on_parameters)
+
+    def _retune(self, section: dict) -> None:
+        """Give the controller the gains of ``section`` (the controller's mapping), validated
+        as a scenario file is (a ConfigError), keeping its state; nothing if they are its own."""
+        if section == cfg.as_mapping(self.config):
+            return
+        parsed = parse_controller(section, "controller", self.scenario.plant.model)
+        self.controller.retune(parsed)
+        self.config = parsed
 
     def on_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Validate gain changes exactly as a scenario file is validated; apply them between two
@@ -202,14 +205,10 @@ class ControllerNode(Node):
                 if len(p.value) != len(section[loop][gain]):
                     continue            # the length check of params.declare names it
                 section[loop][gain] = list(p.value)
-        if section == cfg.as_mapping(self.config):
-            return SetParametersResult(successful=True)
         try:
-            parsed = parse_controller(section, "controller", self.scenario.plant.model)
+            self._retune(section)
         except ConfigError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
-        self.controller.retune(parsed)
-        self.config = parsed
         return SetParametersResult(successful=True)
 
     def _set_state_timeout(self, seconds: float) -> None:

@@ -7,17 +7,19 @@ from pathlib import Path
 
 import pytest
 from conftest import level_descent
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import AccelStamped
 from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
+from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
 from aerial_ftc.core.scenario import load_scenario
 from aerial_ftc.nodes import convert
 from aerial_ftc.nodes.anftsm_controller import ControllerNode
 from aerial_ftc.nodes.plant_simulator import PlantSimulatorNode
-from aerial_ftc.nodes.recorder import RecorderNode
+from aerial_ftc.nodes.recorder import MATCHED_TOPIC, RecorderNode
 
 ROOT = Path(__file__).resolve().parent.parent
 CONTROLLER = ROOT / "config" / "scenarios" / "paper_controller.yaml"
@@ -187,6 +189,45 @@ def test_the_plant_waits_for_a_recorder_that_reads_every_topic(bench, tmp_path):
     assert bench.spin_until(lambda: node.missing() == ["1 recorder(s)"], timeout=20.0)
     bench.add(RecorderNode(str(tmp_path / "bag"), context=bench.context))
     assert bench.spin_until(lambda: not node.missing(), timeout=20.0)
+
+
+def test_a_reader_of_every_topic_counts_as_the_recorder_only_once_it_reports_them_matched(bench):
+    """A separate recorder is waited for until its own report (recorder/matched) shows a reader
+    matched to every publisher of the run's topics: the plant cannot see that side of the
+    discovery, and a fixed wait once lost the controller's first 168 rotor_lifts."""
+    node = plant(bench, recorders=1, participants=["controller"])
+    bench.add(ControllerNode(load_scenario(CONTROLLER), context=bench.context))
+    for kind, topic in ((Odometry, "state"), (ClockMsg, "/clock"), (Odometry, "ground_truth/state"),
+                        (AccelStamped, "ground_truth/disturbance"), (JointState, "rotor_lifts")):
+        bench.probe.create_subscription(kind, topic, lambda _: None, QoSProfile(depth=10))
+    waiting = [f"1 recorder(s) to report every publisher matched ({MATCHED_TOPIC})"]
+    assert bench.spin_until(lambda: node.missing() == waiting, timeout=20.0)
+    report = bench.publisher(DiagnosticStatus, MATCHED_TOPIC, convert.LATCHED_QOS)
+
+    def send(unmatched=None):
+        report.publish(DiagnosticStatus(name="recorder", hardware_id="/probe", values=[
+            KeyValue(key=t, value="0" if t == unmatched else "1")
+            for t in ("/state", "/clock", "/ground_truth/state", "/ground_truth/disturbance",
+                      "/rotor_lifts")]))
+    send(unmatched="/rotor_lifts")      # not yet matched to the controller's publisher
+    assert bench.spin_until(lambda: "/probe" in node.recorder_reports, timeout=20.0)
+    assert node.missing() == waiting
+    send()
+    assert bench.spin_until(lambda: not node.missing(), timeout=20.0)
+
+
+def test_the_recorder_reports_the_publishers_its_readers_matched(bench, tmp_path):
+    reports = []
+    bench.probe.create_subscription(DiagnosticStatus, MATCHED_TOPIC, reports.append,
+                                    convert.LATCHED_QOS)
+    recorder = bench.add(RecorderNode(str(tmp_path / "bag"), context=bench.context))
+    assert bench.spin_until(lambda: reports, timeout=20.0)
+    assert reports[-1].hardware_id == recorder.get_fully_qualified_name()
+    assert dict((kv.key, kv.value) for kv in reports[-1].values)["/rotor_lifts"] == "0"
+    lifts = bench.publisher(JointState, "rotor_lifts")
+    assert bench.spin_until(lambda: reports and dict(
+        (kv.key, kv.value) for kv in reports[-1].values)["/rotor_lifts"] == "1", timeout=20.0)
+    del lifts
 
 
 def test_the_plant_exit_code_says_how_the_run_ended(bench):

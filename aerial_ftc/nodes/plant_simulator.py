@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 import yaml
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import AccelStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
@@ -35,18 +36,13 @@ from ..core.loop import ClosedLoop, Status, ended
 from ..core.model import takes_lifts
 from ..core.scenario import Scenario
 from . import cdr, convert
+from .recorder import MATCHED_TOPIC
 from .executors import make_executor, spin_while
 from .params import declare, declare_choice, run_node, scenario_of, simulation_only
 
 #: participant -> the topic whose message answers a state
 PARTICIPANTS = {"controller": "rotor_lifts", "observer": "fault_estimate",
                 "fault_injector": "fault/injected"}
-#: wall time (s) the plant gives the participants' publishers to reach a separate recorder
-#: process before the first state (a discovery the plant cannot see): 1 s lost the controller's
-#: rotor_lifts once in four runs with two test workers beside it, and 3 s once (its first 168
-#: steps) in a fresh-clone suite on a quiet machine. A margin, not a guarantee: the guarantee
-#: would be the recorder telling the plant it has matched (not built; docs/recording.md)
-RECORDER_SETTLE_S = 5.0
 #: wall time the participants' answer publishers get to match the plant's readers from their
 #: side, which the plant cannot see, before the first state: the plant sees its readers know
 #: the writer, and an answer sent before the writer knows them is lost (a step-0 timeout once
@@ -196,6 +192,11 @@ class PlantSimulatorNode(Node):
                                                 cdr.vector, self.on_fault),
             "fault_estimate": convert.subscribe(self, Vector3Stamped, "fault_estimate",
                                                 cdr.vector, self.on_estimate)}
+        # the separate recorders' matching (recorder.MATCHED_TOPIC): hardware_id -> topic -> n
+        self.recorder_reports: dict[str, dict[str, int]] = {}
+        if self.recorders:
+            self.create_subscription(DiagnosticStatus, MATCHED_TOPIC, self.on_recorder,
+                                     convert.LATCHED_QOS)
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         if self.mode == "lockstep":     # the step timeout, checked 20 times a second
             self.create_timer(0.05, self.check_timeout, clock=self.steady)
@@ -240,9 +241,33 @@ class PlantSimulatorNode(Node):
             short = self.recorders - len(every - taken)
             if short > 0:
                 absent.append(f"{short} recorder(s)")
+            elif self.recorders > self.recorders_matched():
+                absent.append(f"{self.recorders - self.recorders_matched()} recorder(s) to "
+                              f"report every publisher matched ({MATCHED_TOPIC})")
         if not absent and not self._matched():
             absent.append("the matching of their subscriptions to this plant")
         return absent
+
+    def on_recorder(self, msg: DiagnosticStatus) -> None:
+        counts = {}
+        for kv in msg.values:
+            try:
+                counts[kv.key] = int(kv.value)
+            except ValueError:
+                return                      # not a recorder's report: ignored
+        self.recorder_reports[msg.hardware_id] = counts
+
+    def recorders_matched(self) -> int:
+        """How many recorders report a reader matched to every publisher the graph shows on
+        each topic a bag of the run needs: the plant's, the participants' answers."""
+        topics = [t.pub.topic_name for t in (self.state_out, self.truth_out, self.dist_out,
+                                             self.clock_out)]
+        topics += [self.answers_in[PARTICIPANTS[p]].topic_name for p in self.participants]
+        if self.joint_out is not None:
+            topics.append(self.joint_out.topic_name)
+        needed = {t: self.count_publishers(t) for t in topics}
+        return sum(all(report.get(t, 0) >= n for t, n in needed.items())
+                   for report in self.recorder_reports.values())
 
     def _matched(self) -> bool:
         """Every participant and recorder seen in the graph is also matched, both ways: the
@@ -480,11 +505,10 @@ def _run(node: PlantSimulatorNode):
 
     spin_while(executor, node.context, waiting)
     if not node.done:
-        # the participants' publishers must reach this plant's readers (and the recorders)
-        # from their side too, which the plant cannot see: give that discovery the time it
-        # takes on one host (docs/recording.md)
-        settle = time.monotonic() + (RECORDER_SETTLE_S if node.recorders
-                                     else PARTICIPANT_SETTLE_S)
+        # the participants' publishers must know this plant's readers (and the recorders')
+        # from their side too, which neither can see: give that discovery the time it takes
+        # on one host (docs/ros.md)
+        settle = time.monotonic() + PARTICIPANT_SETTLE_S
         spin_while(executor, node.context, lambda: time.monotonic() < settle, period=0.05)
     if not node.done:
         node.start()

@@ -38,11 +38,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from . import bag_writer, cdr
+from . import bag_writer, cdr, convert
 from .params import declare, declare_choice, run_node
 
 #: the topics recorded by default: docs/ros.md, Topics, the true state and the scenario
@@ -73,6 +73,12 @@ KNOWN_TYPES = {"state": "nav_msgs/msg/Odometry", "reference": "geometry_msgs/msg
 #: streams (mocap drivers, IMUs) best effort, which a best-effort reader matches either way
 LATCHED = {"reference", "scenario"}
 SENSORS = {"mocap/pose", "imu/data"}
+
+#: the recorder's matching, latched (a DiagnosticStatus, hardware_id the recorder's name): per
+#: subscribed topic, how many publishers its reader has matched. A plant started with
+#: ``recorders: N`` waits until N reports cover every publisher of its topics before the first
+#: state: a discovery it cannot see otherwise (docs/recording.md)
+MATCHED_TOPIC = "recorder/matched"
 
 #: message types that start with a std_msgs/Header (or, for Clock, a time at the same place)
 STAMPED = {"nav_msgs/msg/Odometry", "sensor_msgs/msg/JointState",
@@ -147,6 +153,9 @@ class RecorderNode(Node):
         self.topics: dict[str, _Topic] = {}
         self.last_ns = 0
         self.closed = False
+        self.matched_out = self.create_publisher(DiagnosticStatus, MATCHED_TOPIC,
+                                                 convert.LATCHED_QOS)
+        self.reported: tuple | None = None
         self.discover()
         self.create_timer(0.1, self.discover)
         self.create_timer(drain, self.drain)
@@ -179,7 +188,23 @@ class RecorderNode(Node):
     # --- topics
     def discover(self) -> int:
         """Subscribe to every configured topic of a known type (the defaults) and to every other
-        one that has a publisher now; returns how many are subscribed."""
+        one that has a publisher now, and report the matching where it changed (:meth:`report`);
+        returns how many are subscribed."""
+        try:
+            return self._discover()
+        finally:
+            self.report()
+
+    def report(self) -> None:
+        """Publish on :data:`MATCHED_TOPIC`, when it changed, each topic's matched publishers."""
+        counts = tuple(sorted((t.name, t.sub.get_publisher_count()) for t in self.topics.values()))
+        if counts != self.reported:
+            self.reported = counts
+            self.matched_out.publish(DiagnosticStatus(
+                name="recorder", hardware_id=self.get_fully_qualified_name(),
+                values=[KeyValue(key=name, value=str(n)) for name, n in counts]))
+
+    def _discover(self) -> int:
         for name in self.topic_names:
             if name in self.topics:
                 continue

@@ -36,9 +36,9 @@ from ..core.loop import ClosedLoop, Status, ended
 from ..core.model import takes_lifts
 from ..core.scenario import Scenario
 from . import cdr, convert
-from .recorder import MATCHED_TOPIC
 from .executors import make_executor, spin_while
 from .params import declare, declare_choice, run_node, scenario_of, simulation_only
+from .recorder import MATCHED_TOPIC
 
 #: participant -> the topic whose message answers a state
 PARTICIPANTS = {"controller": "rotor_lifts", "observer": "fault_estimate",

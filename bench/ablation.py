@@ -35,6 +35,7 @@ OBSERVER_CASES = [
     ("Delta = 0.001 (the paper's)", {"delta": 0.001}),
     ("no FAFE term (eq. 9 alone)", {"fafe": 0.0}),
     ("no normalization of the gradient", {"normalization": 0.0}),
+    ("alpha = 3 (the paper's) with u_n = 2", {"alpha": 3.0, "normalization": 2.0}),
     ("no input filter", {"input_filter_hz": 0.0}),
     ("no gate (u_min = 0)", {"u_min": 0.0}),
     ("kappa-hat without dead zone", {"kappa_dead_zone": 0.0}),

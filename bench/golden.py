@@ -45,13 +45,22 @@ EXTRA = {
 }
 
 
+#: s: the realistic family (the paper's scenario on other plants and models) runs every method
+#: through its fault (7 s); as shipped, with its arm motion, the whole scenario. Every code path
+#: is held, in 0.6 of the time every method over all 30 s took (68 s against 112 s on two cores,
+#: 2026-12-15; docs/performance.md, the test suite)
+REALISTIC_S = 10.0
+
+
 def _scenarios() -> dict:
     shipped = sorted((config_dir() / "scenarios").glob("*.yaml"))
     cases = {}
     for path in shipped:
         base = load_scenario(path)
+        short = base.with_overrides(duration=min(base.duration, REALISTIC_S)) \
+            if path.stem.startswith("realistic_") else base
         for controller, observer in METHODS:
-            s = base.with_overrides(controller={"type": controller}, observer={"type": observer})
+            s = short.with_overrides(controller={"type": controller}, observer={"type": observer})
             cases[f"{path.stem}/{controller}+{observer}"] = s
         cases[f"{path.stem}/as-shipped/seed2"] = base.with_overrides(seed=2)
     controller = load_scenario(config_dir() / "scenarios" / "paper_controller.yaml")

@@ -60,10 +60,11 @@ _PAPER = {
 OBSERVER_DEFAULTS = {
     "adaptive": {
         **_PAPER,
+        "alpha": 1.5,                   # paper: 3; with u_n = 3 (docs/method.md, observer item 5)
         "delta": 0.1,                   # smoothed sign of eq. (10); paper: 0.001, below the noise
         "rho_max": 0.9,                 # projection bound (< 1)
         "u_min": [2.0, 2.0, 2.0],       # rad/s^2, adaptation gate on |u_i|
-        "normalization": 2.0,           # rad/s^2, u_n of the normalized gradient (0: off)
+        "normalization": 3.0,           # rad/s^2, u_n of the normalized gradient (0: off)
         "input_filter_hz": 10.0,        # Hz, one low-pass on the measurement and on u (0: off)
         "fafe": 0.05,                   # s, weight of the FAFE derivative term (0: eq. 9 alone)
         "fafe_filter_hz": 50.0,         # Hz, low-pass of that derivative

@@ -7,4 +7,4 @@ cd "$root"
 # ROS tests talk over DDS on loopback only; each test picks its own ROS domain (test/conftest.py)
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 # one worker per core, at most 4 (pytest-xdist); each worker has a band of ROS domains of its own
-exec .venv/bin/python -m pytest -q --numprocesses=auto --maxprocesses=4 "$@"
+exec .venv/bin/python -m pytest -q --numprocesses=auto --maxprocesses=4 --dist worksteal "$@"

@@ -20,6 +20,15 @@ def new_domain() -> int:
     return 1 + worker * band + (os.getpid() * 7 + next(_domains)) % band
 
 
+def pytest_collection_modifyitems(items):
+    """The modules that hold a ``slow`` test first, each kept whole (its module fixtures set up
+    once): the longest work starts first and the workers finish together, instead of one worker
+    taking the golden numbers last while the other idles (pytest-xdist hands tests out in this
+    order)."""
+    slow = {item.module.__name__ for item in items if item.get_closest_marker("slow")}
+    items.sort(key=lambda item: item.module.__name__ not in slow)
+
+
 @pytest.fixture
 def domain_id():
     return new_domain()

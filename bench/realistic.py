@@ -156,13 +156,29 @@ def _after_steps(r, lag: float) -> float:
     return max(float(err[(r.t >= a + lag) & (r.t < b)].max()) for a, b in zip(steps, steps[1:]))
 
 
-def main(which: list[str], plant_model: str | None = None, joint_states: bool = False) -> None:
+def dithered(scenario, dither: tuple[float, float] | None):
+    """``scenario`` with a yaw oscillation of (amplitude rad, frequency Hz) on its reference: an
+    identification dither that keeps the yaw channel's input past the observer's gate at hover
+    (docs/method.md, "Against the issue's numbers")."""
+    if dither is None:
+        return scenario
+    reference = {**scenario.raw["reference"],
+                 "oscillation": {"amplitude": [0.0, 0.0, 0.0, dither[0]],
+                                 "frequency_hz": [0.0, 0.0, 0.0, dither[1]]}}
+    return scenario.with_overrides(reference=reference)
+
+
+def main(which: list[str], plant_model: str | None = None, joint_states: bool = False,
+         dither: tuple[float, float] | None = None) -> None:
     on = f" (plant: {plant_model})" if plant_model else ""
     if joint_states:
         on += ", the arm's joint state measured"
+    if dither is not None:
+        on += f", a yaw dither of {dither[0]:g} rad at {dither[1]:g} Hz"
     sensor = {"joint_states": True} if joint_states else None
     if "family" in which:
-        family = {p.stem: told(on_plant(load_scenario(p, sensor=sensor), plant_model))
+        family = {p.stem: told(on_plant(dithered(load_scenario(p, sensor=sensor), dither),
+                                        plant_model))
                   for p in sorted(SCENARIOS.glob("realistic_*.yaml"))}
         table(f"The realistic scenario family{on}", family)
     if "observer" in which:
@@ -189,6 +205,8 @@ if __name__ == "__main__":
                         "e.g. rotorpy")
     parser.add_argument("--joint-states", action="store_true",
                         help="the arm's joint state measured (sensor.joint_states: true)")
+    parser.add_argument("--yaw-dither", metavar="AMPLITUDE,HZ",
+                        help="the family with a yaw oscillation on the reference, e.g. 0.02,2")
     parser.add_argument("--methods", help="only these methods, comma-separated labels' first "
                         "words or the label itself, e.g. 'ANFTSM-FTC + adaptive observer "
                         "(proposed),cascaded PID'")
@@ -202,4 +220,11 @@ if __name__ == "__main__":
     unknown = set(args.tables) - {"family", "observer", "sweep"}
     if unknown:
         parser.error(f"unknown table {', '.join(sorted(unknown))}: family, observer or sweep")
-    main(args.tables or ["family", "observer", "sweep"], args.plant, args.joint_states)
+    dither = None
+    if args.yaw_dither:
+        try:
+            amplitude, hz = (float(v) for v in args.yaw_dither.split(","))
+        except ValueError:
+            parser.error(f"--yaw-dither: give AMPLITUDE,HZ (e.g. 0.02,2), got {args.yaw_dither!r}")
+        dither = (amplitude, hz)
+    main(args.tables or ["family", "observer", "sweep"], args.plant, args.joint_states, dither)

@@ -470,3 +470,20 @@ def test_a_batch_mixes_runs_with_and_without_the_arm_joint_state_as_they_run_alo
             np.testing.assert_allclose(metrics["fault_estimation"][ch]["rmse"],
                                        alone["fault_estimation"][ch]["rmse"], rtol=1e-9)
         np.testing.assert_allclose(metrics["rmse"]["x"], alone["rmse"]["x"], rtol=1e-9)
+
+
+def test_a_yaw_dither_past_the_gate_makes_the_yaw_fault_at_hover_identifiable():
+    """At hover yaw's input stays below the observer's gate and the 7 s yaw fault is never
+    learned; a yaw oscillation on the reference whose peak acceleration passes the gate (0.02 rad
+    at 2 Hz: 3.2 rad/s² > u_min = 2) lets the observer learn it, one below it (1 Hz) does not."""
+    base = load_scenario(CONTROLLER, duration=12.0)
+
+    def yaw_error(amplitude, hz):
+        reference = {**base.raw["reference"], "oscillation": {
+            "amplitude": [0.0, 0.0, 0.0, amplitude], "frequency_hz": [0.0, 0.0, 0.0, hz]}}
+        r = simulate(base.with_overrides(reference=reference))
+        assert r.status is Status.OK
+        late = r.t >= 10.0
+        return float(np.abs(r.series["rho_hat"][late, 2] - r.series["rho"][late, 2]).max())
+    assert yaw_error(0.02, 2.0) < 0.05
+    assert yaw_error(0.02, 1.0) > 0.14          # below the gate: rho_hat stays 0 (rho = 0.15)

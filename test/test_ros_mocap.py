@@ -224,9 +224,14 @@ def test_fly_runs_bridge_observer_and_controller_and_commands_the_motors(bench, 
             poses.publish(pose_msg(t0 + k / 120, (0.0, 0.0, 0.3 + 0.001 * k), (0.0, 0.0, 0.0, 1.0)))
             bench.spin_until(lambda: False, timeout=1 / 120)
         assert bench.spin_until(lambda: len(bench.received["motor_commands"]) >= 60, timeout=30.0)
+        # one motor command per rotor_lifts: the two reach the probe from two nodes, so at any
+        # instant one can be a message ahead (114 against 115 once on a quiet fresh clone), and
+        # the failsafe keeps both flowing: they are compared at an instant they agree, which a
+        # dropped or doubled command would never give
+        assert bench.spin_until(lambda: len(bench.received["rotor_lifts"])
+                                == len(bench.received["motor_commands"]), timeout=30.0)
         commands = [list(m.data) for m in bench.received["motor_commands"]]
         assert all(len(c) == 4 and all(0.05 <= u <= 1.0 for u in c) for c in commands)
-        assert len(bench.received["rotor_lifts"]) == len(commands)
         # the mocap stops: within the state timeout, the failsafe's level descent (0.95 m g,
         # the attitude predicted from the last state brought level: core/failsafe.py)
         n = len(bench.received["rotor_lifts"])

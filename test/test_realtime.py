@@ -2,6 +2,7 @@
 own, so nothing here depends on the machine's speed), the controller's use of the estimate
 whichever of state and estimate arrives first, and the bench's separate-process harness."""
 
+import math
 from pathlib import Path
 
 import pytest
@@ -95,7 +96,10 @@ def test_the_bench_flies_every_node_as_a_process_of_its_own(domain_id, realtime)
     assert m["steps"] == 300 and m["wall_s"] > 0.0
     if realtime:        # every step is accounted for, late or not
         assert m["realtime_steps"] == 300 and 0 <= m["answers_missed"] <= 300
-        assert m["answer_latency_ms_p50"] > 0.0
+        # where an answer came its latency is a time; a 0.3 s run on a machine whose cores are
+        # busy elsewhere can end before the first (no latency: then every step missed its answer)
+        latency = m["answer_latency_ms_p50"]
+        assert latency > 0.0 if math.isfinite(latency) else m["answers_missed"] == 300
 
 
 def test_the_bench_measures_one_hop_between_two_processes(domain_id):

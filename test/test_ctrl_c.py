@@ -111,7 +111,11 @@ def test_ctrl_c_to_the_nodes_as_separate_processes_closes_the_bag(tmp_path, doma
         for n in ("anftsm_controller", "fault_observer", "fault_injector"):
             procs.append(_start([str(BIN / n), *args], env, **group))
         others = procs[2:]
-        _wait_for_data(bag, procs)
+        stalled = None
+        try:
+            _wait_for_data(bag, procs)
+        except AssertionError as e:       # say why with what each node logged (who it waited for)
+            stalled = str(e)
     finally:
         os.killpg(recorder.pid, signal.SIGINT)
         outs = {}
@@ -121,6 +125,8 @@ def test_ctrl_c_to_the_nodes_as_separate_processes_closes_the_bag(tmp_path, doma
             except subprocess.TimeoutExpired:
                 os.killpg(recorder.pid, signal.SIGKILL)
                 pytest.fail(f"{p.args[0]} did not end after Ctrl-C")
+    if stalled:
+        pytest.fail(stalled + "".join(f"\n--- {p.args[0]}:\n{outs[p][-2000:]}" for p in procs))
     for p in procs:
         assert "Traceback" not in outs[p], outs[p]
     assert plant.returncode == 130, outs[plant]

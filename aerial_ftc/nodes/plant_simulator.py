@@ -230,20 +230,14 @@ class PlantSimulatorNode(Node):
                 absent.append(p)
             taken |= able
         if self.recorders:
-            every = readers("state") & readers("/clock") & readers("ground_truth/state") \
-                & readers("ground_truth/disturbance")
-            # and the participants' answers (a recorder that took the injector's first
-            # fault/injected late missed steps of the run: its bag could not be reported)
-            for p in self.participants:
-                every &= readers(PARTICIPANTS[p])
-            if self.joint_out is not None:
-                every &= readers("arm/joint_states")
+            topics = self.recorded_topics()
+            every = set.intersection(*(readers(t) for t in topics))
             short = self.recorders - len(every - taken)
             if short > 0:
                 absent.append(f"{short} recorder(s)")
-            elif self.recorders > self.recorders_matched():
-                absent.append(f"{self.recorders - self.recorders_matched()} recorder(s) to "
-                              f"report every publisher matched ({MATCHED_TOPIC})")
+            elif (unreported := self.recorders - self.recorders_matched(topics)) > 0:
+                absent.append(f"{unreported} recorder(s) to report every publisher matched "
+                              f"({MATCHED_TOPIC})")
         if not absent and not self._matched():
             absent.append("the matching of their subscriptions to this plant")
         return absent
@@ -257,14 +251,20 @@ class PlantSimulatorNode(Node):
                 return                      # not a recorder's report: ignored
         self.recorder_reports[msg.hardware_id] = counts
 
-    def recorders_matched(self) -> int:
-        """How many recorders report a reader matched to every publisher the graph shows on
-        each topic a bag of the run needs: the plant's, the participants' answers."""
+    def recorded_topics(self) -> list[str]:
+        """The topics (resolved) a bag of the run needs, which a recorder must read: the
+        plant's and the participants' answers (a recorder that took the injector's first
+        fault/injected late missed steps of the run: its bag could not be reported)."""
         topics = [t.pub.topic_name for t in (self.state_out, self.truth_out, self.dist_out,
                                              self.clock_out)]
         topics += [self.answers_in[PARTICIPANTS[p]].topic_name for p in self.participants]
         if self.joint_out is not None:
             topics.append(self.joint_out.topic_name)
+        return topics
+
+    def recorders_matched(self, topics: list[str]) -> int:
+        """How many recorders report a reader matched to every publisher the graph shows on
+        each of ``topics``."""
         needed = {t: self.count_publishers(t) for t in topics}
         return sum(all(report.get(t, 0) >= n for t, n in needed.items())
                    for report in self.recorder_reports.values())

@@ -190,21 +190,6 @@ class RecorderNode(Node):
         """Subscribe to every configured topic of a known type (the defaults) and to every other
         one that has a publisher now, and report the matching where it changed (:meth:`report`);
         returns how many are subscribed."""
-        try:
-            return self._discover()
-        finally:
-            self.report()
-
-    def report(self) -> None:
-        """Publish on :data:`MATCHED_TOPIC`, when it changed, each topic's matched publishers."""
-        counts = tuple(sorted((t.name, t.sub.get_publisher_count()) for t in self.topics.values()))
-        if counts != self.reported:
-            self.reported = counts
-            self.matched_out.publish(DiagnosticStatus(
-                name="recorder", hardware_id=self.get_fully_qualified_name(),
-                values=[KeyValue(key=name, value=str(n)) for name, n in counts]))
-
-    def _discover(self) -> int:
         for name in self.topic_names:
             if name in self.topics:
                 continue
@@ -227,7 +212,17 @@ class RecorderNode(Node):
                                          for q in offered),
                             latched=all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL
                                         for q in offered))
+        self.report()
         return len(self.topics)
+
+    def report(self) -> None:
+        """Publish on :data:`MATCHED_TOPIC`, when it changed, each topic's matched publishers."""
+        counts = tuple(sorted((t.name, t.sub.get_publisher_count()) for t in self.topics.values()))
+        if counts != self.reported:
+            self.reported = counts
+            self.matched_out.publish(DiagnosticStatus(
+                name="recorder", hardware_id=self.get_fully_qualified_name(),
+                values=[KeyValue(key=name, value=str(n)) for name, n in counts]))
 
     def _subscribe(self, name, resolved, type_name, *, reliable: bool, latched: bool):
         qos = QoSProfile(history=HistoryPolicy.KEEP_ALL,

@@ -47,8 +47,8 @@ EXTRA = {
 
 #: s: the realistic family (the paper's scenario on other plants and models) runs every method
 #: through its fault (7 s); as shipped, with its arm motion, the whole scenario. Every code path
-#: is held, in 0.6 of the time every method over all 30 s took (68 s against 112 s on two cores,
-#: 2026-12-15; docs/performance.md, the test suite)
+#: is held, in 0.66-0.70 of the time every method over all 30 s takes (57.8 / 57.6 s against
+#: 82.7 / 87.9 s, alternated in one run on two cores, 2026-12-15; docs/performance.md)
 REALISTIC_S = 10.0
 
 

@@ -72,6 +72,7 @@ OBSERVER_DEFAULTS = {
         "kappa_max": 20.0,              # rad/s^3
         "calibration_s": 2.0,           # s, the healthy start that learns each channel's gain
         "rate_damping": [0.0, 0.0, 0.0],  # 1/s, the body rates' damping the model has
+        "rate_damping_scaling": "rotor_speed",  # or constant (docs/method.md, observer item 9)
     },
     "baseline": {
         **{k: _PAPER[k] for k in ("alpha", "P", "Q", "o", "chi", "H")},
@@ -83,6 +84,8 @@ OBSERVER_DEFAULTS = {
     },
 }
 OBSERVER_KINDS = ("adaptive", "baseline")
+#: how the told rate_damping depends on the rotors (AdaptiveObserverConfig.rate_damping_scaling)
+DAMPING_SCALINGS = ("rotor_speed", "constant")
 #: s, the window of the estimate's confidence (FaultObserver.confidence)
 CONFIDENCE_S = 1.0
 #: the range of an input's gain the healthy start may learn (calibration_s): half to twice the
@@ -164,6 +167,11 @@ class AdaptiveObserverConfig:
     #: 1/s per body axis: w' = ... - rate_damping * w in eq. (7), the damping of the rotation the
     #: observer is told of (rotor drag at the hubs, docs/model.md "RotorPy as the plant")
     rate_damping: Axes = (0.0, 0.0, 0.0)
+    #: ``rotor_speed``: rate_damping is the damping at hover, and it scales with the speed of the
+    #: rotors that damp the axis (rotor drag, H = -k w v at each hub: roll by rotors 2 and 4,
+    #: pitch by 1 and 3, yaw by all four), the speeds sqrt(L / k) of the lifts that acted;
+    #: ``constant``: the damping is rate_damping whatever the rotors do (a body's own damping)
+    rate_damping_scaling: str = "rotor_speed"
 
 
 ObserverConfig = NoObserverConfig | BaselineObserverConfig | AdaptiveObserverConfig
@@ -204,6 +212,9 @@ def parse_observer(value: Any, path: str, plant_model: str = "quadrotor") -> Obs
         out["fafe"] = get("fafe", low=0.0, unit="s")
         out["rate_damping"] = cfg.axes(v.get("rate_damping", defaults["rate_damping"]),
                                        cfg.join(path, "rate_damping"), low=0.0, unit="1/s")
+        out["rate_damping_scaling"] = cfg.choice(
+            v.get("rate_damping_scaling", defaults["rate_damping_scaling"]),
+            cfg.join(path, "rate_damping_scaling"), DAMPING_SCALINGS)
     hpath = cfg.join(path, "H")
     rows = cfg.sequence(v.get("H", defaults["H"]), hpath)
     if len(rows) != 6:
@@ -271,6 +282,12 @@ class FaultObserver(Component):
         if self.damped:
             self.rate_damping = per_axis(xp, [getattr(c, "rate_damping", (0.0,) * 3)
                                               for c in configs])
+            # 1 where the damping scales with the rotor speeds (only rotor lifts tell them)
+            scaled = [float(lifts and c.rate_damping_scaling == "rotor_speed") for c in configs]
+            self.damping_scales = any(scaled)
+            if self.damping_scales:
+                self.scaled = per_run(scaled)
+                self.inv_hover_speed = 1.0 / xp.sqrt(params.hover_lift)
         # samples of the healthy start in which each channel's input gain is learned
         self.calibration_steps = per_run(round(c.calibration_s / dt) for c in configs)
         self.calibrates = any(c.calibration_s > 0 for c in configs)
@@ -324,8 +341,26 @@ class FaultObserver(Component):
         gap = [a - c for a, c in zip(self.s_acted, target)]
         mean = [c * c + 2.0 * c * g * self.lag_mean + g * g * self.lag_mean2
                 for c, g in zip(target, gap)]
+        self.s_step = [c + g * self.lag_mean for c, g in zip(target, gap)]   # the mean speed
         self.s_acted = [c + g * self.lag_decay for c, g in zip(target, gap)]
         return self.mixer.inputs(mean)[1:]
+
+    def _damping_factors(self, command: Vector | None) -> tuple[Value, Value, Value]:
+        """Per body axis, the rotor drag's damping over the last step against hover's
+        (rate_damping_scaling: rotor_speed): the mean speed, against the hover speed, of the
+        rotors that damp it (roll: 2 and 4, pitch: 1 and 3, yaw: all four); the speeds of the
+        lagging rotors where they lag by speed, else sqrt of the commanded lifts. 1 before the
+        first command, and in the runs whose damping is constant."""
+        xp = self.xp
+        if command is None:
+            return (1.0 + 0.0 * self.scaled,) * 3
+        if self.lagged and self.speed_lag:
+            s1, s2, s3, s4 = self.s_step
+        else:
+            s1, s2, s3, s4 = (xp.sqrt(xp.clip(c, 0.0, self.params.lift_max)) for c in command)
+        k = self.inv_hover_speed
+        factors = ((s2 + s4) * 0.5 * k, (s1 + s3) * 0.5 * k, (s1 + s2 + s3 + s4) * 0.25 * k)
+        return tuple(1.0 + self.scaled * (f - 1.0) for f in factors)
 
     def _arm_input(self, joint: Vector | None) -> list[Value] | None:
         """The arm's angular acceleration over the last step (3, rad/s^2) from the joint state
@@ -429,7 +464,10 @@ class FaultObserver(Component):
         if known is not None:       # the measured arm torque: a known part of the disturbance
             theta = [th + kn for th, kn in zip(theta, known)]
         if self.damped:             # the damping of the rotation the observer is told of
-            theta = [th - dmp * w for th, dmp, w in zip(theta, self.rate_damping, w_hat)]
+            damping = self.rate_damping
+            if self.damping_scales:
+                damping = [dmp * f for dmp, f in zip(damping, self._damping_factors(command))]
+            theta = [th - dmp * w for th, dmp, w in zip(theta, damping, w_hat)]
         w_new = [w + dt * ((1.0 - rh) * ui + th + dh + hra * ea + hrr * ew)
                  for w, rh, ui, th, dh, hra, hrr, ea, ew in
                  zip(w_hat, self.rho_hat, u, theta, self.d_hat, self.h_ra, self.h_rr, e_a, e_w)]

@@ -403,6 +403,7 @@ class FaultObserver(Component):
         self.innovation = None  # y - yhat at the previous step
         self.joint = None       # the arm's (q, q-dot) at the previous sample
         self.k_f = None         # the measured arm disturbance, low-passed as u is
+        self.f_f = None         # the rotor drag's damping factors, low-passed as u is
         #: the arm's angular acceleration (3, rad/s^2) the joint state explains, over the last step
         self.arm_disturbance = [zero, zero, zero]
         #: per channel, in [0, 1]: the share of the last CONFIDENCE_S in which rho_hat adapted
@@ -466,7 +467,12 @@ class FaultObserver(Component):
         if self.damped:             # the damping of the rotation the observer is told of
             damping = self.rate_damping
             if self.damping_scales:
-                damping = [dmp * f for dmp, f in zip(damping, self._damping_factors(command))]
+                f = self._damping_factors(command)
+                if self.in_alpha < 1.0:     # low-passed as u is
+                    self.f_f = f if self.f_f is None else [
+                        a + self.in_alpha * (b - a) for a, b in zip(self.f_f, f)]
+                    f = self.f_f
+                damping = [dmp * g for dmp, g in zip(damping, f)]
             theta = [th - dmp * w for th, dmp, w in zip(theta, damping, w_hat)]
         w_new = [w + dt * ((1.0 - rh) * ui + th + dh + hra * ea + hrr * ew)
                  for w, rh, ui, th, dh, hra, hrr, ea, ew in

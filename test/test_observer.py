@@ -141,3 +141,36 @@ def test_a_damping_the_observer_is_told_of_is_not_read_as_a_disturbance():
         blind.update(y, None)
     assert blind.d_hat[0] < -0.1                  # the deceleration, read as a disturbance
     assert abs(told.d_hat[0]) < abs(blind.d_hat[0]) / 3
+
+
+@pytest.mark.parametrize("lift_share", [0.4, 1.6])
+def test_the_told_damping_scales_with_the_speeds_of_the_rotors_that_damp_the_axis(lift_share):
+    # rotor drag at the hubs (RotorPy's H = -k w v) damps roll by rotors 2 and 4 in proportion to
+    # their speed sqrt(L / k): with the rotors at lift_share x hover, told D at hover, the
+    # observer's model is that of a constant damping D sqrt(lift_share); taken as constant, D
+    # is the wrong damping and d-hat has to explain the difference
+    d, dt = 1.5, 0.001
+    scale = math.sqrt(lift_share)
+    lifts = [lift_share * PARAMS.hover_lift] * 4                       # u4 = u5 = u6 = 0
+
+    def observer(damping, scaling):
+        return FaultObserver(parse_observer(
+            {"type": "adaptive", "calibration_s": 0.0, "rate_damping": [damping, 0.0, 0.0],
+             "rate_damping_scaling": scaling}, "observer"), PARAMS, dt)
+    scaled, constant = observer(d, "rotor_speed"), observer(d, "constant")
+    exact = observer(d * scale, "constant")
+    for k in range(1000):
+        p = math.exp(-d * scale * k * dt)
+        y = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, p, 0.0, 0.0]   # level: rates = body
+        for obs in (scaled, constant, exact):
+            obs.update(y, lifts)
+    assert scaled.d_hat[0] == pytest.approx(exact.d_hat[0], abs=1e-9)
+    assert scaled.x_hat[1][0] == pytest.approx(exact.x_hat[1][0], abs=1e-12)
+    # constant: the model decays faster (0.4) or slower (1.6) than the rate; d-hat makes it up
+    gap = constant.d_hat[0] - exact.d_hat[0]
+    assert abs(gap) > 0.05 and (gap > 0) == (lift_share < 1.0)
+
+
+def test_a_damping_scaling_that_is_neither_rotor_speed_nor_constant_is_refused():
+    with pytest.raises(ConfigError, match="rate_damping_scaling"):
+        parse_observer({"type": "adaptive", "rate_damping_scaling": "thrust"}, "observer")

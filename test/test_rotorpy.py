@@ -242,3 +242,45 @@ def test_its_rotor_drag_damps_the_rotation_as_rate_damping_says():
     from aerial_ftc.core.observer import parse_observer
     assert parse_observer({"type": "adaptive", "rate_damping": list(expected)},
                           "observer").rate_damping == expected
+
+
+@pytest.mark.parametrize("lift_share", [0.3, 1.6])
+def test_its_rotor_drag_damps_the_rotation_in_proportion_to_the_rotor_speeds(lift_share):
+    """Rotor drag is -k w v at each hub: with the rotors at lift_share x hover lift (speeds
+    sqrt(lift_share) x hover's) each axis is damped by rate_damping() x sqrt(lift_share), what
+    the observer's rate_damping_scaling: rotor_speed (its default) assumes."""
+    from aerial_ftc.core.rotorpy_plant import rate_damping
+    p = plant(drag=(0.1, 0.1, 0.1))
+    expected = [d * np.sqrt(lift_share) for d in rate_damping(p.params)]
+    lifts = [lift_share * p.params.hover_lift] * 4
+    for axis in range(3):
+        rates = [0.0, 0.0, 0.0]
+        x0 = p.from_output([0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, *rates])
+        rates[axis] = 1.0
+        x = p.from_output([0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, *rates])
+        held = p.held_inputs(lifts, [0.0] * 3, [0.0] * 6)
+        # the rate's change against that of the same rotors without it (their thrust changes)
+        change = (p.step(x, held) - x) - (p.step(x0, held) - x0)
+        accel = change[10 + axis] / DT
+        assert accel == pytest.approx(-expected[axis], rel=0.01)
+
+
+def test_an_observer_told_of_the_rotor_drag_finds_the_roll_fault_under_large_excitation():
+    """paper_observer.yaml's roll loss of 0.5 from 5 s, on RotorPy with its aerodynamics: told
+    of the damping at hover, scaled with the rotor speeds (the default), the estimate is within
+    0.05 from 0.5 s after the step; taken as constant, the rotors' swing of speed in the large
+    excitation reads as a fault error of about 0.1 (docs/method.md, observer item 9)."""
+    from aerial_ftc.core.rotorpy_plant import rate_damping
+    base = load_scenario(ROOT / "config" / "scenarios" / "paper_observer.yaml")
+    plant_section = {"model": "rotorpy", "drag": [0.1, 0.1, 0.1]}
+    damping = list(rate_damping(PlantParams.of(PlantConfig(**plant_section))))
+    errors = {}
+    for scaling in ("rotor_speed", "constant"):
+        run = simulate(base.with_overrides(
+            seed=1, duration=7.0, plant=plant_section,
+            observer={"type": "adaptive", "rate_damping": damping,
+                      "rate_damping_scaling": scaling}))
+        window = (run.t >= 5.5) & (run.t < 7.0)
+        errors[scaling] = float(np.abs(run.series["rho_hat"][window, 0]
+                                       - run.series["rho"][window, 0]).max())
+    assert errors["rotor_speed"] < 0.05 < 0.08 < errors["constant"]

@@ -7,6 +7,9 @@ time constant, for each method, seeds 1-5, worst case over the seeds.
     .venv/bin/python bench/realistic.py sweep --plant rotorpy  # the same on another plant
 
 Every run flies alone (simulate_many), so a plant that refuses batches (rotorpy) runs as well.
+The observer believes the nominal model, as every run does: on RotorPy with drag it takes the
+damping of the rotation the rotor drag gives (observer.nominal_rate_damping); "not told" in the
+sweep is the motor lag only.
 """
 
 from __future__ import annotations
@@ -109,21 +112,6 @@ def on_plant(scenario, model: str | None):
     return scenario.with_overrides(plant={**(scenario.raw.get("plant") or {}), "model": model})
 
 
-def told(scenario):
-    """``scenario`` with the observer told what it can be of the plant: on RotorPy with its
-    aerodynamics, the damping of the rotation its rotor drag gives (observer.rate_damping,
-    :func:`aerial_ftc.core.rotorpy_plant.rate_damping`). The motor lag is told by the nominal
-    model."""
-    plant = scenario.plant
-    if plant.model != "rotorpy" or not any(plant.drag):
-        return scenario
-    from aerial_ftc.core.model import PlantParams
-    from aerial_ftc.core.rotorpy_plant import rate_damping
-    observer = {**(scenario.raw.get("observer") or {}),
-                "rate_damping": list(rate_damping(PlantParams.of(plant)))}
-    return scenario.with_overrides(observer=observer)
-
-
 def observer_table(plant_model: str | None) -> None:
     """True faults still found: paper_observer.yaml (eq. 32 on roll, eq. 33 on yaw) with drag,
     instant rotors and 20 ms of lag the observer is told of; the worst of seeds 1-5."""
@@ -132,7 +120,7 @@ def observer_table(plant_model: str | None) -> None:
     for tau in (0.0, 0.02):
         plant = {"model": plant_model or "quadrotor", "motor_tau": tau, "drag": [0.1, 0.1, 0.1]}
         cases[f"tau {1000 * tau:g} ms, drag 0.1 N s/m"] = [
-            told(base.with_overrides(seed=k, plant=plant, nominal={"motor_tau": tau}))
+            base.with_overrides(seed=k, plant=plant, nominal={"motor_tau": tau})
             for k in SEEDS]
     on = f" (plant: {plant_model})" if plant_model else ""
     print(f"\n### True faults: paper_observer.yaml{on}\n")
@@ -177,8 +165,8 @@ def main(which: list[str], plant_model: str | None = None, joint_states: bool = 
         on += f", a yaw dither of {dither[0]:g} rad at {dither[1]:g} Hz"
     sensor = {"joint_states": True} if joint_states else None
     if "family" in which:
-        family = {p.stem: told(on_plant(dithered(load_scenario(p, sensor=sensor), dither),
-                                        plant_model))
+        family = {p.stem: on_plant(dithered(load_scenario(p, sensor=sensor), dither),
+                                   plant_model)
                   for p in sorted(SCENARIOS.glob("realistic_*.yaml"))}
         table(f"The realistic scenario family{on}", family)
     if "observer" in which:
@@ -189,8 +177,8 @@ def main(which: list[str], plant_model: str | None = None, joint_states: bool = 
     sweep = {}
     for tau in (0.005, 0.01, 0.02, 0.04):
         plant = {"model": plant_model or "quadrotor", "motor_tau": tau, "drag": [0.1, 0.1, 0.1]}
-        sweep[f"tau {1000 * tau:g} ms, told"] = told(paper.with_overrides(
-            plant=plant, nominal={"motor_tau": tau}))
+        sweep[f"tau {1000 * tau:g} ms, told"] = paper.with_overrides(
+            plant=plant, nominal={"motor_tau": tau})
         sweep[f"tau {1000 * tau:g} ms, not told"] = paper.with_overrides(plant=plant,
                                                                          nominal={"motor_tau": 0.0})
     table(f"paper_controller.yaml at every motor time constant, drag 0.1 N s/m{on}", sweep)

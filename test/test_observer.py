@@ -174,3 +174,24 @@ def test_the_told_damping_scales_with_the_speeds_of_the_rotors_that_damp_the_axi
 def test_a_damping_scaling_that_is_neither_rotor_speed_nor_constant_is_refused():
     with pytest.raises(ConfigError, match="rate_damping_scaling"):
         parse_observer({"type": "adaptive", "rate_damping_scaling": "thrust"}, "observer")
+
+
+def test_without_a_told_damping_the_observer_takes_the_nominal_models():
+    # RotorPy's rotor drag damps the rotation (rotorpy_plant.rate_damping of the nominal drag),
+    # the quadrotor plant's drag acts at the centre of mass and damps none; a told value wins
+    from aerial_ftc.core.observer import make_observer
+    from aerial_ftc.core.rotorpy_plant import rate_damping
+    adaptive = parse_observer({"type": "adaptive"}, "observer")
+    assert adaptive.rate_damping is None
+    for drag in ((0.1, 0.1, 0.1), (0.2, 0.0, 0.05)):
+        nominal = PlantParams.of(PlantConfig(model="rotorpy", drag=drag))
+        obs = make_observer([adaptive], nominal, 0.001, "rotorpy")
+        assert obs.damped and tuple(obs.rate_damping) == rate_damping(nominal)
+        assert not make_observer([adaptive], PlantParams.of(PlantConfig(drag=drag)), 0.001,
+                                 "quadrotor").damped
+    assert not make_observer([adaptive], PlantParams.of(PlantConfig(model="rotorpy")), 0.001,
+                             "rotorpy").damped              # no drag, no damping
+    told = parse_observer({"type": "adaptive", "rate_damping": [0.5, 0.0, 0.0]}, "observer")
+    obs = make_observer([told], PlantParams.of(PlantConfig(model="rotorpy", drag=(0.1,) * 3)),
+                        0.001, "rotorpy")
+    assert tuple(obs.rate_damping) == (0.5, 0.0, 0.0)

@@ -34,7 +34,7 @@ adapts on the innovation y_k - xhat_k.
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, ClassVar
 
 import numpy as np
@@ -44,6 +44,7 @@ from .arm import ArmModel, SwingingLink
 from .backend import Backend, Component, Value, Vector, per_axis
 from .model import Mixer, PlantParams, takes_lifts
 from .rotations import body_rates, euler_rates, wrap_angle
+from .rotorpy_plant import rate_damping as rotor_drag_damping  # arithmetic: no RotorPy import
 
 #: Section 5.1 of the paper, plus the choices it leaves open (docs/method.md measures each).
 _PAPER = {
@@ -71,7 +72,8 @@ OBSERVER_DEFAULTS = {
         "kappa_dead_zone": 0.05,        # rad/s, |e_d| below this does not grow kappahat
         "kappa_max": 20.0,              # rad/s^3
         "calibration_s": 2.0,           # s, the healthy start that learns each channel's gain
-        "rate_damping": [0.0, 0.0, 0.0],  # 1/s, the body rates' damping the model has
+        "rate_damping": None,           # 1/s per axis, the body rates' damping (None: the
+                                        # nominal model's, nominal_rate_damping)
         "rate_damping_scaling": "rotor_speed",  # or constant (docs/method.md, observer item 9)
     },
     "baseline": {
@@ -165,8 +167,10 @@ class AdaptiveObserverConfig:
     #: gets wrong); rho-hat, held at 0 meanwhile, is the loss against that gain after (0: off)
     calibration_s: float = 0.0
     #: 1/s per body axis: w' = ... - rate_damping * w in eq. (7), the damping of the rotation the
-    #: observer is told of (rotor drag at the hubs, docs/model.md "RotorPy as the plant")
-    rate_damping: Axes = (0.0, 0.0, 0.0)
+    #: observer is told of (rotor drag at the hubs, docs/model.md "RotorPy as the plant"); None:
+    #: the damping the nominal model has (:func:`nominal_rate_damping`, resolved by
+    #: :func:`make_observer`; 0 where the observer is built without a plant model)
+    rate_damping: Axes | None = None
     #: ``rotor_speed``: rate_damping is the damping at hover, and it scales with the speed of the
     #: rotors that damp the axis (rotor drag, H = -k w v at each hub: roll by rotors 2 and 4,
     #: pitch by 1 and 3, yaw by all four), the speeds sqrt(L / k) of the lifts that acted;
@@ -210,8 +214,9 @@ def parse_observer(value: Any, path: str, plant_model: str = "quadrotor") -> Obs
             out[key] = get(key, low=0.0, low_open=True)
         out["kappa_dead_zone"] = get("kappa_dead_zone", low=0.0, unit="rad/s")
         out["fafe"] = get("fafe", low=0.0, unit="s")
-        out["rate_damping"] = cfg.axes(v.get("rate_damping", defaults["rate_damping"]),
-                                       cfg.join(path, "rate_damping"), low=0.0, unit="1/s")
+        if v.get("rate_damping") is not None:
+            out["rate_damping"] = cfg.axes(v["rate_damping"], cfg.join(path, "rate_damping"),
+                                           low=0.0, unit="1/s")
         out["rate_damping_scaling"] = cfg.choice(
             v.get("rate_damping_scaling", defaults["rate_damping_scaling"]),
             cfg.join(path, "rate_damping_scaling"), DAMPING_SCALINGS)
@@ -278,10 +283,10 @@ class FaultObserver(Component):
             self.kappa_dead_zone = per_run(c.kappa_dead_zone for c in configs)
             self.kappa_max = per_run(c.kappa_max for c in configs)
         self.fafe = per_run(c.fafe for c in configs)
-        self.damped = any(any(getattr(c, "rate_damping", (0.0,) * 3)) for c in configs)
+        told = [getattr(c, "rate_damping", None) or (0.0, 0.0, 0.0) for c in configs]
+        self.damped = any(any(d) for d in told)
         if self.damped:
-            self.rate_damping = per_axis(xp, [getattr(c, "rate_damping", (0.0,) * 3)
-                                              for c in configs])
+            self.rate_damping = per_axis(xp, told)
             # 1 where the damping scales with the rotor speeds (only rotor lifts tell them)
             scaled = [float(lifts and c.rate_damping_scaling == "rotor_speed") for c in configs]
             self.damping_scales = any(scaled)
@@ -535,6 +540,20 @@ def make_observer(configs: Sequence[ObserverConfig], params: PlantParams, dt: fl
     if kinds.pop() == "none":
         return None
     lifts = takes_lifts(plant_model)
+    configs = [c if c.rate_damping is not None or c.type != "adaptive"
+               else replace(c, rate_damping=nominal_rate_damping(params, plant_model))
+               for c in configs]
     if not params.batched:
         return FaultObserver(configs[0], params, dt, lifts=lifts, arms=arms)
     return FaultObserver.batch(configs, params, dt, lifts=lifts, arms=arms)
+
+
+def nominal_rate_damping(params: PlantParams, plant_model: str) -> tuple[float, float, float]:
+    """The damping of the body rates (1/s per axis, at hover) that the nominal model ``params``
+    has on ``plant_model``: RotorPy's rotor drag acts at the hubs and damps the rotation
+    (:func:`.rotorpy_plant.rate_damping`, from the nominal drag); the quadrotor plant's drag acts
+    at the centre of mass and damps none. What an adaptive observer takes where its
+    ``rate_damping`` is not given."""
+    if plant_model != "rotorpy" or params.batched or not any(params.drag):
+        return (0.0, 0.0, 0.0)
+    return rotor_drag_damping(params)

@@ -3,10 +3,15 @@
 the reference filter; worst case over the starts.
 
     .venv/bin/python bench/offsets.py
+    .venv/bin/python bench/offsets.py --plant rotorpy --drag 0.1 --motor-tau 0.02 --filter on
+
+The observer and the controller believe the plant (the nominal model is the truth: told of the
+lag and, on RotorPy, of the rotation's damping).
 """
 
 from __future__ import annotations
 
+import argparse
 import math
 from pathlib import Path
 
@@ -40,14 +45,16 @@ def measure(run) -> dict:
             "climb": climb, "saturation": run.metrics["saturation_fraction"]}
 
 
-def main() -> None:
+def main(plant: dict | None = None, filters: tuple[bool, ...] = (False, True)) -> None:
     fault = [{"channel": c, "profile": "step", "schedule": [[10.0, 0.15]]}
              for c in ("roll", "pitch", "yaw")]
     base = load_scenario(ROOT / "config" / "scenarios" / "paper_controller.yaml", duration=12.0,
                          arm=None, faults=fault)
+    if plant:
+        base = base.with_overrides(plant={**(base.raw.get("plant") or {}), **plant})
     jobs = []
     for label, (c, o) in METHODS.items():
-        for shaped in (False, True):
+        for shaped in filters:
             for k, start in enumerate(starts()):
                 ctrl = {"type": c, "reference_filter": {} if shaped else None}
                 jobs.append((label, shaped, base.with_overrides(
@@ -58,7 +65,7 @@ def main() -> None:
           "worst saturation (%) |")
     print("|---|---|---|---|---|---|---|---|")
     for label in METHODS:
-        for shaped in (False, True):
+        for shaped in filters:
             rows = [measure(r) for (lab, sh, _), r in zip(jobs, runs)
                     if lab == label and sh == shaped]
             bad = sum(r["status"] != "ok" for r in rows)
@@ -71,4 +78,15 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    parser = argparse.ArgumentParser(description="large offsets: 50 random starts, a fault at 10 s")
+    parser.add_argument("--plant", default=None, help="plant.model, e.g. rotorpy")
+    parser.add_argument("--drag", type=float, default=None,
+                        help="plant.drag on every body axis (N s/m); on rotorpy its aerodynamics")
+    parser.add_argument("--motor-tau", type=float, default=None, help="plant.motor_tau (s)")
+    parser.add_argument("--filter", choices=("on", "off", "both"), default="both",
+                        help="the controllers' reference filter")
+    args = parser.parse_args()
+    plant = {k: v for k, v in (("model", args.plant), ("motor_tau", args.motor_tau),
+                               ("drag", None if args.drag is None else [args.drag] * 3))
+             if v is not None}
+    main(plant, {"on": (True,), "off": (False,), "both": (False, True)}[args.filter])

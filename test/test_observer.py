@@ -195,3 +195,13 @@ def test_without_a_told_damping_the_observer_takes_the_nominal_models():
     obs = make_observer([told], PlantParams.of(PlantConfig(model="rotorpy", drag=(0.1,) * 3)),
                         0.001, "rotorpy")
     assert tuple(obs.rate_damping) == (0.5, 0.0, 0.0)
+
+
+def test_the_baseline_observer_has_no_damping_to_take_from_the_nominal_model():
+    # [40]'s observer has no rate_damping: make_observer builds it on RotorPy with drag as is
+    from aerial_ftc.core.observer import make_observer
+    baseline = parse_observer({"type": "baseline"}, "observer")
+    for model in ("quadrotor", "rotorpy"):
+        obs = make_observer([baseline], PlantParams.of(PlantConfig(model=model, drag=(0.1,) * 3)),
+                            0.001, model)
+        assert not obs.damped and not obs.estimate_disturbance

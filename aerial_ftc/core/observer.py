@@ -540,8 +540,8 @@ def make_observer(configs: Sequence[ObserverConfig], params: PlantParams, dt: fl
     if kinds.pop() == "none":
         return None
     lifts = takes_lifts(plant_model)
-    configs = [c if c.rate_damping is not None or c.type != "adaptive"
-               else replace(c, rate_damping=nominal_rate_damping(params, plant_model))
+    configs = [replace(c, rate_damping=nominal_rate_damping(params, plant_model))
+               if isinstance(c, AdaptiveObserverConfig) and c.rate_damping is None else c
                for c in configs]
     if not params.batched:
         return FaultObserver(configs[0], params, dt, lifts=lifts, arms=arms)

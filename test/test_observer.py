@@ -205,3 +205,29 @@ def test_the_baseline_observer_has_no_damping_to_take_from_the_nominal_model():
         obs = make_observer([baseline], PlantParams.of(PlantConfig(model=model, drag=(0.1,) * 3)),
                             0.001, model)
         assert not obs.damped and not obs.estimate_disturbance
+
+
+def test_the_input_gain_the_healthy_start_learned_applies_to_the_told_damping():
+    # a vehicle whose inertia is 3/4 of the nominal: its inputs act 4/3 as modelled (what the
+    # healthy start learns), and so does the rotor drag's torque: the told damping, a torque over
+    # the nominal inertia, is 4/3 times as fast as told
+    d, dt, gain = 1.5, 0.001, 4.0 / 3.0
+    lifts = [PARAMS.hover_lift] * 4
+
+    def observer(damping, calibration_s):
+        return FaultObserver(parse_observer(
+            {"type": "adaptive", "calibration_s": calibration_s,
+             "rate_damping": [damping, 0.0, 0.0]}, "observer"), PARAMS, dt)
+    learned, exact = observer(d, 0.001), observer(d * gain, 0.0)
+    learned.update([0.0, 0.0, 1.0] + [0.0] * 9, lifts)       # the healthy start's one sample
+    learned.update([0.0, 0.0, 1.0] + [0.0] * 9, lifts)
+    learned.input_gain = [gain, 1.0, 1.0]                    # as if learned
+    exact.update([0.0, 0.0, 1.0] + [0.0] * 9, lifts)
+    exact.update([0.0, 0.0, 1.0] + [0.0] * 9, lifts)
+    for k in range(1000):
+        p = math.exp(-d * gain * k * dt)
+        y = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, p, 0.0, 0.0]
+        learned.update(y, lifts)
+        exact.update(y, lifts)
+    assert learned.x_hat[1][0] == pytest.approx(exact.x_hat[1][0], abs=1e-12)
+    assert learned.d_hat[0] == pytest.approx(exact.d_hat[0], abs=1e-9)

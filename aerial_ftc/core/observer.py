@@ -478,6 +478,8 @@ class FaultObserver(Component):
                         a + self.in_alpha * (b - a) for a, b in zip(self.f_f, f)]
                     f = self.f_f
                 damping = [dmp * g for dmp, g in zip(damping, f)]
+            if self.calibrates:     # a drag torque over the nominal inertia, as u is
+                damping = [dmp * g for dmp, g in zip(damping, self.input_gain)]
             theta = [th - dmp * w for th, dmp, w in zip(theta, damping, w_hat)]
         w_new = [w + dt * ((1.0 - rh) * ui + th + dh + hra * ea + hrr * ew)
                  for w, rh, ui, th, dh, hra, hrr, ea, ew in

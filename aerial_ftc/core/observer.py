@@ -334,13 +334,19 @@ class FaultObserver(Component):
             return self.mixer.inputs(command)[1:]
         return tuple(command[3:])
 
+    def _commanded_speeds(self, command: Vector) -> list[Value]:
+        """Each rotor's speed, in sqrt N (its lift is the square), that ``command`` asks for:
+        sqrt of the lift within [0, lift_max]."""
+        xp, lmax = self.xp, self.params.lift_max
+        return [xp.sqrt(xp.clip(c, 0.0, lmax)) for c in command]
+
     def _speed_lagged(self, command: Vector) -> tuple[Value, Value, Value]:
         """The input u of eq. (7) over the last step when the rotor speeds lag (motor_lag:
         speed): each rotor's speed s = sqrt(L) follows sqrt of its commanded lift exactly over
         the held step, s(t) = s_c + (s0 - s_c) e^(-t/tau), and the step's mean lift is the mean
         of s(t)^2 (eq. 1 is linear in the lifts)."""
-        xp, lmax = self.xp, self.params.lift_max
-        target = [xp.sqrt(xp.clip(c, 0.0, lmax)) for c in command]
+        xp = self.xp
+        target = self._commanded_speeds(command)
         if self.s_acted is None:                    # the rotors start at hover
             self.s_acted = [xp.sqrt(self.params.hover_lift) + 0.0 * c for c in target]
         gap = [a - c for a, c in zip(self.s_acted, target)]
@@ -356,13 +362,12 @@ class FaultObserver(Component):
         rotors that damp it (roll: 2 and 4, pitch: 1 and 3, yaw: all four); the speeds of the
         lagging rotors where they lag by speed, else sqrt of the commanded lifts. 1 before the
         first command, and in the runs whose damping is constant."""
-        xp = self.xp
         if command is None:
             return (1.0 + 0.0 * self.scaled,) * 3
         if self.lagged and self.speed_lag:
             s1, s2, s3, s4 = self.s_step
         else:
-            s1, s2, s3, s4 = (xp.sqrt(xp.clip(c, 0.0, self.params.lift_max)) for c in command)
+            s1, s2, s3, s4 = self._commanded_speeds(command)
         k = self.inv_hover_speed
         factors = ((s2 + s4) * 0.5 * k, (s1 + s3) * 0.5 * k, (s1 + s2 + s3 + s4) * 0.25 * k)
         return tuple(1.0 + self.scaled * (f - 1.0) for f in factors)

@@ -5,6 +5,7 @@ time constant, for each method, seeds 1-5, worst case over the seeds.
     .venv/bin/python bench/realistic.py [family] [observer] [sweep]   # docs/method.md's tables
     .venv/bin/python bench/realistic.py family --joint-states  # the arm's joint state measured
     .venv/bin/python bench/realistic.py sweep --plant rotorpy  # the same on another plant
+    .venv/bin/python bench/realistic.py family --band-check 20  # observer.band_check_hz: 20
 
 Every run flies alone (simulate_many), so a plant that refuses batches (rotorpy) runs as well.
 The observer believes the nominal model, as every run does: on RotorPy with drag it takes the
@@ -85,7 +86,7 @@ def _window(r, t0: float, t1: float, absolute: bool = False,
     return float(np.abs(value).max())
 
 
-#: the methods of the tables (--methods: a subset, by the first word of their label)
+#: the methods of the tables (--methods: a subset, by their labels)
 CHOSEN = dict(METHODS)
 
 
@@ -112,10 +113,10 @@ def on_plant(scenario, model: str | None):
     return scenario.with_overrides(plant={**(scenario.raw.get("plant") or {}), "model": model})
 
 
-def observer_table(plant_model: str | None) -> None:
+def observer_table(plant_model: str | None, band: float | None = None) -> None:
     """True faults still found: paper_observer.yaml (eq. 32 on roll, eq. 33 on yaw) with drag,
     instant rotors and 20 ms of lag the observer is told of; the worst of seeds 1-5."""
-    base = load_scenario(SCENARIOS / "paper_observer.yaml")
+    base = band_checked(load_scenario(SCENARIOS / "paper_observer.yaml"), band)
     cases = {}
     for tau in (0.0, 0.02):
         plant = {"model": plant_model or "quadrotor", "motor_tau": tau, "drag": [0.1, 0.1, 0.1]}
@@ -156,24 +157,34 @@ def dithered(scenario, dither: tuple[float, float] | None):
     return scenario.with_overrides(reference=reference)
 
 
+def band_checked(scenario, hz: float | None):
+    """``scenario`` with the adaptive observer's high-band check at ``hz`` (observer item 10 of
+    docs/method.md; None: as the file says). The other methods' observers are theirs."""
+    if hz is None:
+        return scenario
+    return scenario.with_overrides(observer={"type": "adaptive", "band_check_hz": hz})
+
+
 def main(which: list[str], plant_model: str | None = None, joint_states: bool = False,
-         dither: tuple[float, float] | None = None) -> None:
+         dither: tuple[float, float] | None = None, band: float | None = None) -> None:
     on = f" (plant: {plant_model})" if plant_model else ""
+    if band is not None:
+        on += f", observer.band_check_hz {band:g}"
     if joint_states:
         on += ", the arm's joint state measured"
     if dither is not None:
         on += f", a yaw dither of {dither[0]:g} rad at {dither[1]:g} Hz"
     sensor = {"joint_states": True} if joint_states else None
     if "family" in which:
-        family = {p.stem: on_plant(dithered(load_scenario(p, sensor=sensor), dither),
-                                   plant_model)
+        family = {p.stem: on_plant(band_checked(dithered(load_scenario(p, sensor=sensor),
+                                                         dither), band), plant_model)
                   for p in sorted(SCENARIOS.glob("realistic_*.yaml"))}
         table(f"The realistic scenario family{on}", family)
     if "observer" in which:
-        observer_table(plant_model)
+        observer_table(plant_model, band)
     if "sweep" not in which:
         return
-    paper = load_scenario(SCENARIOS / "paper_controller.yaml", sensor=sensor)
+    paper = band_checked(load_scenario(SCENARIOS / "paper_controller.yaml", sensor=sensor), band)
     sweep = {}
     for tau in (0.005, 0.01, 0.02, 0.04):
         plant = {"model": plant_model or "quadrotor", "motor_tau": tau, "drag": [0.1, 0.1, 0.1]}
@@ -195,9 +206,11 @@ if __name__ == "__main__":
                         help="the arm's joint state measured (sensor.joint_states: true)")
     parser.add_argument("--yaw-dither", metavar="AMPLITUDE,HZ",
                         help="the family with a yaw oscillation on the reference, e.g. 0.02,2")
-    parser.add_argument("--methods", help="only these methods, comma-separated labels' first "
-                        "words or the label itself, e.g. 'ANFTSM-FTC + adaptive observer "
-                        "(proposed),cascaded PID'")
+    parser.add_argument("--methods", help="only these methods, their labels comma-separated, "
+                        "e.g. 'ANFTSM-FTC + adaptive observer (proposed),cascaded PID'")
+    parser.add_argument("--band-check", type=float, metavar="HZ",
+                        help="the adaptive observer's high-band check at HZ "
+                        "(observer.band_check_hz, e.g. 20)")
     args = parser.parse_args()
     if args.methods:
         wanted = [m.strip() for m in args.methods.split(",")]
@@ -215,4 +228,5 @@ if __name__ == "__main__":
         except ValueError:
             parser.error(f"--yaw-dither: give AMPLITUDE,HZ (e.g. 0.02,2), got {args.yaw_dither!r}")
         dither = (amplitude, hz)
-    main(args.tables or ["family", "observer", "sweep"], args.plant, args.joint_states, dither)
+    main(args.tables or ["family", "observer", "sweep"], args.plant, args.joint_states, dither,
+         args.band_check)

@@ -231,3 +231,42 @@ def test_the_input_gain_the_healthy_start_learned_applies_to_the_told_damping():
         exact.update(y, lifts)
     assert learned.x_hat[1][0] == pytest.approx(exact.x_hat[1][0], abs=1e-12)
     assert learned.d_hat[0] == pytest.approx(exact.d_hat[0], abs=1e-9)
+
+
+def band_check_fed(rho, chatter, seconds=3.0, seed=4):
+    """A BandCheck fed w' = (1 - rho) u + d, exactly integrated: u a slow swing that follows the
+    disturbance d (a step and a 1 Hz swing, as the arm's torque compensated) plus, where
+    ``chatter``, a switching of +-chatter rad/s^2 that flips sign every 10 ms on average (a
+    sliding mode's, answering noise); the noise of the paper on the rates."""
+    from aerial_ftc.core.observer import BandCheck
+    dt, rng = 0.001, np.random.default_rng(seed)
+    band = BandCheck(SCALAR, dt, 20.0, 0.5, 0.05, 0.08, 0.0)
+    w, sign, lows, highs = np.zeros(3), np.ones(3), [], []
+    for k in range(int(seconds / dt)):
+        t = k * dt
+        d = (1.0 if t > 1.0 else 0.0) + math.sin(2 * math.pi * t)
+        sign = np.where(rng.random(3) < 0.1, -sign, sign)
+        u = -d / (1.0 - rho) + chatter * sign
+        w = w + dt * ((1.0 - rho) * u + d)
+        band.update(list(w + rng.uniform(-0.015, 0.015, 3)), list(u), [0.0] * 3)
+        bounds = band.bounds()
+        if bounds is not None:
+            lows.append(bounds[0]), highs.append(bounds[1])
+    return np.array(lows), np.array(highs)
+
+
+@pytest.mark.parametrize("rho", [0.15, 0.4])
+def test_the_high_band_tells_the_loss_of_effectiveness_apart_from_a_compensated_disturbance(rho):
+    # u moves with the compensated d, so a regression of the whole band reads d as a loss; the
+    # band check's estimate, from the switching, follows rho and not d: within 0.1 from 0.5 s
+    # after d's step on (the step itself leaks into the high band), its band informative
+    low, high = band_check_fed(rho, chatter=3.0)
+    after = slice(1500 - 150, None)         # bounds start after the 150-sample warm-up
+    assert np.all(np.isfinite(low[after])) and np.all(high[after] - low[after] < 0.2)
+    assert np.abs(0.5 * (low[after] + high[after]) - rho).max() < 0.1
+
+
+def test_without_a_fast_part_of_the_input_the_band_is_open():
+    # no switching: nothing in the high band tells rho, so the band does not hold rho-hat
+    low, high = band_check_fed(0.15, chatter=0.0)
+    assert np.all(np.isinf(low)) and np.all(np.isinf(high))

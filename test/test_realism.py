@@ -286,6 +286,26 @@ def test_the_arm_joint_state_keeps_the_arm_from_reading_as_a_fault():
     np.testing.assert_array_equal(blind.series["rho_hat"][before], told.series["rho_hat"][before])
 
 
+@pytest.mark.parametrize("lag, bound", [(0.0, 0.1), (0.02, 0.15)])
+def test_without_the_joint_state_the_high_band_keeps_the_arm_from_reading_as_a_fault(lag, bound):
+    # the 15 % fault learned at hover, then the arm swings, its joint state not measured: eq. (9)
+    # alone reads the compensated arm torque as a loss (0.54 here); kept within the band the
+    # input's fast switching tells (observer.band_check_hz, item 10), rho-hat stays within the
+    # issue's 0.1 with instant rotors; with 20 ms of lag this short run's reaches 0.115
+    s = load_scenario(CONTROLLER, duration=8.0, arm={"model": "swinging_link", "start": 6.0,
+                                                     "stop": 8.0},
+                      faults=[{"channel": c, "profile": "step", "schedule": [[3.0, 0.15]]}
+                              for c in ("roll", "pitch", "yaw")],
+                      plant={"motor_tau": lag, "drag": [0.1] * 3}, nominal={"motor_tau": lag})
+
+    def arm_error(run):
+        during = run.t >= 6.0
+        return np.abs(run.series["rho_hat"][during, :2] - run.series["rho"][during, :2]).max()
+    assert arm_error(simulate(s)) > 0.3                      # eq. (9) alone, the default
+    checked = s.with_overrides(observer={"type": "adaptive", "band_check_hz": 20.0})
+    assert arm_error(simulate(checked)) < bound
+
+
 def test_the_arm_model_from_the_joint_state_is_the_arm_that_moves_the_vehicle():
     from aerial_ftc.core.arm import ArmModel
     s = load_scenario(CONTROLLER, arm=ARM_EARLY, sensor={"joint_states": True})
@@ -487,3 +507,13 @@ def test_a_yaw_dither_past_the_gate_makes_the_yaw_fault_at_hover_identifiable():
         return float(np.abs(r.series["rho_hat"][late, 2] - r.series["rho"][late, 2]).max())
     assert yaw_error(0.02, 2.0) < 0.05
     assert yaw_error(0.02, 1.0) > 0.14          # below the gate: rho_hat stays 0 (rho = 0.15)
+
+
+def test_the_high_band_check_runs_the_same_in_a_batch():
+    s = load_scenario(CONTROLLER, duration=3.5, observer={"type": "adaptive",
+                                                          "band_check_hz": 20.0})
+    runs = [s.with_overrides(seed=k) for k in (1, 2)]
+    for alone, batched in zip((simulate(r).metrics for r in runs), simulate_batch(runs)):
+        for channel in ("roll", "pitch"):
+            assert batched["fault_estimation"][channel]["rmse"] == pytest.approx(
+                alone["fault_estimation"][channel]["rmse"], rel=1e-9)

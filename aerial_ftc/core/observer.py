@@ -75,6 +75,11 @@ OBSERVER_DEFAULTS = {
         "rate_damping": None,           # 1/s per axis, the body rates' damping (None: the
                                         # nominal model's, nominal_rate_damping)
         "rate_damping_scaling": "rotor_speed",  # or constant (docs/method.md, observer item 9)
+        "band_check_hz": 0.0,           # Hz, the high band that checks rho-hat (0: off; 20
+                                        # where asked; docs/method.md observer item 10)
+        "band_window_s": 0.5,           # s, its estimate's window
+        "band_width": 0.05,             # the least half-width of the band rho-hat keeps within
+        "band_informative": 0.08,       # the band applies where its estimate's std is below this
     },
     "baseline": {
         **{k: _PAPER[k] for k in ("alpha", "P", "Q", "o", "chi", "H")},
@@ -95,6 +100,15 @@ CONFIDENCE_S = 1.0
 GAIN_RANGE = (0.5, 2.0)
 #: a learned gain closer to 1 than this is taken as 1 (the nominal model) when the start ends
 GAIN_DEAD_BAND = 0.05
+#: the band check (AdaptiveObserverConfig.band_check_hz, docs/method.md observer item 10):
+#: rad/s, the state-variable filter that differentiates the measured rates
+BAND_SVF = 30.0
+#: s, the short window that detects a change of rho (a true fault's step)
+BAND_CHANGE_S = 0.05
+#: a change is detected where the short and the long window differ by this many std
+BAND_CHANGE_STD = 2.0
+#: the band's half-width in std of its estimate (at least band_width)
+BAND_STD = 1.0
 
 
 def eq8_residual(h: np.ndarray, p: float, q: float, o: float, chi: float) -> np.ndarray:
@@ -176,6 +190,14 @@ class AdaptiveObserverConfig:
     #: pitch by 1 and 3, yaw by all four), the speeds sqrt(L / k) of the lifts that acted;
     #: ``constant``: the damping is rate_damping whatever the rotors do (a body's own damping)
     rate_damping_scaling: str = "rotor_speed"
+    #: Hz: rho-hat of eq. (9) is kept within a band around the loss of effectiveness the input's
+    #: high band (above this frequency) tells, where that is informative: a disturbance, smooth,
+    #: has no part there that moves with u, and cannot be read as a fault (0: off;
+    #: :class:`BandCheck`, docs/method.md observer item 10)
+    band_check_hz: float = 0.0
+    band_window_s: float = 0.5      # s, the band estimate's window
+    band_width: float = 0.05        # the band's least half-width
+    band_informative: float = 0.08  # the band applies where its estimate's std is below this
 
 
 ObserverConfig = NoObserverConfig | BaselineObserverConfig | AdaptiveObserverConfig
@@ -217,6 +239,10 @@ def parse_observer(value: Any, path: str, plant_model: str = "quadrotor") -> Obs
         if v.get("rate_damping") is not None:
             out["rate_damping"] = cfg.axes(v["rate_damping"], cfg.join(path, "rate_damping"),
                                            low=0.0, unit="1/s")
+        out["band_check_hz"] = get("band_check_hz", low=0.0, unit="Hz")
+        out["band_window_s"] = get("band_window_s", low=BAND_CHANGE_S, low_open=True, unit="s")
+        out["band_width"] = get("band_width", low=0.0)
+        out["band_informative"] = get("band_informative", low=0.0, low_open=True)
         out["rate_damping_scaling"] = cfg.choice(
             v.get("rate_damping_scaling", defaults["rate_damping_scaling"]),
             cfg.join(path, "rate_damping_scaling"), DAMPING_SCALINGS)
@@ -239,6 +265,93 @@ def parse_observer(value: Any, path: str, plant_model: str = "quadrotor") -> Obs
                               "definite")
     out["H"] = tuple(tuple(row) for row in h.tolist())
     return (AdaptiveObserverConfig if kind == "adaptive" else BaselineObserverConfig)(**out)
+
+
+class BandCheck:
+    """The loss of effectiveness the high band of the input tells, per channel, and the band
+    around it that rho-hat of eq. (9) keeps within (``band_check_hz``, docs/method.md observer
+    item 10).
+
+    Eq. (9) reads any part of the rate residual that moves with u as a loss of effectiveness. A
+    disturbance the controller compensates (the arm's torque) moves u with it, slowly. In the
+    high band only the loss moves with u: there the controller's fast switching, the noise it
+    answers, is an input the disturbance does not cause. So the regression of eq. (6)'s rate
+    equation, w' - u - Theta = -rho u + d, differentiated by a state-variable filter (BAND_SVF)
+    and high-passed, estimates rho without d: over a window ``band_window_s``, restarted from a
+    short one (BAND_CHANGE_S) where the two differ by more than BAND_CHANGE_STD std (a true
+    fault's step). Where that estimate's std is below ``band_informative``, rho-hat may not move
+    away from it by more than max(``band_width``, BAND_STD std); elsewhere (a channel the noise
+    does not excite: yaw at hover) the band is open.
+    """
+
+    def __init__(self, xp: Backend, dt: float, hz: float, window_s: float, width: Value,
+                 informative: Value, zero: Value) -> None:
+        self.xp, self.width, self.informative = xp, width, informative
+        self.svf, self.inv_dt = 1.0 - float(np.exp(-BAND_SVF * dt)), 1.0 / dt
+        self.high = 1.0 - float(np.exp(-2.0 * np.pi * hz * dt))
+        self.decay = (float(np.exp(-dt / window_s)), float(np.exp(-dt / BAND_CHANGE_S)))
+        #: samples before the short window means anything
+        self.warm_up = round(3.0 * BAND_CHANGE_S / dt)
+        self.samples = 0
+        self.w_f = None
+        z3 = [zero, zero, zero]
+        self.u_f, self.th_f, self.y_low, self.u_low = list(z3), list(z3), list(z3), list(z3)
+        # per window (long, short): the sums u u, u y, y y and the weight, per channel
+        self.sums = [[list(z3), list(z3), list(z3), list(z3)] for _ in self.decay]
+
+    def update(self, rates: Sequence[Value], u: Sequence[Value], theta: Sequence[Value]) -> None:
+        """One sample: the measured rates, the input u that acted over the last step and the
+        known part Theta of the rate equation over it."""
+        xp, a, h = self.xp, self.svf, self.high
+        if self.w_f is None:
+            self.w_f = list(rates)
+        # the filter commutes with the step's difference w_k - w_k-1 = dt (u + Theta + d): its
+        # output's difference is the filtered rate equation exactly, at every frequency
+        w_f = [f + a * (w - f) for f, w in zip(self.w_f, rates)]
+        self.u_f = [f + a * (v - f) for f, v in zip(self.u_f, u)]
+        self.th_f = [f + a * (v - f) for f, v in zip(self.th_f, theta)]
+        y = [(new - old) * self.inv_dt - uf - tf
+             for new, old, uf, tf in zip(w_f, self.w_f, self.u_f, self.th_f)]
+        self.w_f = w_f
+        self.y_low = [f + h * (v - f) for f, v in zip(self.y_low, y)]
+        self.u_low = [f + h * (v - f) for f, v in zip(self.u_low, self.u_f)]
+        hy = [v - f for v, f in zip(y, self.y_low)]
+        hu = [v - f for v, f in zip(self.u_f, self.u_low)]
+        for (uu, uy, yy, n), b in zip(self.sums, self.decay):
+            for i in range(3):
+                uu[i] = b * uu[i] + hu[i] * hu[i]
+                uy[i] = b * uy[i] + hu[i] * hy[i]
+                yy[i] = b * yy[i] + hy[i] * hy[i]
+                n[i] = b * n[i] + 1.0
+        self.samples += 1
+        if self.samples > self.warm_up:         # a step of rho: the long window starts again
+            (long, short), (e_l, v_l), (e_s, v_s) = self.sums, self._estimate(0), self._estimate(1)
+            for i in range(3):
+                changed = (xp.abs(e_s[i] - e_l[i])
+                           > BAND_CHANGE_STD * xp.sqrt(v_s[i] + v_l[i]))
+                for k in range(4):
+                    long[k][i] = xp.where(changed, short[k][i], long[k][i])
+
+    def _estimate(self, window: int) -> tuple[list[Value], list[Value]]:
+        """Per channel, the least-squares rho of the window and its variance."""
+        xp = self.xp
+        uu, uy, yy, n = self.sums[window]
+        uu = [xp.maximum(v, 1e-12) for v in uu]
+        rho = [-b / a for a, b in zip(uu, uy)]
+        var = [xp.maximum(c - b * b / a, 0.0) / (m * a) for a, b, c, m in zip(uu, uy, yy, n)]
+        return rho, var
+
+    def bounds(self) -> tuple[list[Value], list[Value]] | None:
+        """Per channel, the band (low, high) rho-hat keeps within: open (-inf, inf) where the
+        estimate is not informative; None before the short window has filled."""
+        if self.samples <= self.warm_up:
+            return None
+        xp = self.xp
+        rho, var = self._estimate(0)
+        std = [xp.sqrt(v) for v in var]
+        half = [xp.where(s < self.informative, xp.maximum(self.width, BAND_STD * s), np.inf)
+                for s in std]
+        return [r - w for r, w in zip(rho, half)], [r + w for r, w in zip(rho, half)]
 
 
 class FaultObserver(Component):
@@ -305,6 +418,15 @@ class FaultObserver(Component):
         hz = configs[0].input_filter_hz
         self.in_alpha = 1.0 if hz <= 0 else 1.0 - float(np.exp(-2.0 * np.pi * hz * dt))
         self.y_f = self.u_f = None
+        self.band_check = [getattr(c, "band_check_hz", 0.0) for c in configs]
+        if any(b > 0 for b in self.band_check):
+            for key in ("band_check_hz", "band_window_s"):
+                if any(getattr(c, key) != getattr(configs[0], key) for c in configs):
+                    raise cfg.ConfigError(f"observer.{key}",
+                                          "must be the same for every run of a batch")
+            self.band_args = (configs[0].band_check_hz, configs[0].band_window_s,
+                              per_run(c.band_width for c in configs),
+                              per_run(c.band_informative for c in configs))
         self.confidence_alpha = 1.0 - float(np.exp(-dt / CONFIDENCE_S))
         # the rotors' lag as the observer is told of it (the nominal motor_tau): the torque that
         # acts over a step is the lag's response to the command, not the command itself
@@ -419,6 +541,9 @@ class FaultObserver(Component):
         #: per channel, in [0, 1]: the share of the last CONFIDENCE_S in which rho_hat adapted
         #: (the channel excited past u_min); below 0.5 the estimate is not identifiable
         self.confidence = [zero, zero, zero]
+        #: the high band's check of rho-hat (band_check_hz), None where it is off
+        self.band = (BandCheck(self.xp, self.dt, *self.band_args[:2], *self.band_args[2:], zero)
+                     if any(b > 0 for b in self.band_check) else None)
 
     def _measured(self, y: Vector) -> tuple[tuple[Value, Value, Value], tuple[Value, Value, Value]]:
         """(angles, rates) of the attitude subsystem: body rates on the quadrotor."""
@@ -447,6 +572,7 @@ class FaultObserver(Component):
             u, self.u_acted = ([c + (a - c) * self.lag_mean for c, a in zip(u, acted)],
                                [c + (a - c) * self.lag_decay for c, a in zip(u, acted)])
         angles, rates = self._measured(y)
+        acted_u, measured_rates = u, rates      # before the input filter: the band check's
         if self.in_alpha < 1.0:
             if self.y_f is None:
                 self.y_f, self.u_f = list(angles) + list(rates), list(u)
@@ -486,6 +612,9 @@ class FaultObserver(Component):
             if self.calibrates:     # a drag torque over the nominal inertia, as u is
                 damping = [dmp * g for dmp, g in zip(damping, self.input_gain)]
             theta = [th - dmp * w for th, dmp, w in zip(theta, damping, w_hat)]
+        if self.band is not None:
+            self.band.update(measured_rates, [g * ui for g, ui in zip(self.input_gain, acted_u)]
+                             if self.calibrates else acted_u, theta)
         w_new = [w + dt * ((1.0 - rh) * ui + th + dh + hra * ea + hrr * ew)
                  for w, rh, ui, th, dh, hra, hrr, ea, ew in
                  zip(w_hat, self.rho_hat, u, theta, self.d_hat, self.h_ra, self.h_rr, e_a, e_w)]
@@ -523,7 +652,12 @@ class FaultObserver(Component):
             self.input_gain = [xp.where((ends > 0.0) & (xp.abs(g - 1.0) < GAIN_DEAD_BAND),
                                         1.0 + 0.0 * g, g) for g in self.input_gain]
             step = [(1.0 - healthy) * st for st in step]
-        self.rho_hat = [xp.clip(rh - st, 0.0, self.rho_max) for rh, st in zip(self.rho_hat, step)]
+        rho_hat = [xp.clip(rh - st, 0.0, self.rho_max) for rh, st in zip(self.rho_hat, step)]
+        band = self.band.bounds() if self.band is not None else None
+        if band is not None:        # no step away from the high band's estimate (item 10)
+            rho_hat = [xp.maximum(xp.minimum(new, xp.maximum(old, high)), xp.minimum(old, low))
+                       for new, old, low, high in zip(rho_hat, self.rho_hat, *band)]
+        self.rho_hat = rho_hat
         if self.estimate_disturbance:
             # eq. (10), e_d approximated by the rate innovation; kappahat with a dead zone
             self.kappa_hat = [xp.minimum(k + dt * self.sigma

@@ -22,6 +22,8 @@ What the paper leaves open, and what this code does (docs/method.md has the meas
   adapting there would integrate noise.
 * kappahat adapts only on |e_d| above a dead zone (the noise floor), and is bounded: eq. (10)
   as written grows kappahat without end under measurement noise.
+* where asked (band_check_hz), rhohat may not step away from the loss the input's high band
+  tells (BandCheck): there a compensated disturbance does not move with u, as it does in eq. (9).
 
 On the quadrotor plant the rates are body rates p q r (Euler's equations, Theta = gyroscopic
 terms in p q r) and the angle equation is the exact kinematics eta' = T(eta) w; on the
@@ -542,7 +544,7 @@ class FaultObserver(Component):
         #: (the channel excited past u_min); below 0.5 the estimate is not identifiable
         self.confidence = [zero, zero, zero]
         #: the high band's check of rho-hat (band_check_hz), None where it is off
-        self.band = (BandCheck(self.xp, self.dt, *self.band_args[:2], *self.band_args[2:], zero)
+        self.band = (BandCheck(self.xp, self.dt, *self.band_args, zero)
                      if any(b > 0 for b in self.band_check) else None)
 
     def _measured(self, y: Vector) -> tuple[tuple[Value, Value, Value], tuple[Value, Value, Value]]:

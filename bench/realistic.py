@@ -162,7 +162,8 @@ def band_checked(scenario, hz: float | None):
     docs/method.md; None: as the file says). The other methods' observers are theirs."""
     if hz is None:
         return scenario
-    return scenario.with_overrides(observer={"type": "adaptive", "band_check_hz": hz})
+    return scenario.with_overrides(observer={**(scenario.raw.get("observer") or {}),
+                                             "type": "adaptive", "band_check_hz": hz})
 
 
 def main(which: list[str], plant_model: str | None = None, joint_states: bool = False,

@@ -333,6 +333,10 @@ class BandCheck:
                            > BAND_CHANGE_STD * xp.sqrt(v_s[i] + v_l[i]))
                 for k in range(4):
                     long[k][i] = xp.where(changed, short[k][i], long[k][i])
+                # the estimate of the sums just copied is the short window's
+                e_l[i] = xp.where(changed, e_s[i], e_l[i])
+                v_l[i] = xp.where(changed, v_s[i], v_l[i])
+            self.estimate = (e_l, v_l)
 
     def _estimate(self, window: int) -> tuple[list[Value], list[Value]]:
         """Per channel, the least-squares rho of the window and its variance."""
@@ -349,7 +353,7 @@ class BandCheck:
         if self.samples <= self.warm_up:
             return None
         xp = self.xp
-        rho, var = self._estimate(0)
+        rho, var = self.estimate            # the long window's, as update left it
         std = [xp.sqrt(v) for v in var]
         half = [xp.where(s < self.informative, xp.maximum(self.width, BAND_STD * s), np.inf)
                 for s in std]
@@ -414,21 +418,18 @@ class FaultObserver(Component):
         self.calibration_end = float(np.max(self.calibration_steps))     # of the last run
         self.fafe_alpha = 1.0 - np.exp(-2.0 * np.pi * per_run(c.fafe_filter_hz for c in configs)
                                        * dt)
-        if any(c.input_filter_hz != configs[0].input_filter_hz for c in configs):
-            raise cfg.ConfigError("observer.input_filter_hz",
-                                  "must be the same for every run of a batch")
+        checked = any(getattr(c, "band_check_hz", 0.0) > 0 for c in configs)
+        for key in ("input_filter_hz", *(("band_check_hz", "band_window_s") if checked else ())):
+            if any(getattr(c, key) != getattr(configs[0], key) for c in configs):
+                raise cfg.ConfigError(f"observer.{key}",
+                                      "must be the same for every run of a batch")
         hz = configs[0].input_filter_hz
         self.in_alpha = 1.0 if hz <= 0 else 1.0 - float(np.exp(-2.0 * np.pi * hz * dt))
         self.y_f = self.u_f = None
-        self.band_check = [getattr(c, "band_check_hz", 0.0) for c in configs]
-        if any(b > 0 for b in self.band_check):
-            for key in ("band_check_hz", "band_window_s"):
-                if any(getattr(c, key) != getattr(configs[0], key) for c in configs):
-                    raise cfg.ConfigError(f"observer.{key}",
-                                          "must be the same for every run of a batch")
-            self.band_args = (configs[0].band_check_hz, configs[0].band_window_s,
-                              per_run(c.band_width for c in configs),
-                              per_run(c.band_informative for c in configs))
+        # the high band's check (band_check_hz) as reset builds it, None where it is off
+        self.band_args = ((configs[0].band_check_hz, configs[0].band_window_s,
+                           per_run(c.band_width for c in configs),
+                           per_run(c.band_informative for c in configs)) if checked else None)
         self.confidence_alpha = 1.0 - float(np.exp(-dt / CONFIDENCE_S))
         # the rotors' lag as the observer is told of it (the nominal motor_tau): the torque that
         # acts over a step is the lag's response to the command, not the command itself
@@ -545,7 +546,7 @@ class FaultObserver(Component):
         self.confidence = [zero, zero, zero]
         #: the high band's check of rho-hat (band_check_hz), None where it is off
         self.band = (BandCheck(self.xp, self.dt, *self.band_args, zero)
-                     if any(b > 0 for b in self.band_check) else None)
+                     if self.band_args is not None else None)
 
     def _measured(self, y: Vector) -> tuple[tuple[Value, Value, Value], tuple[Value, Value, Value]]:
         """(angles, rates) of the attitude subsystem: body rates on the quadrotor."""

@@ -6,6 +6,7 @@ time constant, for each method, seeds 1-5, worst case over the seeds.
     .venv/bin/python bench/realistic.py family --joint-states  # the arm's joint state measured
     .venv/bin/python bench/realistic.py sweep --plant rotorpy  # the same on another plant
     .venv/bin/python bench/realistic.py family --band-check 20  # observer.band_check_hz: 20
+    .venv/bin/python bench/realistic.py observer --observer 'band_channels=[roll, pitch]'
 
 Every run flies alone (simulate_many), so a plant that refuses batches (rotorpy) runs as well.
 The observer believes the nominal model, as every run does: on RotorPy with drag it takes the
@@ -21,6 +22,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from aerial_ftc.compare import METHODS, method_scenario
 from aerial_ftc.core.scenario import load_scenario
@@ -113,7 +115,7 @@ def on_plant(scenario, model: str | None):
     return scenario.with_overrides(plant={**(scenario.raw.get("plant") or {}), "model": model})
 
 
-def observer_table(plant_model: str | None, band: float | None = None) -> None:
+def observer_table(plant_model: str | None, band: dict | None = None) -> None:
     """True faults still found: paper_observer.yaml (eq. 32 on roll, eq. 33 on yaw) with drag,
     instant rotors and 20 ms of lag the observer is told of; the worst of seeds 1-5."""
     base = band_checked(load_scenario(SCENARIOS / "paper_observer.yaml"), band)
@@ -157,20 +159,21 @@ def dithered(scenario, dither: tuple[float, float] | None):
     return scenario.with_overrides(reference=reference)
 
 
-def band_checked(scenario, hz: float | None):
-    """``scenario`` with the adaptive observer's high-band check at ``hz`` (observer item 10 of
-    docs/method.md; None: as the file says). The other methods' observers are theirs."""
-    if hz is None:
+def band_checked(scenario, keys: dict | None):
+    """``scenario`` with the adaptive observer's ``keys`` set (e.g. the high-band check of
+    observer item 10 of docs/method.md; None: as the file says). The other methods' observers
+    are theirs."""
+    if not keys:
         return scenario
     return scenario.with_overrides(observer={**(scenario.raw.get("observer") or {}),
-                                             "type": "adaptive", "band_check_hz": hz})
+                                             "type": "adaptive", **keys})
 
 
 def main(which: list[str], plant_model: str | None = None, joint_states: bool = False,
-         dither: tuple[float, float] | None = None, band: float | None = None) -> None:
+         dither: tuple[float, float] | None = None, band: dict | None = None) -> None:
     on = f" (plant: {plant_model})" if plant_model else ""
-    if band is not None:
-        on += f", observer.band_check_hz {band:g}"
+    for key, value in (band or {}).items():
+        on += f", observer.{key} {value}"
     if joint_states:
         on += ", the arm's joint state measured"
     if dither is not None:
@@ -212,7 +215,16 @@ if __name__ == "__main__":
     parser.add_argument("--band-check", type=float, metavar="HZ",
                         help="the adaptive observer's high-band check at HZ "
                         "(observer.band_check_hz, e.g. 20)")
+    parser.add_argument("--observer", action="append", default=[], metavar="KEY=YAML",
+                        help="set a key of the adaptive observer's section, its value read as "
+                        "YAML, e.g. 'band_channels=[roll, pitch]'; may be repeated")
     args = parser.parse_args()
+    observer = {} if args.band_check is None else {"band_check_hz": args.band_check}
+    for item in args.observer:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            parser.error(f"--observer: give KEY=YAML (e.g. band_check_hz=20), got {item!r}")
+        observer[key.strip()] = yaml.safe_load(value)
     if args.methods:
         wanted = [m.strip() for m in args.methods.split(",")]
         CHOSEN.clear()
@@ -230,4 +242,4 @@ if __name__ == "__main__":
             parser.error(f"--yaw-dither: give AMPLITUDE,HZ (e.g. 0.02,2), got {args.yaw_dither!r}")
         dither = (amplitude, hz)
     main(args.tables or ["family", "observer", "sweep"], args.plant, args.joint_states, dither,
-         args.band_check)
+         observer)

@@ -99,6 +99,8 @@ def test_adaptation_is_gated_at_hover():
     ({"H": [[1.0] * 6] * 6}, r"observer\.H: may couple a channel's angle and rate only"),
     ({"u_min": -1.0}, r"observer\.u_min\[0\]: must be >= 0"),
     ({"nu": 3.0, "type": "baseline"}, r"observer\.nu: unknown key"),
+    ({"band_channels": ["roll", "z"]}, r"observer\.band_channels\[1\]: .*roll, pitch, yaw"),
+    ({"band_channels": "roll"}, r"observer\.band_channels: .*list"),
 ])
 def test_bad_observer_parameters_are_refused(section, message):
     with pytest.raises(ConfigError, match=message):
@@ -240,7 +242,7 @@ def band_check_fed(rho, chatter, seconds=3.0, seed=4):
     sliding mode's, answering noise); the noise of the paper on the rates."""
     from aerial_ftc.core.observer import BandCheck
     dt, rng = 0.001, np.random.default_rng(seed)
-    band = BandCheck(SCALAR, dt, 20.0, 0.5, 0.05, 0.08, 0.0)
+    band = BandCheck(SCALAR, dt, 20.0, 0.5, 0.05, (0.08, 0.08, 0.08), 0.0)
     w, sign, lows, highs = np.zeros(3), np.ones(3), [], []
     for k in range(int(seconds / dt)):
         t = k * dt
@@ -270,3 +272,98 @@ def test_without_a_fast_part_of_the_input_the_band_is_open():
     # no switching: nothing in the high band tells rho, so the band does not hold rho-hat
     low, high = band_check_fed(0.15, chatter=0.0)
     assert np.all(np.isinf(low)) and np.all(np.isinf(high))
+
+
+def test_the_band_check_is_the_default_on_a_plant_of_rotor_lifts_only():
+    # the decoupled plant is eq. (5) as printed, its model exact: the paper's reproduction runs
+    # eq. (9) alone there; on a plant of rotor lifts the check holds roll and pitch by default
+    lifts = parse_observer({"type": "adaptive"}, "observer", "quadrotor")
+    assert lifts.band_check_hz == 20.0 and lifts.band_channels == ("roll", "pitch")
+    assert parse_observer({"type": "adaptive"}, "observer", "decoupled").band_check_hz == 0.0
+    told = parse_observer({"type": "adaptive", "band_check_hz": 0.0}, "observer", "quadrotor")
+    assert told.band_check_hz == 0.0
+
+
+def band_fed(rho_of_t, d_of_t, informative=(0.08, 0.08, 0.08), seconds=3.0, seed=4):
+    """band_check_fed's vehicle with the defaults' window (1 s) and width, rho and the extra
+    disturbance functions of time: per step the bounds (None in the warm-up) and the long
+    window's weight (its samples since the last restart, discounted)."""
+    from aerial_ftc.core.observer import BandCheck
+    dt, rng = 0.001, np.random.default_rng(seed)
+    band = BandCheck(SCALAR, dt, 20.0, 1.0, 0.04, informative, 0.0)
+    w, sign, bounds, weight = np.zeros(3), np.ones(3), [], []
+    for k in range(int(seconds / dt)):
+        t, rho = k * dt, rho_of_t(k * dt)
+        d = d_of_t(t) + math.sin(2 * math.pi * t)
+        sign = np.where(rng.random(3) < 0.1, -sign, sign)
+        u = -d / (1.0 - rho) + 3.0 * sign
+        w = w + dt * ((1.0 - rho) * u + d)
+        band.update(list(w + rng.uniform(-0.015, 0.015, 3)), list(u), [0.0] * 3)
+        bounds.append(band.bounds())
+        weight.append(float(band.sums[0][3][0]))
+    return bounds, np.array(weight)
+
+
+def restarts(weight):
+    """The steps where the long window started again (its weight fell by half or more)."""
+    return np.flatnonzero(weight[1:] < 0.5 * weight[:-1]) + 1
+
+
+def centre(bounds, start):
+    """The roll band's centre per step from ``start``, where it is closed."""
+    return np.array([0.5 * (b[0][0] + b[1][0]) for b in bounds[start:] if np.isfinite(b[0][0])])
+
+
+def test_only_the_channels_asked_for_are_checked_and_each_as_if_alone():
+    # the three channels equally excited: a channel not checked has its band open, one checked
+    # has it closed; roll's band does not depend on which others are checked
+    all_three, _ = band_fed(lambda t: 0.15, lambda t: 0.0)
+    roll_pitch, _ = band_fed(lambda t: 0.15, lambda t: 0.0, informative=(0.08, 0.08, 0.0))
+    roll_only, _ = band_fed(lambda t: 0.15, lambda t: 0.0, informative=(0.08, 0.0, 0.0))
+    after = [k for k, b in enumerate(all_three) if b is not None][500:]
+    assert len(after) > 2000
+
+    def closed(bounds, channel):
+        return np.isfinite([(bounds[k][0][channel], bounds[k][1][channel]) for k in after])
+
+    assert np.all(closed(all_three, 2)) and np.all(closed(roll_pitch, 1))
+    assert not np.any(closed(roll_pitch, 2)) and not np.any(closed(roll_only, 1))
+    assert not np.any(closed(roll_only, 2))
+    for k in after:
+        assert roll_only[k][0][0] == roll_pitch[k][0][0] == all_three[k][0][0]
+        assert roll_only[k][1][0] == roll_pitch[k][1][0] == all_three[k][1][0]
+
+
+def test_a_brief_leak_into_the_band_does_not_restart_its_window_and_a_lasting_loss_does(
+        monkeypatch):
+    import aerial_ftc.core.observer as observer
+    # a disturbance's 10 ms burst, answered at once by u, leaks into the high band: the short
+    # window parts from the long one for less than BAND_CONFIRM_S, so the long window keeps its
+    # samples and its estimate, within 0.05 of rho throughout
+    burst = (lambda t: 3.0 if 2.0 < t < 2.01 else 0.0)
+    bounds, weight = band_fed(lambda t: 0.15, burst)
+    assert len(restarts(weight)) == 0 and weight[-1] > 900
+    assert np.abs(centre(bounds, 500) - 0.15).max() < 0.05
+    # where every sample apart counts as a change (the check before BAND_CONFIRM_S), the same
+    # burst restarts the window from the short one's burst-pulled estimate
+    monkeypatch.setattr(observer, "BAND_CONFIRM_S", 0.0)
+    bounds, weight = band_fed(lambda t: 0.15, burst)
+    assert len(restarts(weight)) >= 1 and np.abs(centre(bounds, 500) - 0.15).max() > 0.1
+    monkeypatch.undo()
+    # a step of rho lasts: the window starts again within 0.2 s and follows it, within 0.05
+    # from 0.3 s after the step (the issue asks rho-hat within 0.05 from 0.5 s)
+    bounds, weight = band_fed(lambda t: 0.15 if t < 2.0 else 0.4, lambda t: 0.0)
+    assert 2000 < restarts(weight)[0] < 2200
+    assert np.abs(centre(bounds, 2300) - 0.4).max() < 0.05
+
+
+def test_a_burst_of_high_leverage_samples_pulls_the_band_less_than_its_weight(monkeypatch):
+    # a larger burst lasts past the confirmation and restarts the window: the samples it leaves
+    # in the short window weigh at most BAND_LEVERAGE times the mean, so the band's centre is
+    # pulled off rho by less than half as much as with every sample weighing its hu^2
+    import aerial_ftc.core.observer as observer
+    burst = (lambda t: 10.0 if 2.0 < t < 2.01 else 0.0)
+    bounded = np.abs(centre(band_fed(lambda t: 0.15, burst)[0], 500) - 0.15).max()
+    monkeypatch.setattr(observer, "BAND_LEVERAGE", np.inf)
+    unbounded = np.abs(centre(band_fed(lambda t: 0.15, burst)[0], 500) - 0.15).max()
+    assert bounded < 0.3 and unbounded > 0.5

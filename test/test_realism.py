@@ -279,19 +279,22 @@ def test_the_arm_joint_state_keeps_the_arm_from_reading_as_a_fault():
                       plant={"motor_tau": 0.02, "drag": [0.1] * 3}, nominal={"motor_tau": 0.02})
     blind = simulate(s)
     told = simulate(s.with_overrides(sensor={"joint_states": True}))
-    assert _max_rho_hat(blind, 2.5)[:2].max() > 0.2            # the arm read as a fault
+    eq9_alone = simulate(s.with_overrides(observer={"type": "adaptive", "band_check_hz": 0.0}))
+    assert _max_rho_hat(eq9_alone, 2.5)[:2].max() > 0.2        # the arm read as a fault
     assert _max_rho_hat(told, 2.5)[:2].max() < 0.05           # explained by the arm model
+    # without the joint state the high band's check (the default, item 10) holds it: 0.043
+    assert _max_rho_hat(blind, 2.5)[:2].max() < 0.08
     # before the arm moves the two runs are the same
     before = blind.t < 2.5
     np.testing.assert_array_equal(blind.series["rho_hat"][before], told.series["rho_hat"][before])
 
 
-@pytest.mark.parametrize("lag, bound", [(0.0, 0.1), (0.02, 0.15)])
-def test_without_the_joint_state_the_high_band_keeps_the_arm_from_reading_as_a_fault(lag, bound):
+@pytest.mark.parametrize("lag", [0.0, 0.02])
+def test_without_the_joint_state_the_high_band_keeps_the_arm_from_reading_as_a_fault(lag):
     # the 15 % fault learned at hover, then the arm swings, its joint state not measured: eq. (9)
     # alone reads the compensated arm torque as a loss (0.54 here); kept within the band the
-    # input's fast switching tells (observer.band_check_hz, item 10), rho-hat stays within the
-    # issue's 0.1 with instant rotors; with 20 ms of lag this short run's reaches 0.115
+    # input's fast switching tells (observer.band_check_hz, item 10, the default), rho-hat stays
+    # within the 0.1 (0.064 with instant rotors, 0.058 with 20 ms of lag)
     s = load_scenario(CONTROLLER, duration=8.0, arm={"model": "swinging_link", "start": 6.0,
                                                      "stop": 8.0},
                       faults=[{"channel": c, "profile": "step", "schedule": [[3.0, 0.15]]}
@@ -301,9 +304,9 @@ def test_without_the_joint_state_the_high_band_keeps_the_arm_from_reading_as_a_f
     def arm_error(run):
         during = run.t >= 6.0
         return np.abs(run.series["rho_hat"][during, :2] - run.series["rho"][during, :2]).max()
-    assert arm_error(simulate(s)) > 0.3                      # eq. (9) alone, the default
-    checked = s.with_overrides(observer={"type": "adaptive", "band_check_hz": 20.0})
-    assert arm_error(simulate(checked)) < bound
+    alone = s.with_overrides(observer={"type": "adaptive", "band_check_hz": 0.0})
+    assert arm_error(simulate(alone)) > 0.3                  # eq. (9) alone
+    assert arm_error(simulate(s)) < 0.1                      # with the check, the default
 
 
 def test_the_arm_model_from_the_joint_state_is_the_arm_that_moves_the_vehicle():

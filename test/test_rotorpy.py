@@ -269,7 +269,8 @@ def test_an_observer_told_of_the_rotor_drag_finds_the_roll_fault_under_large_exc
     """paper_observer.yaml's roll loss of 0.5 from 5 s, on RotorPy with its aerodynamics: told
     of the damping at hover, scaled with the rotor speeds (the default), the estimate is within
     0.05 from 0.5 s after the step; taken as constant, the rotors' swing of speed in the large
-    excitation reads as a fault error of about 0.1 (docs/method.md, observer item 9)."""
+    excitation reads as a fault error of about 0.1 (docs/method.md, observer item 9). Eq. (9)
+    alone: the high band's check (item 10) holds even the constant one within 0.045."""
     from aerial_ftc.core.rotorpy_plant import rate_damping
     base = load_scenario(ROOT / "config" / "scenarios" / "paper_observer.yaml")
     plant_section = {"model": "rotorpy", "drag": [0.1, 0.1, 0.1]}
@@ -279,7 +280,7 @@ def test_an_observer_told_of_the_rotor_drag_finds_the_roll_fault_under_large_exc
         run = simulate(base.with_overrides(
             seed=1, duration=7.0, plant=plant_section,
             observer={"type": "adaptive", "rate_damping": damping,
-                      "rate_damping_scaling": scaling}))
+                      "rate_damping_scaling": scaling, "band_check_hz": 0.0}))
         window = (run.t >= 5.5) & (run.t < 7.0)
         errors[scaling] = float(np.abs(run.series["rho_hat"][window, 0]
                                        - run.series["rho"][window, 0]).max())

@@ -77,11 +77,12 @@ OBSERVER_DEFAULTS = {
         "rate_damping": None,           # 1/s per axis, the body rates' damping (None: the
                                         # nominal model's, nominal_rate_damping)
         "rate_damping_scaling": "rotor_speed",  # or constant (docs/method.md, observer item 9)
-        "band_check_hz": 0.0,           # Hz, the high band that checks rho-hat (0: off; 20
-                                        # where asked; docs/method.md observer item 10)
-        "band_window_s": 0.5,           # s, its estimate's window
-        "band_width": 0.05,             # the least half-width of the band rho-hat keeps within
+        "band_check_hz": 20.0,          # Hz, the high band that checks rho-hat (0: off; on a
+                                        # plant of rotor lifts only; docs/method.md item 10)
+        "band_window_s": 1.0,           # s, its estimate's window
+        "band_width": 0.04,             # the least half-width of the band rho-hat keeps within
         "band_informative": 0.08,       # the band applies where its estimate's std is below this
+        "band_channels": ["roll", "pitch"],  # the channels it checks (yaw: item 10)
     },
     "baseline": {
         **{k: _PAPER[k] for k in ("alpha", "P", "Q", "o", "chi", "H")},
@@ -109,8 +110,17 @@ BAND_SVF = 30.0
 BAND_CHANGE_S = 0.05
 #: a change is detected where the short and the long window differ by this many std
 BAND_CHANGE_STD = 2.0
+#: s, how long the two windows must differ for a change: a disturbance's step leaks into the
+#: high band for about the state-variable filter's 33 ms, briefly apart and back; a loss stays
+BAND_CONFIRM_S = 0.02
+#: a sample whose high-passed input, squared, is above this many times the long window's mean
+#: weighs as one at that bound: a disturbance's step, which the controller answers at once, is
+#: a burst of a few high-leverage samples that would otherwise pull the estimate off
+BAND_LEVERAGE = 4.0
 #: the band's half-width in std of its estimate (at least band_width)
 BAND_STD = 1.0
+#: the channels the band can check (AdaptiveObserverConfig.band_channels)
+BAND_CHANNELS = ("roll", "pitch", "yaw")
 
 
 def eq8_residual(h: np.ndarray, p: float, q: float, o: float, chi: float) -> np.ndarray:
@@ -195,11 +205,14 @@ class AdaptiveObserverConfig:
     #: Hz: rho-hat of eq. (9) is kept within a band around the loss of effectiveness the input's
     #: high band (above this frequency) tells, where that is informative: a disturbance, smooth,
     #: has no part there that moves with u, and cannot be read as a fault (0: off;
-    #: :class:`BandCheck`, docs/method.md observer item 10)
+    #: :class:`BandCheck`, docs/method.md observer item 10; parse_observer's default is 20 on a
+    #: plant of rotor lifts, as calibration_s's is 2)
     band_check_hz: float = 0.0
-    band_window_s: float = 0.5      # s, the band estimate's window
-    band_width: float = 0.05        # the band's least half-width
+    band_window_s: float = 1.0      # s, the band estimate's window
+    band_width: float = 0.04        # the band's least half-width
     band_informative: float = 0.08  # the band applies where its estimate's std is below this
+    #: the channels the band checks (the others' rho-hat is eq. (9)'s alone)
+    band_channels: tuple[str, ...] = ("roll", "pitch")
 
 
 ObserverConfig = NoObserverConfig | BaselineObserverConfig | AdaptiveObserverConfig
@@ -209,8 +222,9 @@ def parse_observer(value: Any, path: str, plant_model: str = "quadrotor") -> Obs
     """Validate an ``observer`` section (a mapping with ``type``); defaults filled in.
 
     ``baseline`` has no disturbance estimate and no FAFE term, so their keys are refused there.
-    The healthy start (``calibration_s``) is the adaptive observer's default on a plant of rotor
-    lifts only: the decoupled plant is eq. (5) as printed, its model exact.
+    The healthy start (``calibration_s``) and the high band's check (``band_check_hz``) are the
+    adaptive observer's defaults on a plant of rotor lifts only: the decoupled plant is eq. (5)
+    as printed, its model exact, for the paper's own reproduction.
     """
     v = dict(cfg.mapping(value, path))
     kind = cfg.choice(v.get("type", "none"), cfg.join(path, "type"), ("none", *OBSERVER_KINDS))
@@ -241,10 +255,16 @@ def parse_observer(value: Any, path: str, plant_model: str = "quadrotor") -> Obs
         if v.get("rate_damping") is not None:
             out["rate_damping"] = cfg.axes(v["rate_damping"], cfg.join(path, "rate_damping"),
                                            low=0.0, unit="1/s")
-        out["band_check_hz"] = get("band_check_hz", low=0.0, unit="Hz")
+        band = defaults["band_check_hz"] if takes_lifts(plant_model) else 0.0
+        out["band_check_hz"] = cfg.number(v.get("band_check_hz", band),
+                                          cfg.join(path, "band_check_hz"), low=0.0, unit="Hz")
         out["band_window_s"] = get("band_window_s", low=BAND_CHANGE_S, low_open=True, unit="s")
         out["band_width"] = get("band_width", low=0.0)
         out["band_informative"] = get("band_informative", low=0.0, low_open=True)
+        bpath = cfg.join(path, "band_channels")
+        channels = cfg.sequence(v.get("band_channels", defaults["band_channels"]), bpath)
+        out["band_channels"] = tuple(cfg.choice(c, cfg.join(bpath, i), BAND_CHANNELS)
+                                     for i, c in enumerate(channels))
         out["rate_damping_scaling"] = cfg.choice(
             v.get("rate_damping_scaling", defaults["rate_damping_scaling"]),
             cfg.join(path, "rate_damping_scaling"), DAMPING_SCALINGS)
@@ -279,34 +299,40 @@ class BandCheck:
     high band only the loss moves with u: there the controller's fast switching, the noise it
     answers, is an input the disturbance does not cause. So the regression of eq. (6)'s rate
     equation, w' - u - Theta = -rho u + d, differentiated by a state-variable filter (BAND_SVF)
-    and high-passed, estimates rho without d: over a window ``band_window_s``, restarted from a
-    short one (BAND_CHANGE_S) where the two differ by more than BAND_CHANGE_STD std (a true
-    fault's step). Where that estimate's std is below ``band_informative``, rho-hat may not move
-    away from it by more than max(``band_width``, BAND_STD std); elsewhere (a channel the noise
-    does not excite: yaw at hover) the band is open.
+    and high-passed, estimates rho without d: over a window ``band_window_s``, its samples'
+    leverage bounded (BAND_LEVERAGE), restarted from a short one (BAND_CHANGE_S) where the two
+    have differed by more than BAND_CHANGE_STD std for BAND_CONFIRM_S (a true fault's step).
+    Where that estimate's std is below ``informative`` (per channel; 0: the channel is not
+    checked), rho-hat may not move away from it by more than max(``width``, BAND_STD std);
+    elsewhere (a channel the noise does not excite: yaw at hover) the band is open.
     """
 
     def __init__(self, xp: Backend, dt: float, hz: float, window_s: float, width: Value,
-                 informative: Value, zero: Value) -> None:
-        self.xp, self.width, self.informative = xp, width, informative
+                 informative: Sequence[Value], zero: Value) -> None:
+        self.xp, self.width = xp, width
+        #: the channels some run checks (the others' band is always open)
+        self.channels = [i for i, v in enumerate(informative) if np.any(np.asarray(v) > 0)]
+        self.informative = [informative[i] for i in self.channels]
         self.svf, self.inv_dt = 1.0 - float(np.exp(-BAND_SVF * dt)), 1.0 / dt
         self.high = 1.0 - float(np.exp(-2.0 * np.pi * hz * dt))
         self.decay = (float(np.exp(-dt / window_s)), float(np.exp(-dt / BAND_CHANGE_S)))
         #: samples before the short window means anything
         self.warm_up = round(3.0 * BAND_CHANGE_S / dt)
+        self.confirm = float(max(1, round(BAND_CONFIRM_S / dt)))   # at least a sample
         self.samples = 0
         self.w_f = None
-        z3 = [zero, zero, zero]
-        self.u_f, self.th_f, self.y_low, self.u_low = list(z3), list(z3), list(z3), list(z3)
+        z = [zero for _ in self.channels]
+        self.u_f, self.th_f, self.y_low, self.u_low, self.apart = (list(z) for _ in range(5))
         # per window (long, short): the sums u u, u y, y y and the weight, per channel
-        self.sums = [[list(z3), list(z3), list(z3), list(z3)] for _ in self.decay]
+        self.sums = [[list(z), list(z), list(z), list(z)] for _ in self.decay]
 
     def update(self, rates: Sequence[Value], u: Sequence[Value], theta: Sequence[Value]) -> None:
         """One sample: the measured rates, the input u that acted over the last step and the
-        known part Theta of the rate equation over it."""
-        xp, a, h = self.xp, self.svf, self.high
+        known part Theta of the rate equation over it (each of the three channels)."""
+        xp, a, h, n_ch = self.xp, self.svf, self.high, len(self.channels)
+        rates, u, theta = ([v[i] for i in self.channels] for v in (rates, u, theta))
         if self.w_f is None:
-            self.w_f = list(rates)
+            self.w_f = rates
         # the filter commutes with the step's difference w_k - w_k-1 = dt (u + Theta + d): its
         # output's difference is the filtered rate equation exactly, at every frequency
         w_f = [f + a * (w - f) for f, w in zip(self.w_f, rates)]
@@ -319,18 +345,30 @@ class BandCheck:
         self.u_low = [f + h * (v - f) for f, v in zip(self.u_low, self.u_f)]
         hy = [v - f for v, f in zip(y, self.y_low)]
         hu = [v - f for v, f in zip(self.u_f, self.u_low)]
+        weight = [1.0] * n_ch
+        if self.samples > self.warm_up:     # bounded leverage: hu^2 counts up to its bound
+            luu, _, _, ln = self.sums[0]
+            weight = [xp.minimum(1.0, BAND_LEVERAGE * s / xp.maximum(m, 1.0)
+                                 / xp.maximum(v * v, 1e-12)) for s, m, v in zip(luu, ln, hu)]
         for (uu, uy, yy, n), b in zip(self.sums, self.decay):
-            for i in range(3):
-                uu[i] = b * uu[i] + hu[i] * hu[i]
-                uy[i] = b * uy[i] + hu[i] * hy[i]
-                yy[i] = b * yy[i] + hy[i] * hy[i]
-                n[i] = b * n[i] + 1.0
+            for i in range(n_ch):
+                wu = weight[i] * hu[i]
+                uu[i] = b * uu[i] + wu * hu[i]
+                uy[i] = b * uy[i] + wu * hy[i]
+                yy[i] = b * yy[i] + weight[i] * hy[i] * hy[i]
+                n[i] = b * n[i] + weight[i]
         self.samples += 1
         if self.samples > self.warm_up:         # a step of rho: the long window starts again
             (long, short), (e_l, v_l), (e_s, v_s) = self.sums, self._estimate(0), self._estimate(1)
-            for i in range(3):
-                changed = (xp.abs(e_s[i] - e_l[i])
-                           > BAND_CHANGE_STD * xp.sqrt(v_s[i] + v_l[i]))
+            for i in range(n_ch):
+                apart = (xp.abs(e_s[i] - e_l[i])
+                         > BAND_CHANGE_STD * xp.sqrt(v_s[i] + v_l[i]))
+                # a change is one that lasts (a step of d leaks into the band briefly): the
+                # samples apart, less those not, reach BAND_CONFIRM_S
+                self.apart[i] = xp.where(apart, self.apart[i] + 1.0,
+                                         xp.maximum(self.apart[i] - 1.0, 0.0))
+                changed = self.apart[i] >= self.confirm
+                self.apart[i] = xp.where(changed, 0.0, self.apart[i])
                 for k in range(4):
                     long[k][i] = xp.where(changed, short[k][i], long[k][i])
                 # the estimate of the sums just copied is the short window's
@@ -339,7 +377,7 @@ class BandCheck:
             self.estimate = (e_l, v_l)
 
     def _estimate(self, window: int) -> tuple[list[Value], list[Value]]:
-        """Per channel, the least-squares rho of the window and its variance."""
+        """Per checked channel, the least-squares rho of the window and its variance."""
         xp = self.xp
         uu, uy, yy, n = self.sums[window]
         uu = [xp.maximum(v, 1e-12) for v in uu]
@@ -348,16 +386,19 @@ class BandCheck:
         return rho, var
 
     def bounds(self) -> tuple[list[Value], list[Value]] | None:
-        """Per channel, the band (low, high) rho-hat keeps within: open (-inf, inf) where the
-        estimate is not informative; None before the short window has filled."""
+        """Per channel (all three), the band (low, high) rho-hat keeps within: open (-inf, inf)
+        where the estimate is not informative or the channel not checked; None before the short
+        window has filled."""
         if self.samples <= self.warm_up:
             return None
         xp = self.xp
         rho, var = self.estimate            # the long window's, as update left it
-        std = [xp.sqrt(v) for v in var]
-        half = [xp.where(s < self.informative, xp.maximum(self.width, BAND_STD * s), np.inf)
-                for s in std]
-        return [r - w for r, w in zip(rho, half)], [r + w for r, w in zip(rho, half)]
+        low, high = [-np.inf] * 3, [np.inf] * 3
+        for i, r, v, limit in zip(self.channels, rho, var, self.informative):
+            s = xp.sqrt(v)
+            half = xp.where(s < limit, xp.maximum(self.width, BAND_STD * s), np.inf)
+            low[i], high[i] = r - half, r + half
+        return low, high
 
 
 class FaultObserver(Component):
@@ -429,7 +470,10 @@ class FaultObserver(Component):
         # the high band's check (band_check_hz) as reset builds it, None where it is off
         self.band_args = ((configs[0].band_check_hz, configs[0].band_window_s,
                            per_run(c.band_width for c in configs),
-                           per_run(c.band_informative for c in configs)) if checked else None)
+                           # per channel, 0 where it is not checked: never informative
+                           per_axis(xp, [[c.band_informative * (ch in c.band_channels)
+                                          for ch in BAND_CHANNELS] for c in configs]))
+                          if checked else None)
         self.confidence_alpha = 1.0 - float(np.exp(-dt / CONFIDENCE_S))
         # the rotors' lag as the observer is told of it (the nominal motor_tau): the torque that
         # acts over a step is the lag's response to the command, not the command itself

@@ -340,7 +340,8 @@ def test_a_brief_leak_into_the_band_does_not_restart_its_window_and_a_lasting_lo
     # a disturbance's 10 ms burst, answered at once by u, leaks into the high band: the short
     # window parts from the long one for less than BAND_CONFIRM_S, so the long window keeps its
     # samples and its estimate, within 0.05 of rho throughout
-    burst = (lambda t: 3.0 if 2.0 < t < 2.01 else 0.0)
+    def burst(t):
+        return 3.0 if 2.0 < t < 2.01 else 0.0
     bounds, weight = band_fed(lambda t: 0.15, burst)
     assert len(restarts(weight)) == 0 and weight[-1] > 900
     assert np.abs(centre(bounds, 500) - 0.15).max() < 0.05
@@ -362,7 +363,8 @@ def test_a_burst_of_high_leverage_samples_pulls_the_band_less_than_its_weight(mo
     # in the short window weigh at most BAND_LEVERAGE times the mean, so the band's centre is
     # pulled off rho by less than half as much as with every sample weighing its hu^2
     import aerial_ftc.core.observer as observer
-    burst = (lambda t: 10.0 if 2.0 < t < 2.01 else 0.0)
+    def burst(t):
+        return 10.0 if 2.0 < t < 2.01 else 0.0
     bounded = np.abs(centre(band_fed(lambda t: 0.15, burst)[0], 500) - 0.15).max()
     monkeypatch.setattr(observer, "BAND_LEVERAGE", np.inf)
     unbounded = np.abs(centre(band_fed(lambda t: 0.15, burst)[0], 500) - 0.15).max()

@@ -5,7 +5,7 @@ time constant, for each method, seeds 1-5, worst case over the seeds.
     .venv/bin/python bench/realistic.py [family] [observer] [sweep]   # docs/method.md's tables
     .venv/bin/python bench/realistic.py family --joint-states  # the arm's joint state measured
     .venv/bin/python bench/realistic.py sweep --plant rotorpy  # the same on another plant
-    .venv/bin/python bench/realistic.py family --band-check 20  # observer.band_check_hz: 20
+    .venv/bin/python bench/realistic.py family --band-check 0  # the high band's check off
     .venv/bin/python bench/realistic.py observer --observer 'band_channels=[roll, pitch]'
 
 Every run flies alone (simulate_many), so a plant that refuses batches (rotorpy) runs as well.
@@ -214,7 +214,7 @@ if __name__ == "__main__":
                         "e.g. 'ANFTSM-FTC + adaptive observer (proposed),cascaded PID'")
     parser.add_argument("--band-check", type=float, metavar="HZ",
                         help="the adaptive observer's high-band check at HZ "
-                        "(observer.band_check_hz, e.g. 20)")
+                        "(observer.band_check_hz; 0: off, 20: the default on rotor lifts)")
     parser.add_argument("--observer", action="append", default=[], metavar="KEY=YAML",
                         help="set a key of the adaptive observer's section, its value read as "
                         "YAML, e.g. 'band_channels=[roll, pitch]'; may be repeated")

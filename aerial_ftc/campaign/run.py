@@ -19,6 +19,7 @@ import os
 import shutil
 import signal
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -187,8 +188,8 @@ def _execute(client: Any, cases: list[Case], tasks: list[list[int]],
                               pure=False, priority=len(todo) - rank)] = i
     failed: list[str] = []
     pending = set(futures)
-    try:
-        while pending:
+    with _CtrlC() as ctrl_c:
+        while pending and not ctrl_c.pressed:
             try:
                 finished, pending = wait(pending, timeout=0.5, return_when="FIRST_COMPLETED")
             except TimeoutError:             # none finished in this half second
@@ -208,14 +209,36 @@ def _execute(client: Any, cases: list[Case], tasks: list[list[int]],
                 bar.finished(len(rows))
                 bar.show(_running(tasks, fractions), logged=True)
             bar.show(_running(tasks, fractions))
-    except KeyboardInterrupt:
-        # the second Ctrl-C abandons the clean-up (every finished task is already written)
-        signal.signal(signal.SIGINT, signal.SIG_DFL)
-        client.cancel(list(pending), force=True)
-        bar.close()
-        return failed, True
+        if ctrl_c.pressed:
+            client.cancel(list(pending), force=True)
     bar.close()
-    return failed, False
+    return failed, ctrl_c.pressed
+
+
+class _CtrlC:
+    """Ctrl-C while the campaign's tasks run, as a flag the loop reads between its waits (at
+    most half a second): a KeyboardInterrupt raised inside Dask's ``sync`` before its coroutine
+    has started makes the cancel it schedules fail with a NameError, logged with a traceback
+    (distributed 2026.11.0, ``utils.sync``; seen on a loaded machine). A second Ctrl-C abandons
+    the clean-up at once (every finished task is already written). Off the main thread, where
+    no signal handler can be set, Ctrl-C is not this loop's."""
+
+    def __init__(self) -> None:
+        self.pressed = False
+        self.previous: Any = None
+
+    def _press(self, signum: int, frame: Any) -> None:
+        self.pressed = True
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+    def __enter__(self) -> _CtrlC:
+        if threading.current_thread() is threading.main_thread():
+            self.previous = signal.signal(signal.SIGINT, self._press)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        if self.previous is not None and not self.pressed:
+            signal.signal(signal.SIGINT, self.previous)
 
 
 def _running(tasks: list[list[int]], fractions: dict[int, float]) -> float:
@@ -317,11 +340,23 @@ def _connect(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
 def _close(client: Any, cluster: Any) -> None:
     logging.getLogger("distributed").setLevel(logging.CRITICAL)
     try:
+        if cluster is not None:
+            # the campaign's own workers and nannies: what they would say of the teardown (a
+            # heartbeat that finds the scheduler closed first, a traceback on a loaded machine
+            # after Ctrl-C) is not the campaign's to report. A scheduler given by the user keeps
+            # its workers' logging as it is.
+            for nanny in (False, True):
+                client.run(_quiet_distributed, nanny=nanny, on_error="ignore")
         client.close()
         if cluster is not None:
             cluster.close()
     except Exception:      # a cluster already gone: nothing of the campaign's is lost
         pass
+
+
+def _quiet_distributed() -> None:
+    """In a worker or nanny process: Dask's logs to critical only."""
+    logging.getLogger("distributed").setLevel(logging.CRITICAL)
 
 
 class Progress:

@@ -211,6 +211,9 @@ def _execute(client: Any, cases: list[Case], tasks: list[list[int]],
             bar.show(_running(tasks, fractions))
         if ctrl_c.pressed:
             client.cancel(list(pending), force=True)
+    # the tasks still running report their progress to the scheduler until they end: it must
+    # stop forwarding them before the client goes (or it logs each event it cannot send)
+    client.unsubscribe_topic(PROGRESS_TOPIC)
     bar.close()
     return failed, ctrl_c.pressed
 
@@ -338,7 +341,11 @@ def _connect(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
 
 
 def _close(client: Any, cluster: Any) -> None:
-    logging.getLogger("distributed").setLevel(logging.CRITICAL)
+    # a teardown's messages, critical ones included (the scheduler's, of a comm closed under
+    # it), are not the campaign's to report; Dask's logging comes back as it was after it
+    logs = logging.getLogger("distributed")
+    level = logs.level
+    logs.setLevel(logging.CRITICAL + 1)
     try:
         if cluster is not None:
             # the campaign's own workers and nannies: what they would say of the teardown (a
@@ -352,11 +359,13 @@ def _close(client: Any, cluster: Any) -> None:
             cluster.close()
     except Exception:      # a cluster already gone: nothing of the campaign's is lost
         pass
+    finally:
+        logs.setLevel(level)
 
 
 def _quiet_distributed() -> None:
-    """In a worker or nanny process: Dask's logs to critical only."""
-    logging.getLogger("distributed").setLevel(logging.CRITICAL)
+    """In a worker or nanny process about to be closed: none of Dask's logs."""
+    logging.getLogger("distributed").setLevel(logging.CRITICAL + 1)
 
 
 class Progress:

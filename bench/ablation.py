@@ -91,7 +91,10 @@ def rotor_loss(loss: float, onset: float = 7.0) -> dict:
 #: (label, scenario file, controller, nominal, observer and sensor changes[, other overrides])
 REALISTIC_CASES = [
     ("default (observer told of the lag, bounded 1/(1 - rho_hat), keep-thrust allocation, "
-     "reference filter, z bias estimate, 2 s calibration)", "realistic_motor40", {}, {}, {}, {}),
+     "reference filter, z bias estimate, 2 s calibration, the high band's check)",
+     "realistic_motor40", {}, {}, {}, {}),
+    ("no high band's check (observer band_check_hz 0: eq. 9 alone)", "realistic_motor40", {}, {},
+     {"band_check_hz": 0.0}, {}),
     ("observer not told of the motor lag (nominal motor_tau = 0)", "realistic_motor40", {},
      {"motor_tau": 0.0}, {}, {}),
     ("1/(1 - rho_hat) up to 100 (fault_gain_max 100: the projection's 10 binds)",
@@ -115,9 +118,11 @@ REALISTIC_CASES = [
      {"calibration_s": 0.0}, {}),
     ("heavy: the arm's joint state measured", "realistic_heavy", {}, {}, {},
      {"joint_states": True}),
+    ("heavy: no high band's check", "realistic_heavy", {}, {}, {"band_check_hz": 0.0}, {}),
     ("light vehicle (mass -15 %, inertia -25 %): default", "realistic_light", {}, {}, {}, {}),
     ("light: no calibration (calibration_s 0)", "realistic_light", {}, {},
      {"calibration_s": 0.0}, {}),
+    ("light: no high band's check", "realistic_light", {}, {}, {"band_check_hz": 0.0}, {}),
     ("rotor 1 loses 0.5 of its lift at 7 s: default", "paper_controller", {}, {}, {}, {},
      {"faults": [rotor_loss(0.5)]}),
     ("rotor 1 at 0.5: no attitude bias estimate (attitude bias_gain 0)", "paper_controller",

@@ -234,17 +234,18 @@ def parse_observer(value: Any, path: str, plant_model: str = "quadrotor") -> Obs
     defaults = OBSERVER_DEFAULTS[kind]
     v = cfg.mapping(v, path, ("type", *defaults))
 
-    def get(key: str, **limits: Any) -> float:
-        return cfg.number(v.get(key, defaults[key]), cfg.join(path, key), **limits)
+    def get(key: str, lifts_only: bool = False, **limits: Any) -> float:
+        """``key``'s value; with ``lifts_only`` its default holds on a plant of rotor lifts
+        only (0, off, on the decoupled plant)."""
+        default = defaults[key] if takes_lifts(plant_model) or not lifts_only else 0.0
+        return cfg.number(v.get(key, default), cfg.join(path, key), **limits)
 
     out: dict[str, Any] = {key: get(key, low=0.0, low_open=True)
                            for key in ("alpha", "P", "Q", "o", "chi")}
     out["rho_max"] = get("rho_max", low=0.0, high=1.0, high_open=True)
     out["normalization"] = get("normalization", low=0.0, unit="rad/s^2")
     out["input_filter_hz"] = get("input_filter_hz", low=0.0, unit="Hz")
-    calibration = defaults["calibration_s"] if takes_lifts(plant_model) else 0.0
-    out["calibration_s"] = cfg.number(v.get("calibration_s", calibration),
-                                      cfg.join(path, "calibration_s"), low=0.0, unit="s")
+    out["calibration_s"] = get("calibration_s", lifts_only=True, low=0.0, unit="s")
     out["u_min"] = cfg.axes(v.get("u_min", defaults["u_min"]), cfg.join(path, "u_min"), low=0.0,
                             unit="rad/s^2")
     if kind == "adaptive":
@@ -255,9 +256,7 @@ def parse_observer(value: Any, path: str, plant_model: str = "quadrotor") -> Obs
         if v.get("rate_damping") is not None:
             out["rate_damping"] = cfg.axes(v["rate_damping"], cfg.join(path, "rate_damping"),
                                            low=0.0, unit="1/s")
-        band = defaults["band_check_hz"] if takes_lifts(plant_model) else 0.0
-        out["band_check_hz"] = cfg.number(v.get("band_check_hz", band),
-                                          cfg.join(path, "band_check_hz"), low=0.0, unit="Hz")
+        out["band_check_hz"] = get("band_check_hz", lifts_only=True, low=0.0, unit="Hz")
         out["band_window_s"] = get("band_window_s", low=BAND_CHANGE_S, low_open=True, unit="s")
         out["band_width"] = get("band_width", low=0.0)
         out["band_informative"] = get("band_informative", low=0.0, low_open=True)

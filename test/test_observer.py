@@ -369,3 +369,24 @@ def test_a_burst_of_high_leverage_samples_pulls_the_band_less_than_its_weight(mo
     monkeypatch.setattr(observer, "BAND_LEVERAGE", np.inf)
     unbounded = np.abs(centre(band_fed(lambda t: 0.15, burst)[0], 500) - 0.15).max()
     assert bounded < 0.3 and unbounded > 0.5
+
+
+def test_where_the_band_holds_rho_hat_back_d_hat_does_not_take_the_loss_up():
+    # paper_observer.yaml's roll steps, seed 9 (the worst of seeds 1-12 before): at the 10 s step
+    # the band keeps rho-hat near the old loss until the change is confirmed; had eq. (10) taken
+    # the innovation up as d meanwhile, rho-hat would overshoot once let go and be 0.054 off
+    # 0.5 s after the step. Holding d-hat's step where the band held rho-hat's keeps it within
+    # the 0.05
+    from pathlib import Path
+
+    from aerial_ftc.core.metrics import estimation_after_steps
+    from aerial_ftc.core.scenario import load_scenario
+    from aerial_ftc.core.simulate import simulate
+    root = Path(__file__).resolve().parents[1]
+    s = load_scenario(root / "config" / "scenarios" / "paper_observer.yaml", seed=9,
+                      duration=15.0)
+    assert s.observer.band_check_hz > 0            # the default on the plant of rotor lifts
+    r = simulate(s)
+    est = estimation_after_steps(s.dt, r.series["rho"], r.series["rho_hat"], rmse_from_s=6.0)
+    assert est["roll"]["step_times_s"] == pytest.approx([5.0, 10.0])
+    assert est["roll"]["worst_after_settle"] <= 0.05

@@ -700,9 +700,15 @@ class FaultObserver(Component):
             step = [(1.0 - healthy) * st for st in step]
         rho_hat = [xp.clip(rh - st, 0.0, self.rho_max) for rh, st in zip(self.rho_hat, step)]
         band = self.band.bounds() if self.band is not None else None
+        free = None             # 1 where the band left rho-hat as eq. (9) has it
         if band is not None:        # no step away from the high band's estimate (item 10)
-            rho_hat = [xp.maximum(xp.minimum(new, xp.maximum(old, high)), xp.minimum(old, low))
-                       for new, old, low, high in zip(rho_hat, self.rho_hat, *band)]
+            kept = [xp.maximum(xp.minimum(new, xp.maximum(old, high)), xp.minimum(old, low))
+                    for new, old, low, high in zip(rho_hat, self.rho_hat, *band)]
+            # where the band held rho-hat back, the innovation is a loss eq. (9) is not let
+            # follow: eq. (10) must not take it up as d either (it would swing back once the band
+            # lets rho-hat go)
+            free = [xp.where(k == new, 1.0, 0.0) for k, new in zip(kept, rho_hat)]
+            rho_hat = kept
         self.rho_hat = rho_hat
         if self.estimate_disturbance:
             # eq. (10), e_d approximated by the rate innovation; kappahat with a dead zone
@@ -710,8 +716,11 @@ class FaultObserver(Component):
                                          * xp.maximum(xp.abs(ed) - self.kappa_dead_zone, 0.0),
                                          self.kappa_max)
                               for k, ed in zip(self.kappa_hat, e_w)]
-            self.d_hat = [dh + dt * (k + self.nu) * ed / (xp.abs(ed) + self.delta)
-                          for dh, k, ed in zip(self.d_hat, self.kappa_hat, e_w)]
+            step_d = [dt * (k + self.nu) * ed / (xp.abs(ed) + self.delta)
+                      for k, ed in zip(self.kappa_hat, e_w)]
+            if free is not None:
+                step_d = [sd * f for sd, f in zip(step_d, free)]
+            self.d_hat = [dh + sd for dh, sd in zip(self.d_hat, step_d)]
         return self.rho_hat, self.d_hat
 
 

@@ -39,6 +39,9 @@ OBSERVER_CASES = [
     ("no input filter", {"input_filter_hz": 0.0}),
     ("no gate (u_min = 0)", {"u_min": 0.0}),
     ("kappa-hat without dead zone", {"kappa_dead_zone": 0.0}),
+    ("no high band's check (band_check_hz 0: eq. 9 alone)", {"band_check_hz": 0.0}),
+    ("d-hat not held where the band holds rho-hat (band_holds_d_hat false)",
+     {"band_holds_d_hat": False}),
 ]
 
 
@@ -95,6 +98,8 @@ REALISTIC_CASES = [
      "realistic_motor40", {}, {}, {}, {}),
     ("no high band's check (observer band_check_hz 0: eq. 9 alone)", "realistic_motor40", {}, {},
      {"band_check_hz": 0.0}, {}),
+    ("d-hat not held where the band holds rho-hat (band_holds_d_hat false)", "realistic_motor40",
+     {}, {}, {"band_holds_d_hat": False}, {}),
     ("observer not told of the motor lag (nominal motor_tau = 0)", "realistic_motor40", {},
      {"motor_tau": 0.0}, {}, {}),
     ("1/(1 - rho_hat) up to 100 (fault_gain_max 100: the projection's 10 binds)",

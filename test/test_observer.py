@@ -390,3 +390,19 @@ def test_where_the_band_holds_rho_hat_back_d_hat_does_not_take_the_loss_up():
     est = estimation_after_steps(s.dt, r.series["rho"], r.series["rho_hat"], rmse_from_s=6.0)
     assert est["roll"]["step_times_s"] == pytest.approx([5.0, 10.0])
     assert est["roll"]["worst_after_settle"] <= 0.05
+
+
+def test_band_holds_d_hat_is_a_boolean_and_false_lets_d_hat_take_the_loss_up():
+    with pytest.raises(ConfigError, match=r"observer\.band_holds_d_hat: must be true or false"):
+        parse_observer({"type": "adaptive", "band_holds_d_hat": 1}, "observer")
+    from pathlib import Path
+
+    from aerial_ftc.core.metrics import estimation_after_steps
+    from aerial_ftc.core.scenario import load_scenario
+    from aerial_ftc.core.simulate import simulate
+    root = Path(__file__).resolve().parents[1]
+    s = load_scenario(root / "config" / "scenarios" / "paper_observer.yaml", seed=9,
+                      duration=15.0, observer={"type": "adaptive", "band_holds_d_hat": False})
+    r = simulate(s)
+    est = estimation_after_steps(s.dt, r.series["rho"], r.series["rho_hat"], rmse_from_s=6.0)
+    assert est["roll"]["worst_after_settle"] > 0.05        # the earlier behaviour, 0.054

@@ -83,6 +83,7 @@ OBSERVER_DEFAULTS = {
         "band_width": 0.04,             # the least half-width of the band rho-hat keeps within
         "band_informative": 0.08,       # the band applies where its estimate's std is below this
         "band_channels": ["roll", "pitch"],  # the channels it checks (yaw: item 10)
+        "band_holds_d_hat": True,       # no step of d-hat (eq. 10) where the band held rho-hat
     },
     "baseline": {
         **{k: _PAPER[k] for k in ("alpha", "P", "Q", "o", "chi", "H")},
@@ -213,6 +214,10 @@ class AdaptiveObserverConfig:
     band_informative: float = 0.08  # the band applies where its estimate's std is below this
     #: the channels the band checks (the others' rho-hat is eq. (9)'s alone)
     band_channels: tuple[str, ...] = ("roll", "pitch")
+    #: where the band held rho-hat back from eq. (9)'s step, eq. (10)'s step of d-hat is held too:
+    #: the innovation there is the loss rho-hat was not let follow (a true step, until the band
+    #: confirms it), which d-hat would otherwise take up and give back once rho-hat is let go
+    band_holds_d_hat: bool = True
 
 
 ObserverConfig = NoObserverConfig | BaselineObserverConfig | AdaptiveObserverConfig
@@ -264,6 +269,9 @@ def parse_observer(value: Any, path: str, plant_model: str = "quadrotor") -> Obs
         channels = cfg.sequence(v.get("band_channels", defaults["band_channels"]), bpath)
         out["band_channels"] = tuple(cfg.choice(c, cfg.join(bpath, i), BAND_CHANNELS)
                                      for i, c in enumerate(channels))
+        out["band_holds_d_hat"] = cfg.boolean(
+            v.get("band_holds_d_hat", defaults["band_holds_d_hat"]),
+            cfg.join(path, "band_holds_d_hat"))
         out["rate_damping_scaling"] = cfg.choice(
             v.get("rate_damping_scaling", defaults["rate_damping_scaling"]),
             cfg.join(path, "rate_damping_scaling"), DAMPING_SCALINGS)
@@ -473,6 +481,9 @@ class FaultObserver(Component):
                            per_axis(xp, [[c.band_informative * (ch in c.band_channels)
                                           for ch in BAND_CHANNELS] for c in configs]))
                           if checked else None)
+        # 1 where the band's hold of rho-hat holds d-hat too (band_holds_d_hat), per run
+        self.d_held = (per_run(float(c.band_holds_d_hat) for c in configs)
+                       if checked else None)
         self.confidence_alpha = 1.0 - float(np.exp(-dt / CONFIDENCE_S))
         # the rotors' lag as the observer is told of it (the nominal motor_tau): the torque that
         # acts over a step is the lag's response to the command, not the command itself
@@ -718,8 +729,8 @@ class FaultObserver(Component):
                               for k, ed in zip(self.kappa_hat, e_w)]
             step_d = [dt * (k + self.nu) * ed / (xp.abs(ed) + self.delta)
                       for k, ed in zip(self.kappa_hat, e_w)]
-            if free is not None:
-                step_d = [sd * f for sd, f in zip(step_d, free)]
+            if free is not None:        # held where the band held rho-hat (band_holds_d_hat)
+                step_d = [sd * (1.0 - self.d_held * (1.0 - f)) for sd, f in zip(step_d, free)]
             self.d_hat = [dh + sd for dh, sd in zip(self.d_hat, step_d)]
         return self.rho_hat, self.d_hat
 

@@ -18,6 +18,9 @@ def _golden_module():
 
 
 @pytest.mark.slow
+# the one test whose work is minutes of simulation: about 100 s on an idle 2-core machine and
+# past the suite's 300 s guard (pytest.ini) where other work had both cores three times over
+@pytest.mark.timeout(1200)
 def test_every_shipped_scenario_is_bit_identical_to_the_recorded_numbers():
     golden = _golden_module()
     recorded = json.loads(golden.GOLDEN.read_text())

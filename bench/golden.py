@@ -50,6 +50,20 @@ EXTRA = {
 #: is held, in 0.66-0.70 of the time every method over all 30 s takes (57.8 / 57.6 s against
 #: 82.7 / 87.9 s, alternated in one run on two cores, 2026-12-15; docs/performance.md)
 REALISTIC_S = 10.0
+#: s: the paper's scenarios run every method through their last event (a fault's step, the
+#: arm's stop) and this much after it, as shipped the whole scenario
+AFTER_LAST_EVENT_S = 1.0
+
+
+def _last_event(raw: dict) -> float:
+    """The time of a scenario's last fault step, fault start or stop and arm stop (s)."""
+    times = [0.0]
+    for fault in raw.get("faults") or []:
+        times += [t for t, _ in fault.get("schedule", [])]
+        times += [fault[k] for k in ("start", "stop") if k in fault]
+    if raw.get("arm"):
+        times.append(raw["arm"].get("stop", 0.0))
+    return float(max(times))
 
 
 def _scenarios() -> dict:
@@ -57,13 +71,16 @@ def _scenarios() -> dict:
     cases = {}
     for path in shipped:
         base = load_scenario(path)
-        short = base.with_overrides(duration=min(base.duration, REALISTIC_S)) \
-            if path.stem.startswith("realistic_") else base
+        short = min(base.duration, REALISTIC_S if path.stem.startswith("realistic_")
+                    else _last_event(base.raw) + AFTER_LAST_EVENT_S)
+        short = base.with_overrides(duration=short)
         for controller, observer in METHODS:
             s = short.with_overrides(controller={"type": controller}, observer={"type": observer})
             cases[f"{path.stem}/{controller}+{observer}"] = s
         cases[f"{path.stem}/as-shipped/seed2"] = base.with_overrides(seed=2)
     controller = load_scenario(config_dir() / "scenarios" / "paper_controller.yaml")
+    controller = controller.with_overrides(
+        duration=min(controller.duration, _last_event(controller.raw) + AFTER_LAST_EVENT_S))
     for kind in ("anftsm", "smc", "pid"):
         cases[f"paper_controller/decoupled/{kind}"] = controller.with_overrides(
             plant={"model": "decoupled"}, controller={"type": kind}, observer={"type": "none"})

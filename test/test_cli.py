@@ -74,8 +74,11 @@ def test_diverged_run_still_writes_metrics(tmp_path):
 
 @pytest.mark.slow
 def test_bench_prints_its_numbers(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "aerial_ftc", "bench", "--runs", "4",
-                          "--duration", "0.2", "--json", str(tmp_path / "b.json")],
+    # its single runs fly the scenario's duration: 3 s of the paper's here, not its 30 s
+    short = tmp_path / "short.yaml"
+    short.write_text(yaml.safe_dump({**yaml.safe_load(CONTROLLER.read_text()), "duration": 3.0}))
+    out = subprocess.run([sys.executable, "-m", "aerial_ftc", "bench", "--scenario", str(short),
+                          "--runs", "4", "--duration", "0.2", "--json", str(tmp_path / "b.json")],
                          capture_output=True, text=True, cwd=ROOT)
     assert out.returncode == 0, out.stderr
     assert ("steps/s" in out.stdout and "scenario-steps/s" in out.stdout
@@ -83,6 +86,6 @@ def test_bench_prints_its_numbers(tmp_path):
     numbers = json.loads((tmp_path / "b.json").read_text())
     assert len(numbers["single"]) == 2 and len(numbers["batch"]) == 2
     for case in numbers["single"].values():
-        assert case["steps"] == 30000 and case["steps_per_s"] > 0 and case["status"] == "ok"
+        assert case["steps"] == 3000 and case["steps_per_s"] > 0 and case["status"] == "ok"
     for case in numbers["batch"].values():
         assert case["runs"] == 4 and case["steps_per_run"] == 200 and case["diverged"] == 0

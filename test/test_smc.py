@@ -88,7 +88,9 @@ def test_decoupled_plant_with_table_2_gains_reproduces_the_measured_facts():
 
 @pytest.mark.slow
 def test_adaptive_gain_stays_bounded_under_noise_for_60s():
-    s = load_scenario(CONTROLLER, duration=60.0, faults=[], arm=None, controller={"type": "anftsm"})
+    # the controller alone (no observer: with no fault its rho-hat is about 0 and costs half a step)
+    s = load_scenario(CONTROLLER, duration=60.0, faults=[], arm=None, controller={"type": "anftsm"},
+                      observer={"type": "none"})
     r = simulate(s)
     d = r.series["adaptive_gain"]
     limits = np.array(s.controller.position.D_max + s.controller.attitude.D_max)

@@ -371,38 +371,35 @@ def test_a_burst_of_high_leverage_samples_pulls_the_band_less_than_its_weight(mo
     assert bounded < 0.3 and unbounded > 0.5
 
 
-def test_where_the_band_holds_rho_hat_back_d_hat_does_not_take_the_loss_up():
-    # paper_observer.yaml's roll steps, seed 9 (the worst of seeds 1-12 before): at the 10 s step
-    # the band keeps rho-hat near the old loss until the change is confirmed; had eq. (10) taken
-    # the innovation up as d meanwhile, rho-hat would overshoot once let go and be 0.054 off
-    # 0.5 s after the step. Holding d-hat's step where the band held rho-hat's keeps it within
-    # the issue's 0.05
+
+def paper_observer_roll(observer=None, seed=9, duration=15.0):
+    """paper_observer.yaml's roll steps (5 s, 10 s), the observer as shipped but for
+    ``observer``'s keys: (the scenario, the worst |rho_hat - rho| from 0.5 s after each step)."""
     from pathlib import Path
 
     from aerial_ftc.core.metrics import estimation_after_steps
     from aerial_ftc.core.scenario import load_scenario
     from aerial_ftc.core.simulate import simulate
-    root = Path(__file__).resolve().parents[1]
-    s = load_scenario(root / "config" / "scenarios" / "paper_observer.yaml", seed=9,
-                      duration=15.0)
-    assert s.observer.band_check_hz > 0            # the default on the plant of rotor lifts
+    path = Path(__file__).resolve().parents[1] / "config" / "scenarios" / "paper_observer.yaml"
+    s = load_scenario(path, seed=seed, duration=duration,
+                      **({"observer": {"type": "adaptive", **observer}} if observer else {}))
     r = simulate(s)
     est = estimation_after_steps(s.dt, r.series["rho"], r.series["rho_hat"], rmse_from_s=6.0)
     assert est["roll"]["step_times_s"] == pytest.approx([5.0, 10.0])
-    assert est["roll"]["worst_after_settle"] <= 0.05
+    return s, est["roll"]["worst_after_settle"]
+
+
+def test_where_the_band_holds_rho_hat_back_d_hat_does_not_take_the_loss_up():
+    # seed 9 (the worst of seeds 1-12 before): at the 10 s step the band keeps rho-hat near the
+    # old loss until the change is confirmed; had eq. (10) taken the innovation up as d
+    # meanwhile, rho-hat would overshoot once let go and be 0.054 off 0.5 s after the step.
+    # Holding d-hat's step where the band held rho-hat's keeps it within the issue's 0.05
+    s, worst = paper_observer_roll()
+    assert s.observer.band_check_hz > 0 and s.observer.band_holds_d_hat   # the defaults
+    assert worst <= 0.05
 
 
 def test_band_holds_d_hat_is_a_boolean_and_false_lets_d_hat_take_the_loss_up():
     with pytest.raises(ConfigError, match=r"observer\.band_holds_d_hat: must be true or false"):
         parse_observer({"type": "adaptive", "band_holds_d_hat": 1}, "observer")
-    from pathlib import Path
-
-    from aerial_ftc.core.metrics import estimation_after_steps
-    from aerial_ftc.core.scenario import load_scenario
-    from aerial_ftc.core.simulate import simulate
-    root = Path(__file__).resolve().parents[1]
-    s = load_scenario(root / "config" / "scenarios" / "paper_observer.yaml", seed=9,
-                      duration=15.0, observer={"type": "adaptive", "band_holds_d_hat": False})
-    r = simulate(s)
-    est = estimation_after_steps(s.dt, r.series["rho"], r.series["rho_hat"], rmse_from_s=6.0)
-    assert est["roll"]["worst_after_settle"] > 0.05        # the earlier behaviour, 0.054
+    assert paper_observer_roll({"band_holds_d_hat": False})[1] > 0.05     # as before, 0.054

@@ -259,7 +259,9 @@ def test_fly_runs_bridge_observer_and_controller_and_commands_the_motors(bench, 
     from aerial_ftc.report import read_run
     run = read_run(bag)
     assert run.status is Status.FAILSAFE and "state stale" in run.metrics["status_reason"]
-    assert (run.metrics["backend"] == "flight"
-            and 0.9 <= run.metrics["steps"] * run.scenario.dt <= 1.1)
-    # best effort: a pose may drop (more of them on a busy machine)
-    assert 60 <= run.metrics["messages"]["measured"] <= 120
+    # best effort: a pose may drop (more of them on a busy machine), and the flight spans the
+    # poses it measured: the 1 s of stamps sent, less those dropped at its ends (0.79 s once, on a
+    # fresh clone's suite beside other work on both cores)
+    measured = run.metrics["messages"]["measured"]
+    assert run.metrics["backend"] == "flight" and 60 <= measured <= 120
+    assert (measured - 1) / 120 - 0.02 <= run.metrics["steps"] * run.scenario.dt <= 1.1

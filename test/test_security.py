@@ -215,8 +215,33 @@ def test_a_second_publisher_on_state_is_reported_and_in_flight_fails_safe(bench,
                             timeout=10.0)
     bench.probe.destroy_publisher(intruder)
     assert bench.spin_until(lambda: reader.get_publisher_count() == 1, timeout=20.0)
+    # the first state after it left may be one it left in the reader (its history holds one):
+    # in flight it is not trusted; the next one is
     lifts = bench.answer(pub, convert.odometry(convert.stamp(0.002), hover), "rotor_lifts")
+    assert (sum(lifts.effort) == pytest.approx(sum(node.failsafe_lifts))) is in_flight
+    lifts = bench.answer(pub, convert.odometry(convert.stamp(0.003), hover), "rotor_lifts")
     assert list(lifts.effort) != pytest.approx(node.failsafe_lifts)
+    assert not node.failsafe
+
+
+def test_a_state_a_second_publisher_left_behind_is_not_trusted_in_flight(bench):
+    """An intruder that leaves as soon as it has sent: its last state can still be in the
+    reader (whose history holds one) when the count is back at one. The found attack: its
+    offset state flown after it left, and the vehicle diverged 0.5 s later. The counts as each
+    state arrives are given here, so the order is exact: one, two, one (the intruder gone, its
+    state maybe still there: held back, as many as the reader's history keeps), one."""
+    node = _controller(bench, state_timeout_s=0.0, single_source_failsafe=True)
+    reader = node.inputs["state"]
+    assert reader.qos_profile.depth == 1
+    counts = iter([1, 2, 1, 1])
+    reader.get_publisher_count = lambda: next(counts)
+    pose, twist = (0.0, 0.0, 0.5, 0.0, 0.0, 0.0, 1.0), (0.0,) * 6
+    failsafe = []
+    for k in range(4):
+        node.on_state((0, k * 1_000_000), pose, twist)
+        failsafe.append(node.failsafe)
+    assert failsafe == [False, True, True, False]
+    assert node.failsafe_causes == {"sources"}
 
 
 def test_fly_fails_safe_on_a_second_source_whatever_its_file_says(bench, tmp_path):

@@ -147,6 +147,8 @@ class ControllerNode(Node):
                                      "(true in flight: config/fly.yaml, aerial-ftc fly)",
                                      read_only=True)
         self.sources = {name: 1 for name in self.inputs}
+        #: per input, how many messages are still held back after its second publisher left
+        self.held_back = {name: 0 for name in self.inputs}
         #: inputs refused so far, by input (on /diagnostics with every refusal)
         self.refused = {"state": 0, "fault_estimate": 0, "reference": 0}
         self.ever_failsafe = False      # the exit code says whether the failsafe took over
@@ -282,17 +284,26 @@ class ControllerNode(Node):
     def count_sources(self, name: str) -> int:
         """The publishers matched to this input's reader, counted as each message arrives (a
         message comes only from a matched publisher, so a second one's first message is
-        seen); said when an input gets a second."""
+        seen); said when an input gets a second. Once the second has left, the reader may still
+        hold what it sent: as many messages as the reader's history keeps count as from two
+        sources still, so none of them is trusted (an intruder that left at once had its last
+        offset state flown, and the vehicle diverged)."""
         if name not in self.inputs:         # taken in-process: no graph source to count
             return 1
-        n = self.inputs[name].get_publisher_count()
+        reader = self.inputs[name]
+        n = reader.get_publisher_count()
         if n > 1 and self.sources[name] <= 1:
             self.get_logger().error(
                 f"{n} publishers on {name}, which must have one source"
                 + (": failsafe descent until one is left" if self.single_source else ""))
             self.diag.report("error", f"{n} publishers on {name}", max(self.last_t, 0.0),
                              force=True, log=False)
+        if n <= 1 < self.sources[name]:     # the second left: what it may have left behind
+            self.held_back[name] = reader.qos_profile.depth
         self.sources[name] = n
+        if n <= 1 and self.held_back[name] > 0:
+            self.held_back[name] -= 1
+            return 2
         return n
 
     def check_stale(self) -> None:
@@ -332,15 +343,17 @@ class ControllerNode(Node):
     def on_state(self, stamp: tuple[int, int], pose: tuple[float, ...],
                  twist: tuple[float, ...]) -> None:
         self.last_state_wall = time.monotonic()
-        if self.failsafe and not self.lost:
+        t = convert.seconds(stamp)
+        two = self.count_sources("state") > 1       # counted in simulation too: it is said
+        untrusted = self.single_source and (two or bool(self.crowded()))
+        if self.failsafe and not self.lost and not untrusted:
             self.get_logger().info("states are back: failsafe ended, controlling again")
         self.failsafe = self.lost
-        t = convert.seconds(stamp)
-        self.count_sources("state")
-        if self.single_source and self.crowded():
+        if untrusted:
             self.fail_safe(stamp, "sources")        # none of these states can be trusted
+            crowded = self.crowded() or ["state (held back: its second publisher just left)"]
             self.diag.report("error", "more than one publisher on "
-                             f"{', '.join(self.crowded())}: failsafe descent", t, log=False,
+                             f"{', '.join(crowded)}: failsafe descent", t, log=False,
                              failsafe="sources", **{k: str(v) for k, v in self.sources.items()})
             return
         if self.t0 is None:

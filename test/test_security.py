@@ -180,6 +180,12 @@ def test_a_second_publisher_on_mocap_pose_stops_the_state(bench):
     assert len(bench.received["state"]) == n and node.sources == 2
     bench.probe.destroy_publisher(intruder)
     assert bench.spin_until(lambda: node.pose_sub.get_publisher_count() == 1, timeout=20.0)
+    # the reader may still hold as many of the intruder's poses as its history keeps: that many
+    # poses after it left are held back, one by one, and then the states come back
+    for k in range(SENSOR_QOS.depth):
+        poses.publish(_at(time.monotonic() - t0))
+        assert bench.spin_until(lambda k=k: node.refused["publishers"] == 3 + k, timeout=10.0)
+    assert len(bench.received["state"]) == n
     assert _feed(bench, poses, _at(time.monotonic() - t0))
 
 

@@ -125,6 +125,8 @@ class MocapBridgeNode(Node):
         self.published = 0
         #: publishers on mocap/pose: one driver, or a second participant feeding poses
         self.sources = 1
+        #: poses still held back after a second publisher left (those the reader may keep of it)
+        self.held_back = 0
         self.create_timer(self.timeout / 4, self.check_stale,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
 
@@ -156,13 +158,20 @@ class MocapBridgeNode(Node):
         if sources > 1 and self.sources <= 1:
             self.get_logger().error(f"{sources} publishers on mocap/pose (one driver expected): "
                                     "no state until one is left")
+        if sources <= 1 < self.sources:     # the second left: the reader may still hold its poses
+            self.held_back = self.pose_sub.qos_profile.depth
         self.sources = sources
-        if self.sources > 1:
+        held = sources <= 1 and self.held_back > 0
+        if held:
+            self.held_back -= 1
+        if self.sources > 1 or held:
             for listener in self.refusal_listeners:
                 listener()
             self.refused["publishers"] += 1
-            self.diag.report("error", f"{self.sources} publishers on mocap/pose: no state until "
-                             "one is left (the controller fails safe)", self.last_stamp,
+            said = ("a pose held back: a second publisher on mocap/pose just left, and the "
+                    "reader may still hold its poses" if held else
+                    f"{self.sources} publishers on mocap/pose: no state until one is left")
+            self.diag.report("error", f"{said} (the controller fails safe)", self.last_stamp,
                              **self.refused)
             return
         self.clock_offset = t - wall if self.clock_offset is None else min(self.clock_offset,

@@ -9,7 +9,6 @@ import time
 import rclpy
 from geometry_msgs.msg import PoseStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
-from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -73,12 +72,7 @@ def main(attack: str, at: float, duration: float) -> None:
         if attack == "estimate_once":
             break
         executor.spin_once(timeout_sec=0.001)
-    # the attack ends with it: its last messages delivered (acknowledged, where reliable), its
-    # publisher off the graph at once. Left on the graph, it kept the controller's one-source
-    # failsafe descending for as long as it stayed, which on a busy machine was long enough to
-    # reach the floor
-    pub.wait_for_all_acked(Duration(seconds=5.0))
-    node.destroy_publisher(pub)
+    time.sleep(0.5)
     node.destroy_node()
     rclpy.try_shutdown()
 

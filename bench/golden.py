@@ -55,15 +55,13 @@ REALISTIC_S = 10.0
 AFTER_LAST_EVENT_S = 1.0
 
 
-def _last_event(raw: dict) -> float:
-    """The time of a scenario's last fault step, fault start or stop and arm stop (s)."""
-    times = [0.0]
-    for fault in raw.get("faults") or []:
-        times += [t for t, _ in fault.get("schedule", [])]
-        times += [fault[k] for k in ("start", "stop") if k in fault]
-    if raw.get("arm"):
-        times.append(raw["arm"].get("stop", 0.0))
-    return float(max(times))
+def _through_last_event(s):
+    """``s`` cut AFTER_LAST_EVENT_S after its last exogenous change (a fault's step, the arm's
+    start) or the end of its arm motion, as the scenario's own events and windows tell them."""
+    exo = s.exogenous
+    last = max([t for t, _ in exo.events()] + [w[1] for w in exo.windows() if w[2] == "arm"],
+               default=0.0)
+    return s.with_overrides(duration=min(s.duration, last + AFTER_LAST_EVENT_S))
 
 
 def _scenarios() -> dict:
@@ -71,16 +69,14 @@ def _scenarios() -> dict:
     cases = {}
     for path in shipped:
         base = load_scenario(path)
-        short = min(base.duration, REALISTIC_S if path.stem.startswith("realistic_")
-                    else _last_event(base.raw) + AFTER_LAST_EVENT_S)
-        short = base.with_overrides(duration=short)
+        short = (base.with_overrides(duration=min(base.duration, REALISTIC_S))
+                 if path.stem.startswith("realistic_") else _through_last_event(base))
         for controller, observer in METHODS:
             s = short.with_overrides(controller={"type": controller}, observer={"type": observer})
             cases[f"{path.stem}/{controller}+{observer}"] = s
         cases[f"{path.stem}/as-shipped/seed2"] = base.with_overrides(seed=2)
-    controller = load_scenario(config_dir() / "scenarios" / "paper_controller.yaml")
-    controller = controller.with_overrides(
-        duration=min(controller.duration, _last_event(controller.raw) + AFTER_LAST_EVENT_S))
+    controller = _through_last_event(
+        load_scenario(config_dir() / "scenarios" / "paper_controller.yaml"))
     for kind in ("anftsm", "smc", "pid"):
         cases[f"paper_controller/decoupled/{kind}"] = controller.with_overrides(
             plant={"model": "decoupled"}, controller={"type": kind}, observer={"type": "none"})

@@ -146,9 +146,8 @@ class ControllerNode(Node):
                                      "fault_estimate, reference) has more than one publisher "
                                      "(true in flight: config/fly.yaml, aerial-ftc fly)",
                                      read_only=True)
-        self.sources = {name: 1 for name in self.inputs}
-        #: per input, how many messages are still held back after its second publisher left
-        self.held_back = {name: 0 for name in self.inputs}
+        #: per input, its publishers as its last message found them (convert.Sources)
+        self.counters = {name: convert.Sources(reader) for name, reader in self.inputs.items()}
         #: inputs refused so far, by input (on /diagnostics with every refusal)
         self.refused = {"state": 0, "fault_estimate": 0, "reference": 0}
         self.ever_failsafe = False      # the exit code says whether the failsafe took over
@@ -277,34 +276,28 @@ class ControllerNode(Node):
         self.diag.report("error", message, t, **values,
                          **{f"refused_{k}": v for k, v in self.refused.items()})
 
+    @property
+    def sources(self) -> dict[str, int]:
+        """Per input, the publishers it had at its last message."""
+        return {name: c.count for name, c in self.counters.items()}
+
     def crowded(self) -> list[str]:
         """The inputs with more than one publisher (as of the last check)."""
         return [name for name, n in self.sources.items() if n > 1]
 
     def count_sources(self, name: str) -> int:
-        """The publishers matched to this input's reader, counted as each message arrives (a
-        message comes only from a matched publisher, so a second one's first message is
-        seen); said when an input gets a second. Once the second has left, the reader may still
-        hold what it sent: as many messages as the reader's history keeps count as from two
-        sources still, so none of them is trusted (an intruder that left at once had its last
-        offset state flown, and the vehicle diverged)."""
+        """The publishers of this input as its message arrives, 2 for one held back after a
+        second left (:class:`.convert.Sources`); said when an input gets a second."""
         if name not in self.inputs:         # taken in-process: no graph source to count
             return 1
-        reader = self.inputs[name]
-        n = reader.get_publisher_count()
-        if n > 1 and self.sources[name] <= 1:
+        before, n, held = self.counters[name].arrived()
+        if n > 1 and before <= 1:
             self.get_logger().error(
                 f"{n} publishers on {name}, which must have one source"
                 + (": failsafe descent until one is left" if self.single_source else ""))
             self.diag.report("error", f"{n} publishers on {name}", max(self.last_t, 0.0),
                              force=True, log=False)
-        if n <= 1 < self.sources[name]:     # the second left: what it may have left behind
-            self.held_back[name] = reader.qos_profile.depth
-        self.sources[name] = n
-        if n <= 1 and self.held_back[name] > 0:
-            self.held_back[name] -= 1
-            return 2
-        return n
+        return 2 if held else n
 
     def check_stale(self) -> None:
         age = time.monotonic() - self.last_state_wall

@@ -192,6 +192,28 @@ def subscribe(node: Node, kind: type, name: str, decode: Callable[[bytes], tuple
     return node.create_subscription(kind, name, on_data, qos or DATA_QOS, raw=True)
 
 
+class Sources:
+    """The publishers an input that must have one source has, counted as each message arrives
+    (a message comes only from a matched publisher, so a second one's first message is seen).
+    Once a second has left, its reader may still hold what it sent: as many messages as the
+    reader's history keeps are held back, counted as from two sources still (an intruder that
+    left at once had its last offset state flown otherwise)."""
+
+    def __init__(self, reader: Subscription) -> None:
+        self.reader, self.count, self.held_back = reader, 1, 0
+
+    def arrived(self) -> tuple[int, int, bool]:
+        """On each message: (the publishers before it, now, whether it is held back)."""
+        n, before = self.reader.get_publisher_count(), self.count
+        if n <= 1 < before:             # the second left: what it may have left behind
+            self.held_back = self.reader.qos_profile.depth
+        self.count = n
+        held = n <= 1 and self.held_back > 0
+        if held:
+            self.held_back -= 1
+        return before, n, held
+
+
 def values_of(msg: Vector3Stamped | AccelStamped | TwistStamped) -> list[float]:
     """The numbers of a Vector3Stamped, AccelStamped or TwistStamped."""
     if isinstance(msg, Vector3Stamped):

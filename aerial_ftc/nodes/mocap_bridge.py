@@ -124,9 +124,7 @@ class MocapBridgeNode(Node):
         self.stale = False
         self.published = 0
         #: publishers on mocap/pose: one driver, or a second participant feeding poses
-        self.sources = 1
-        #: poses still held back after a second publisher left (those the reader may keep of it)
-        self.held_back = 0
+        self.pose_sources = convert.Sources(self.pose_sub)
         self.create_timer(self.timeout / 4, self.check_stale,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
 
@@ -135,6 +133,11 @@ class MocapBridgeNode(Node):
         values = (w.x, w.y, w.z)
         if convert.finite(values):
             self.estimator.gyro(convert.seconds(msg.header.stamp), values)
+
+    @property
+    def sources(self) -> int:
+        """The publishers mocap/pose had at its last pose."""
+        return self.pose_sources.count
 
     def on_pose(self, msg: PoseStamped) -> None:
         t = convert.seconds(msg.header.stamp)
@@ -154,23 +157,17 @@ class MocapBridgeNode(Node):
                              f"stream's clock (max_stamp_lead_s {self.max_lead:g})",
                              self.last_stamp, **self.refused)
             return
-        sources = self.pose_sub.get_publisher_count()      # a second's first pose is seen
-        if sources > 1 and self.sources <= 1:
+        before, sources, held = self.pose_sources.arrived()    # a second's first is seen
+        if sources > 1 and before <= 1:
             self.get_logger().error(f"{sources} publishers on mocap/pose (one driver expected): "
                                     "no state until one is left")
-        if sources <= 1 < self.sources:     # the second left: the reader may still hold its poses
-            self.held_back = self.pose_sub.qos_profile.depth
-        self.sources = sources
-        held = sources <= 1 and self.held_back > 0
-        if held:
-            self.held_back -= 1
-        if self.sources > 1 or held:
+        if sources > 1 or held:
             for listener in self.refusal_listeners:
                 listener()
             self.refused["publishers"] += 1
             said = ("a pose held back: a second publisher on mocap/pose just left, and the "
                     "reader may still hold its poses" if held else
-                    f"{self.sources} publishers on mocap/pose: no state until one is left")
+                    f"{sources} publishers on mocap/pose: no state until one is left")
             self.diag.report("error", f"{said} (the controller fails safe)", self.last_stamp,
                              **self.refused)
             return

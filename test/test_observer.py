@@ -371,7 +371,6 @@ def test_a_burst_of_high_leverage_samples_pulls_the_band_less_than_its_weight(mo
     assert bounded < 0.3 and unbounded > 0.5
 
 
-
 def paper_observer_roll(observer=None, seed=9, duration=15.0):
     """paper_observer.yaml's roll steps (5 s, 10 s), the observer as shipped but for
     ``observer``'s keys: (the scenario, the worst |rho_hat - rho| from 0.5 s after each step)."""

@@ -93,7 +93,8 @@ def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, us
                  "injector": make(FaultInjectorNode, scenario)}
         if scenario.observer.type != "none":
             named["observer"] = make(FaultObserverNode, scenario,
-                                     params=[("control_period_s", period)])
+                                     params=[("control_period_s", period),
+                                             ("single_source_hold", True)])
         recorder = None
         if bag is not None:
             recorder = make(RecorderNode, str(bag), params=[("force", bool(force))])

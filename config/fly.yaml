@@ -25,6 +25,7 @@ fault_observer:
     scenario: paper_controller
     observer: adaptive
     control_period_s: 0.008333333  # 1 / 120 Hz
+    single_source_hold: true       # a second publisher on state or rotor_lifts: estimates held
 
 anftsm_controller:
   ros__parameters:

@@ -100,7 +100,8 @@ def bench(domain_id):
 
 def level_descent(lifts, ratio, hover=1.121 * 9.8 / 4, spread=0.1):
     """Lifts of the failsafe's level descent (core/failsafe.py) from a state near hover: their
-    sum is ratio x m g, and they differ only by the small torques that bring the attitude
-    predicted from the last state level."""
-    return (sum(lifts) == pytest.approx(4 * ratio * hover, rel=1e-9)
+    sum is within ratio and 2 - ratio times m g (the descent's bounded acceleration towards its
+    speed), and they differ only by the small torques that bring the attitude predicted from
+    the last state level."""
+    return (4 * ratio * hover * (1 - 1e-9) <= sum(lifts) <= 4 * (2 - ratio) * hover * (1 + 1e-9)
             and max(lifts) - min(lifts) < spread)

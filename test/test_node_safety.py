@@ -82,7 +82,8 @@ def test_every_writable_controller_parameter_is_one_that_acts(controller):
     gains = [n for n in _writable(node) if "." in n]
     assert len(gains) >= 10
     assert [n for n in _writable(node) if "." not in n] == [
-        "failsafe_thrust_ratio", "geofence_m", "state_timeout_s", "use_fault_estimate"]
+        "failsafe_descent_m_s", "failsafe_thrust_ratio", "geofence_m", "state_timeout_s",
+        "use_fault_estimate"]
     refused = node.set_parameters([Parameter("control_period_s", value=0.002)])[0]
     assert not refused.successful and "read-only" in refused.reason
 
@@ -94,7 +95,10 @@ def test_the_failsafe_turned_on_in_flight_takes_over(bench, controller):
     _answer(bench, pub, state(0.0))
     assert node.set_parameters([Parameter("failsafe_thrust_ratio", value=0.8)])[0].successful
     assert node.set_parameters([Parameter("state_timeout_s", value=0.05)])[0].successful
-    assert bench.spin_until(lambda: level_descent(bench.received["rotor_lifts"][-1].effort, 0.8),
+    # from rest it speeds up at (1 - 0.8) g: a thrust near 0.8 m g, below any of 0.95's
+    weight = 1.121 * 9.8
+    assert bench.spin_until(lambda: any(level_descent(m.effort, 0.8) and sum(m.effort) < 0.9
+                                        * weight for m in bench.received["rotor_lifts"]),
                             timeout=30.0)
     assert node.failsafe
     assert node.exit_code() == 1

@@ -402,3 +402,36 @@ def test_band_holds_d_hat_is_a_boolean_and_false_lets_d_hat_take_the_loss_up():
     with pytest.raises(ConfigError, match=r"observer\.band_holds_d_hat: must be true or false"):
         parse_observer({"type": "adaptive", "band_holds_d_hat": 1}, "observer")
     assert paper_observer_roll({"band_holds_d_hat": False})[1] > 0.05     # as before, 0.054
+
+
+def test_after_a_gap_restart_starts_eq7_again_and_keeps_the_estimates():
+    """States left out for 0.2 s while the vehicle turns (the start's attitude transient of
+    paper_controller, seed 3): stepping eq. (7) on across the gap reads the whole gap's motion as
+    one step's innovation, d-hat jumps past 0.5 rad/s^2; after restart() the prediction starts
+    again from the next state and d-hat stays where a healthy vehicle has it."""
+    from pathlib import Path
+
+    from aerial_ftc.core.observer import make_observer
+    from aerial_ftc.core.scenario import load_scenario
+    from aerial_ftc.core.simulate import simulate
+    root = Path(__file__).resolve().parent.parent
+    s = load_scenario(root / "config" / "scenarios" / "paper_controller.yaml", duration=1.5,
+                      seed=3)
+    run = simulate(s)
+    states, commands = run.series["state"], run.series["command"]
+    worst = {}
+    for restart in (True, False):
+        obs = make_observer([s.observer], PlantParams.of(s.nominal), s.dt, s.plant.model)
+        after = []
+        for k in range(len(states)):
+            if 100 <= k < 300:
+                continue
+            if k == 300 and restart:
+                kept = (list(obs.rho_hat), list(obs.d_hat), list(obs.input_gain))
+                obs.restart()
+                assert (list(obs.rho_hat), list(obs.d_hat), list(obs.input_gain)) == kept
+            obs.update(states[k], commands[k - 1] if k else None)
+            if k >= 300:
+                after.append(list(obs.d_hat))
+        worst[restart] = np.abs(np.array(after)).max()
+    assert worst[True] < 0.15 and worst[False] > 0.5, worst

@@ -235,12 +235,13 @@ def test_fly_runs_bridge_observer_and_controller_and_commands_the_motors(bench, 
                                 == len(bench.received["motor_commands"]), timeout=30.0)
         commands = [list(m.data) for m in bench.received["motor_commands"]]
         assert all(len(c) == 4 and all(0.05 <= u <= 1.0 for u in c) for c in commands)
-        # the mocap stops: within the state timeout, the failsafe's level descent (0.95 m g,
-        # the attitude predicted from the last state brought level: core/failsafe.py)
+        # the mocap stops: within the state timeout, the failsafe's level descent (its thrust
+        # within 0.95-1.05 m g; the torques bring the attitude predicted from the last state
+        # level: core/failsafe.py)
         n = len(bench.received["rotor_lifts"])
         assert bench.spin_until(lambda: len(bench.received["rotor_lifts"]) > n + 5, timeout=30.0)
-        lifts = list(bench.received["rotor_lifts"][-1].effort)
-        assert sum(lifts) == pytest.approx(0.95 * 1.121 * 9.8)
+        thrust = sum(bench.received["rotor_lifts"][-1].effort) / (1.121 * 9.8)
+        assert 0.95 - 1e-9 <= thrust <= 1.05 + 1e-9
     finally:
         os.killpg(proc.pid, signal.SIGINT)        # as a terminal: the bag writer gets it too
         try:

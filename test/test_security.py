@@ -215,7 +215,7 @@ def test_a_second_publisher_on_state_is_reported_and_in_flight_fails_safe(bench,
     lifts = bench.answer(intruder, convert.odometry(convert.stamp(0.001), hovering_off),
                          "rotor_lifts")
     assert node.failsafe is in_flight        # the level descent (core/failsafe.py), or the law
-    assert (sum(lifts.effort) == pytest.approx(sum(node.failsafe_lifts))) is in_flight
+    assert (sum(lifts.effort) == pytest.approx(sum(node.failsafe_lifts), rel=1e-4)) is in_flight
     assert node.sources["state"] == 2
     assert bench.spin_until(lambda: any("2 publishers on state" in e for e in _errors(bench)),
                             timeout=10.0)
@@ -224,7 +224,7 @@ def test_a_second_publisher_on_state_is_reported_and_in_flight_fails_safe(bench,
     # the first state after it left may be one it left in the reader (its history holds one):
     # in flight it is not trusted; the next one is
     lifts = bench.answer(pub, convert.odometry(convert.stamp(0.002), hover), "rotor_lifts")
-    assert (sum(lifts.effort) == pytest.approx(sum(node.failsafe_lifts))) is in_flight
+    assert (sum(lifts.effort) == pytest.approx(sum(node.failsafe_lifts), rel=1e-4)) is in_flight
     lifts = bench.answer(pub, convert.odometry(convert.stamp(0.003), hover), "rotor_lifts")
     assert list(lifts.effort) != pytest.approx(node.failsafe_lifts)
     assert not node.failsafe
@@ -378,8 +378,8 @@ def test_an_attack_on_the_simulated_flight_neither_flips_it_nor_is_reported_ok(a
 
 def test_the_failsafe_levels_a_tilted_vehicle_it_cannot_see():
     """core.failsafe.Leveler flying the core's plant open loop, from a 0.3 / -0.2 rad tilt at
-    rest, no noise: level within 0.02 rad after 1.5 s, at the descent's thrust; four equal
-    lifts (the old failsafe) keep the tilt."""
+    rest, no noise: level within 0.02 rad after 1.5 s, descending at its speed (0.5 m/s) on
+    the weight; four equal lifts (the old failsafe) keep the tilt."""
     from aerial_ftc.core.failsafe import Leveler
     from aerial_ftc.core.loop import ClosedLoop
     from aerial_ftc.core.scenario import load_scenario
@@ -399,7 +399,8 @@ def test_the_failsafe_levels_a_tilted_vehicle_it_cannot_see():
         roll, pitch = loop.truth()[3:5]
         if leveling:
             assert abs(roll) < 0.02 and abs(pitch) < 0.02 and leveler.level
-            assert sum(lifts) == pytest.approx(0.95 * loop.params.mass * loop.params.gravity)
+            assert loop.truth()[8] == pytest.approx(-0.5, abs=0.02)
+            assert sum(lifts) == pytest.approx(loop.params.mass * loop.params.gravity, rel=0.01)
         else:
             assert abs(roll) > 0.25 and abs(pitch) > 0.15
 
@@ -469,3 +470,72 @@ def _state_at(t, z):
     from aerial_ftc.nodes import convert
     numbers = convert.pose_twist([0.0, 0.0, z] + [0.0] * 9)
     return convert.stamp_pair(t), numbers[:7], numbers[7:]
+
+
+@pytest.mark.parametrize("climb", [0.0, -1.2, 0.8])
+def test_the_failsafe_descent_settles_at_its_speed_from_any_vertical_speed(climb):
+    """The Leveler on the core's plant, level, from climbing, hovering or falling fast: the
+    vertical speed goes to the descent's 0.5 m/s, accelerating at no more than (1 - ratio) g
+    (0.49 m/s^2), and stays there (the old failsafe, a fixed 0.95 m g, sped up without end)."""
+    import numpy as np
+
+    from aerial_ftc.core.failsafe import Leveler
+    from aerial_ftc.core.loop import ClosedLoop
+    from aerial_ftc.core.scenario import load_scenario
+    s = load_scenario(ROOT / "config" / "scenarios" / "paper_controller.yaml", duration=4.0,
+                      initial_state={"position": [0, 0, 5], "attitude": [0, 0, 0],
+                                     "velocity": [0, 0, climb], "attitude_rate": [0, 0, 0]},
+                      noise={"type": "none"})
+    loop = ClosedLoop([s])
+    leveler = Leveler(loop.params, 0.95)
+    leveler.start(loop.truth())
+    lifts, speeds = leveler.lifts(0.0), []
+    for k in range(4000):
+        loop.advance(lifts)
+        speeds.append(loop.truth()[8])
+        if k % 10 == 9:
+            lifts = leveler.lifts(0.01)
+    accel = np.diff(speeds) / s.dt
+    assert np.abs(accel).max() < 0.05 * 9.81 * 1.05
+    assert speeds[-1] == pytest.approx(-0.5, abs=0.01)
+    assert max(abs(v + 0.5) for v in speeds[-1000:]) < 0.02
+
+
+def test_the_observer_holds_its_estimates_while_a_second_source_feeds_it_then_starts_again(bench):
+    """The found attack: an intruder's states between the vehicle's made the observer step eq.
+    (7) twice a period on two vehicles' motion, rho-hat of roll went to its bound 0.9 at once,
+    and the controller resumed on it after the failsafe. With single_source_hold, the states
+    that come with two publishers on `state` (and the one its reader may still hold after the
+    second left) are answered with the estimates as they were; the next starts eq. (7) again
+    from its measurement. A copy of a state (its stamp not after the last) is no sample either."""
+    from aerial_ftc.core.scenario import load_scenario
+    from aerial_ftc.nodes.fault_observer import FaultObserverNode
+    s = load_scenario(ROOT / "config" / "scenarios" / "paper_controller.yaml")
+    node = bench.add(FaultObserverNode(s, context=bench.context, parameter_overrides=[
+        Parameter("single_source_hold", value=True)]))
+    reader = node.inputs["state"]
+    assert reader.qos_profile.depth == 1
+    counts = iter([1] * 20 + [2] * 5 + [1] * 21)
+    reader.get_publisher_count = lambda: next(counts)
+    node.on_lifts((0, 0), (2.0, 3.5, 2.0, 3.5))          # a roll torque: the state moves
+    estimates, predicted = [], []
+    for k in range(45):
+        roll = 0.001 * k * k if k < 20 or k > 25 else 0.5       # the intruder's: 0.5 rad off
+        pose = (0.0, 0.0, 0.5, *quaternion_of(roll))
+        node.on_state((0, (k + 1) * 1_000_000), pose, (0.0, 0.0, 0.0, 0.002 * k, 0.0, 0.0))
+        estimates.append((list(node.observer.rho_hat), list(node.observer.d_hat)))
+        predicted.append(float(node.observer.x_hat[0][0]))
+    before = estimates[19]
+    assert all(e == before for e in estimates[20:26])       # 5 with two, 1 held back
+    assert node.held == 6
+    assert predicted[26] == pytest.approx(0.001 * 26 * 26)  # eq. (7) from state 26 again
+    assert predicted[27] != pytest.approx(0.001 * 27 * 27)  # and stepping on from it
+    assert estimates[-1] != before
+    node.on_state((0, 45 * 1_000_000), (0.0, 0.0, 0.5, 0.0, 0.0, 0.0, 1.0), (0.0,) * 6)
+    assert node.held == 7                                   # a copy of the last stamp
+    assert (list(node.observer.rho_hat), list(node.observer.d_hat)) == estimates[-1]
+
+
+def quaternion_of(roll):
+    import math
+    return (math.sin(0.5 * roll), 0.0, 0.0, math.cos(0.5 * roll))

@@ -152,3 +152,37 @@ def test_smc_gains_are_checked_and_unknown_keys_refused():
         load_scenario(CONTROLLER, controller={"type": "smc", "position": {"k": 0}})
     with pytest.raises(ConfigError, match=r"controller\.position\.mu: unknown key"):
         load_scenario(CONTROLLER, controller={"type": "smc", "position": {"mu": 5}})
+
+
+@pytest.mark.parametrize("kind", ["anftsm", "smc", "pid"])
+def test_restart_takes_the_vehicle_on_where_it_is_and_keeps_what_was_learned(kind):
+    """After a failsafe the node restarts the law: the reference path starts at the vehicle
+    (here 0.4 m below the target it had reached, falling at 0.5 m/s), not a 0.4 m step from
+    where the path had got to, and the sliding-mode laws' attitude command at the vehicle's
+    attitude; D-hat and the bias estimate are kept."""
+    from aerial_ftc.core.controllers import make_controller
+    from aerial_ftc.core.model import PlantParams
+    s = load_scenario(CONTROLLER, controller={"type": kind})
+    law = make_controller([s.controller], PlantParams.of(s.nominal), s.dt, s.plant.model)
+    target = [-0.1, 0.5, 0.3, 0.0, 0.0, 0.0, 0.0, 0.0]
+    at_target = [-0.1, 0.5, 0.3] + [0.0] * 9
+    for k in range(2000):
+        law.update(k * s.dt, at_target, target)
+    fallen = [-0.1, 0.5, -0.1, 0.1, -0.05, 0.0, 0.0, 0.0, -0.5, 0.2, 0.0, 0.0]
+    for restart in (False, True):
+        if restart:
+            learned = [list(getattr(law, n)) for n in ("d_hat", "bias") if hasattr(law, n)]
+            assert any(any(v) for v in learned) or kind == "pid"
+            law.restart()
+            assert [list(getattr(law, n)) for n in ("d_hat", "bias") if hasattr(law, n)] == \
+                learned
+        law.update(2.0, fallen, target)
+        path_z = law.shaper.p[2]
+        if restart:
+            assert path_z == pytest.approx(-0.1 - 0.5 * s.dt, abs=1e-4)
+            if kind != "pid":
+                # the command filter starts at the vehicle's roll and pitch, one step on
+                assert law.command_filter.c[0] == pytest.approx(0.1, abs=0.01)
+                assert law.command_filter.c[1] == pytest.approx(-0.05, abs=0.01)
+        else:
+            assert path_z == pytest.approx(0.3, abs=1e-3)

@@ -117,6 +117,10 @@ class SecondOrderFilter:
     def reset(self) -> None:
         self.c = None
 
+    def start(self, c: Sequence[Value], dc: Sequence[Value]) -> None:
+        """Start at ``c``, moving at ``dc`` (where the vehicle is), not at the first input."""
+        self.c, self.dc = list(c), list(dc)
+
     def __call__(self, r: Sequence[Value]) -> tuple[list[Value], list[Value], list[Value]]:
         if self.c is None:
             self.c, self.dc = list(r), [0.0 * ri for ri in r]

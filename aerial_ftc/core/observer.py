@@ -473,7 +473,6 @@ class FaultObserver(Component):
                                       "must be the same for every run of a batch")
         hz = configs[0].input_filter_hz
         self.in_alpha = 1.0 if hz <= 0 else 1.0 - float(np.exp(-2.0 * np.pi * hz * dt))
-        self.y_f = self.u_f = None
         # the high band's check (band_check_hz) as reset builds it, None where it is off
         self.band_args = ((configs[0].band_check_hz, configs[0].band_window_s,
                            per_run(c.band_width for c in configs),
@@ -580,27 +579,40 @@ class FaultObserver(Component):
     def reset(self) -> None:
         zero = 0.0 * self.params.mass
         self.u_acted = [zero, zero, zero]     # angular acceleration the lagging rotors give
-        self.s_acted = None     # motor_lag speed: each rotor's speed, sqrt of its lift (sqrt N)
         self.rho_hat = [zero, zero, zero]
         #: per channel, the gain of the input as learned over the healthy start (1: as modelled)
         self.input_gain = [zero + 1.0, zero + 1.0, zero + 1.0]
         self.samples = 0
         self.d_hat = [zero, zero, zero]
         self.kappa_hat = [zero, zero, zero]
-        self.x_hat = None       # (angles, rates) estimate
-        self.de_w = [zero, zero, zero]   # filtered derivative of the rate innovation (FAFE)
-        self.innovation = None  # y - yhat at the previous step
-        self.joint = None       # the arm's (q, q-dot) at the previous sample
-        self.k_f = None         # the measured arm disturbance, low-passed as u is
-        self.f_f = None         # the rotor drag's damping factors, low-passed as u is
-        #: the arm's angular acceleration (3, rad/s^2) the joint state explains, over the last step
-        self.arm_disturbance = [zero, zero, zero]
         #: per channel, in [0, 1]: the share of the last CONFIDENCE_S in which rho_hat adapted
         #: (the channel excited past u_min); below 0.5 the estimate is not identifiable
         self.confidence = [zero, zero, zero]
         #: the high band's check of rho-hat (band_check_hz), None where it is off
         self.band = (BandCheck(self.xp, self.dt, *self.band_args, zero)
                      if self.band_args is not None else None)
+        self.restart()
+
+    def restart(self) -> None:
+        """After a gap in the samples (states that could not be trusted were left out): the
+        next sample starts the prediction of eq. (7) again from its measurement, as the first
+        one does, and every filter of the sample stream with it; the estimates (rho-hat, d-hat,
+        kappa-hat, the learned input gain, the confidence, the high band's windows) are kept.
+        Stepping on across the gap would read the motion of its whole length as one step's
+        innovation, a fault and a disturbance that are not there."""
+        zero = 0.0 * self.params.mass
+        self.s_acted = None     # motor_lag speed: each rotor's speed, sqrt of its lift (sqrt N)
+        self.x_hat = None       # (angles, rates) estimate
+        self.de_w = [zero, zero, zero]   # filtered derivative of the rate innovation (FAFE)
+        self.innovation = None  # y - yhat at the previous step
+        self.y_f = self.u_f = None      # the input filter's (in_alpha)
+        self.joint = None       # the arm's (q, q-dot) at the previous sample
+        self.k_f = None         # the measured arm disturbance, low-passed as u is
+        self.f_f = None         # the rotor drag's damping factors, low-passed as u is
+        #: the arm's angular acceleration (3, rad/s^2) the joint state explains, over the last step
+        self.arm_disturbance = [zero, zero, zero]
+        if self.band is not None:
+            self.band.w_f = None        # its rate derivative starts again too
 
     def _measured(self, y: Vector) -> tuple[tuple[Value, Value, Value], tuple[Value, Value, Value]]:
         """(angles, rates) of the attitude subsystem: body rates on the quadrotor."""

@@ -171,10 +171,15 @@ class CascadedPID(Component):
         self.i_rate_limit = per_axis(xp, [c.rate.i_limit for c in configs])
         self.rate_max = per_axis(xp, [c.rate_max for c in configs])
 
-    def reset(self) -> None:
+    def restart(self) -> None:
+        """Take the vehicle on again where it is (after a failsafe): the measurement filter and
+        the reference path start again at the next state; the integrators are kept."""
         self.filter.reset()
         if self.shaper is not None:
             self.shaper.reset()
+
+    def reset(self) -> None:
+        self.restart()
         zero = 0.0 * self.params.mass
         self.i_pos = [zero, zero, zero]
         self.i_rate = [zero, zero, zero]

@@ -368,11 +368,22 @@ class SlidingModeController(Component):
             if hasattr(self, "d_hat"):
                 self.d_hat = list(self.k)
 
-    def reset(self) -> None:
+    def restart(self) -> None:
+        """Take the vehicle on again where it is, after states that could not be flown with
+        (a failsafe): the measurement filter, the attitude command filter and the reference
+        path start again at the next state, the path to the target where the vehicle is, at its
+        velocity, and the attitude command at the vehicle's attitude and rates, instead of a
+        step from where they had got to. What was learned (D-hat, the bias estimate, the fault
+        amplification's bound) is kept."""
         self.filter.reset()
         self.command_filter.reset()
         if self.shaper is not None:
             self.shaper.reset()
+        self.resumed = True
+
+    def reset(self) -> None:
+        self.restart()
+        self.resumed = False            # a first state: the command filter starts at its input
         zero = 0.0 * self.params.mass
         self.d_hat = list(self.d0) if self.terminal else list(self.k)
         self.d_hat = [d + zero for d in self.d_hat]
@@ -464,6 +475,9 @@ class SlidingModeController(Component):
         if self.quadrotor:
             u0, phi_r, theta_r, _ = attitude_from_force(xp, u1, u2, u3, psid, self.tilt_max,
                                                         0.2 * m * g)
+            if self.resumed:            # restart: the command from the vehicle's attitude on
+                self.command_filter.start((phi, theta, psi), (dphi, dtheta, dpsi))
+                self.resumed = False
             (phi_c, theta_c, psi_c), (dphi_c, dtheta_c, dpsi_c), (ddphi_c, ddtheta_c, ddpsi_c) = \
                 self.command_filter((phi_r, theta_r, psi + wrap_angle(psid - psi)))
             drift = (0.0, 0.0, 0.0)

@@ -10,9 +10,12 @@ and ERROR goes to /diagnostics.
 Failsafe: when no state has arrived for ``state_timeout_s`` (wall clock; 0 disables it, as the
 lockstep launcher does, where the plant's own timeout applies), or the states cannot be trusted
 (a second source in flight, a fly-away, a non-finite command), the node commands the level
-descent of :class:`.core.failsafe.Leveler` -- ``failsafe_thrust_ratio`` x m g, a descent at
-(1 - ratio) g, with the torques that bring the attitude predicted from the last good state
-level -- at 100 Hz (at each state while they come), and reports ERROR until states return.
+descent of :class:`.core.failsafe.Leveler` -- down at ``failsafe_descent_m_s``, reached at
+(1 - ``failsafe_thrust_ratio``) g, with the torques that bring the attitude predicted from the
+last good state level, the law's hover-thrust and fault estimates in the prediction -- at 100 Hz (at
+each state while they come), and reports ERROR until states return.
+Control resumes from where the vehicle is then: the law's reference path and filters start
+again at the first trusted state (``restart`` of the core's controllers), what it learned kept.
 """
 
 from __future__ import annotations
@@ -132,6 +135,10 @@ class ControllerNode(Node):
                         "hover thrust (below 1: a controlled descent); acts at once", low=0.5,
                         high=1.0, live=self._set_failsafe_ratio)
         self._set_failsafe_ratio(ratio)
+        self.leveler.descent_speed = declare(
+            self, "failsafe_descent_m_s", self.leveler.descent_speed, "the failsafe descent's "
+            "speed (m/s), predicted from the last trusted state; acts at once", low=0.05,
+            high=3.0, live=lambda v: setattr(self.leveler, "descent_speed", v))
         self.failsafe = False
         self.geofence = declare(self, "geofence_m", s.safety.geofence_m, "a state this far from "
                                 "the reference (m) is a fly-away: the failsafe descent takes over, "
@@ -231,8 +238,9 @@ class ControllerNode(Node):
 
     @property
     def failsafe_lifts(self) -> list[float]:
-        """The failsafe descent's lifts for a level vehicle at rest: four equal ones."""
-        return [0.25 * self.leveler.thrust] * 4
+        """The failsafe descent's first lifts for a level vehicle at rest: four equal ones,
+        ratio x m g in all less the hover-thrust estimate the failsafe began with."""
+        return [0.25 * self.leveler.level_thrust()] * 4
 
     def fail_safe(self, stamp: tuple[int, int], cause: str,
                   trusted: Sequence[float] | None = None) -> None:
@@ -241,10 +249,10 @@ class ControllerNode(Node):
         trusted state, whatever arrives meanwhile."""
         now = time.monotonic()
         if trusted is not None:
-            self.leveler.start(trusted)
+            self.leveler.start(trusted, *self.learned())
             self.failsafe_wall = now
         elif not self.leveling:         # from the last good state, under the lifts held since
-            self.leveler.start(self.last_trusted)
+            self.leveler.start(self.last_trusted, *self.learned())
             self.leveler.held(self.last_lifts)
             self.failsafe_wall = self.last_trusted_wall
         elapsed = min(max(now - self.failsafe_wall, 0.0), 1.0)
@@ -254,6 +262,17 @@ class ControllerNode(Node):
         if self.last_t > -math.inf:
             self.failsafe_causes.add(cause)
         self.send_lifts(stamp, self.leveler.lifts(elapsed))
+
+    def learned(self) -> tuple[float, list[float] | None]:
+        """What the law had learned, for the failsafe's prediction (:class:`.core.failsafe.
+        Leveler`): the z channel's bias estimate (the vertical acceleration the model lacks;
+        the sliding-mode laws', 0 for the PID) and the fault estimate as it used it (bounded;
+        None where it used none)."""
+        bias = getattr(self.controller, "bias", None)
+        bounded = getattr(self.controller, "bounded", None)
+        rho = ([float(bounded(r)) for r in self.rho_hat]
+               if self.use_estimate and bounded is not None else None)
+        return (0.0 if bias is None else float(bias[2])), rho
 
     def send_lifts(self, stamp: tuple[int, int], lifts: Sequence[float]) -> None:
         self.lifts_out.send(stamp, lifts)
@@ -340,7 +359,11 @@ class ControllerNode(Node):
         two = self.count_sources("state") > 1       # counted in simulation too: it is said
         untrusted = self.single_source and (two or bool(self.crowded()))
         if self.failsafe and not self.lost and not untrusted:
-            self.get_logger().info("states are back: failsafe ended, controlling again")
+            self.get_logger().info("states are back: failsafe ended, controlling again from "
+                                   "where the vehicle is")
+            # the path to the target and the law's filters start again from this state: the
+            # descent moved the vehicle, and a step from where they were could tip it over
+            self.controller.restart()
         self.failsafe = self.lost
         if untrusted:
             self.fail_safe(stamp, "sources")        # none of these states can be trusted

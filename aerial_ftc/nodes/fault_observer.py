@@ -14,6 +14,14 @@ position q and velocity q-dot) and answers each state with the latest joint stat
 before it: the arm model turns it into the arm's torque, a measured disturbance (the core's
 ``FaultObserver.update(y, command, joint)``). A joint state without a finite position and
 velocity is dropped and reported on /diagnostics.
+
+A state is a sample of eq. (7) only if it is newer than the last: a copy or a late one is
+answered with the estimates as they are, and so is every state while ``state`` or
+``rotor_lifts`` has a second publisher, when ``single_source_hold`` is set (their samples are
+not the vehicle's alone; the controller fails safe meanwhile). After states were left out so,
+or after GAP_PERIODS periods without one, the prediction starts again from the next state
+(``FaultObserver.restart``), the estimates kept: stepping across the gap would read its motion
+as a fault. docs/security.md measures what that prevents.
 """
 
 from __future__ import annotations
@@ -32,6 +40,9 @@ from ..core.scenario import Scenario
 from . import cdr, convert
 from .params import declare, declare_choice, run_node, scenario_of
 
+#: states this many periods apart or more are not one step of eq. (7): the prediction starts
+#: again from the later one (FaultObserver.restart)
+GAP_PERIODS = 10.0
 #: /diagnostics keys of the estimate's confidence, per channel
 CONFIDENCE_KEYS = ("confidence_roll", "confidence_pitch", "confidence_yaw")
 
@@ -68,9 +79,25 @@ class FaultObserverNode(Node):
         # how much rho_hat can be trusted, per channel in [0, 1] (FaultObserver.confidence)
         self.confidence_out = convert.Topic(self, Vector3Stamped, "fault_estimate/confidence")
         self.outputs = convert.outputs(self.rho_out, self.d_out, self.confidence_out)
+        self.inputs = {}
         if not local:
-            convert.subscribe(self, Odometry, "state", cdr.odometry, self.on_state)
-            convert.subscribe(self, JointState, "rotor_lifts", cdr.efforts, self.on_lifts)
+            self.inputs["state"] = convert.subscribe(self, Odometry, "state", cdr.odometry,
+                                                     self.on_state, convert.STATE_QOS)
+            self.inputs["rotor_lifts"] = convert.subscribe(self, JointState, "rotor_lifts",
+                                                           cdr.efforts, self.on_lifts)
+        # a second publisher on state or rotor_lifts is another participant feeding the
+        # observer (docs/security.md): its samples would be read as a fault
+        self.single_source = declare(self, "single_source_hold", False, "hold the estimates "
+                                     "while state or rotor_lifts has more than one publisher, "
+                                     "and start the prediction again from the first state after "
+                                     "(true in the simulated mocap flight, as the controller's "
+                                     "single_source_failsafe)", read_only=True)
+        #: per input, its publishers as its last message found them (convert.Sources)
+        self.counters = {name: convert.Sources(reader) for name, reader in self.inputs.items()}
+        self.lifts_crowded = False      # the last rotor_lifts came with a second source
+        self.gap = False                # samples were left out: the next one restarts eq. (7)
+        #: states left out so far: not newer than the last, or not from one source
+        self.held = 0
         if arm is not None:
             self.create_subscription(JointState, "arm/joint_states", self.on_joint,
                                      convert.DATA_QOS)
@@ -106,20 +133,54 @@ class FaultObserverNode(Node):
         older = [j for j in self.joints if j[0] <= ns]
         return older[-1] if older else None
 
+    def crowded(self, name: str) -> bool:
+        """This input's message came with more than one publisher, or is one a second left
+        behind (:class:`.convert.Sources`), and the node holds on that."""
+        if not self.single_source or name not in self.counters:
+            return False
+        _, n, held = self.counters[name].arrived()
+        return n > 1 or held
+
     def on_lifts(self, stamp: tuple[int, int], effort: tuple[float, ...]) -> None:
+        self.lifts_crowded = self.crowded("rotor_lifts")
+        if self.lifts_crowded:
+            return                      # not what the controller alone sent
         if len(effort) == 4 and convert.finite(effort):
             self.command = list(effort)
+
+    def hold(self, stamp: tuple[int, int], message: str, t: float) -> None:
+        """Answer this state with the estimates as they are, without a step of eq. (7)-(10)."""
+        self.held += 1
+        self.gap = True
+        self.rho_out.send(stamp, self.observer.rho_hat)
+        self.d_out.send(stamp, self.observer.d_hat)
+        self.confidence_out.send(stamp, self.observer.confidence)
+        self.diag.report("warn", message, t, held=self.held)
 
     def on_state(self, stamp: tuple[int, int], pose: tuple[float, ...],
                  twist: tuple[float, ...]) -> None:
         t = convert.seconds(stamp)
+        if self.crowded("state") or self.lifts_crowded:
+            self.hold(stamp, "more than one publisher on "
+                      f"{'state' if not self.lifts_crowded else 'rotor_lifts'}: estimates held",
+                      t)
+            return
         # a new run (a plant started again): time back at 0 after later states
         if t < self.last_t and t <= 0.5 * self.period:
             self.get_logger().info(f"state time went back ({self.last_t:.3f} s -> {t:.3f} s): "
                                    "a new run, the estimates start again")
             self.observer.reset()
-            self.command, self.joints = None, []
+            self.command, self.joints, self.gap = None, [], False
+        elif t <= self.last_t:          # a second copy or a late one: no new sample
+            self.hold(stamp, f"a state stamped {t:.4f} s, not after the last "
+                      f"({self.last_t:.4f} s): estimates held", t)
+            return
+        if t - self.last_t > GAP_PERIODS * self.period:
+            self.gap = True             # the states stopped for a while (a mocap dropout)
         self.last_t = t
+        if self.gap:                    # states were left out: eq. (7) starts again here
+            self.observer.restart()
+            self.gap = False
         y = convert.state_from(pose, twist)
         if not convert.finite(y):
             self.diag.report("error", "non-finite state rejected; estimates held", t)

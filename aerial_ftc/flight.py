@@ -127,6 +127,8 @@ def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, us
                                    "latency_s": stream.latency_s, "frame": frame,
                                    "failsafe": controller.failsafe,
                                    "failsafe_causes": sorted(controller.failsafe_causes)}
+        if plant.deadlines is not None:     # how well this machine kept real time
+            result.metrics["mocap"]["deadlines"] = plant.deadlines.summary()
         return result
     finally:
         for n in nodes:

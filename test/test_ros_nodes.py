@@ -246,7 +246,7 @@ def test_the_observer_publishes_how_far_its_estimate_can_be_trusted(bench):
     bench.connected(pub)
     for k in range(3):      # one at a time: the observer reads the newest state only
         pub.publish(hover_state(0.001 * k))
-        assert bench.spin_until(lambda: len(bench.received["fault_estimate/confidence"]) > k)
+        assert bench.spin_until(lambda k=k: len(bench.received["fault_estimate/confidence"]) > k)
     last = bench.received["fault_estimate/confidence"][-1]
     assert (last.vector.x, last.vector.y, last.vector.z) == (0.0, 0.0, 0.0)     # hover: blind
     assert bench.spin_until(lambda: any(st.message.startswith("not identifiable")

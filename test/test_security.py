@@ -320,11 +320,14 @@ def test_fly_secure_on_a_middleware_without_security_refuses_to_fly_unsecured(tm
     assert "flying with" not in out.stdout + out.stderr        # no node ever started
 
 
-#: the attacks replayed against a whole simulated flight, and the statuses the run may end with
+#: the attacks replayed against a whole simulated flight, and the statuses the run may end with;
+#: the intruder stays on the graph 0.5 s after its attack, but for "leaving at once" (the one
+#: that once made the flight diverge after the failsafe: docs/security.md)
 ATTACKS = {"estimate_once": {"failsafe", "interfered"},
            "estimate_flood": {"failsafe", "interfered"},
-           "state_offset": {"failsafe"}, "pose_ahead": {"failsafe"},
-           "pose_runaway": {"failsafe"}, "lifts_zero": {"interfered"}}
+           "state_offset": {"failsafe"}, "state_offset leaving at once": {"failsafe"},
+           "pose_ahead": {"failsafe"}, "pose_runaway": {"failsafe"},
+           "lifts_zero": {"interfered"}}
 
 
 @pytest.mark.slow
@@ -345,8 +348,10 @@ def test_an_attack_on_the_simulated_flight_neither_flips_it_nor_is_reported_ok(a
     from aerial_ftc.flight import run_mocap_loop
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id),
            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    linger = "0.0" if attack.endswith(" leaving at once") else "0.5"
     intruder = subprocess.Popen([sys.executable, str(ROOT / "test" / "tools" / "attacker.py"),
-                                 attack, "2.0", "0.5"], env=env, stdout=subprocess.PIPE,
+                                 attack.split()[0], "2.0", "0.5", linger], env=env,
+                                stdout=subprocess.PIPE,
                                 stderr=subprocess.STDOUT, text=True)
     assert intruder.stdout.readline().strip() == "ready"     # listening before the flight starts
     try:
@@ -374,6 +379,18 @@ def test_an_attack_on_the_simulated_flight_neither_flips_it_nor_is_reported_ok(a
     # no fly-away: the level descent keeps the speed it began with, but never leaves the
     # geofence (5 m) in the 2 s after the attack
     assert np.linalg.norm(state[:, :3] - start, axis=1).max() < s.safety.geofence_m
+    # and no fault invented at the bound (the scenario's is at 7 s): an intruder's states
+    # between the vehicle's once drove the observer's roll estimate to its bound 0.9 at once,
+    # and the controller resumed on it after the failsafe. (This healthy flight over 120 Hz
+    # mocap reaches 0.14-0.25 by 4 s without any attack, measured twice: not a bound to test.)
+    # Asserted where the loop kept real time (nine steps in ten): on a machine that does not,
+    # the commands reach the plant and the observer at other instants than they were computed
+    # for, and eq. (9) reads that as a loss too (0.9 with three busy processes beside it)
+    deadlines = r.metrics["mocap"]["deadlines"]
+    invented = np.abs(r.series["rho_hat"]).max()
+    if int(deadlines["steps_late_over_dt"]) < 0.1 * int(deadlines["steps"]):
+        assert invented < 0.5, (f"the observer's rho-hat reached {invented:.2f} with no fault",
+                                deadlines)
 
 
 def test_the_failsafe_levels_a_tilted_vehicle_it_cannot_see():

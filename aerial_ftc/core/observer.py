@@ -84,6 +84,7 @@ OBSERVER_DEFAULTS = {
         "band_informative": 0.08,       # the band applies where its estimate's std is below this
         "band_channels": ["roll", "pitch"],  # the channels it checks (yaw: item 10)
         "band_holds_d_hat": True,       # no step of d-hat (eq. 10) where the band held rho-hat
+        "band_sets_gain": False,        # the healthy start's gain as the high band tells it
     },
     "baseline": {
         **{k: _PAPER[k] for k in ("alpha", "P", "Q", "o", "chi", "H")},
@@ -218,6 +219,11 @@ class AdaptiveObserverConfig:
     #: the innovation there is the loss rho-hat was not let follow (a true step, until the band
     #: confirms it), which d-hat would otherwise take up and give back once rho-hat is let go
     band_holds_d_hat: bool = True
+    #: at the end of the healthy start (calibration_s), each checked channel's learned gain is
+    #: corrected by the loss the high band tells where that is informative: a slow torque that
+    #: moves with u over the start (RotorPy's translational lift) biases eq. (9)'s gradient but
+    #: not the band, and a gain learned 5.6 % high read as a false fault of as much after it
+    band_sets_gain: bool = False
 
 
 ObserverConfig = NoObserverConfig | BaselineObserverConfig | AdaptiveObserverConfig
@@ -269,9 +275,8 @@ def parse_observer(value: Any, path: str, plant_model: str = "quadrotor") -> Obs
         channels = cfg.sequence(v.get("band_channels", defaults["band_channels"]), bpath)
         out["band_channels"] = tuple(cfg.choice(c, cfg.join(bpath, i), BAND_CHANNELS)
                                      for i, c in enumerate(channels))
-        out["band_holds_d_hat"] = cfg.boolean(
-            v.get("band_holds_d_hat", defaults["band_holds_d_hat"]),
-            cfg.join(path, "band_holds_d_hat"))
+        for key in ("band_holds_d_hat", "band_sets_gain"):
+            out[key] = cfg.boolean(v.get(key, defaults[key]), cfg.join(path, key))
         out["rate_damping_scaling"] = cfg.choice(
             v.get("rate_damping_scaling", defaults["rate_damping_scaling"]),
             cfg.join(path, "rate_damping_scaling"), DAMPING_SCALINGS)
@@ -383,6 +388,33 @@ class BandCheck:
                 v_l[i] = xp.where(changed, v_s[i], v_l[i])
             self.estimate = (e_l, v_l)
 
+    def informative_loss(self) -> list[Value]:
+        """Per channel (all three), the long window's loss where it is informative, else 0."""
+        zero = 0.0 * self.width
+        out = [zero, zero, zero]
+        if self.samples <= self.warm_up:
+            return out
+        rho, var = self.estimate
+        for i, r, v, limit in zip(self.channels, rho, var, self.informative):
+            out[i] = self.xp.where(self.xp.sqrt(v) < limit, r, zero)
+        return out
+
+    def regain(self, ratios: Sequence[Value]) -> None:
+        """The input's gain was multiplied by ``ratios`` (per channel, all three): the filters
+        and sums are rewritten as if every past sample had been taken with the new gain (exact:
+        with u' = r u, the high-passed residual is hy + (1 - r) hu), so the estimate is
+        relative to the new gain."""
+        for j, i in enumerate(self.channels):
+            r = ratios[i]
+            q = 1.0 - r
+            self.y_low[j] = self.y_low[j] + q * self.u_low[j]
+            self.u_low[j], self.u_f[j] = r * self.u_low[j], r * self.u_f[j]
+            for uu, uy, yy, _ in self.sums:
+                uu[j], uy[j], yy[j] = (r * r * uu[j], r * (uy[j] + q * uu[j]),
+                                       yy[j] + 2.0 * q * uy[j] + q * q * uu[j])
+        if self.samples > self.warm_up:
+            self.estimate = self._estimate(0)
+
     def _estimate(self, window: int) -> tuple[list[Value], list[Value]]:
         """Per checked channel, the least-squares rho of the window and its variance."""
         xp = self.xp
@@ -483,6 +515,9 @@ class FaultObserver(Component):
         # 1 where the band's hold of rho-hat holds d-hat too (band_holds_d_hat), per run
         self.d_held = (per_run(float(c.band_holds_d_hat) for c in configs)
                        if checked else None)
+        # 1 where the start's gain is corrected by the band (band_sets_gain), per run
+        self.band_gain = (per_run(float(c.band_sets_gain) for c in configs)
+                          if checked else None)
         self.confidence_alpha = 1.0 - float(np.exp(-dt / CONFIDENCE_S))
         # the rotors' lag as the observer is told of it (the nominal motor_tau): the torque that
         # acts over a step is the lag's response to the command, not the command itself
@@ -614,6 +649,25 @@ class FaultObserver(Component):
         if self.band is not None:
             self.band.w_f = None        # its rate derivative starts again too
 
+    def _end_start(self, ends: Value) -> None:
+        """The healthy start ends (where ``ends`` is 1): each learned gain corrected by the
+        high band's loss where it is informative (band_sets_gain), and one within
+        GAIN_DEAD_BAND of the model taken as the model; the band's sums rewritten for the new
+        gains, so its estimate is relative to them as rho-hat is."""
+        xp, old = self.xp, self.input_gain
+        gains = list(old)
+        if self.band is not None:
+            told = self.band.informative_loss()
+            gains = [xp.where((ends > 0.0) & (self.band_gain > 0.0),
+                              xp.clip(g * (1.0 - r), GAIN_RANGE[0], GAIN_RANGE[1]), g)
+                     for g, r in zip(gains, told)]
+        gains = [xp.where((ends > 0.0) & (xp.abs(g - 1.0) < GAIN_DEAD_BAND), 1.0 + 0.0 * g, g)
+                 for g in gains]
+        if self.band is not None:       # (the snap alone, without band_sets_gain, as before)
+            self.band.regain([xp.where(self.band_gain > 0.0, new / g, 1.0)
+                              for new, g in zip(gains, old)])
+        self.input_gain = gains
+
     def _measured(self, y: Vector) -> tuple[tuple[Value, Value, Value], tuple[Value, Value, Value]]:
         """(angles, rates) of the attitude subsystem: body rates on the quadrotor."""
         angles = (y[3], y[4], y[5])
@@ -718,8 +772,8 @@ class FaultObserver(Component):
             # at the end of the start, a gain within GAIN_DEAD_BAND of the model is the model:
             # so little is the estimate's own noise, and would read as a false fault of as much
             ends = xp.where(self.samples == self.calibration_steps, 1.0, 0.0)
-            self.input_gain = [xp.where((ends > 0.0) & (xp.abs(g - 1.0) < GAIN_DEAD_BAND),
-                                        1.0 + 0.0 * g, g) for g in self.input_gain]
+            if np.any(np.asarray(ends) > 0.0):
+                self._end_start(ends)
             step = [(1.0 - healthy) * st for st in step]
         rho_hat = [xp.clip(rh - st, 0.0, self.rho_max) for rh, st in zip(self.rho_hat, step)]
         band = self.band.bounds() if self.band is not None else None

@@ -15,12 +15,13 @@ before it: the arm model turns it into the arm's torque, a measured disturbance 
 ``FaultObserver.update(y, command, joint)``). A joint state without a finite position and
 velocity is dropped and reported on /diagnostics.
 
-A state is a sample of eq. (7) only if it is newer than the last: a copy or a late one is
-answered with the estimates as they are, and so is every state while ``state`` or
-``rotor_lifts`` has a second publisher, when ``single_source_hold`` is set (their samples are
-not the vehicle's alone; the controller fails safe meanwhile). After states were left out so,
-or after GAP_PERIODS periods without one, the prediction starts again from the next state
-(``FaultObserver.restart``), the estimates kept: stepping across the gap would read its motion
+Eq. (7) steps one period (``control_period_s``) from a state to the next. A state stamped less
+than half a period after the last (a copy, a late one, one too soon) is answered with the
+estimates as they are, and so is every state while ``state`` or ``rotor_lifts`` has a second
+publisher, when ``single_source_hold`` is set (their samples are not the vehicle's alone; the
+controller fails safe meanwhile). After states were left out so, or missed (one stamped more
+than 1.5 periods after the last), the prediction starts again from the next state
+(``FaultObserver.restart``), the estimates kept: one step across the gap would read its motion
 as a fault. docs/security.md measures what that prevents.
 """
 
@@ -40,9 +41,10 @@ from ..core.scenario import Scenario
 from . import cdr, convert
 from .params import declare, declare_choice, run_node, scenario_of
 
-#: states this many periods apart or more are not one step of eq. (7): the prediction starts
-#: again from the later one (FaultObserver.restart)
-GAP_PERIODS = 10.0
+#: eq. (7) steps one period from a state to the next: a state stamped more than this share of
+#: a period early is no sample (a copy, one too soon: held), and one more than this late starts
+#: the prediction again (FaultObserver.restart: a missed state, a stall), the estimates kept
+PERIOD_TOLERANCE = 0.5
 #: /diagnostics keys of the estimate's confidence, per channel
 CONFIDENCE_KEYS = ("confidence_roll", "confidence_pitch", "confidence_yaw")
 
@@ -171,12 +173,13 @@ class FaultObserverNode(Node):
                                    "a new run, the estimates start again")
             self.observer.reset()
             self.command, self.joints, self.gap = None, [], False
-        elif t <= self.last_t:          # a second copy or a late one: no new sample
-            self.hold(stamp, f"a state stamped {t:.4f} s, not after the last "
+        elif t - self.last_t < (1.0 - PERIOD_TOLERANCE) * self.period:
+            # a copy, a late one or one too soon: not the next sample of eq. (7)
+            self.hold(stamp, f"a state stamped {t:.4f} s, not a period after the last "
                       f"({self.last_t:.4f} s): estimates held", t)
             return
-        if t - self.last_t > GAP_PERIODS * self.period:
-            self.gap = True             # the states stopped for a while (a mocap dropout)
+        if t - self.last_t > (1.0 + PERIOD_TOLERANCE) * self.period:
+            self.gap = True             # states missed (a dropout, a stall): eq. (7) steps one
         self.last_t = t
         if self.gap:                    # states were left out: eq. (7) starts again here
             self.observer.restart()

@@ -1,7 +1,8 @@
 """Another participant on the ROS graph, attacking a simulated flight (`sim --mocap`) as the
-issue measured: ``python attacker.py ATTACK AT_S FOR_S``, in the flight's ROS domain. It waits
-until the flight's state (the bridge's, stamped in simulated seconds) reaches AT_S, then attacks
-for FOR_S of simulated time, and exits. Used by test/test_security.py."""
+issue measured: ``python attacker.py ATTACK AT_S FOR_S [LINGER_S]``, in the flight's ROS domain.
+It waits until the flight's state (the bridge's, stamped in simulated seconds) reaches AT_S, then
+attacks for FOR_S of simulated time, stays on the graph LINGER_S more (0.5 s unless given), and
+exits. Used by test/test_security.py."""
 
 import sys
 import time
@@ -19,7 +20,7 @@ SENSOR = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPo
                     depth=10)
 
 
-def main(attack: str, at: float, duration: float) -> None:
+def main(attack: str, at: float, duration: float, linger: float = 0.5) -> None:
     rclpy.init()
     node = rclpy.create_node("intruder")
     latest = {}
@@ -72,10 +73,11 @@ def main(attack: str, at: float, duration: float) -> None:
         if attack == "estimate_once":
             break
         executor.spin_once(timeout_sec=0.001)
-    time.sleep(0.5)
+    time.sleep(linger)
     node.destroy_node()
     rclpy.try_shutdown()
 
 
 if __name__ == "__main__":
-    main(sys.argv[1], float(sys.argv[2]), float(sys.argv[3]))
+    main(sys.argv[1], float(sys.argv[2]), float(sys.argv[3]),
+         *(float(v) for v in sys.argv[4:5]))

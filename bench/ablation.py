@@ -42,6 +42,7 @@ OBSERVER_CASES = [
     ("no high band's check (band_check_hz 0: eq. 9 alone)", {"band_check_hz": 0.0}),
     ("d-hat not held where the band holds rho-hat (band_holds_d_hat false)",
      {"band_holds_d_hat": False}),
+    ("the start's gain not set by the band (band_sets_gain false)", {"band_sets_gain": False}),
 ]
 
 

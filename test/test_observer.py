@@ -435,3 +435,41 @@ def test_after_a_gap_restart_starts_eq7_again_and_keeps_the_estimates():
                 after.append(list(obs.d_hat))
         worst[restart] = np.abs(np.array(after)).max()
     assert worst[True] < 0.15 and worst[False] > 0.5, worst
+
+
+def test_the_bands_sums_rewritten_for_a_new_gain_are_those_of_the_samples_taken_with_it():
+    """BandCheck.regain (the end of the healthy start, band_sets_gain): a band fed u and then
+    told its gain is now r u holds what a band fed r u from the first sample holds -- sums,
+    filters and estimate -- so its estimate is relative to the new gain at once; and a band
+    whose true gain was 0.85 reads 0.15 before, 0 after its gain is set to 0.85."""
+    from aerial_ftc.core.observer import BandCheck
+    dt, rng = 0.001, np.random.default_rng(7)
+    told, scaled = (BandCheck(SCALAR, dt, 20.0, 1.0, 0.04, (0.08, 0.08, 0.0), 0.0)
+                    for _ in range(2))
+    ratio = [0.85, 1.2, 1.0]
+    w, sign = np.zeros(3), np.ones(3)
+    for k in range(1500):
+        sign = np.where(rng.random(3) < 0.1, -sign, sign)
+        u = 3.0 * sign + math.sin(2 * math.pi * k * dt)
+        w = w + dt * (0.85 * u + 0.3)
+        rates = list(w + rng.uniform(-0.015, 0.015, 3))
+        told.update(rates, list(u), [0.0] * 3)
+        scaled.update(rates, [r * v for r, v in zip(ratio, u)], [0.0] * 3)
+    assert told.estimate[0][0] == pytest.approx(0.15, abs=0.01)
+    told.regain(ratio)
+    for window, other in zip(told.sums, scaled.sums):
+        for mine, theirs in zip(window, other):
+            assert mine == pytest.approx(theirs, rel=1e-9, abs=1e-12)
+    for name in ("u_f", "y_low", "u_low"):
+        assert getattr(told, name) == pytest.approx(getattr(scaled, name), rel=1e-9, abs=1e-12)
+    assert told.estimate[0] == pytest.approx(scaled.estimate[0], abs=1e-9)
+    assert told.estimate[0][0] == pytest.approx(0.0, abs=0.01)
+
+
+def test_band_sets_gain_is_a_boolean_and_on_by_default():
+    parsed = parse_observer({"type": "adaptive"}, "observer", "quadrotor")
+    assert parsed.band_sets_gain is True
+    assert parse_observer({"type": "adaptive", "band_sets_gain": False}, "observer",
+                          "quadrotor").band_sets_gain is False
+    with pytest.raises(ConfigError, match="band_sets_gain"):
+        parse_observer({"type": "adaptive", "band_sets_gain": "yes"}, "observer", "quadrotor")

@@ -84,7 +84,7 @@ OBSERVER_DEFAULTS = {
         "band_informative": 0.08,       # the band applies where its estimate's std is below this
         "band_channels": ["roll", "pitch"],  # the channels it checks (yaw: item 10)
         "band_holds_d_hat": True,       # no step of d-hat (eq. 10) where the band held rho-hat
-        "band_sets_gain": False,        # the healthy start's gain as the high band tells it
+        "band_sets_gain": True,         # the healthy start's gain as the high band tells it
     },
     "baseline": {
         **{k: _PAPER[k] for k in ("alpha", "P", "Q", "o", "chi", "H")},
@@ -223,7 +223,7 @@ class AdaptiveObserverConfig:
     #: corrected by the loss the high band tells where that is informative: a slow torque that
     #: moves with u over the start (RotorPy's translational lift) biases eq. (9)'s gradient but
     #: not the band, and a gain learned 5.6 % high read as a false fault of as much after it
-    band_sets_gain: bool = False
+    band_sets_gain: bool = True
 
 
 ObserverConfig = NoObserverConfig | BaselineObserverConfig | AdaptiveObserverConfig

@@ -473,3 +473,20 @@ def test_band_sets_gain_is_a_boolean_and_on_by_default():
                           "quadrotor").band_sets_gain is False
     with pytest.raises(ConfigError, match="band_sets_gain"):
         parse_observer({"type": "adaptive", "band_sets_gain": "yes"}, "observer", "quadrotor")
+
+
+@pytest.mark.parametrize("sets", [True, False])
+def test_the_band_takes_a_start_gain_back_to_the_model_and_no_further(monkeypatch, sets):
+    """At the end of the healthy start: a roll gain learned 1.056 that the band's loss of 0.05
+    puts at 1.003 is the model's (band_sets_gain), a pitch gain of 0.8 (an inertia really off)
+    stays 0.8 whatever the band says, and without band_sets_gain only the dead band acts."""
+    obs = FaultObserver(parse_observer({"type": "adaptive", "band_sets_gain": sets}, "observer"),
+                        PARAMS, 0.001)
+    obs.input_gain = [1.056, 0.8, 1.03]
+    monkeypatch.setattr(obs.band, "informative_loss", lambda: [0.05, 0.05, 0.0])
+    rewritten = []
+    monkeypatch.setattr(obs.band, "regain", lambda ratios: rewritten.append(list(ratios)))
+    obs._end_start(1.0)
+    assert obs.input_gain == pytest.approx([1.0, 0.8, 1.0] if sets else [1.056, 0.8, 1.0])
+    assert rewritten == ([pytest.approx([1 / 1.056, 1.0, 1 / 1.03])] if sets
+                         else [[1.0, 1.0, 1.0]])

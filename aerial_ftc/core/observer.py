@@ -219,10 +219,11 @@ class AdaptiveObserverConfig:
     #: the innovation there is the loss rho-hat was not let follow (a true step, until the band
     #: confirms it), which d-hat would otherwise take up and give back once rho-hat is let go
     band_holds_d_hat: bool = True
-    #: at the end of the healthy start (calibration_s), each checked channel's learned gain is
-    #: corrected by the loss the high band tells where that is informative: a slow torque that
-    #: moves with u over the start (RotorPy's translational lift) biases eq. (9)'s gradient but
-    #: not the band, and a gain learned 5.6 % high read as a false fault of as much after it
+    #: at the end of the healthy start (calibration_s), a checked channel's learned gain that
+    #: the loss the high band tells (where informative) puts within the dead band of the model
+    #: is taken as the model's: a slow torque that moves with u over the start (RotorPy's
+    #: translational lift) biases eq. (9)'s gradient but not the band, and a gain learned 5.6 %
+    #: high read as a false fault of as much after it
     band_sets_gain: bool = True
 
 
@@ -650,19 +651,21 @@ class FaultObserver(Component):
             self.band.w_f = None        # its rate derivative starts again too
 
     def _end_start(self, ends: Value) -> None:
-        """The healthy start ends (where ``ends`` is 1): each learned gain corrected by the
-        high band's loss where it is informative (band_sets_gain), and one within
-        GAIN_DEAD_BAND of the model taken as the model; the band's sums rewritten for the new
+        """The healthy start ends (where ``ends`` is 1): a learned gain within GAIN_DEAD_BAND
+        of the model is taken as the model, and so is one the high band's loss, where it is
+        informative, puts within it (band_sets_gain); the band's sums rewritten for the new
         gains, so its estimate is relative to them as rho-hat is."""
         xp, old = self.xp, self.input_gain
-        gains = list(old)
+        model = [xp.abs(g - 1.0) < GAIN_DEAD_BAND for g in old]
         if self.band is not None:
+            # the band may only take a gain back to the model's: one it puts within the dead
+            # band is the model (a slow torque moved the start's gradient); elsewhere the gain
+            # eq. (9) learned stands (an inertia really off the model's, as realistic_heavy's:
+            # corrected by the band, its arm error rose 0.094 -> 0.107)
             told = self.band.informative_loss()
-            gains = [xp.where((ends > 0.0) & (self.band_gain > 0.0),
-                              xp.clip(g * (1.0 - r), GAIN_RANGE[0], GAIN_RANGE[1]), g)
-                     for g, r in zip(gains, told)]
-        gains = [xp.where((ends > 0.0) & (xp.abs(g - 1.0) < GAIN_DEAD_BAND), 1.0 + 0.0 * g, g)
-                 for g in gains]
+            model = [m | ((self.band_gain > 0.0) & (xp.abs(g * (1.0 - r) - 1.0) < GAIN_DEAD_BAND))
+                     for m, g, r in zip(model, old, told)]
+        gains = [xp.where((ends > 0.0) & m, 1.0 + 0.0 * g, g) for g, m in zip(old, model)]
         if self.band is not None:       # (the snap alone, without band_sets_gain, as before)
             self.band.regain([xp.where(self.band_gain > 0.0, new / g, 1.0)
                               for new, g in zip(gains, old)])

@@ -16,7 +16,8 @@ anftsm_controller:
     use_fault_estimate: true       # divide u4..u6 by 1 - rho_hat (eq. 23)
     reference_source: scenario     # scenario | topic (the latest PoseStamped on `reference`)
     state_timeout_s: 0.0           # s; 0 in lockstep (the plant times out); e.g. 0.2 in real time
-    failsafe_thrust_ratio: 0.95
+    failsafe_thrust_ratio: 0.95    # the failsafe's thrust stays within 0.95-1.05 m g
+    failsafe_descent_m_s: 0.5      # m/s, the failsafe descent's speed
 
 fault_observer:
   ros__parameters:

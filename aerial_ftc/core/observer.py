@@ -404,7 +404,8 @@ class BandCheck:
         """The input's gain was multiplied by ``ratios`` (per channel, all three): the filters
         and sums are rewritten as if every past sample had been taken with the new gain (exact:
         with u' = r u, the high-passed residual is hy + (1 - r) hu), so the estimate is
-        relative to the new gain."""
+        relative to the new gain. (The told damping's part of Theta, which the gain scales too,
+        is not rewritten: a term in the rates, slow, that the high pass mostly removes.)"""
         for j, i in enumerate(self.channels):
             r = ratios[i]
             q = 1.0 - r

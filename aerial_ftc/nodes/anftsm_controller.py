@@ -131,8 +131,9 @@ class ControllerNode(Node):
         self.failsafe_wall = 0.0
         self.last_trusted = [0.0] * 12  # the last state the law flew with, and when
         self.last_trusted_wall = time.monotonic()
-        ratio = declare(self, "failsafe_thrust_ratio", 0.95, "failsafe thrust as a share of the "
-                        "hover thrust (below 1: a controlled descent); acts at once", low=0.5,
+        ratio = declare(self, "failsafe_thrust_ratio", 0.95, "the failsafe's least thrust as a "
+                        "share of the weight (its most 2 - ratio): it reaches its descent speed at "
+                        "(1 - ratio) g; acts at once", low=0.5,
                         high=1.0, live=self._set_failsafe_ratio)
         self._set_failsafe_ratio(ratio)
         self.leveler.descent_speed = declare(

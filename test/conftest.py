@@ -98,6 +98,13 @@ def bench(domain_id):
     b.close()
 
 
+def kept_real_time(metrics, share=0.9):
+    """Whether a real-time run (`sim --mocap`, run_mocap_loop) integrated this share of its
+    steps on time (``mocap.deadlines``): how it flies is only the method's where it did."""
+    deadlines = metrics["mocap"]["deadlines"]
+    return int(deadlines["steps_late_over_dt"]) < (1.0 - share) * int(deadlines["steps"])
+
+
 def level_descent(lifts, ratio, hover=1.121 * 9.8 / 4, spread=0.1):
     """Lifts of the failsafe's level descent (core/failsafe.py) from a state near hover: their
     sum is within ratio and 2 - ratio times m g (the descent's bounded acceleration towards its

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import kept_real_time, level_descent
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
@@ -174,10 +175,9 @@ def test_the_closed_loop_over_topics_reaches_the_band(domain_id, tmp_path):
     # how the loop flies depends on this machine keeping real time: once, on a busy fresh
     # clone, 2,433 of 2,800 steps came late (every answer after the next step) and it had not
     # settled at 2.8 s. The band is asserted where real time was kept (nine steps in ten)
-    deadlines = r.metrics["mocap"]["deadlines"]
-    late = int(deadlines["steps_late_over_dt"]) / int(deadlines["steps"])
-    if late < 0.1:
-        assert max(r.metrics["settling_time_s"][c] for c in "xyz") <= 2.5, deadlines
+    if kept_real_time(r.metrics):
+        assert max(r.metrics["settling_time_s"][c] for c in "xyz") <= 2.5, \
+            r.metrics["mocap"]["deadlines"]
     assert np.abs(r.series["state"][:, 3:5]).max() < 0.5 * np.pi      # upright whatever the load
     # at the mocap rate (an answer per frame, not per 1 kHz step); on a machine too busy to
     # keep real time some frames go unanswered (301 of 336 once, with both cores busy three
@@ -247,8 +247,7 @@ def test_fly_runs_bridge_observer_and_controller_and_commands_the_motors(bench, 
         # level: core/failsafe.py)
         n = len(bench.received["rotor_lifts"])
         assert bench.spin_until(lambda: len(bench.received["rotor_lifts"]) > n + 5, timeout=30.0)
-        thrust = sum(bench.received["rotor_lifts"][-1].effort) / (1.121 * 9.8)
-        assert 0.95 - 1e-9 <= thrust <= 1.05 + 1e-9
+        assert level_descent(bench.received["rotor_lifts"][-1].effort, 0.95, spread=math.inf)
     finally:
         os.killpg(proc.pid, signal.SIGINT)        # as a terminal: the bag writer gets it too
         try:

@@ -4,6 +4,7 @@ a flying vehicle unsafe."""
 from pathlib import Path
 
 import pytest
+from conftest import kept_real_time
 from rclpy.parameter import Parameter
 
 from aerial_ftc.flight import flight_nodes
@@ -386,11 +387,10 @@ def test_an_attack_on_the_simulated_flight_neither_flips_it_nor_is_reported_ok(a
     # Asserted where the loop kept real time (nine steps in ten): on a machine that does not,
     # the commands reach the plant and the observer at other instants than they were computed
     # for, and eq. (9) reads that as a loss too (0.9 with three busy processes beside it)
-    deadlines = r.metrics["mocap"]["deadlines"]
     invented = np.abs(r.series["rho_hat"]).max()
-    if int(deadlines["steps_late_over_dt"]) < 0.1 * int(deadlines["steps"]):
+    if kept_real_time(r.metrics):
         assert invented < 0.5, (f"the observer's rho-hat reached {invented:.2f} with no fault",
-                                deadlines)
+                                r.metrics["mocap"]["deadlines"])
 
 
 def test_the_failsafe_levels_a_tilted_vehicle_it_cannot_see():
@@ -525,6 +525,7 @@ def test_the_observer_holds_its_estimates_while_a_second_source_feeds_it_then_st
     that come with two publishers on `state` (and the one its reader may still hold after the
     second left) are answered with the estimates as they were; the next starts eq. (7) again
     from its measurement. A copy of a state (its stamp not after the last) is no sample either."""
+    from aerial_ftc.core.rotations import quaternion_from_euler
     from aerial_ftc.core.scenario import load_scenario
     from aerial_ftc.nodes.fault_observer import FaultObserverNode
     s = load_scenario(ROOT / "config" / "scenarios" / "paper_controller.yaml")
@@ -538,7 +539,7 @@ def test_the_observer_holds_its_estimates_while_a_second_source_feeds_it_then_st
     estimates, predicted = [], []
     for k in range(45):
         roll = 0.001 * k * k if k < 20 or k > 25 else 0.5       # the intruder's: 0.5 rad off
-        pose = (0.0, 0.0, 0.5, *quaternion_of(roll))
+        pose = (0.0, 0.0, 0.5, *quaternion_from_euler(roll, 0.0, 0.0))
         node.on_state((0, (k + 1) * 1_000_000), pose, (0.0, 0.0, 0.0, 0.002 * k, 0.0, 0.0))
         estimates.append((list(node.observer.rho_hat), list(node.observer.d_hat)))
         predicted.append(float(node.observer.x_hat[0][0]))
@@ -551,8 +552,3 @@ def test_the_observer_holds_its_estimates_while_a_second_source_feeds_it_then_st
     node.on_state((0, 45 * 1_000_000), (0.0, 0.0, 0.5, 0.0, 0.0, 0.0, 1.0), (0.0,) * 6)
     assert node.held == 7                                   # a copy of the last stamp
     assert (list(node.observer.rho_hat), list(node.observer.d_hat)) == estimates[-1]
-
-
-def quaternion_of(roll):
-    import math
-    return (math.sin(0.5 * roll), 0.0, 0.0, math.cos(0.5 * roll))

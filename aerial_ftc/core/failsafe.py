@@ -73,24 +73,28 @@ class Leveler:
         the lifts from now on (their thrust and angular accelerations, as the rotors can give
         them, are what the next call predicts with)."""
         thrust, *torque = self.applied
-        tilt = max(math.cos(self.angles[0]) * math.cos(self.angles[1]), _LEAST_COS)
-        self.climb += elapsed * (thrust * tilt / self.mass - self.gravity + self.climb_bias)
+        self.climb += elapsed * (thrust * self._tilt() / self.mass - self.gravity
+                                 + self.climb_bias)
         acting = [e * a for e, a in zip(self.effect, torque)]
         for i, a in enumerate(acting[:2]):
             self.angles[i] += elapsed * self.rates[i] + 0.5 * elapsed * elapsed * a
             self.rates[i] += elapsed * a
         self.yaw_rate += elapsed * acting[2]
-        tilt = max(math.cos(self.angles[0]) * math.cos(self.angles[1]), _LEAST_COS)
         # within (1 -+ (1 - ratio)) m g whatever the prediction and the bias say: a failsafe
         # never climbs hard on a model it cannot check
         least, most = (self.mass * (self.gravity + a) for a in (-self.accel_max, self.accel_max))
-        thrust = min(max(self.level_thrust(self.climb) / tilt, least), most)
+        thrust = min(max(self.level_thrust(self.climb) / self._tilt(), least), most)
         asked = [-self.kp * e - self.kd * de for e, de in zip(self.angles, self.rates)]
         asked.append(-self.kd * self.yaw_rate)
         roll, pitch, yaw = (a / e for a, e in zip(asked, self.effect))
         (lifts, _) = self.mixer.allocate(thrust, roll, pitch, yaw)
         self.applied = self.mixer.inputs(lifts)
         return [float(v) for v in lifts]
+
+    def _tilt(self) -> float:
+        """cos(roll) cos(pitch) of the prediction: the share of the thrust that lifts (at
+        least _LEAST_COS)."""
+        return max(math.cos(self.angles[0]) * math.cos(self.angles[1]), _LEAST_COS)
 
     def level_thrust(self, climb: float = 0.0) -> float:
         """The collective thrust (N) the descent commands, level, at a predicted vertical speed

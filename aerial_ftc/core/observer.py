@@ -389,6 +389,11 @@ class BandCheck:
                 v_l[i] = xp.where(changed, v_s[i], v_l[i])
             self.estimate = (e_l, v_l)
 
+    def restart(self) -> None:
+        """After a gap in the samples: the rate derivative starts again at the next one (the
+        filters and windows are kept)."""
+        self.w_f = None
+
     def informative_loss(self) -> list[Value]:
         """Per channel (all three), the long window's loss where it is informative, else 0."""
         zero = 0.0 * self.width
@@ -649,7 +654,7 @@ class FaultObserver(Component):
         #: the arm's angular acceleration (3, rad/s^2) the joint state explains, over the last step
         self.arm_disturbance = [zero, zero, zero]
         if self.band is not None:
-            self.band.w_f = None        # its rate derivative starts again too
+            self.band.restart()
 
     def _end_start(self, ends: Value) -> None:
         """The healthy start ends (where ``ends`` is 1): a learned gain within GAIN_DEAD_BAND

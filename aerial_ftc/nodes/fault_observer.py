@@ -150,13 +150,17 @@ class FaultObserverNode(Node):
         if len(effort) == 4 and convert.finite(effort):
             self.command = list(effort)
 
+    def answer(self, stamp: tuple[int, int]) -> None:
+        """The estimates as they are, stamped with this state's time."""
+        self.rho_out.send(stamp, self.observer.rho_hat)
+        self.d_out.send(stamp, self.observer.d_hat)
+        self.confidence_out.send(stamp, self.observer.confidence)
+
     def hold(self, stamp: tuple[int, int], message: str, t: float) -> None:
         """Answer this state with the estimates as they are, without a step of eq. (7)-(10)."""
         self.held += 1
         self.gap = True
-        self.rho_out.send(stamp, self.observer.rho_hat)
-        self.d_out.send(stamp, self.observer.d_hat)
-        self.confidence_out.send(stamp, self.observer.confidence)
+        self.answer(stamp)
         self.diag.report("warn", message, t, held=self.held)
 
     def on_state(self, stamp: tuple[int, int], pose: tuple[float, ...],
@@ -193,12 +197,9 @@ class FaultObserverNode(Node):
                 latest = self._latest_joint(stamp)
                 joint = None if latest is None else (*latest[1], latest[0] * 1e-9)
             self.observer.update(y, self.command, joint)
-        rho_hat, d_hat = self.observer.rho_hat, self.observer.d_hat
+        self.answer(stamp)
         confidence = self.observer.confidence
-        self.rho_out.send(stamp, rho_hat)
-        self.d_out.send(stamp, d_hat)
-        self.confidence_out.send(stamp, confidence)
-        at_bound = max(rho_hat) >= self.observer.rho_max
+        at_bound = max(self.observer.rho_hat) >= self.observer.rho_max
         blind = [ch for ch, c in zip(("roll", "pitch", "yaw"), confidence) if c < 0.5]
         level = "warn" if at_bound else "ok"
         message = ("rho_hat at its projection bound" if at_bound

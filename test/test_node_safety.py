@@ -88,6 +88,17 @@ def test_every_writable_controller_parameter_is_one_that_acts(controller):
     assert not refused.successful and "read-only" in refused.reason
 
 
+def test_the_failsafe_descent_speed_set_live_is_the_speed_the_descent_holds(controller):
+    """failsafe_descent_m_s 0.5 -> 0.2 while running: the descent's thrust holds the weight
+    at 0.2 m/s down (no more acceleration), and brakes a vehicle falling at 0.5 m/s."""
+    node, _ = controller
+    weight = 1.121 * 9.8
+    assert node.leveler.level_thrust(-0.5) == pytest.approx(weight)
+    assert node.set_parameters([Parameter("failsafe_descent_m_s", value=0.2)])[0].successful
+    assert node.leveler.level_thrust(-0.2) == pytest.approx(weight)
+    assert node.leveler.level_thrust(-0.5) > weight       # faster than asked: it brakes
+
+
 def test_the_failsafe_turned_on_in_flight_takes_over(bench, controller):
     """state_timeout_s off at start, set to 0.05 s while running: with no state coming, the
     failsafe's level descent follows -- at the ratio set live."""

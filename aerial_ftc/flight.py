@@ -50,6 +50,11 @@ def _params(path: Path | None) -> list[str]:
     return ["--ros-args", "--params-file", str(path)] if path else []
 
 
+#: s, from a state's arrival to its command's at the plant in the one-process mocap flight
+#: (the answer latency's median, ``metrics["mocap"]["deadlines"]``: 1.2-1.3 ms measured)
+COMMAND_LATENCY_S = 0.001
+
+
 def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, use_imu: bool = True,
                    frame: str = "z_up", domain_id: int | None = None,
                    progress: Callable[[float], None] | None = None, bag: Path | None = None,
@@ -92,9 +97,14 @@ def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, us
         named = {"plant": plant, "controller": controller,
                  "injector": make(FaultInjectorNode, scenario)}
         if scenario.observer.type != "none":
+            # a state's age against the command answering it: the gyro's last sample, half its
+            # period old on average, and the command's way to the plant (COMMAND_LATENCY_S)
+            told_age = (0.5 / stream.gyro_hz + COMMAND_LATENCY_S
+                        if use_imu and stream.gyro_hz > 0 else 0.0)
             named["observer"] = make(FaultObserverNode, scenario,
                                      params=[("control_period_s", period),
-                                             ("single_source_hold", True)])
+                                             ("single_source_hold", True),
+                                             ("measurement_delay_s", told_age)])
         recorder = None
         if bag is not None:
             recorder = make(RecorderNode, str(bag), params=[("force", bool(force))])

@@ -43,6 +43,8 @@ OBSERVER_CASES = [
     ("d-hat not held where the band holds rho-hat (band_holds_d_hat false)",
      {"band_holds_d_hat": False}),
     ("the start's gain not set by the band (band_sets_gain false)", {"band_sets_gain": False}),
+    ("the band's window restarted once after a change (band_resettle_s 0)",
+     {"band_resettle_s": 0.0}),
 ]
 
 
@@ -101,6 +103,8 @@ REALISTIC_CASES = [
      {"band_check_hz": 0.0}, {}),
     ("d-hat not held where the band holds rho-hat (band_holds_d_hat false)", "realistic_motor40",
      {}, {}, {"band_holds_d_hat": False}, {}),
+    ("the band's window restarted once after a change (band_resettle_s 0)", "realistic_motor40",
+     {}, {}, {"band_resettle_s": 0.0}, {}),
     ("observer not told of the motor lag (nominal motor_tau = 0)", "realistic_motor40", {},
      {"motor_tau": 0.0}, {}, {}),
     ("1/(1 - rho_hat) up to 100 (fault_gain_max 100: the projection's 10 binds)",
@@ -125,6 +129,8 @@ REALISTIC_CASES = [
     ("heavy: the arm's joint state measured", "realistic_heavy", {}, {}, {},
      {"joint_states": True}),
     ("heavy: no high band's check", "realistic_heavy", {}, {}, {"band_check_hz": 0.0}, {}),
+    ("heavy: the band's window restarted once (band_resettle_s 0)", "realistic_heavy", {}, {},
+     {"band_resettle_s": 0.0}, {}),
     ("light vehicle (mass -15 %, inertia -25 %): default", "realistic_light", {}, {}, {}, {}),
     ("light: no calibration (calibration_s 0)", "realistic_light", {}, {},
      {"calibration_s": 0.0}, {}),
@@ -145,6 +151,14 @@ REALISTIC_CASES = [
      {"faults": [rotor_loss(0.6)]}),
     ("rotor 1 at 0.6: no attitude bias estimate", "paper_controller",
      {"attitude": {"bias_gain": [0.0] * 3}}, {}, {}, {}, {"faults": [rotor_loss(0.6)]}),
+    ("the measurement 5 ms late (sensor.delay_s 0.005), the observer told of it: default",
+     "paper_controller", {}, {}, {}, {"delay_s": 0.005}),
+    ("5 ms late, the observer not told (measurement_delay_s 0)", "paper_controller", {}, {},
+     {"measurement_delay_s": 0.0}, {"delay_s": 0.005}),
+    ("the measurement 2 ms late, the observer told of it: default", "paper_controller", {}, {},
+     {}, {"delay_s": 0.002}),
+    ("2 ms late, the observer not told (measurement_delay_s 0)", "paper_controller", {}, {},
+     {"measurement_delay_s": 0.0}, {"delay_s": 0.002}),
 ]
 
 

@@ -63,9 +63,13 @@ def closed_loop(seeds, rates=(120.0,)):
     s = load_scenario(ROOT / "config" / "scenarios" / "paper_controller.yaml")
     for hz in rates:
         for gyro in (500.0, 0.0):
-            rows = [simulate(s.with_overrides(seed=seed),
+            runs = [simulate(s.with_overrides(seed=seed),
                              sensor=MocapSensor(StreamConfig(mocap_hz=hz, gyro_hz=gyro)),
-                             chunk=s.steps).metrics for seed in seeds]
+                             chunk=s.steps) for seed in seeds]
+            rows = [r.metrics for r in runs]
+            # the healthy vehicle's estimate, between the observer's start and the fault at 7 s
+            healthy = max(float(np.abs(r.series["rho_hat"][(r.t >= 2.0) & (r.t < 7.0)]).max())
+                          for r in runs)
             status = sorted({m["status"] for m in rows})
             settle = [max(m["settling_time_s"][c] or math.inf for c in "xyz") for m in rows]
             dev = [max((d if d is not None else math.inf) for d in m["max_deviation_m"])
@@ -77,8 +81,8 @@ def closed_loop(seeds, rates=(120.0,)):
                   f"deviation in the fault and arm windows {100 * max(dev):.2f} cm, back in the "
                   f"band after {max(rec):.2f} s at most, chattering "
                   f"{np.mean([m['chattering_N_per_s'] for m in rows]):.0f} N/s, saturation "
-                  f"{100 * max(m['saturation_fraction'] for m in rows):.2f} % "
-                  f"(seeds {seeds[0]}-{seeds[-1]})")
+                  f"{100 * max(m['saturation_fraction'] for m in rows):.2f} %, healthy "
+                  f"rho_hat 2-7 s at most {healthy:.3f} (seeds {seeds[0]}-{seeds[-1]})")
 
 
 if __name__ == "__main__":

@@ -26,6 +26,10 @@ fault_observer:
     observer: adaptive
     control_period_s: 0.008333333  # 1 / 120 Hz
     single_source_hold: true       # a second publisher on state or rotor_lifts: estimates held
+    # s: how old a state is against the command that reaches the motors with it: the gyro's mean
+    # age (half its period: 1 ms at 500 Hz) plus the command link's latency. Measure yours (a
+    # late state read as current is a false loss of effectiveness, docs/method.md item 14)
+    measurement_delay_s: 0.001
 
 anftsm_controller:
   ros__parameters:

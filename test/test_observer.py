@@ -1,6 +1,7 @@
 """The fault observer of eq. (7)-(10) and the [40] baseline: eq. (8), convergence, bounds."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -9,6 +10,9 @@ from aerial_ftc.core.backend import SCALAR
 from aerial_ftc.core.config import ConfigError
 from aerial_ftc.core.model import Mixer, PlantConfig, PlantParams, QuadrotorPlant
 from aerial_ftc.core.observer import OBSERVER_DEFAULTS, FaultObserver, eq8_residual, parse_observer
+
+#: s, the band's second restart after a change, as shipped
+RESETTLE = OBSERVER_DEFAULTS["adaptive"]["band_resettle_s"]
 
 H = np.array(OBSERVER_DEFAULTS["adaptive"]["H"], float)
 PARAMS = PlantParams.of(PlantConfig())
@@ -242,7 +246,7 @@ def band_check_fed(rho, chatter, seconds=3.0, seed=4):
     sliding mode's, answering noise); the noise of the paper on the rates."""
     from aerial_ftc.core.observer import BandCheck
     dt, rng = 0.001, np.random.default_rng(seed)
-    band = BandCheck(SCALAR, dt, 20.0, 0.5, 0.05, (0.08, 0.08, 0.08), 0.0)
+    band = BandCheck(SCALAR, dt, 20.0, 0.5, RESETTLE, 0.05, (0.08, 0.08, 0.08), 0.0)
     w, sign, lows, highs = np.zeros(3), np.ones(3), [], []
     for k in range(int(seconds / dt)):
         t = k * dt
@@ -284,13 +288,14 @@ def test_the_band_check_is_the_default_on_a_plant_of_rotor_lifts_only():
     assert told.band_check_hz == 0.0
 
 
-def band_fed(rho_of_t, d_of_t, informative=(0.08, 0.08, 0.08), seconds=3.0, seed=4):
+def band_fed(rho_of_t, d_of_t, informative=(0.08, 0.08, 0.08), seconds=3.0, seed=4,
+             resettle=RESETTLE):
     """band_check_fed's vehicle with the defaults' window (1 s) and width, rho and the extra
     disturbance functions of time: per step the bounds (None in the warm-up) and the long
     window's weight (its samples since the last restart, discounted)."""
     from aerial_ftc.core.observer import BandCheck
     dt, rng = 0.001, np.random.default_rng(seed)
-    band = BandCheck(SCALAR, dt, 20.0, 1.0, 0.04, informative, 0.0)
+    band = BandCheck(SCALAR, dt, 20.0, 1.0, resettle, 0.04, informative, 0.0)
     w, sign, bounds, weight = np.zeros(3), np.ones(3), [], []
     for k in range(int(seconds / dt)):
         t, rho = k * dt, rho_of_t(k * dt)
@@ -358,6 +363,28 @@ def test_a_brief_leak_into_the_band_does_not_restart_its_window_and_a_lasting_lo
     assert np.abs(centre(bounds, 2300) - 0.4).max() < 0.05
 
 
+def test_a_restart_of_the_band_is_settled_by_the_samples_after_it():
+    """band_resettle_s after a restart of the band's window, the samples since decide. rho steps
+    0.5 -> 0.2 at 2 s and the loop answers with a 30 ms burst of input (the controller's
+    reaction): the restart took the burst from the short window, samples whose filters' memory
+    spans both losses; the samples since tell the new loss, so the window keeps them alone.
+    A burst with no change of rho that lasted past the confirmation restarted the window from
+    its burst-pulled short one: the samples since tell the loss as before, so the restart is
+    undone, the window the one before with the samples since."""
+    worst = {}
+    for resettle in (RESETTLE, 0.0):
+        bounds, _ = band_fed(lambda t: 0.5 if t < 2.0 else 0.2,
+                             lambda t: 5.0 if 2.0 < t < 2.03 else 0.0, resettle=resettle)
+        worst["step", resettle] = float(np.abs(centre(bounds, 2300) - 0.2).max())
+        bounds, weight = band_fed(lambda t: 0.15, lambda t: 10.0 if 2.0 < t < 2.01 else 0.0,
+                                  resettle=resettle)
+        assert len(restarts(weight)) == 1                  # the burst restarted the window
+        worst["leak", resettle] = float(np.abs(centre(bounds, 2300) - 0.15).max())
+    # measured from 0.3 s after: step 0.107 against 0.197, leak 0.046 against 0.088
+    assert worst["step", RESETTLE] < 0.6 * worst["step", 0.0], worst
+    assert worst["leak", RESETTLE] < 0.6 * worst["leak", 0.0], worst
+
+
 def test_a_burst_of_high_leverage_samples_pulls_the_band_less_than_its_weight(monkeypatch):
     # a larger burst lasts past the confirmation and restarts the window: the samples it leaves
     # in the short window weigh at most BAND_LEVERAGE times the mean, so the band's centre is
@@ -399,9 +426,89 @@ def test_where_the_band_holds_rho_hat_back_d_hat_does_not_take_the_loss_up():
 
 
 def test_band_holds_d_hat_is_a_boolean_and_false_lets_d_hat_take_the_loss_up():
+    """A band that holds roll's rho-hat at 0 through paper_observer's 50 % loss from 5 s: with
+    band_holds_d_hat, d-hat's roll takes no step on the samples held (only on those where eq. 9
+    would go below 0), and moves about a quarter as far as without it, where it takes the
+    loss up as a disturbance (measured: 1.44 against 5.27 rad/s^2)."""
+    from pathlib import Path
+
+    from aerial_ftc.core.observer import make_observer
+    from aerial_ftc.core.scenario import load_scenario
+    from aerial_ftc.core.simulate import simulate
     with pytest.raises(ConfigError, match=r"observer\.band_holds_d_hat: must be true or false"):
         parse_observer({"type": "adaptive", "band_holds_d_hat": 1}, "observer")
-    assert paper_observer_roll({"band_holds_d_hat": False})[1] > 0.05     # as before, 0.054
+    path = Path(__file__).resolve().parents[1] / "config" / "scenarios" / "paper_observer.yaml"
+    s = load_scenario(path, seed=9, duration=6.0)
+    run = simulate(s)
+    states, commands = run.series["state"], run.series["command"]
+    moved = {}
+    for hold in (True, False):
+        obs = make_observer([replace(s.observer, band_holds_d_hat=hold)],
+                            PlantParams.of(s.nominal), s.dt, s.plant.model)
+        d_roll = []
+        for k in range(len(states)):
+            obs.update(states[k], commands[k - 1] if k else None)
+            if obs.band.bounds() is not None:       # roll's band: 0 alone, from now on
+                low, high = obs.band.bounds()
+                obs.band.bounds = (lambda low=low, high=high:
+                                   ([0.0, *low[1:]], [0.0, *high[1:]]))
+            d_roll.append(obs.d_hat[0])
+        after = np.array(d_roll[int(5.0 / s.dt):])
+        assert max(abs(v) for v in obs.rho_hat[:1]) == 0.0        # held at 0 throughout
+        moved[hold] = float(np.abs(after - after[0]).max())
+    assert moved[True] < 0.4 * moved[False], moved
+
+
+def test_measurement_delay_s_is_validated_and_defaults_to_the_scenarios_delay():
+    for bad, why in ((-0.001, ">= 0"), (2.0, "<= 1"), ("x", "a number")):
+        with pytest.raises(ConfigError, match=rf"observer\.measurement_delay_s: .*{why}"):
+            parse_observer({"type": "adaptive", "measurement_delay_s": bad}, "observer")
+    from aerial_ftc.core.observer import make_observer
+    params = PlantParams.of(PlantConfig())
+    told = parse_observer({"type": "adaptive", "measurement_delay_s": 0.0025}, "observer")
+    untold = parse_observer({"type": "adaptive"}, "observer")
+    assert untold.measurement_delay_s is None
+    # (n + f) periods: the commands n + 1 and n periods back, weighed f and 1 - f
+    obs = make_observer([told], params, 0.001, "quadrotor")
+    assert (obs.delay_steps, obs.delay_share) == (2, pytest.approx(0.5))
+    obs = make_observer([untold], params, 0.001, "quadrotor", delays=[0.004])
+    assert (obs.delay_steps, obs.delay_share, obs.delayed) == (4, pytest.approx(0.0), True)
+    assert not make_observer([untold], params, 0.001, "quadrotor").delayed
+    with pytest.raises(ConfigError, match="measurement_delay_s: must be the same"):
+        make_observer([untold, untold], PlantParams.of_runs([PlantConfig()] * 2, batch=True),
+                      0.001, "quadrotor", delays=[0.0, 0.002])
+
+
+def test_the_delayed_command_is_the_mean_of_those_that_acted_over_the_measured_step():
+    from aerial_ftc.core.observer import make_observer
+    obs = make_observer([parse_observer({"type": "adaptive", "measurement_delay_s": 0.0013},
+                                        "observer")], PlantParams.of(PlantConfig()), 0.001,
+                        "quadrotor")
+    commands = [[float(k + i) for i in range(4)] for k in range(5)]
+    seen = [obs._delayed(c) for c in commands]
+    assert seen[0] == commands[0] and seen[1] == commands[0]    # the oldest known before
+    for k in range(2, 5):       # 1.3 periods: 0.3 of the command 2 back, 0.7 of the one 1 back
+        assert seen[k] == pytest.approx([0.3 * a + 0.7 * b for a, b in
+                                         zip(commands[k - 2], commands[k - 1])])
+
+
+def test_a_measurement_told_late_is_no_false_fault():
+    """paper_controller with no fault, its measurement 5 ms late (sensor.delay_s): told of it
+    (the default), the observer steps eq. (7) with the commands that acted over the measured
+    interval and rho-hat stays below 0.05 after the 2 s start; stepping with the last command,
+    as if the measurement were current, reads the lag as a loss (0.16 on roll, seed 3)."""
+    from pathlib import Path
+
+    from aerial_ftc.core.scenario import load_scenario
+    from aerial_ftc.core.simulate import simulate
+    path = Path(__file__).resolve().parents[1] / "config" / "scenarios" / "paper_controller.yaml"
+    s = load_scenario(path, seed=3, duration=6.0, faults=[], sensor={"delay_s": 0.005})
+    worst = {}
+    for told in (None, 0.0):
+        run = simulate(s.with_overrides(observer={"type": "adaptive", "measurement_delay_s": told}
+                                        if told is not None else {"type": "adaptive"}))
+        worst[told] = float(np.abs(run.series["rho_hat"][int(2.0 / s.dt):]).max())
+    assert worst[None] < 0.05 and worst[0.0] > 0.1, worst
 
 
 def test_after_a_gap_restart_starts_eq7_again_and_keeps_the_estimates():
@@ -444,7 +551,7 @@ def test_the_bands_sums_rewritten_for_a_new_gain_are_those_of_the_samples_taken_
     whose true gain was 0.85 reads 0.15 before, 0 after its gain is set to 0.85."""
     from aerial_ftc.core.observer import BandCheck
     dt, rng = 0.001, np.random.default_rng(7)
-    told, scaled = (BandCheck(SCALAR, dt, 20.0, 1.0, 0.04, (0.08, 0.08, 0.0), 0.0)
+    told, scaled = (BandCheck(SCALAR, dt, 20.0, 1.0, RESETTLE, 0.04, (0.08, 0.08, 0.0), 0.0)
                     for _ in range(2))
     ratio = [0.85, 1.2, 1.0]
     w, sign = np.zeros(3), np.ones(3)

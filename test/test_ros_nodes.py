@@ -296,3 +296,19 @@ def test_the_observer_takes_the_arm_joint_state_and_drops_a_bad_one(bench):
                                         for a in bench.received["/diagnostics"]
                                         for st in a.status) >= 2)
     assert node.joint_at(convert.stamp_pair(0.01)) == (0.2, 1.5)    # the bad ones were dropped
+
+
+def test_the_observer_is_told_the_measurement_delay_by_default_and_by_parameter(bench):
+    """measurement_delay_s: the scenario's (observer.measurement_delay_s, else sensor.delay_s)
+    unless the parameter says otherwise; read only, and what the core observer steps with."""
+    from rclpy.parameter import Parameter
+
+    from aerial_ftc.nodes.fault_observer import FaultObserverNode
+    s = load_scenario(CONTROLLER, sensor={"delay_s": 0.003})
+    node = bench.add(FaultObserverNode(s, context=bench.context))
+    assert node.get_parameter("measurement_delay_s").value == pytest.approx(0.003)
+    assert (node.observer.delay_steps, node.observer.delayed) == (3, True)
+    told = bench.add(FaultObserverNode(s, context=bench.context, parameter_overrides=[
+        Parameter("measurement_delay_s", value=0.0015)]))
+    assert (told.observer.delay_steps, told.observer.delay_share) == (1, pytest.approx(0.5))
+    assert not told.set_parameters([Parameter("measurement_delay_s", value=0.0)])[0].successful

@@ -122,6 +122,9 @@ class Sensor(Protocol):
 
     #: seconds between two measurements, the period the controller integrates over (None: dt)
     period: float | None
+    #: s, how old a measurement is when it comes, as the observer is told of it
+    #: (``observer.measurement_delay_s``; None: the scenario's ``sensor.delay_s``)
+    age_s: float | None
 
     def start(self, loop: ClosedLoop) -> None:
         """Called once the loop is built, before the first measurement."""
@@ -140,6 +143,7 @@ class NoisySensor:
     the measurement of step k - delay (of step 0 before that)."""
 
     period = None
+    age_s = None
 
     def start(self, loop: ClosedLoop) -> None:
         self.xp = loop.xp

@@ -85,6 +85,8 @@ OBSERVER_DEFAULTS = {
         "band_channels": ["roll", "pitch"],  # the channels it checks (yaw: item 10)
         "band_holds_d_hat": True,       # no step of d-hat (eq. 10) where the band held rho-hat
         "band_sets_gain": True,         # the healthy start's gain as the high band tells it
+        "band_resettle_s": 0.15,        # s, the window restarts again this long after a change
+        "measurement_delay_s": None,    # s, a measurement's age (None: sensor.delay_s)
     },
     "baseline": {
         **{k: _PAPER[k] for k in ("alpha", "P", "Q", "o", "chi", "H")},
@@ -93,6 +95,7 @@ OBSERVER_DEFAULTS = {
         "normalization": 3.0,
         "input_filter_hz": 10.0,
         "calibration_s": 0.0,
+        "measurement_delay_s": None,
     },
 }
 OBSERVER_KINDS = ("adaptive", "baseline")
@@ -166,6 +169,7 @@ class BaselineObserverConfig:
     u_min: Axes             # rad/s^2, rho-hat adapts only while |u_i| > u_min
     H: Matrix6              # observer gain of eq. (7)
     calibration_s: float = 0.0  # s, see AdaptiveObserverConfig
+    measurement_delay_s: float | None = None    # s, see AdaptiveObserverConfig
 
 
 @dataclass(frozen=True)
@@ -225,6 +229,16 @@ class AdaptiveObserverConfig:
     #: translational lift) biases eq. (9)'s gradient but not the band, and a gain learned 5.6 %
     #: high read as a false fault of as much after it
     band_sets_gain: bool = True
+    #: s: this long after a change is detected, the long window restarts once more from the short
+    #: one, which then holds the new loss alone; at the detection it also holds the step's
+    #: transient, where the filters' memory spans both losses, high-leverage samples that kept
+    #: the band near the old loss for a second (0: once only)
+    band_resettle_s: float = 0.15
+    #: s: the age of each measurement when it comes (the state of t - delay at t): eq. (7)'s step
+    #: to it is driven by the commands that acted over that earlier interval, not by the last
+    #: one, which the measurement has not yet seen (read as a loss of effectiveness otherwise,
+    #: as motor lag is). None: the scenario's ``sensor.delay_s`` (make_observer's ``delays``)
+    measurement_delay_s: float | None = None
 
 
 ObserverConfig = NoObserverConfig | BaselineObserverConfig | AdaptiveObserverConfig
@@ -258,6 +272,10 @@ def parse_observer(value: Any, path: str, plant_model: str = "quadrotor") -> Obs
     out["normalization"] = get("normalization", low=0.0, unit="rad/s^2")
     out["input_filter_hz"] = get("input_filter_hz", low=0.0, unit="Hz")
     out["calibration_s"] = get("calibration_s", lifts_only=True, low=0.0, unit="s")
+    if v.get("measurement_delay_s") is not None:
+        out["measurement_delay_s"] = cfg.number(v["measurement_delay_s"],
+                                                cfg.join(path, "measurement_delay_s"),
+                                                low=0.0, high=1.0, unit="s")
     out["u_min"] = cfg.axes(v.get("u_min", defaults["u_min"]), cfg.join(path, "u_min"), low=0.0,
                             unit="rad/s^2")
     if kind == "adaptive":
@@ -271,6 +289,7 @@ def parse_observer(value: Any, path: str, plant_model: str = "quadrotor") -> Obs
         out["band_check_hz"] = get("band_check_hz", lifts_only=True, low=0.0, unit="Hz")
         out["band_window_s"] = get("band_window_s", low=BAND_CHANGE_S, low_open=True, unit="s")
         out["band_width"] = get("band_width", low=0.0)
+        out["band_resettle_s"] = get("band_resettle_s", low=0.0, high=1.0, unit="s")
         out["band_informative"] = get("band_informative", low=0.0, low_open=True)
         bpath = cfg.join(path, "band_channels")
         channels = cfg.sequence(v.get("band_channels", defaults["band_channels"]), bpath)
@@ -302,6 +321,13 @@ def parse_observer(value: Any, path: str, plant_model: str = "quadrotor") -> Obs
     return (AdaptiveObserverConfig if kind == "adaptive" else BaselineObserverConfig)(**out)
 
 
+def _least_squares(xp: Backend, uu: Value, uy: Value, yy: Value, n: Value) -> tuple[Value, Value]:
+    """The loss of effectiveness rho of y = -rho u over a window's sums u u, u y, y y and its
+    weight n, and its variance."""
+    uu = xp.maximum(uu, 1e-12)
+    return -uy / uu, xp.maximum(yy - uy * uy / uu, 0.0) / (xp.maximum(n, 1e-12) * uu)
+
+
 class BandCheck:
     """The loss of effectiveness the high band of the input tells, per channel, and the band
     around it that rho-hat of eq. (9) keeps within (``band_check_hz``, docs/method.md observer
@@ -320,8 +346,8 @@ class BandCheck:
     elsewhere (a channel the noise does not excite: yaw at hover) the band is open.
     """
 
-    def __init__(self, xp: Backend, dt: float, hz: float, window_s: float, width: Value,
-                 informative: Sequence[Value], zero: Value) -> None:
+    def __init__(self, xp: Backend, dt: float, hz: float, window_s: float, resettle_s: float,
+                 width: Value, informative: Sequence[Value], zero: Value) -> None:
         self.xp, self.width = xp, width
         #: the channels some run checks (the others' band is always open)
         self.channels = [i for i, v in enumerate(informative) if np.any(np.asarray(v) > 0)]
@@ -335,9 +361,16 @@ class BandCheck:
         self.samples = 0
         self.w_f = None
         z = [zero for _ in self.channels]
-        self.u_f, self.th_f, self.y_low, self.u_low, self.apart = (list(z) for _ in range(5))
+        self.u_f, self.th_f, self.y_low, self.u_low, self.apart, self.settle = (
+            list(z) for _ in range(6))
+        #: samples after a change at which the long window takes the short one's sums again
+        #: (band_resettle_s; 0: never)
+        self.resettle = float(round(resettle_s / dt))
         # per window (long, short): the sums u u, u y, y y and the weight, per channel
         self.sums = [[list(z), list(z), list(z), list(z)] for _ in self.decay]
+        #: per sum, per channel, since the last restart: the long window's sums before it and
+        #: the short window's it took, both discounted as the long window's samples are
+        self.before, self.copied = [list(z) for _ in range(4)], [list(z) for _ in range(4)]
 
     def update(self, rates: Sequence[Value], u: Sequence[Value], theta: Sequence[Value]) -> None:
         """One sample: the measured rates, the input u that acted over the last step and the
@@ -380,13 +413,36 @@ class BandCheck:
                 # samples apart, less those not, reach BAND_CONFIRM_S
                 self.apart[i] = xp.where(apart, self.apart[i] + 1.0,
                                          xp.maximum(self.apart[i] - 1.0, 0.0))
-                changed = self.apart[i] >= self.confirm
-                self.apart[i] = xp.where(changed, 0.0, self.apart[i])
+                detected = self.apart[i] >= self.confirm
+                self.apart[i] = xp.where(detected, 0.0, self.apart[i])
+                self.settle[i] = xp.where(detected, self.resettle,
+                                          xp.maximum(self.settle[i] - 1.0, 0.0))
+                # band_resettle_s after it the restart is settled by the samples since: where
+                # they tell a loss apart from the one before (a true step) the window keeps them
+                # alone, without the step's transient the restart took from the short window
+                # (high-leverage samples, the filters' memory spanning both losses); where they
+                # tell the loss before (a disturbance's leak that lasted), it is undone: the
+                # window is the one before with the samples since, as if never restarted
+                settled = self.settle[i] == 1.0
+                b = self.decay[0]
                 for k in range(4):
-                    long[k][i] = xp.where(changed, short[k][i], long[k][i])
+                    self.before[k][i] = xp.where(detected, long[k][i], self.before[k][i] * b)
+                    self.copied[k][i] = xp.where(detected, short[k][i], self.copied[k][i] * b)
+                    long[k][i] = xp.where(detected, short[k][i], long[k][i])
                 # the estimate of the sums just copied is the short window's
-                e_l[i] = xp.where(changed, e_s[i], e_l[i])
-                v_l[i] = xp.where(changed, v_s[i], v_l[i])
+                e_l[i] = xp.where(detected, e_s[i], e_l[i])
+                v_l[i] = xp.where(detected, v_s[i], v_l[i])
+                if np.any(np.asarray(settled)):
+                    since = [lk[i] - ck[i] for lk, ck in zip(long, self.copied)]
+                    e_n, v_n = _least_squares(xp, *since)
+                    e_b, v_b = _least_squares(xp, *(bk[i] for bk in self.before))
+                    step = xp.abs(e_n - e_b) > BAND_CHANGE_STD * xp.sqrt(v_n + v_b)
+                    kept = [xp.where(step, sn, bk[i] + sn) for sn, bk in zip(since, self.before)]
+                    e_k, v_k = _least_squares(xp, *kept)
+                    for k in range(4):
+                        long[k][i] = xp.where(settled, kept[k], long[k][i])
+                    e_l[i] = xp.where(settled, e_k, e_l[i])
+                    v_l[i] = xp.where(settled, v_k, v_l[i])
             self.estimate = (e_l, v_l)
 
     def restart(self) -> None:
@@ -416,7 +472,7 @@ class BandCheck:
             q = 1.0 - r
             self.y_low[j] = self.y_low[j] + q * self.u_low[j]
             self.u_low[j], self.u_f[j] = r * self.u_low[j], r * self.u_f[j]
-            for uu, uy, yy, _ in self.sums:
+            for uu, uy, yy, _ in (*self.sums, self.before, self.copied):
                 uu[j], uy[j], yy[j] = (r * r * uu[j], r * (uy[j] + q * uu[j]),
                                        yy[j] + 2.0 * q * uy[j] + q * q * uu[j])
         if self.samples > self.warm_up:
@@ -424,12 +480,8 @@ class BandCheck:
 
     def _estimate(self, window: int) -> tuple[list[Value], list[Value]]:
         """Per checked channel, the least-squares rho of the window and its variance."""
-        xp = self.xp
-        uu, uy, yy, n = self.sums[window]
-        uu = [xp.maximum(v, 1e-12) for v in uu]
-        rho = [-b / a for a, b in zip(uu, uy)]
-        var = [xp.maximum(c - b * b / a, 0.0) / (m * a) for a, b, c, m in zip(uu, uy, yy, n)]
-        return rho, var
+        per_channel = [_least_squares(self.xp, *sums) for sums in zip(*self.sums[window])]
+        return [r for r, _ in per_channel], [v for _, v in per_channel]
 
     def bounds(self) -> tuple[list[Value], list[Value]] | None:
         """Per channel (all three), the band (low, high) rho-hat keeps within: open (-inf, inf)
@@ -506,7 +558,8 @@ class FaultObserver(Component):
         self.fafe_alpha = 1.0 - np.exp(-2.0 * np.pi * per_run(c.fafe_filter_hz for c in configs)
                                        * dt)
         checked = any(getattr(c, "band_check_hz", 0.0) > 0 for c in configs)
-        for key in ("input_filter_hz", *(("band_check_hz", "band_window_s") if checked else ())):
+        for key in ("input_filter_hz",
+                    *(("band_check_hz", "band_window_s", "band_resettle_s") if checked else ())):
             if any(getattr(c, key) != getattr(configs[0], key) for c in configs):
                 raise cfg.ConfigError(f"observer.{key}",
                                       "must be the same for every run of a batch")
@@ -514,6 +567,7 @@ class FaultObserver(Component):
         self.in_alpha = 1.0 if hz <= 0 else 1.0 - float(np.exp(-2.0 * np.pi * hz * dt))
         # the high band's check (band_check_hz) as reset builds it, None where it is off
         self.band_args = ((configs[0].band_check_hz, configs[0].band_window_s,
+                           configs[0].band_resettle_s,
                            per_run(c.band_width for c in configs),
                            # per channel, 0 where it is not checked: never informative
                            per_axis(xp, [[c.band_informative * (ch in c.band_channels)
@@ -537,6 +591,16 @@ class FaultObserver(Component):
             # so the rotors are followed one by one; the step's mean of the decay squared
             self.speed_lag = params.speed_lag and self.quadrotor
             self.lag_mean2 = tau / (2.0 * dt) * (1.0 - self.lag_decay * self.lag_decay)
+        # the measurement's age, as the observer is told of it: eq. (7) steps to the state of
+        # t - delay, over which the commands of ``delay_steps`` + 1 periods back acted
+        delays = {c.measurement_delay_s or 0.0 for c in configs}
+        if len(delays) > 1:
+            raise cfg.ConfigError("observer.measurement_delay_s",
+                                  "must be the same for every run of a batch")
+        periods = delays.pop() / dt
+        self.delay_steps = int(np.floor(periods + 1e-9))
+        self.delay_share = max(periods - self.delay_steps, 0.0)
+        self.delayed = periods > 1e-9
         h = xp.param([np.array(c.H) for c in configs])       # (6, 6[, N])
         self.h_aa = tuple(h[i][i] for i in range(3))
         self.h_ar = tuple(h[i][i + 3] for i in range(3))
@@ -553,6 +617,21 @@ class FaultObserver(Component):
         if self.quadrotor:
             return self.mixer.inputs(command)[1:]
         return tuple(command[3:])
+
+    def _delayed(self, command: Vector | None) -> Vector | None:
+        """The command that acted over the interval the measurement's last step spans, where
+        the measurement is ``measurement_delay_s`` old (= (n + f) periods): the mean of the
+        commands n + 1 and n periods back, weighed f and 1 - f (eq. 1 is linear in the lifts);
+        the oldest one known before the history is that long."""
+        if command is None:
+            return None
+        history = self.commands
+        history.append(command)
+        del history[:-(self.delay_steps + 2)]
+        older = history[max(len(history) - 2 - self.delay_steps, 0)]
+        newer = history[max(len(history) - 1 - self.delay_steps, 0)]
+        f = self.delay_share
+        return [f * a + (1.0 - f) * b for a, b in zip(older, newer)]
 
     def _commanded_speeds(self, command: Vector) -> list[Value]:
         """Each rotor's speed, in sqrt N (its lift is the square), that ``command`` asks for:
@@ -644,6 +723,7 @@ class FaultObserver(Component):
         innovation, a fault and a disturbance that are not there."""
         zero = 0.0 * self.params.mass
         self.s_acted = None     # motor_lag speed: each rotor's speed, sqrt of its lift (sqrt N)
+        self.commands: list = []    # the last commands, newest last (measurement_delay_s)
         self.x_hat = None       # (angles, rates) estimate
         self.de_w = [zero, zero, zero]   # filtered derivative of the rate innovation (FAFE)
         self.innovation = None  # y - yhat at the previous step
@@ -694,6 +774,8 @@ class FaultObserver(Component):
         enters eq. (7) as a known disturbance, so d-hat and rho-hat only see what it does not
         explain. Returns ``(rho_hat (3), d_hat (3))``."""
         xp, dt = self.xp, self.dt
+        if self.delayed:
+            command = self._delayed(command)
         u = self.angular_input(command)
         known = self._arm_input(joint)
         if self.lagged and self.speed_lag:
@@ -811,10 +893,12 @@ class FaultObserver(Component):
 
 
 def make_observer(configs: Sequence[ObserverConfig], params: PlantParams, dt: float,
-                  plant_model: str, arms: Sequence[SwingingLink | None] | None = None
-                  ) -> FaultObserver | None:
+                  plant_model: str, arms: Sequence[SwingingLink | None] | None = None,
+                  delays: Sequence[float] | None = None) -> FaultObserver | None:
     """The observer of one run or of a batch (one type for all), or None for ``type: none``.
-    ``arms``: per run, the arm model whose joint state the observer gets (None: none)."""
+    ``arms``: per run, the arm model whose joint state the observer gets (None: none);
+    ``delays``: per run, the measurement's age (s, the scenario's ``sensor.delay_s``) where
+    the config does not tell its own ``measurement_delay_s``."""
     kinds = {c.type for c in configs}
     if len(kinds) != 1:
         raise cfg.ConfigError("observer.type",
@@ -822,6 +906,8 @@ def make_observer(configs: Sequence[ObserverConfig], params: PlantParams, dt: fl
     if kinds.pop() == "none":
         return None
     lifts = takes_lifts(plant_model)
+    configs = [replace(c, measurement_delay_s=d) if c.measurement_delay_s is None else c
+               for c, d in zip(configs, delays or [0.0] * len(configs))]
     configs = [replace(c, rate_damping=nominal_rate_damping(params, plant_model))
                if isinstance(c, AdaptiveObserverConfig) and c.rate_damping is None else c
                for c in configs]

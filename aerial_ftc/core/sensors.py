@@ -142,6 +142,10 @@ class MocapSensor:
             gyro_noise_rad_s=s.gyro_noise_rad_s, latency_s=s.latency_s)
         self.seed = seed
         self.period = 1.0 / s.mocap_hz
+        #: the body rates are the gyro's last sample, on average half its period old when a
+        #: pose comes (the pose itself is predicted over its latency); without a gyro they are
+        #: the estimator's, filtered, which no delay describes (docs/hardware.md)
+        self.age_s = 0.5 / s.gyro_hz if s.gyro_hz > 0 else None
 
     def start(self, loop: ClosedLoop) -> None:
         if loop.params.batched or not takes_lifts(loop.model):

@@ -68,12 +68,17 @@ class FlightStack:
         self.last_command = None
 
     @classmethod
-    def of(cls, scenarios: Sequence[Scenario], params: PlantParams, dt: float) -> FlightStack:
+    def of(cls, scenarios: Sequence[Scenario], params: PlantParams, dt: float,
+           age_s: float | None = None) -> FlightStack:
+        """``age_s``: how old a measurement is when it comes (the sensor's; None: each
+        scenario's ``sensor.delay_s``), for the observer's ``measurement_delay_s``."""
         model = scenarios[0].plant.model
         arms = [s.measured_arm() for s in scenarios]
         return cls(make_controller([s.controller for s in scenarios], params, dt, model),
                    make_observer([s.observer for s in scenarios], params, dt, model,
-                                 arms if any(a is not None for a in arms) else None))
+                                 arms if any(a is not None for a in arms) else None,
+                                 [s.sensor.delay_s if age_s is None else age_s
+                                  for s in scenarios]))
 
     @property
     def joint_states(self) -> bool:
@@ -178,7 +183,8 @@ def _run(scenarios: list[Scenario], *, batch: bool, record: bool, chunk: int,
     xp, dt, steps, n_runs = loop.xp, loop.dt, loop.steps, len(scenarios)
     # the vehicle as the controller and the observer believe it
     believed = PlantParams.of_runs([s.nominal for s in scenarios], batch=batch)
-    stack = FlightStack.of(scenarios, believed, loop.sensor.period or dt)
+    stack = FlightStack.of(scenarios, believed, loop.sensor.period or dt,
+                           getattr(loop.sensor, "age_s", None))
     controller, observer = stack.controller, stack.observer
     joints = stack.joint_states
     lifts = takes_lifts(loop.model)

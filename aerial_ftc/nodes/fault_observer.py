@@ -28,6 +28,7 @@ as a fault. docs/security.md measures what that prevents.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any
 
 from geometry_msgs.msg import Vector3Stamped
@@ -67,9 +68,17 @@ class FaultObserverNode(Node):
                          "the scenario's dt in simulation, the mocap period on hardware",
                          low=1e-5, high=0.1, read_only=True)
         self.period = period
+        told = s.observer.measurement_delay_s
+        delay = declare(self, "measurement_delay_s",
+                        told if told is not None else s.sensor.delay_s,
+                        "how old a state is against the command that reaches the plant with it "
+                        "(s): eq. (7) steps to it with the commands that acted that much earlier "
+                        "(the gyro's mean age on hardware, about half its period, with the "
+                        "command link's latency; default: the scenario's)",
+                        low=0.0, high=1.0, read_only=True)
         arm = s.measured_arm()
-        self.observer = make_observer([s.observer], params, period, s.plant.model,
-                                      [arm] if arm is not None else None)
+        self.observer = make_observer([replace(s.observer, measurement_delay_s=delay)], params,
+                                      period, s.plant.model, [arm] if arm is not None else None)
         # the latest arm joint state: (stamp in ns, (q, q-dot))
         self.joints: list[tuple[int, tuple[float, float]]] = []
         # the last rotor_lifts: the command acting since the last state

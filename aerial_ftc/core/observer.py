@@ -85,7 +85,7 @@ OBSERVER_DEFAULTS = {
         "band_channels": ["roll", "pitch"],  # the channels it checks (yaw: item 10)
         "band_holds_d_hat": True,       # no step of d-hat (eq. 10) where the band held rho-hat
         "band_sets_gain": True,         # the healthy start's gain as the high band tells it
-        "band_resettle_s": 0.15,        # s, the window restarts again this long after a change
+        "band_resettle_s": 0.15,        # s, a restart of the window is settled this long after
         "measurement_delay_s": None,    # s, a measurement's age (None: sensor.delay_s)
     },
     "baseline": {
@@ -229,10 +229,11 @@ class AdaptiveObserverConfig:
     #: translational lift) biases eq. (9)'s gradient but not the band, and a gain learned 5.6 %
     #: high read as a false fault of as much after it
     band_sets_gain: bool = True
-    #: s: this long after a change is detected, the long window restarts once more from the short
-    #: one, which then holds the new loss alone; at the detection it also holds the step's
-    #: transient, where the filters' memory spans both losses, high-leverage samples that kept
-    #: the band near the old loss for a second (0: once only)
+    #: s: this long after a restart of the band's window the samples since settle it: kept alone
+    #: where they tell a loss apart from the one before (a true step: the short window the
+    #: restart took held its transient, which kept the band near the old loss for a second), the
+    #: restart undone where they tell the loss before (a disturbance's leak that lasted past the
+    #: confirmation; 0: every restart final)
     band_resettle_s: float = 0.15
     #: s: the age of each measurement when it comes (the state of t - delay at t): eq. (7)'s step
     #: to it is driven by the commands that acted over that earlier interval, not by the last
@@ -340,7 +341,8 @@ class BandCheck:
     equation, w' - u - Theta = -rho u + d, differentiated by a state-variable filter (BAND_SVF)
     and high-passed, estimates rho without d: over a window ``band_window_s``, its samples'
     leverage bounded (BAND_LEVERAGE), restarted from a short one (BAND_CHANGE_S) where the two
-    have differed by more than BAND_CHANGE_STD std for BAND_CONFIRM_S (a true fault's step).
+    have differed by more than BAND_CHANGE_STD std for BAND_CONFIRM_S (a true fault's step),
+    and settled ``resettle_s`` later by the samples since (kept alone, or the restart undone).
     Where that estimate's std is below ``informative`` (per channel; 0: the channel is not
     checked), rho-hat may not move away from it by more than max(``width``, BAND_STD std);
     elsewhere (a channel the noise does not excite: yaw at hover) the band is open.

@@ -371,6 +371,9 @@ def test_a_restart_of_the_band_is_settled_by_the_samples_after_it():
     A burst with no change of rho that lasted past the confirmation restarted the window from
     its burst-pulled short one: the samples since tell the loss as before, so the restart is
     undone, the window the one before with the samples since."""
+    for bad in (0.01, -1.0, 2.0):
+        with pytest.raises(ConfigError, match=r"observer\.band_resettle_s: must be"):
+            parse_observer({"type": "adaptive", "band_resettle_s": bad}, "observer")
     worst = {}
     for resettle in (RESETTLE, 0.0):
         bounds, _ = band_fed(lambda t: 0.5 if t < 2.0 else 0.2,

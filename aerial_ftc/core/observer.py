@@ -291,6 +291,11 @@ def parse_observer(value: Any, path: str, plant_model: str = "quadrotor") -> Obs
         out["band_window_s"] = get("band_window_s", low=BAND_CHANGE_S, low_open=True, unit="s")
         out["band_width"] = get("band_width", low=0.0)
         out["band_resettle_s"] = get("band_resettle_s", low=0.0, high=1.0, unit="s")
+        if 0.0 < out["band_resettle_s"] < BAND_CHANGE_S:
+            raise cfg.ConfigError(cfg.join(path, "band_resettle_s"),
+                                  f"must be 0 (off) or at least {BAND_CHANGE_S:g} s, the short "
+                                  "window a restart starts from (the samples since must outlast "
+                                  f"it), got {out['band_resettle_s']:g}")
         out["band_informative"] = get("band_informative", low=0.0, low_open=True)
         bpath = cfg.join(path, "band_channels")
         channels = cfg.sequence(v.get("band_channels", defaults["band_channels"]), bpath)
@@ -365,8 +370,8 @@ class BandCheck:
         z = [zero for _ in self.channels]
         self.u_f, self.th_f, self.y_low, self.u_low, self.apart, self.settle = (
             list(z) for _ in range(6))
-        #: samples after a change at which the long window takes the short one's sums again
-        #: (band_resettle_s; 0: never)
+        #: samples after a restart at which the samples since settle it (band_resettle_s, 0 or at
+        #: least the short window; 0: never)
         self.resettle = float(round(resettle_s / dt))
         # per window (long, short): the sums u u, u y, y y and the weight, per channel
         self.sums = [[list(z), list(z), list(z), list(z)] for _ in self.decay]

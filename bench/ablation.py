@@ -195,9 +195,8 @@ def realistic():
 
 if __name__ == "__main__":
     which = sys.argv[1:] or ["controller", "observer", "realistic"]
-    if "controller" in which:
-        controllers()
-    if "observer" in which:
-        observers()
-    if "realistic" in which:
-        realistic()
+    tables = {"controller": controllers, "observer": observers, "realistic": realistic}
+    for i, name in enumerate(n for n in tables if n in which):
+        if i:
+            print()             # a blank line: each table stands alone in the output
+        tables[name]()

@@ -82,6 +82,11 @@ class _Scalar:
         return a if cond else b
 
     @staticmethod
+    def any(cond: bool) -> bool:
+        """Whether ``cond`` holds for some run (here: the one)."""
+        return bool(cond)
+
+    @staticmethod
     def vector(rows: Iterable[float]) -> list[float]:
         """Components -> a vector (here a list of floats)."""
         return list(rows)
@@ -128,6 +133,11 @@ class _Array:
     tanh = staticmethod(np.tanh)
     sign = staticmethod(np.sign)
     where = staticmethod(np.where)
+
+    @staticmethod
+    def any(cond: np.ndarray) -> bool:
+        """Whether ``cond`` holds for some run of the batch."""
+        return bool(np.any(cond))
 
     # numpy's clip ufunc itself (np.clip wraps it in Python): one pass instead of maximum then
     # minimum, and x where x equals a bound, as the scalar clip (maximum gives 0.0 for

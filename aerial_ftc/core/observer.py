@@ -431,15 +431,20 @@ class BandCheck:
                 # tell the loss before (a disturbance's leak that lasted), it is undone: the
                 # window is the one before with the samples since, as if never restarted
                 settled = self.settle[i] == 1.0
-                b = self.decay[0]
+                # the two sum-sets are only read at a settling: kept up from a restart to it
+                if xp.any(self.settle[i] > 0.0) or xp.any(detected):
+                    b = self.decay[0]
+                    for k in range(4):
+                        self.before[k][i] = xp.where(detected, long[k][i],
+                                                     self.before[k][i] * b)
+                        self.copied[k][i] = xp.where(detected, short[k][i],
+                                                     self.copied[k][i] * b)
                 for k in range(4):
-                    self.before[k][i] = xp.where(detected, long[k][i], self.before[k][i] * b)
-                    self.copied[k][i] = xp.where(detected, short[k][i], self.copied[k][i] * b)
                     long[k][i] = xp.where(detected, short[k][i], long[k][i])
                 # the estimate of the sums just copied is the short window's
                 e_l[i] = xp.where(detected, e_s[i], e_l[i])
                 v_l[i] = xp.where(detected, v_s[i], v_l[i])
-                if np.any(np.asarray(settled)):
+                if xp.any(settled):
                     since = [lk[i] - ck[i] for lk, ck in zip(long, self.copied)]
                     e_n, v_n = _least_squares(xp, *since)
                     e_b, v_b = _least_squares(xp, *(bk[i] for bk in self.before))
@@ -870,7 +875,7 @@ class FaultObserver(Component):
             # at the end of the start, a gain within GAIN_DEAD_BAND of the model is the model:
             # so little is the estimate's own noise, and would read as a false fault of as much
             ends = xp.where(self.samples == self.calibration_steps, 1.0, 0.0)
-            if np.any(np.asarray(ends) > 0.0):
+            if xp.any(ends > 0.0):
                 self._end_start(ends)
             step = [(1.0 - healthy) * st for st in step]
         rho_hat = [xp.clip(rh - st, 0.0, self.rho_max) for rh, st in zip(self.rho_hat, step)]

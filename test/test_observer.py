@@ -2,6 +2,7 @@
 
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,7 +12,9 @@ from aerial_ftc.core.config import ConfigError
 from aerial_ftc.core.model import Mixer, PlantConfig, PlantParams, QuadrotorPlant
 from aerial_ftc.core.observer import OBSERVER_DEFAULTS, FaultObserver, eq8_residual, parse_observer
 
-#: s, the band's second restart after a change, as shipped
+#: the shipped scenarios
+SCENARIOS = Path(__file__).resolve().parents[1] / "config" / "scenarios"
+#: s, how long after a restart the band settles it, as shipped
 RESETTLE = OBSERVER_DEFAULTS["adaptive"]["band_resettle_s"]
 
 H = np.array(OBSERVER_DEFAULTS["adaptive"]["H"], float)
@@ -404,12 +407,10 @@ def test_a_burst_of_high_leverage_samples_pulls_the_band_less_than_its_weight(mo
 def paper_observer_roll(observer=None, seed=9, duration=15.0):
     """paper_observer.yaml's roll steps (5 s, 10 s), the observer as shipped but for
     ``observer``'s keys: (the scenario, the worst |rho_hat - rho| from 0.5 s after each step)."""
-    from pathlib import Path
-
     from aerial_ftc.core.metrics import estimation_after_steps
     from aerial_ftc.core.scenario import load_scenario
     from aerial_ftc.core.simulate import simulate
-    path = Path(__file__).resolve().parents[1] / "config" / "scenarios" / "paper_observer.yaml"
+    path = SCENARIOS / "paper_observer.yaml"
     s = load_scenario(path, seed=seed, duration=duration,
                       **({"observer": {"type": "adaptive", **observer}} if observer else {}))
     r = simulate(s)
@@ -433,14 +434,12 @@ def test_band_holds_d_hat_is_a_boolean_and_false_lets_d_hat_take_the_loss_up():
     band_holds_d_hat, d-hat's roll takes no step on the samples held (only on those where eq. 9
     would go below 0), and moves about a quarter as far as without it, where it takes the
     loss up as a disturbance (measured: 1.44 against 5.27 rad/s^2)."""
-    from pathlib import Path
-
     from aerial_ftc.core.observer import make_observer
     from aerial_ftc.core.scenario import load_scenario
     from aerial_ftc.core.simulate import simulate
     with pytest.raises(ConfigError, match=r"observer\.band_holds_d_hat: must be true or false"):
         parse_observer({"type": "adaptive", "band_holds_d_hat": 1}, "observer")
-    path = Path(__file__).resolve().parents[1] / "config" / "scenarios" / "paper_observer.yaml"
+    path = SCENARIOS / "paper_observer.yaml"
     s = load_scenario(path, seed=9, duration=6.0)
     run = simulate(s)
     states, commands = run.series["state"], run.series["command"]
@@ -500,11 +499,9 @@ def test_a_measurement_told_late_is_no_false_fault():
     (the default), the observer steps eq. (7) with the commands that acted over the measured
     interval and rho-hat stays below 0.05 after the 2 s start; stepping with the last command,
     as if the measurement were current, reads the lag as a loss (0.16 on roll, seed 3)."""
-    from pathlib import Path
-
     from aerial_ftc.core.scenario import load_scenario
     from aerial_ftc.core.simulate import simulate
-    path = Path(__file__).resolve().parents[1] / "config" / "scenarios" / "paper_controller.yaml"
+    path = SCENARIOS / "paper_controller.yaml"
     s = load_scenario(path, seed=3, duration=6.0, faults=[], sensor={"delay_s": 0.005})
     worst = {}
     for told in (None, 0.0):
@@ -519,13 +516,10 @@ def test_after_a_gap_restart_starts_eq7_again_and_keeps_the_estimates():
     paper_controller, seed 3): stepping eq. (7) on across the gap reads the whole gap's motion as
     one step's innovation, d-hat jumps past 0.5 rad/s^2; after restart() the prediction starts
     again from the next state and d-hat stays where a healthy vehicle has it."""
-    from pathlib import Path
-
     from aerial_ftc.core.observer import make_observer
     from aerial_ftc.core.scenario import load_scenario
     from aerial_ftc.core.simulate import simulate
-    root = Path(__file__).resolve().parent.parent
-    s = load_scenario(root / "config" / "scenarios" / "paper_controller.yaml", duration=1.5,
+    s = load_scenario(SCENARIOS / "paper_controller.yaml", duration=1.5,
                       seed=3)
     run = simulate(s)
     states, commands = run.series["state"], run.series["command"]

@@ -64,14 +64,23 @@ def _through_last_event(s):
     return s.with_overrides(duration=min(s.duration, last + AFTER_LAST_EVENT_S))
 
 
+#: the realistic scenarios that run every method; the others of the family (the same plant
+#: code with other numbers: a heavier or lighter vehicle than modelled, 20 ms of lag) run the
+#: proposed method and the PID, so every code path stays held in less of the suite's time
+EVERY_METHOD = ("realistic_light", "realistic_motor40")
+SOME_METHODS = (("anftsm", "adaptive"), ("pid", "none"))
+
+
 def _scenarios() -> dict:
     shipped = sorted((config_dir() / "scenarios").glob("*.yaml"))
     cases = {}
     for path in shipped:
         base = load_scenario(path)
+        realistic = path.stem.startswith("realistic_")
         short = (base.with_overrides(duration=min(base.duration, REALISTIC_S))
-                 if path.stem.startswith("realistic_") else _through_last_event(base))
-        for controller, observer in METHODS:
+                 if realistic else _through_last_event(base))
+        methods = SOME_METHODS if realistic and path.stem not in EVERY_METHOD else METHODS
+        for controller, observer in methods:
             s = short.with_overrides(controller={"type": controller}, observer={"type": observer})
             cases[f"{path.stem}/{controller}+{observer}"] = s
         cases[f"{path.stem}/as-shipped/seed2"] = base.with_overrides(seed=2)

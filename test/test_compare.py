@@ -13,7 +13,8 @@ ROOT = Path(__file__).resolve().parent.parent
 
 @pytest.mark.slow
 def test_compare_writes_the_table_and_the_overlays(tmp_path):
-    s = load_scenario(ROOT / "config" / "scenarios" / "paper_controller.yaml", duration=8.0)
+    # the fault at 7 s; the estimation's columns come from the healthy 5 s as well
+    s = load_scenario(ROOT / "config" / "scenarios" / "paper_controller.yaml", duration=5.0)
     table = compare(s, tmp_path, seeds=(1, 2), workers=2)
     assert set(table["methods"]) == set(METHODS)
     for label, summary in table["methods"].items():

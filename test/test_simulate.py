@@ -93,14 +93,14 @@ def test_batch_of_different_runs_equals_each_run_alone_and_splits_over_workers()
 
 
 def test_a_dead_rotor_is_reported_as_diverged_not_raised():
-    s = load_scenario(CONTROLLER, duration=6.0).with_overrides(
-        faults=[{"channel": "rotor_1", "profile": "stuck", "start": 3.0, "lift": 0.0}])
+    s = load_scenario(CONTROLLER, duration=4.0).with_overrides(
+        faults=[{"channel": "rotor_1", "profile": "stuck", "start": 2.0, "lift": 0.0}])
     r = simulate(s)
     assert r.status is Status.DIVERGED
     assert r.metrics["status"] == "diverged"
-    assert 3.0 < r.metrics["diverged_at_s"] < 6.0
+    assert 2.0 < r.metrics["diverged_at_s"] < 4.0
     assert len(r.t) < s.steps               # the run stopped
-    batch = simulate_batch([s, load_scenario(CONTROLLER, duration=6.0)], workers=1)
+    batch = simulate_batch([s, load_scenario(CONTROLLER, duration=4.0)], workers=1)
     assert [m["status"] for m in batch] == ["diverged", "ok"]
     assert batch[0]["diverged_at_s"] == r.metrics["diverged_at_s"]
 

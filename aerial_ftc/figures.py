@@ -18,6 +18,7 @@ import math
 import pathlib
 from dataclasses import dataclass
 
+import matplotlib.image as mimage
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
@@ -313,13 +314,27 @@ def _figure(size) -> Figure:
     return fig
 
 
+def save_png(fig: Figure, path: pathlib.Path, dpi: float = DPI) -> pathlib.Path:
+    """Draw ``fig`` once and write it as a PNG: the same pixels as ``fig.savefig(path,
+    dpi=dpi)``, in about 0.85 of its time (docs/performance.md, "Figures"). savefig draws a
+    figure with a layout engine twice, once without rendering for the layout and once to render
+    it; one draw runs the layout at its start and renders. PIL's compression level 3, not its
+    default 6: half the encoding time for files about 7 % larger."""
+    if not isinstance(fig.canvas, FigureCanvasAgg):
+        FigureCanvasAgg(fig)
+    fig.set_dpi(dpi)            # as savefig(dpi=) draws it
+    fig.canvas.draw()
+    mimage.imsave(path, np.asarray(fig.canvas.buffer_rgba()), dpi=dpi,
+                  pil_kwargs={"compress_level": 3})
+    return pathlib.Path(path)
+
+
 def _save(fig: Figure, path: pathlib.Path) -> pathlib.Path:
     # An object-API figure is not registered with pyplot; clearing it releases its artists.
     try:
-        fig.savefig(path, dpi=DPI)
+        return save_png(fig, path)
     finally:
         fig.clear()
-    return path
 
 
 def _line(ax, t, y, **kwargs):

@@ -14,6 +14,7 @@ from aerial_ftc.figures import (
     WINDOW_STYLE,
     FigureInputError,
     envelope,
+    save_png,
     write_overlay_figures,
     write_run_figures,
 )
@@ -154,6 +155,29 @@ def test_fault_and_arm_windows_are_shaded_in_their_own_colours(shaded, plain):
         assert pixels_of(with_windows, fault) > 0.05, name
         assert pixels_of(with_windows, arm) > 0.01, name
         assert pixels_of(without, fault) < 1e-4 and pixels_of(without, arm) < 1e-4, name
+
+
+@pytest.mark.parametrize("layout", [None, "constrained"])
+def test_one_draw_writes_the_pixels_savefig_writes(tmp_path, layout):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    def figure():
+        fig = Figure(figsize=(7.0, 4.0), dpi=100, layout=layout)
+        FigureCanvasAgg(fig)
+        for i, ax in enumerate(fig.subplots(2, 2).flat):
+            ax.plot(np.sin(np.arange(200) / (3.0 + i)), label=f"line {i}")
+            ax.set_title(f"axes {i}")
+            ax.set_xlabel("t (s)")
+            ax.legend()
+        fig.suptitle("a title the layout makes room for")
+        return fig
+
+    figure().savefig(tmp_path / "savefig.png", dpi=130)
+    save_png(figure(), tmp_path / "once.png", 130)         # at another dpi than the figure's
+    once, saved = png(tmp_path / "once.png"), png(tmp_path / "savefig.png")
+    assert once.shape == saved.shape and once.shape[:2] == (520, 910)
+    np.testing.assert_array_equal(once, saved)
 
 
 @pytest.mark.slow

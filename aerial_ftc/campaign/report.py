@@ -19,10 +19,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import yaml
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from ..figures import LINE_COLORS
+from ..figures import LINE_COLORS, save_png
 from .run import MANIFEST, RESULTS, CampaignError
 from .spec import Campaign, campaign_from_spec
 from .table import arrow
@@ -307,6 +306,4 @@ def _slug(name: str) -> str:
 
 
 def _save(fig: Figure, path: Path) -> Path:
-    FigureCanvasAgg(fig)
-    fig.savefig(path, dpi=DPI)
-    return path
+    return save_png(fig, path, DPI)

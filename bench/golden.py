@@ -46,12 +46,12 @@ EXTRA = {
 
 
 #: s: the realistic family (the paper's scenario on other plants and models) runs every method
-#: through its fault (7 s); as shipped, with its arm motion, the whole scenario. Every code path
+#: through its fault (7 s); with its own method, through its arm motion. Every code path
 #: is held, in 0.66-0.70 of the time every method over all 30 s takes (57.8 / 57.6 s against
 #: 82.7 / 87.9 s, alternated in one run on two cores, 2026-12-15; docs/performance.md)
 REALISTIC_S = 10.0
 #: s: the paper's scenarios run every method through their last event (a fault's step, the
-#: arm's stop) and this much after it, as shipped the whole scenario
+#: arm's stop) and this much after it; every scenario's own method (seed 2) as well
 AFTER_LAST_EVENT_S = 1.0
 
 
@@ -83,7 +83,8 @@ def _scenarios() -> dict:
         for controller, observer in methods:
             s = short.with_overrides(controller={"type": controller}, observer={"type": observer})
             cases[f"{path.stem}/{controller}+{observer}"] = s
-        cases[f"{path.stem}/as-shipped/seed2"] = base.with_overrides(seed=2)
+        # the scenario's own method and settings, another seed, through its last event
+        cases[f"{path.stem}/shipped/seed2"] = _through_last_event(base).with_overrides(seed=2)
     controller = _through_last_event(
         load_scenario(config_dir() / "scenarios" / "paper_controller.yaml"))
     for kind in ("anftsm", "smc", "pid"):
@@ -136,8 +137,8 @@ def measure() -> dict:
              base.with_overrides(seed=3, arm={**arm, "mass": 0.12, "azimuth_deg": 10.0})]
     out["batch/anftsm+adaptive/joint-states"] = {
         "metrics": [_clean(m) for m in simulate_batch(batch, workers=1)]}
-    for gyro in (500.0, 0.0):
-        s = controller.with_overrides(duration=12.0)
+    for gyro in (500.0, 0.0):              # through the fault at 7 s
+        s = controller.with_overrides(duration=8.0)
         run = simulate(s, sensor=MocapSensor(StreamConfig(mocap_hz=120.0, gyro_hz=gyro)),
                        chunk=s.steps)
         out[f"mocap/gyro{gyro:g}"] = {"metrics": _clean(run.metrics),

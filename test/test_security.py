@@ -160,6 +160,47 @@ def test_poses_stamped_ahead_of_the_clock_are_refused_and_cannot_walk_it_away(be
     assert abs(last.x) < 1e-6
 
 
+def test_poses_that_come_late_do_not_stop_the_prompt_poses_after_them(bench):
+    """A stall of the network delivers a burst of poses late: the stream's clock stays that of
+    its prompt poses, so the poses after the burst are taken (with the clock at the least
+    (stamp - wall time) seen, one pose 0.2 s late refused every later one as 0.2 s ahead, and
+    the controller failed safe on a healthy stream)."""
+    import time
+    node, poses = _bridge(bench)            # max_stamp_lead_s at its default, 50 ms
+    t0 = time.monotonic()
+    for _ in range(5):
+        assert _feed(bench, poses, _at(time.monotonic() - t0))
+    last = time.monotonic() - t0
+    time.sleep(0.3)                          # the stall: these poses were captured during it
+    for k in range(1, 4):
+        assert _feed(bench, poses, _at(last + 0.01 * k))    # at least 0.27 s late each
+    for _ in range(5):
+        assert _feed(bench, poses, _at(time.monotonic() - t0))
+    assert node.refused["ahead"] == 0
+
+
+def test_stamps_leading_a_little_more_each_cannot_walk_the_stream_clock(bench):
+    """Each pose 40 ms further ahead of the stream's clock, within the 50 ms allowed of one: the
+    clock moves ahead by at most CLOCK_SLEW per second of wall time, so all but those that
+    allowance covers are refused, however slow the machine."""
+    import time
+
+    from aerial_ftc.nodes.mocap_bridge import CLOCK_SLEW
+    node, poses = _bridge(bench)
+    t0 = time.monotonic()
+    for _ in range(5):
+        assert _feed(bench, poses, _at(time.monotonic() - t0))
+    def seen():
+        return node.refused["ahead"] + node.estimator.counts["accepted"]
+    before, start = seen(), time.monotonic()
+    for k in range(1, 11):
+        poses.publish(_at(time.monotonic() - t0 + 0.04 * k))
+        assert bench.spin_until(lambda k=k: seen() >= before + k, timeout=10.0)
+    walked = CLOCK_SLEW * (time.monotonic() - start)
+    taken = 10 - node.refused["ahead"]
+    assert 1 <= taken <= 1 + int(walked / 0.04)
+
+
 def test_a_second_publisher_on_mocap_pose_stops_the_state(bench):
     """Poses from a second participant (the attack fed poses drifting 0.3 m/s inside the jump
     gate): while mocap/pose has two publishers no state goes out, so the controller's stale

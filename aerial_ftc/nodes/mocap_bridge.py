@@ -47,6 +47,10 @@ from .params import declare, declare_choice, run_node
 #: reliable publisher
 SENSOR_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST,
                         depth=10)
+#: s per s of wall time: how fast the stream's clock (max_stamp_lead_s) may move ahead, taking a
+#: more prompt pose. A quartz clock drifts 1e-4 at worst, and a stream's least delay settles
+#: within its first seconds; an intruder's stamps walk it no faster than this
+CLOCK_SLEW = 0.01
 
 
 class MocapBridgeNode(Node):
@@ -92,14 +96,17 @@ class MocapBridgeNode(Node):
         self.timeout = declare(self, "timeout_s", 0.1, "wall time without a pose after which the "
                                "stream is stale (s)", low=0.005, high=10.0)
         self.max_lead = declare(self, "max_stamp_lead_s", 0.05, "a pose stamped this much (s) "
-                                "ahead of the stream's clock (stamp - wall time, the least seen "
-                                "so far) is rejected: no driver stamps the future (a replay "
-                                "faster than real time needs more)", low=0.0, high=1e6,
+                                "ahead of the stream's clock (stamp - wall time of its most "
+                                "prompt poses) is rejected: no driver stamps the future (a "
+                                "replay faster than real time needs more)", low=0.0, high=1e6,
                                 read_only=True)
-        #: the stream's clock: the least (stamp - wall time) of the poses taken. A pose ahead of
-        #: it by more than max_stamp_lead_s is refused, so stamps cannot walk the filter's clock
-        #: away from real time (docs/security.md)
+        #: the stream's clock: (stamp - wall time) of its most prompt poses taken, rising with a
+        #: more prompt one by at most CLOCK_SLEW per second of wall time. A pose ahead of it by
+        #: more than max_stamp_lead_s is refused, so stamps cannot walk the filter's clock away
+        #: from real time; a pose that comes late (a stall of the network) leaves it where it is,
+        #: so the prompt poses after it are taken (docs/security.md)
         self.clock_offset: float | None = None
+        self.clock_wall = 0.0           # the wall time the clock was last moved or confirmed
         #: poses refused by each check, also on /diagnostics
         self.refused = {"invalid": 0, "ahead": 0, "publishers": 0}
         self.estimator = PoseEstimator(cfg)
@@ -171,8 +178,11 @@ class MocapBridgeNode(Node):
             self.diag.report("error", f"{said} (the controller fails safe)", self.last_stamp,
                              **self.refused)
             return
-        self.clock_offset = t - wall if self.clock_offset is None else min(self.clock_offset,
-                                                                           t - wall)
+        if self.clock_offset is None or t - wall > self.clock_offset:
+            self.clock_offset = (t - wall if self.clock_offset is None else
+                                 min(t - wall, self.clock_offset
+                                     + CLOCK_SLEW * (wall - self.clock_wall)))
+        self.clock_wall = wall
         if self.frame == "y_up":
             position, quaternion = z_up(position, quaternion)
         self.last_wall, self.last_stamp = wall, t

@@ -126,6 +126,43 @@ def _bridge(bench, **params):
     return node, poses
 
 
+def _gyro_bridge(bench, **params):
+    """The bridge with a probe's pose stream and gyro (imu/data); returns (node, poses, imu)."""
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import Imu
+
+    from aerial_ftc.nodes.mocap_bridge import SENSOR_QOS, MocapBridgeNode
+    node = bench.add(MocapBridgeNode(context=bench.context, parameter_overrides=[
+        Parameter("use_imu", value=True), *(Parameter(k, value=v) for k, v in params.items())]))
+    bench.listen(Odometry, "state")
+    poses = bench.publisher(PoseStamped, "mocap/pose", SENSOR_QOS)
+    imu = bench.publisher(Imu, "imu/data", SENSOR_QOS)
+    bench.connected(poses)
+    bench.connected(imu)
+    return node, poses, imu
+
+
+def _rates(t, roll_rate):
+    from sensor_msgs.msg import Imu
+
+    from aerial_ftc.nodes import convert
+    msg = Imu()
+    msg.header.stamp = convert.stamp(t)
+    msg.angular_velocity.x = roll_rate
+    msg.orientation.w = 1.0
+    return msg
+
+
+def _gyro_taken(bench, node, pub, msg):
+    """Publish a gyro sample and spin until the bridge has handled it (taken or refused)."""
+    def handled():
+        return node.estimator.gyro_t, sum(v for k, v in node.refused.items() if "imu" in k)
+    before = handled()
+    pub.publish(msg)
+    return bench.spin_until(lambda: handled() != before, timeout=10.0)
+
+
 def _at(t, x=0.0):
     msg = _pose(x, 0.0, 0.5)
     from aerial_ftc.nodes import convert
@@ -161,13 +198,18 @@ def test_poses_stamped_ahead_of_the_clock_are_refused_and_cannot_walk_it_away(be
 
 
 def test_poses_that_come_late_do_not_stop_the_prompt_poses_after_them(bench):
-    """A stall of the network delivers a burst of poses late: the stream's clock stays that of
-    its prompt poses, so the poses after the burst are taken (with the clock at the least
-    (stamp - wall time) seen, one pose 0.2 s late refused every later one as 0.2 s ahead, and
-    the controller failed safe on a healthy stream)."""
+    """A busy start delivers the first pose late, a stall of the network a burst of poses late:
+    the stream's clock is that of its prompt poses, so the poses after either are taken (with
+    the clock at the least (stamp - wall time) seen, one pose 0.2 s late refused every later one
+    as 0.2 s ahead, and the controller failed safe on a healthy stream)."""
     import time
     node, poses = _bridge(bench)            # max_stamp_lead_s at its default, 50 ms
-    t0 = time.monotonic()
+    t0 = time.monotonic() - 10.0            # (stamps from t0: all positive)
+    assert _feed(bench, poses, _at(time.monotonic() - t0 - 0.3))     # 0.3 s late
+    # the first prompt one is 0.3 s ahead of the clock so far: refused, and the clock moves
+    # there (the stream's first second); the prompt ones after it are taken
+    poses.publish(_at(time.monotonic() - t0))
+    assert bench.spin_until(lambda: node.refused["ahead"] == 1, timeout=10.0)
     for _ in range(5):
         assert _feed(bench, poses, _at(time.monotonic() - t0))
     last = time.monotonic() - t0
@@ -176,20 +218,22 @@ def test_poses_that_come_late_do_not_stop_the_prompt_poses_after_them(bench):
         assert _feed(bench, poses, _at(last + 0.01 * k))    # at least 0.27 s late each
     for _ in range(5):
         assert _feed(bench, poses, _at(time.monotonic() - t0))
-    assert node.refused["ahead"] == 0
+    assert node.refused["ahead"] == 1
 
 
 def test_stamps_leading_a_little_more_each_cannot_walk_the_stream_clock(bench):
-    """Each pose 40 ms further ahead of the stream's clock, within the 50 ms allowed of one: the
-    clock moves ahead by at most CLOCK_SLEW per second of wall time, so all but those that
-    allowance covers are refused, however slow the machine."""
+    """Each pose 40 ms further ahead of the stream's clock, within the 50 ms allowed of one: past
+    its first CLOCK_LEARN_S the clock moves ahead by at most CLOCK_SLEW per second of wall time,
+    so all but those that allowance covers are refused, however slow the machine."""
     import time
 
-    from aerial_ftc.nodes.mocap_bridge import CLOCK_SLEW
+    from aerial_ftc.nodes.mocap_bridge import CLOCK_LEARN_S, CLOCK_SLEW
     node, poses = _bridge(bench)
     t0 = time.monotonic()
     for _ in range(5):
         assert _feed(bench, poses, _at(time.monotonic() - t0))
+    time.sleep(CLOCK_LEARN_S)                # the stream's first second is over
+    assert _feed(bench, poses, _at(time.monotonic() - t0))
     def seen():
         return node.refused["ahead"] + node.estimator.counts["accepted"]
     before, start = seen(), time.monotonic()
@@ -229,6 +273,55 @@ def test_a_second_publisher_on_mocap_pose_stops_the_state(bench):
         assert bench.spin_until(lambda k=k: node.refused["publishers"] == 3 + k, timeout=10.0)
     assert len(bench.received["state"]) == n
     assert _feed(bench, poses, _at(time.monotonic() - t0))
+
+
+def test_a_gyro_sample_stamped_in_the_future_cannot_freeze_the_rates(bench):
+    """One imu/data sample stamped 1,000 s ahead, with a roll rate of 50 rad/s: taken, it would
+    have had every real sample after it dropped as older, the state's rates frozen at the
+    intruder's. It is refused as stamped ahead of the gyro's clock; the real samples go on."""
+    import time
+    node, poses, imu = _gyro_bridge(bench)
+    t0 = time.monotonic()
+    for _ in range(3):
+        assert _gyro_taken(bench, node, imu, _rates(time.monotonic() - t0, 0.1))
+        assert _feed(bench, poses, _at(time.monotonic() - t0))
+    assert _gyro_taken(bench, node, imu, _rates(time.monotonic() - t0 + 1000.0, 50.0))
+    assert node.refused["imu_ahead"] == 1
+    for rate in (0.2, 0.3):
+        assert _gyro_taken(bench, node, imu, _rates(time.monotonic() - t0, rate))
+        assert _feed(bench, poses, _at(time.monotonic() - t0))
+    assert bench.received["state"][-1].twist.twist.angular.x == pytest.approx(0.3, abs=0.05)
+
+
+def test_a_second_publisher_on_imu_data_stops_the_state(bench):
+    """Gyro samples from a second participant: while imu/data has two publishers no gyro
+    sample is taken and no state goes out (the controller fails safe, as for mocap/pose); the
+    states come back when one is left and its reader's history is through."""
+    import time
+
+    from sensor_msgs.msg import Imu
+
+    from aerial_ftc.nodes.mocap_bridge import SENSOR_QOS
+    node, poses, imu = _gyro_bridge(bench)
+    t0 = time.monotonic()
+    assert _gyro_taken(bench, node, imu, _rates(time.monotonic() - t0, 0.1))
+    assert _feed(bench, poses, _at(time.monotonic() - t0))
+    intruder = bench.probe.create_publisher(Imu, "imu/data", SENSOR_QOS)
+    assert bench.spin_until(lambda: node.imu_sub.get_publisher_count() == 2, timeout=20.0)
+    taken = node.estimator.gyro_t
+    assert _gyro_taken(bench, node, intruder, _rates(time.monotonic() - t0, 50.0))
+    assert node.refused["imu_publishers"] == 1 and node.estimator.gyro_t == taken
+    n = len(bench.received["state"])
+    poses.publish(_at(time.monotonic() - t0))
+    assert bench.spin_until(lambda: node.refused["publishers"] == 1, timeout=10.0)
+    assert len(bench.received["state"]) == n
+    bench.probe.destroy_publisher(intruder)
+    assert bench.spin_until(lambda: node.imu_sub.get_publisher_count() == 1, timeout=20.0)
+    for _ in range(SENSOR_QOS.depth + 1):     # its reader's history, then a sample taken
+        assert _gyro_taken(bench, node, imu, _rates(time.monotonic() - t0, 0.2))
+    assert not node.imu_crowded and node.estimator.gyro_t != taken
+    assert _feed(bench, poses, _at(time.monotonic() - t0))
+    assert bench.received["state"][-1].twist.twist.angular.x == pytest.approx(0.2, abs=0.05)
 
 
 @pytest.mark.parametrize("in_flight", [True, False], ids=["flight", "simulation"])

@@ -47,10 +47,40 @@ from .params import declare, declare_choice, run_node
 #: reliable publisher
 SENSOR_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST,
                         depth=10)
-#: s per s of wall time: how fast the stream's clock (max_stamp_lead_s) may move ahead, taking a
-#: more prompt pose. A quartz clock drifts 1e-4 at worst, and a stream's least delay settles
-#: within its first seconds; an intruder's stamps walk it no faster than this
+#: s per s of wall time: how fast a stream's clock (max_stamp_lead_s) may move ahead with a
+#: more prompt sample, once its first CLOCK_LEARN_S are over. A quartz clock drifts 1e-4 at
+#: worst; an intruder's stamps walk the clock no faster than this
 CLOCK_SLEW = 0.01
+#: s of wall time from a stream's first sample in which its clock follows the most prompt sample
+#: at once: after a first sample that came late (a busy start) one prompt sample is refused as
+#: ahead, not every one while the clock catches up at CLOCK_SLEW
+CLOCK_LEARN_S = 1.0
+
+
+class StreamClock:
+    """A sensor stream's clock against the wall clock: stamp - wall time of its most prompt
+    samples. Every sample moves it ahead, if more prompt: at once in the stream's first
+    CLOCK_LEARN_S, then by at most CLOCK_SLEW per second of wall time, so no sender's stamps
+    can walk it away from real time faster. A sample stamped well ahead of it is to be refused
+    (no driver stamps the future, max_stamp_lead_s); one that comes late (a stall of the
+    network, a burst delivered at once) leaves it where it is, and the prompt ones after pass."""
+
+    def __init__(self) -> None:
+        self.offset: float | None = None
+        self.start = self.wall = 0.0    # the first sample's wall time, and the last one's
+
+    def see(self, t: float, wall: float) -> float:
+        """A sample stamped ``t`` arrives at ``wall``: how far (s) it is ahead of the clock (0
+        for the first); the clock then moves ahead with it as far as it may."""
+        if self.offset is None:
+            self.offset, self.start, self.wall = t - wall, wall, wall
+            return 0.0
+        lead = (t - wall) - self.offset
+        if lead > 0.0:
+            learning = wall - self.start < CLOCK_LEARN_S
+            self.offset += lead if learning else min(lead, CLOCK_SLEW * (wall - self.wall))
+        self.wall = wall
+        return lead
 
 
 class MocapBridgeNode(Node):
@@ -100,15 +130,15 @@ class MocapBridgeNode(Node):
                                 "prompt poses) is rejected: no driver stamps the future (a "
                                 "replay faster than real time needs more)", low=0.0, high=1e6,
                                 read_only=True)
-        #: the stream's clock: (stamp - wall time) of its most prompt poses taken, rising with a
-        #: more prompt one by at most CLOCK_SLEW per second of wall time. A pose ahead of it by
-        #: more than max_stamp_lead_s is refused, so stamps cannot walk the filter's clock away
-        #: from real time; a pose that comes late (a stall of the network) leaves it where it is,
-        #: so the prompt poses after it are taken (docs/security.md)
-        self.clock_offset: float | None = None
-        self.clock_wall = 0.0           # the wall time the clock was last moved or confirmed
-        #: poses refused by each check, also on /diagnostics
-        self.refused = {"invalid": 0, "ahead": 0, "publishers": 0}
+        #: the pose stream's and the gyro's clocks: a sample stamped more than
+        #: max_stamp_lead_s ahead of its stream's is refused (docs/security.md)
+        self.pose_clock, self.imu_clock = StreamClock(), StreamClock()
+        #: poses (and gyro samples, imu_*) refused by each check, also on /diagnostics
+        self.refused = {"invalid": 0, "ahead": 0, "publishers": 0,
+                        "imu_invalid": 0, "imu_ahead": 0, "imu_publishers": 0}
+        #: imu/data has (or just had) a second publisher: no gyro sample is taken, and no
+        #: state goes out, until one is left (as for mocap/pose)
+        self.imu_crowded = False
         self.estimator = PoseEstimator(cfg)
         self.diag = convert.Diagnostics(self, "mocap")
         self.state_pub = self.create_publisher(Odometry, "state", convert.DATA_QOS)
@@ -116,8 +146,8 @@ class MocapBridgeNode(Node):
         self.msg.header.frame_id, self.msg.child_frame_id = convert.WORLD, convert.BODY
         self.pose_sub = self.create_subscription(PoseStamped, "mocap/pose", self.on_pose,
                                                  SENSOR_QOS)
-        if self.use_imu:
-            self.create_subscription(Imu, "imu/data", self.on_imu, SENSOR_QOS)
+        self.imu_sub = (self.create_subscription(Imu, "imu/data", self.on_imu, SENSOR_QOS)
+                        if self.use_imu else None)
         # (stamp, Odometry numbers) of every state, when asked
         self.state_log = convert.Tap("state")
         #: called with (stamp, pose, twist) of each state: the nodes of the same process that
@@ -132,14 +162,40 @@ class MocapBridgeNode(Node):
         self.published = 0
         #: publishers on mocap/pose: one driver, or a second participant feeding poses
         self.pose_sources = convert.Sources(self.pose_sub)
+        self.imu_sources = convert.Sources(self.imu_sub) if self.imu_sub is not None else None
         self.create_timer(self.timeout / 4, self.check_stale,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def on_imu(self, msg: Imu) -> None:
+        """A gyro sample, taken under the pose's rules: finite, not stamped ahead of the
+        gyro's clock (one sample stamped in the future would have had every real one after it
+        dropped as older, the rates frozen at the intruder's), and from one publisher."""
         w = msg.angular_velocity
         values = (w.x, w.y, w.z)
-        if convert.finite(values):
-            self.estimator.gyro(convert.seconds(msg.header.stamp), values)
+        t = convert.seconds(msg.header.stamp)
+        if not convert.finite(values + (t,)):
+            self.refused["imu_invalid"] += 1
+            self.diag.report("error", "gyro sample rejected: non-finite", self.last_stamp,
+                             **self.refused)
+            return
+        lead = self.imu_clock.see(t, time.monotonic())
+        if lead > self.max_lead:
+            self.refused["imu_ahead"] += 1
+            self.diag.report("error", f"gyro sample rejected: stamped {1e3 * lead:.1f} ms ahead "
+                             f"of the gyro's clock (max_stamp_lead_s {self.max_lead:g})",
+                             self.last_stamp, **self.refused)
+            return
+        before, sources, held = self.imu_sources.arrived()
+        if sources > 1 and before <= 1:
+            self.get_logger().error(f"{sources} publishers on imu/data (one gyro expected): "
+                                    "no state until one is left")
+        self.imu_crowded = sources > 1 or held
+        if self.imu_crowded:
+            self.refused["imu_publishers"] += 1
+            for listener in self.refusal_listeners:
+                listener()
+            return
+        self.estimator.gyro(t, values)
 
     @property
     def sources(self) -> int:
@@ -157,7 +213,7 @@ class MocapBridgeNode(Node):
                              **self.refused)
             return
         wall = time.monotonic()
-        lead = 0.0 if self.clock_offset is None else (t - wall) - self.clock_offset
+        lead = self.pose_clock.see(t, wall)
         if lead > self.max_lead:
             self.refused["ahead"] += 1
             self.diag.report("error", f"pose rejected: stamped {1e3 * lead:.1f} ms ahead of the "
@@ -178,11 +234,13 @@ class MocapBridgeNode(Node):
             self.diag.report("error", f"{said} (the controller fails safe)", self.last_stamp,
                              **self.refused)
             return
-        if self.clock_offset is None or t - wall > self.clock_offset:
-            self.clock_offset = (t - wall if self.clock_offset is None else
-                                 min(t - wall, self.clock_offset
-                                     + CLOCK_SLEW * (wall - self.clock_wall)))
-        self.clock_wall = wall
+        if self.imu_crowded:            # the rates may be an intruder's: no state
+            self.refused["publishers"] += 1
+            for listener in self.refusal_listeners:
+                listener()
+            self.diag.report("error", "two publishers on imu/data: no state until one is left "
+                             "(the controller fails safe)", self.last_stamp, **self.refused)
+            return
         if self.frame == "y_up":
             position, quaternion = z_up(position, quaternion)
         self.last_wall, self.last_stamp = wall, t

@@ -178,12 +178,8 @@ class MocapBridgeNode(Node):
             self.diag.report("error", "gyro sample rejected: non-finite", self.last_stamp,
                              **self.refused)
             return
-        lead = self.imu_clock.see(t, time.monotonic())
-        if lead > self.max_lead:
-            self.refused["imu_ahead"] += 1
-            self.diag.report("error", f"gyro sample rejected: stamped {1e3 * lead:.1f} ms ahead "
-                             f"of the gyro's clock (max_stamp_lead_s {self.max_lead:g})",
-                             self.last_stamp, **self.refused)
+        if self._ahead(self.imu_clock, t, time.monotonic(), "imu_ahead",
+                       "gyro sample", "the gyro's clock"):
             return
         before, sources, held = self.imu_sources.arrived()
         if sources > 1 and before <= 1:
@@ -196,6 +192,19 @@ class MocapBridgeNode(Node):
                 listener()
             return
         self.estimator.gyro(t, values)
+
+    def _ahead(self, clock: StreamClock, t: float, wall: float, key: str, what: str,
+               whose: str) -> bool:
+        """Whether a sample stamped ``t`` that arrived at ``wall`` is stamped more than
+        max_stamp_lead_s ahead of its stream's ``clock``: then counted under ``key`` and said."""
+        lead = clock.see(t, wall)
+        if lead <= self.max_lead:
+            return False
+        self.refused[key] += 1
+        self.diag.report("error", f"{what} rejected: stamped {1e3 * lead:.1f} ms ahead of "
+                         f"{whose} (max_stamp_lead_s {self.max_lead:g})", self.last_stamp,
+                         **self.refused)
+        return True
 
     @property
     def sources(self) -> int:
@@ -213,12 +222,7 @@ class MocapBridgeNode(Node):
                              **self.refused)
             return
         wall = time.monotonic()
-        lead = self.pose_clock.see(t, wall)
-        if lead > self.max_lead:
-            self.refused["ahead"] += 1
-            self.diag.report("error", f"pose rejected: stamped {1e3 * lead:.1f} ms ahead of the "
-                             f"stream's clock (max_stamp_lead_s {self.max_lead:g})",
-                             self.last_stamp, **self.refused)
+        if self._ahead(self.pose_clock, t, wall, "ahead", "pose", "the stream's clock"):
             return
         before, sources, held = self.pose_sources.arrived()    # a second's first is seen
         if sources > 1 and before <= 1:

@@ -118,8 +118,9 @@ def _bridge(bench, **params):
     from nav_msgs.msg import Odometry
 
     from aerial_ftc.nodes.mocap_bridge import SENSOR_QOS, MocapBridgeNode
+    params = {"use_imu": False, **params}
     node = bench.add(MocapBridgeNode(context=bench.context, parameter_overrides=[
-        Parameter("use_imu", value=False), *(Parameter(k, value=v) for k, v in params.items())]))
+        Parameter(k, value=v) for k, v in params.items()]))
     bench.listen(Odometry, "state")
     poses = bench.publisher(PoseStamped, "mocap/pose", SENSOR_QOS)
     bench.connected(poses)
@@ -128,17 +129,11 @@ def _bridge(bench, **params):
 
 def _gyro_bridge(bench, **params):
     """The bridge with a probe's pose stream and gyro (imu/data); returns (node, poses, imu)."""
-    from geometry_msgs.msg import PoseStamped
-    from nav_msgs.msg import Odometry
     from sensor_msgs.msg import Imu
 
-    from aerial_ftc.nodes.mocap_bridge import SENSOR_QOS, MocapBridgeNode
-    node = bench.add(MocapBridgeNode(context=bench.context, parameter_overrides=[
-        Parameter("use_imu", value=True), *(Parameter(k, value=v) for k, v in params.items())]))
-    bench.listen(Odometry, "state")
-    poses = bench.publisher(PoseStamped, "mocap/pose", SENSOR_QOS)
+    from aerial_ftc.nodes.mocap_bridge import SENSOR_QOS
+    node, poses = _bridge(bench, use_imu=True, **params)
     imu = bench.publisher(Imu, "imu/data", SENSOR_QOS)
-    bench.connected(poses)
     bench.connected(imu)
     return node, poses, imu
 

@@ -181,17 +181,31 @@ class MocapBridgeNode(Node):
         if self._ahead(self.imu_clock, t, time.monotonic(), "imu_ahead",
                        "gyro sample", "the gyro's clock"):
             return
-        before, sources, held = self.imu_sources.arrived()
-        if sources > 1 and before <= 1:
-            self.get_logger().error(f"{sources} publishers on imu/data (one gyro expected): "
+        _, held = self._one_source(self.imu_sources, "imu/data", "gyro", "imu_publishers")
+        self.imu_crowded = held is not None
+        if not self.imu_crowded:
+            self.estimator.gyro(t, values)
+
+    def _one_source(self, sources: convert.Sources, topic: str, device: str,
+                    key: str) -> tuple[int, bool | None]:
+        """On each sample of an input that must have one source: (its publishers, None where
+        the sample is taken; else whether it is held back after a second publisher left). A
+        sample refused is counted under ``key`` and the controller of this process told at
+        once (it fails safe)."""
+        before, n, held = sources.arrived()         # a second's first sample is seen
+        if n > 1 and before <= 1:
+            self.get_logger().error(f"{n} publishers on {topic} (one {device} expected): "
                                     "no state until one is left")
-        self.imu_crowded = sources > 1 or held
-        if self.imu_crowded:
-            self.refused["imu_publishers"] += 1
-            for listener in self.refusal_listeners:
-                listener()
-            return
-        self.estimator.gyro(t, values)
+        if n <= 1 and not held:
+            return n, None
+        self._refuse(key)
+        return n, held
+
+    def _refuse(self, key: str) -> None:
+        """A sample refused because its input has (or just had) a second source."""
+        self.refused[key] += 1
+        for listener in self.refusal_listeners:
+            listener()
 
     def _ahead(self, clock: StreamClock, t: float, wall: float, key: str, what: str,
                whose: str) -> bool:
@@ -224,14 +238,8 @@ class MocapBridgeNode(Node):
         wall = time.monotonic()
         if self._ahead(self.pose_clock, t, wall, "ahead", "pose", "the stream's clock"):
             return
-        before, sources, held = self.pose_sources.arrived()    # a second's first is seen
-        if sources > 1 and before <= 1:
-            self.get_logger().error(f"{sources} publishers on mocap/pose (one driver expected): "
-                                    "no state until one is left")
-        if sources > 1 or held:
-            for listener in self.refusal_listeners:
-                listener()
-            self.refused["publishers"] += 1
+        sources, held = self._one_source(self.pose_sources, "mocap/pose", "driver", "publishers")
+        if held is not None:
             said = ("a pose held back: a second publisher on mocap/pose just left, and the "
                     "reader may still hold its poses" if held else
                     f"{sources} publishers on mocap/pose: no state until one is left")
@@ -239,9 +247,7 @@ class MocapBridgeNode(Node):
                              **self.refused)
             return
         if self.imu_crowded:            # the rates may be an intruder's: no state
-            self.refused["publishers"] += 1
-            for listener in self.refusal_listeners:
-                listener()
+            self._refuse("publishers")
             self.diag.report("error", "two publishers on imu/data: no state until one is left "
                              "(the controller fails safe)", self.last_stamp, **self.refused)
             return

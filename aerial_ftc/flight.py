@@ -94,6 +94,7 @@ def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, us
                                                             ("state_timeout_s", 0.2),
                                                             ("single_source_failsafe", True)])
         bridge.refusal_listeners.append(controller.stream_refused)
+        bridge.rate_listeners.append(controller.on_rates)   # the failsafe levels on the gyro
         named = {"plant": plant, "controller": controller,
                  "injector": make(FaultInjectorNode, scenario)}
         if scenario.observer.type != "none":
@@ -167,6 +168,7 @@ def flight_nodes(config: Path, context: Context, ros_args: Sequence[str] = ()) -
     bridge.state_listeners += [observer.on_state, controller.on_state]
     observer.rho_out.listeners.append(controller.on_estimate)
     bridge.refusal_listeners.append(controller.stream_refused)
+    bridge.rate_listeners.append(controller.on_rates)       # the failsafe levels on the gyro
     controller.lifts_out.listeners.append(observer.on_lifts)
     if "motor_commands" in (yaml.safe_load(config.read_text()) or {}):
         nodes.append(MotorCommandsNode(local=True, **kw))

@@ -271,7 +271,7 @@ def test_a_second_publisher_on_mocap_pose_stops_the_state(bench):
 
 
 def test_a_gyro_sample_stamped_in_the_future_cannot_freeze_the_rates(bench):
-    """One imu/data sample stamped 1,000 s ahead, with a roll rate of 50 rad/s: taken, it would
+    """One imu/data sample stamped 1,000 s ahead, with a roll rate of 20 rad/s: taken, it would
     have had every real sample after it dropped as older, the state's rates frozen at the
     intruder's. It is refused as stamped ahead of the gyro's clock; the real samples go on."""
     import time
@@ -280,7 +280,7 @@ def test_a_gyro_sample_stamped_in_the_future_cannot_freeze_the_rates(bench):
     for _ in range(3):
         assert _gyro_taken(bench, node, imu, _rates(time.monotonic() - t0, 0.1))
         assert _feed(bench, poses, _at(time.monotonic() - t0))
-    assert _gyro_taken(bench, node, imu, _rates(time.monotonic() - t0 + 1000.0, 50.0))
+    assert _gyro_taken(bench, node, imu, _rates(time.monotonic() - t0 + 1000.0, 20.0))
     assert node.refused["imu_ahead"] == 1
     for rate in (0.2, 0.3):
         assert _gyro_taken(bench, node, imu, _rates(time.monotonic() - t0, rate))
@@ -304,7 +304,7 @@ def test_a_second_publisher_on_imu_data_stops_the_state(bench):
     intruder = bench.probe.create_publisher(Imu, "imu/data", SENSOR_QOS)
     assert bench.spin_until(lambda: node.imu_sub.get_publisher_count() == 2, timeout=20.0)
     taken = node.estimator.gyro_t
-    assert _gyro_taken(bench, node, intruder, _rates(time.monotonic() - t0, 50.0))
+    assert _gyro_taken(bench, node, intruder, _rates(time.monotonic() - t0, 20.0))
     assert node.refused["imu_publishers"] == 1 and node.estimator.gyro_t == taken
     n = len(bench.received["state"])
     poses.publish(_at(time.monotonic() - t0))
@@ -497,14 +497,15 @@ def test_an_attack_on_the_simulated_flight_neither_flips_it_nor_is_reported_ok(a
     assert intruder.returncode == 0, said
     assert r.status.value in ATTACKS[attack], (r.status, r.metrics.get("status_reason"))
     state = r.series["state"]
-    # never flipped (roll and pitch within 90 degrees). How far the recovery after the attack
-    # tilts depends on the machine: the plant runs in real time, and on a loaded machine the
-    # controller's answers come late. Measured for pose_runaway after the failsafe: 0.17-0.18 rad
-    # quiet, 0.39-0.64 rad with both cores busy elsewhere, once 1.01 rad in a loaded suite run
-    # (every attack's largest tilt on a quiet machine: 0.30 rad, the start's), so no tighter
-    # bound is asserted
+    # never flipped (roll and pitch within 90 degrees): the start tilts 0.30 rad
     upright = np.abs(state[:, 3:5]).max()
     assert upright < 0.5 * np.pi, f"roll/pitch reached {upright:.2f} rad: flipped"
+    # and from the attack on, level: the failsafe's attitude follows the gyro the bridge takes
+    # (largest roll or pitch after 2 s, measured once per attack: <= 0.076 rad quiet, <= 0.115
+    # rad with both cores busy; 0.53-1.57 rad before, when its attitude was an open-loop
+    # prediction, docs/security.md)
+    after = np.abs(state[int(round(2.0 / s.dt)):, 3:5]).max()
+    assert after < 0.35, f"roll/pitch reached {after:.2f} rad after the attack"
     start = state[0, :3]
     # no fly-away: the level descent keeps the speed it began with, but never leaves the
     # geofence (5 m) in the 2 s after the attack
@@ -549,6 +550,89 @@ def test_the_failsafe_levels_a_tilted_vehicle_it_cannot_see():
             assert sum(lifts) == pytest.approx(loop.params.mass * loop.params.gravity, rel=0.01)
         else:
             assert abs(roll) > 0.25 and abs(pitch) > 0.15
+
+
+def test_on_the_gyro_the_failsafe_stays_level_through_a_loss_its_model_lacks():
+    """core.failsafe.Leveler on the core's plant, from a 0.1 / -0.1 rad tilt moving at 0.5 m/s,
+    with a 30 % loss of roll effectiveness it is not told about. Open loop (its prediction
+    only) the loss tilts the vehicle 0.03 rad and it gathers speed sideways; given the body
+    rates (a gyro at 500 Hz, :meth:`measured`) it stays level within 0.005 rad from 1 s on and
+    keeps the horizontal speed it had then (within 0.05 m/s)."""
+    from aerial_ftc.core.backend import SCALAR
+    from aerial_ftc.core.failsafe import Leveler
+    from aerial_ftc.core.loop import ClosedLoop
+    from aerial_ftc.core.rotations import body_rates
+    from aerial_ftc.core.scenario import load_scenario
+    s = load_scenario(ROOT / "config" / "scenarios" / "paper_controller.yaml", duration=3.0,
+                      initial_state={"position": [0, 0, 1], "attitude": [0.1, -0.1, 0.0],
+                                     "velocity": [0.5, 0, 0], "attitude_rate": [0, 0, 0]},
+                      noise={"type": "none"},
+                      faults=[{"channel": "roll", "profile": "step", "schedule": [[0.0, 0.3]]}])
+    for gyro in (True, False):
+        loop = ClosedLoop([s])
+        leveler = Leveler(loop.params, 0.95)
+        leveler.start(loop.truth())
+        lifts, tilt = leveler.lifts(0.0), []
+        for k in range(3000):
+            loop.advance(lifts)
+            y = loop.truth()
+            if gyro and k % 2 == 1:
+                leveler.measured(body_rates(SCALAR, *y[3:5], *y[9:12]))
+            if k % 10 == 9:                         # at 100 Hz, as the node does
+                lifts = leveler.lifts(0.01)
+            tilt.append(max(abs(y[3]), abs(y[4])))
+            if k == 1000:
+                level = y[6:8]
+        gained = max(abs(a - b) for a, b in zip(loop.truth()[6:8], level))
+        if gyro:
+            assert max(tilt[1000:]) < 0.005 and gained < 0.05
+        else:
+            assert max(tilt[1000:]) > 0.02 and gained > 0.5
+
+
+def test_in_flight_the_failsafe_levels_on_the_gyro_the_bridge_takes(bench):
+    """`fly`'s nodes: a second publisher on mocap/pose sends the controller to its failsafe;
+    the gyro, still one publisher's, is taken by the bridge and reaches the failsafe's
+    attitude (a roll rate measured there is braked by the next lifts' roll torque); a rate
+    beyond the gyro's range (35 rad/s) is refused by the bridge and reaches no one."""
+    import time
+
+    from geometry_msgs.msg import PoseStamped
+    from sensor_msgs.msg import Imu
+
+    from aerial_ftc.nodes.mocap_bridge import SENSOR_QOS
+    nodes = [bench.add(n) for n in flight_nodes(FLY, bench.context)]
+    bridge, controller = nodes[0], nodes[2]
+    seen = []
+    bridge.rate_listeners.append(lambda t, rates: seen.append(rates))
+    poses = bench.publisher(PoseStamped, "mocap/pose", SENSOR_QOS)
+    imu = bench.publisher(Imu, "imu/data", SENSOR_QOS)
+    bench.connected(poses)
+    bench.connected(imu)
+    t0 = time.monotonic()
+    for _ in range(3):
+        assert _gyro_taken(bench, bridge, imu, _rates(time.monotonic() - t0, 0.0))
+        poses.publish(_at(time.monotonic() - t0))
+        assert bench.spin_until(lambda: bridge.published > 0 and controller.last_t > -1e9,
+                                timeout=10.0)
+    intruder = bench.probe.create_publisher(PoseStamped, "mocap/pose", SENSOR_QOS)
+    assert bench.spin_until(lambda: bridge.pose_sub.get_publisher_count() == 2, timeout=20.0)
+    poses.publish(_at(time.monotonic() - t0))
+    assert bench.spin_until(lambda: controller.leveling, timeout=10.0)
+    torques = {}
+    for rate in (1.0, -1.0):
+        assert _gyro_taken(bench, bridge, imu, _rates(time.monotonic() - t0, rate))
+        assert controller.leveler.rates[0] == pytest.approx(rate, abs=1e-6)
+        n = bridge.refused["publishers"]
+        poses.publish(_at(time.monotonic() - t0))             # refused: failsafe lifts again
+        assert bench.spin_until(lambda n=n: bridge.refused["publishers"] > n, timeout=10.0)
+        torques[rate] = controller.leveler.applied[1]
+    assert torques[1.0] < 0.0 < torques[-1.0]
+    taken = len(seen)
+    assert _gyro_taken(bench, bridge, imu, _rates(time.monotonic() - t0, 50.0))
+    assert bridge.refused["imu_invalid"] == 1 and len(seen) == taken
+    assert controller.leveler.rates[0] != pytest.approx(50.0, abs=1.0)
+    bench.probe.destroy_publisher(intruder)
 
 
 def test_in_flight_the_only_inputs_from_the_graph_are_the_mocap_the_gyro_and_the_reference(bench):

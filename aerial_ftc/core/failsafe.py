@@ -16,9 +16,13 @@ A PD law (natural frequency ``omega``, damping ``zeta``) takes the predicted att
 while the yaw rate is damped, and the collective thrust takes the predicted vertical speed to a
 descent at ``descent_speed``, accelerating at no more than (1 - ``ratio``) g either way: its
 thrust stays within ``ratio`` and 2 - ``ratio`` times the weight, whatever the prediction and
-the bias say (``ratio`` x m g while it speeds up). The prediction is open loop -- what changed
-since the last trusted state is not seen -- which is why it only has to last the seconds of a
-descent, and why a trusted state restarts it (:meth:`start`).
+the bias say (``ratio`` x m g while it speeds up). Without a gyro the prediction is open loop
+-- what changed since the last trusted state is not seen -- which is why it only has to last the
+seconds of a descent, and why a trusted state restarts it (:meth:`start`). With one
+(:meth:`measured`: the body rates of a gyro that is still trusted when the poses are not) the
+attitude follows the vehicle's rates, not the model's, and a torque the model lacks (the arm's,
+a rotor's loss) is damped instead of tilting the vehicle: the angles are then the gyro's
+integral, as an autopilot's attitude estimate is without its accelerometer.
 """
 
 from __future__ import annotations
@@ -26,7 +30,9 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+from .backend import SCALAR
 from .model import Mixer, PlantParams
+from .rotations import euler_rates
 
 #: the least cos(roll) cos(pitch) the thrust is divided by (a prediction tilted past 60 deg)
 _LEAST_COS = 0.5
@@ -62,6 +68,15 @@ class Leveler:
         self.climb_bias = float(climb_bias)
         self.effect = [1.0] * 3 if rho is None else [1.0 - float(r) for r in rho]
         self.applied = (0.0, 0.0, 0.0, 0.0)
+
+    def measured(self, rates: Sequence[float]) -> None:
+        """The vehicle's body rates (p, q, r; rad/s), measured now: the prediction's angle rates
+        from here on are theirs (ZYX, at the predicted roll and pitch), not the model's."""
+        droll, dpitch, dyaw = euler_rates(SCALAR, self.angles[0], self.angles[1],
+                                          *(float(v) for v in rates))
+        if all(math.isfinite(v) for v in (droll, dpitch, dyaw)):
+            self.rates = [droll, dpitch]
+            self.yaw_rate = dyaw
 
     def held(self, lifts: Sequence[float]) -> None:
         """These lifts were commanded since the state given to :meth:`start` (the law's last,

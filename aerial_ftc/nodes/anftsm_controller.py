@@ -264,6 +264,13 @@ class ControllerNode(Node):
             self.failsafe_causes.add(cause)
         self.send_lifts(stamp, self.leveler.lifts(elapsed))
 
+    def on_rates(self, stamp: float, rates: Sequence[float]) -> None:
+        """A gyro sample the bridge of this process took (its checks passed): while the
+        failsafe descends, its attitude follows these rates (:meth:`.core.failsafe.Leveler.
+        measured`), not only the model's prediction."""
+        if self.leveling:
+            self.leveler.measured(rates)
+
     def learned(self) -> tuple[float, list[float] | None]:
         """What the law had learned, for the failsafe's prediction (:class:`.core.failsafe.
         Leveler`): the z channel's bias estimate (the vertical acceleration the model lacks;

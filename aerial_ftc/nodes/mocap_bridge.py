@@ -83,6 +83,10 @@ class StreamClock:
         return lead
 
 
+#: the gyro's full scale by default (rad/s): 2000 deg/s
+GYRO_RANGE = 35.0
+
+
 class MocapBridgeNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("mocap_bridge", **kwargs)
@@ -123,6 +127,10 @@ class MocapBridgeNode(Node):
             latency_s=declare(self, "latency_s", 0.0, "mocap latency to predict over: the state is "
                               "stamped capture time + latency_s (s)", low=0.0, high=0.5,
                               read_only=True))
+        self.gyro_range = declare(self, "gyro_range_rad_s", GYRO_RANGE, "the gyro's full scale "
+                                  "(rad/s): a sample with a rate beyond it is refused as no "
+                                  "gyro's (35: 2000 deg/s, the largest range of common MEMS "
+                                  "gyros)", low=1.0, high=1e3, read_only=True)
         self.timeout = declare(self, "timeout_s", 0.1, "wall time without a pose after which the "
                                "stream is stale (s)", low=0.005, high=10.0)
         self.max_lead = declare(self, "max_stamp_lead_s", 0.05, "a pose stamped this much (s) "
@@ -153,6 +161,9 @@ class MocapBridgeNode(Node):
         #: called with (stamp, pose, twist) of each state: the nodes of the same process that
         #: take it directly (``fly``: the observer, then the controller; docs/security.md)
         self.state_listeners: list = []
+        #: called with (stamp, body rates) of each gyro sample taken: the controller of the
+        #: same process levels its failsafe descent on them (core/failsafe.py)
+        self.rate_listeners: list = []
         #: called when a pose is refused because mocap/pose has a second source: the
         #: controller of the same process fails safe at once, not after its state timeout
         self.refusal_listeners: list = []
@@ -167,16 +178,18 @@ class MocapBridgeNode(Node):
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def on_imu(self, msg: Imu) -> None:
-        """A gyro sample, taken under the pose's rules: finite, not stamped ahead of the
-        gyro's clock (one sample stamped in the future would have had every real one after it
-        dropped as older, the rates frozen at the intruder's), and from one publisher."""
+        """A gyro sample, taken under the pose's rules: finite and within the gyro's range, not
+        stamped ahead of the gyro's clock (one sample stamped in the future would have had
+        every real one after it dropped as older, the rates frozen at the intruder's), and from
+        one publisher."""
         w = msg.angular_velocity
         values = (w.x, w.y, w.z)
         t = convert.seconds(msg.header.stamp)
-        if not convert.finite(values + (t,)):
+        if not convert.finite(values + (t,)) or max(map(abs, values)) > self.gyro_range:
             self.refused["imu_invalid"] += 1
-            self.diag.report("error", "gyro sample rejected: non-finite", self.last_stamp,
-                             **self.refused)
+            self.diag.report("error", "gyro sample rejected: non-finite, or a rate beyond the "
+                             f"gyro's range (gyro_range_rad_s {self.gyro_range:g})",
+                             self.last_stamp, **self.refused)
             return
         if self._ahead(self.imu_clock, t, time.monotonic(), "imu_ahead",
                        "gyro sample", "the gyro's clock"):
@@ -185,6 +198,8 @@ class MocapBridgeNode(Node):
         self.imu_crowded = held is not None
         if not self.imu_crowded:
             self.estimator.gyro(t, values)
+            for listener in self.rate_listeners:
+                listener(t, values)
 
     def _one_source(self, sources: convert.Sources, topic: str, device: str,
                     key: str) -> tuple[int, bool | None]:

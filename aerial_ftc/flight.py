@@ -92,7 +92,9 @@ def run_mocap_loop(scenario: Scenario, *, stream: StreamConfig | None = None, us
         # the flight's controller: a second source on its inputs fails safe (docs/security.md)
         controller = make(ControllerNode, scenario, params=[("control_period_s", period),
                                                             ("state_timeout_s", 0.2),
-                                                            ("single_source_failsafe", True)])
+                                                            ("single_source_failsafe", True),
+                                                            # the bridge hands it its gyro samples
+                                                            ("failsafe_gyro", False)])
         bridge.refusal_listeners.append(controller.stream_refused)
         bridge.rate_listeners.append(controller.on_rates)   # the failsafe levels on the gyro
         named = {"plant": plant, "controller": controller,

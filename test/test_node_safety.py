@@ -311,3 +311,45 @@ def test_integers_given_at_start_for_doubles_are_taken_as_doubles(bench):
     injector = bench.add(FaultInjectorNode(s, context=bench.context, parameter_overrides=[
         Parameter("rho", value=[1, 0, 0])]))
     assert list(injector.get_parameter("rho").value) == [1.0, 0.0, 0.0]
+
+
+def test_the_controller_alone_levels_its_failsafe_on_imu_data(bench, controller):
+    """The controller as its own process (``ros2 run``, no bridge beside it): with the states
+    gone it descends in its failsafe, whose attitude follows the body rates on imu/data -- a
+    roll rate there is braked by the next lifts' roll torque. A sample beyond the gyro's range,
+    or one while imu/data has a second publisher, is not used."""
+    from sensor_msgs.msg import Imu
+
+    from aerial_ftc.nodes.mocap_bridge import SENSOR_QOS
+    node, pub = controller
+    imu = bench.publisher(Imu, "imu/data", SENSOR_QOS)
+    bench.connected(imu)
+    _answer(bench, pub, state(0.0))
+    assert node.set_parameters([Parameter("state_timeout_s", value=0.05)])[0].successful
+    assert bench.spin_until(lambda: node.leveling, timeout=30.0)
+
+    def gyro(rate, via=imu, used=True):
+        """Send a roll rate; spin until the failsafe took it (used) or refused it."""
+        msg = Imu()
+        msg.angular_velocity.x = rate
+        refused = sum(node.refused.values())
+        via.publish(msg)
+        if used:
+            return bench.spin_until(lambda: node.leveler.rates[0] == rate, timeout=10.0)
+        return bench.spin_until(lambda: sum(node.refused.values()) > refused, timeout=10.0)
+
+    torques = {}
+    for rate in (1.0, -1.0):
+        assert gyro(rate)
+        # the next failsafe lifts (100 Hz) move the prediction on from the rate measured
+        assert bench.spin_until(lambda rate=rate: node.leveler.rates[0] != rate, timeout=10.0)
+        torques[rate] = node.leveler.applied[1]
+    assert torques[1.0] < 0.0 < torques[-1.0]
+    assert gyro(50.0, used=False) and node.refused["imu/data"] == 1
+    assert abs(node.leveler.rates[0]) < 2.0
+    intruder = bench.probe.create_publisher(Imu, "imu/data", SENSOR_QOS)
+    assert bench.spin_until(lambda: node.inputs["imu/data"].get_publisher_count() == 2,
+                            timeout=20.0)
+    assert gyro(5.0, via=intruder, used=False) and node.refused["imu/data"] == 2
+    assert abs(node.leveler.rates[0]) < 2.0
+    bench.probe.destroy_publisher(intruder)

@@ -32,7 +32,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 
 from ..core import config as cfg
@@ -44,6 +44,7 @@ from ..core.model import PlantParams
 from ..core.rotations import euler_from_quaternion
 from ..core.scenario import Scenario
 from . import cdr, convert
+from .mocap_bridge import SENSOR_QOS
 from .params import declare, declare_choice, run_node, scenario_of
 
 
@@ -118,6 +119,17 @@ class ControllerNode(Node):
         if self.reference_source == "topic":
             self.inputs["reference"] = self.create_subscription(
                 PoseStamped, "reference", self.on_reference, convert.LATCHED_QOS)
+        # the failsafe's attitude follows a gyro's body rates: the samples the bridge of this
+        # process takes (on_rates), or where the controller runs alone, imu/data's own
+        self.gyro_range = declare(self, "gyro_range_rad_s", convert.GYRO_RANGE, "the gyro's full "
+                                  "scale (rad/s): a sample on imu/data with a rate beyond it is "
+                                  "not used", low=1.0, high=1e3, read_only=True)
+        if not local and declare(self, "failsafe_gyro", True, "while the failsafe descends, its "
+                                 "attitude follows the body rates on imu/data (one publisher, "
+                                 "finite, within gyro_range_rad_s); false: the model's "
+                                 "prediction alone", read_only=True):
+            self.inputs["imu/data"] = self.create_subscription(Imu, "imu/data", self.on_imu,
+                                                               SENSOR_QOS)
         self.stale_timer = None
         self.state_timeout = declare(self, "state_timeout_s", 0.2, "wall-clock age of the last "
                                      "state after which the failsafe descent takes over "
@@ -157,7 +169,7 @@ class ControllerNode(Node):
         #: per input, its publishers as its last message found them (convert.Sources)
         self.counters = {name: convert.Sources(reader) for name, reader in self.inputs.items()}
         #: inputs refused so far, by input (on /diagnostics with every refusal)
-        self.refused = {"state": 0, "fault_estimate": 0, "reference": 0}
+        self.refused = {"state": 0, "fault_estimate": 0, "reference": 0, "imu/data": 0}
         self.ever_failsafe = False      # the exit code says whether the failsafe took over
         self.last_t = -math.inf         # scenario time of the last state (s)
         if declare(self, "publish_scenario", False, "publish the scenario, latched, on `scenario`, "
@@ -270,6 +282,23 @@ class ControllerNode(Node):
         measured`), not only the model's prediction."""
         if self.leveling:
             self.leveler.measured(rates)
+
+    def on_imu(self, msg: Imu) -> None:
+        """A gyro sample from the graph (the controller run alone, not in `fly`'s process):
+        used as :meth:`on_rates` uses the bridge's, where imu/data has one publisher and its
+        rates are finite and within the gyro's range; else refused and reported."""
+        if self.count_sources("imu/data") > 1:     # (counted on every sample, so the count
+            self.refused["imu/data"] += 1           # is never a stale one's) maybe an
+            return                                  # intruder's: the model's prediction alone
+        if not self.leveling:
+            return
+        w = msg.angular_velocity
+        rates = (w.x, w.y, w.z)
+        if not convert.plausible_rates(rates, self.gyro_range):
+            self.refuse("imu/data", "gyro sample on imu/data rejected: non-finite, or beyond "
+                        f"gyro_range_rad_s {self.gyro_range:g}", convert.seconds(msg.header.stamp))
+            return
+        self.on_rates(convert.seconds(msg.header.stamp), rates)
 
     def learned(self) -> tuple[float, list[float] | None]:
         """What the law had learned, for the failsafe's prediction (:class:`.core.failsafe.

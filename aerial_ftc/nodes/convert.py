@@ -98,6 +98,15 @@ def finite(values: Iterable[float]) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
+#: the gyro's full scale by default (rad/s): 2000 deg/s, the largest range of common MEMS gyros
+GYRO_RANGE = 35.0
+
+
+def plausible_rates(rates: Sequence[float], full_scale: float) -> bool:
+    """Whether a gyro sample's body rates are finite and within the gyro's ``full_scale``."""
+    return finite(rates) and max(abs(v) for v in rates) <= full_scale
+
+
 #: how far from 1 the norm of a state's or a pose's orientation quaternion may be (a float32
 #: quaternion from a mocap system is unit to about 1e-7; a sum of squares off by 1e-3 is no
 #: rotation any source sends on purpose)

@@ -83,10 +83,6 @@ class StreamClock:
         return lead
 
 
-#: the gyro's full scale by default (rad/s): 2000 deg/s
-GYRO_RANGE = 35.0
-
-
 class MocapBridgeNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("mocap_bridge", **kwargs)
@@ -127,10 +123,10 @@ class MocapBridgeNode(Node):
             latency_s=declare(self, "latency_s", 0.0, "mocap latency to predict over: the state is "
                               "stamped capture time + latency_s (s)", low=0.0, high=0.5,
                               read_only=True))
-        self.gyro_range = declare(self, "gyro_range_rad_s", GYRO_RANGE, "the gyro's full scale "
-                                  "(rad/s): a sample with a rate beyond it is refused as no "
-                                  "gyro's (35: 2000 deg/s, the largest range of common MEMS "
-                                  "gyros)", low=1.0, high=1e3, read_only=True)
+        self.gyro_range = declare(self, "gyro_range_rad_s", convert.GYRO_RANGE, "the gyro's "
+                                  "full scale (rad/s): a sample with a rate beyond it is refused "
+                                  "as no gyro's (35: 2000 deg/s, the largest range of common "
+                                  "MEMS gyros)", low=1.0, high=1e3, read_only=True)
         self.timeout = declare(self, "timeout_s", 0.1, "wall time without a pose after which the "
                                "stream is stale (s)", low=0.005, high=10.0)
         self.max_lead = declare(self, "max_stamp_lead_s", 0.05, "a pose stamped this much (s) "
@@ -185,7 +181,7 @@ class MocapBridgeNode(Node):
         w = msg.angular_velocity
         values = (w.x, w.y, w.z)
         t = convert.seconds(msg.header.stamp)
-        if not convert.finite(values + (t,)) or max(map(abs, values)) > self.gyro_range:
+        if not (math.isfinite(t) and convert.plausible_rates(values, self.gyro_range)):
             self.refused["imu_invalid"] += 1
             self.diag.report("error", "gyro sample rejected: non-finite, or a rate beyond the "
                              f"gyro's range (gyro_range_rad_s {self.gyro_range:g})",

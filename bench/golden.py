@@ -5,7 +5,13 @@ scenario, with every method, on every core path (single run, batch, mocap loop).
     .venv/bin/python bench/golden.py             # compare the current code against it
 
 ``test/test_golden.py`` runs the comparison in the suite. Floats are compared exactly (JSON keeps
-every bit of a double); wall-clock fields are left out.
+every bit of a double) where numpy's math gives the bits it gave where the numbers were recorded
+(``math_fingerprint``); wall-clock fields are left out. numpy's transcendental functions depend on
+the CPU (on AVX-512 it dispatches sin, cos, exp, power, ... to SIMD code whose last bit differs
+from the C library's on other CPUs): on a machine whose math differs, every float is compared to
+a relative 1e-7 instead (the last bits, compounded over 30 s of closed loop, move a metric by at
+most 1.4e-9 of itself, measured between an AVX-512 and an AVX2 machine, 2026-12-22), each
+series by its per-column summary rather than its hash, and everything else exactly.
 """
 
 from __future__ import annotations
@@ -13,6 +19,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -101,8 +108,45 @@ def _scenarios() -> dict:
     return cases
 
 
+#: relative tolerance of a float where the machine's math differs from the recording's
+REL_TOL = 1e-7
+#: absolute floor of that tolerance (a value that is 0 in one and 1e-300 in the other)
+ABS_TOL = 1e-12
+
+
 def _fingerprint(array: np.ndarray) -> str:
     return hashlib.sha256(np.ascontiguousarray(array, dtype=float).tobytes()).hexdigest()[:16]
+
+
+def _summary(array: np.ndarray) -> list[float]:
+    """A series as numbers a tolerance can compare: each column's sum of |x| and its last value
+    (non-finite values as they are)."""
+    a = np.asarray(array, dtype=float)
+    a = a.reshape(len(a), -1)
+    return [float(v) for v in np.abs(a).sum(axis=0)] + [float(v) for v in a[-1]]
+
+
+def _series(run, keys) -> dict:
+    return {"series": {k: _fingerprint(run.series[k]) for k in keys if k in run.series},
+            "summary": {k: _summary(run.series[k]) for k in keys if k in run.series}}
+
+
+def math_fingerprint() -> str:
+    """The bits numpy's math gives on this machine: the functions the core calls, on arrays of
+    the lengths SIMD loops split differently (1, 3, 8, 17, 1000) and on scalars."""
+    h = hashlib.sha256()
+    x = np.linspace(-3.0, 3.0, 1000) + 1e-3
+    u = np.linspace(-0.999, 0.999, 1000)
+    for n in (1, 3, 8, 17, 1000):
+        a, b = x[:n], u[:n]
+        for out in (np.sin(a), np.cos(a), np.exp(a), np.tanh(a), np.sqrt(np.abs(a)),
+                    np.power(np.abs(a), 0.7), np.arcsin(b), np.arctan2(a, b + 2.0),
+                    np.log(np.abs(a)), a.sum(), np.einsum("i,i->", a, b)):
+            h.update(np.ascontiguousarray(out, dtype=float).tobytes())
+    for v in x[::97]:
+        h.update(np.array([np.sin(v), np.cos(v), np.exp(v), np.power(abs(v), 0.7),
+                           np.arctan2(v, 1.5)]).tobytes())
+    return h.hexdigest()[:16]
 
 
 def _clean(metrics: dict) -> dict:
@@ -116,10 +160,8 @@ def measure() -> dict:
     out = {}
     for name, run in zip(cases, runs):
         out[name] = {"metrics": _clean(run.metrics),
-                     "series": {k: _fingerprint(run.series[k])
-                                for k in ("state", "measured", "command", "rho_hat", "d_hat",
-                                          "sliding_surface", "adaptive_gain")
-                                if k in run.series}}
+                     **_series(run, ("state", "measured", "command", "rho_hat", "d_hat",
+                                     "sliding_surface", "adaptive_gain"))}
     controller = load_scenario(config_dir() / "scenarios" / "paper_controller.yaml")
     for controller_type, observer in (("pid", "none"), ("anftsm", "adaptive"),
                                       ("smc", "baseline")):
@@ -142,29 +184,50 @@ def measure() -> dict:
         run = simulate(s, sensor=MocapSensor(StreamConfig(mocap_hz=120.0, gyro_hz=gyro)),
                        chunk=s.steps)
         out[f"mocap/gyro{gyro:g}"] = {"metrics": _clean(run.metrics),
-                                      "series": {"state": _fingerprint(run.series["state"]),
-                                                 "command": _fingerprint(run.series["command"])}}
-    return json.loads(json.dumps(out))      # as it reads back from the file
+                                      **_series(run, ("state", "command"))}
+    # as it reads back from the file
+    return json.loads(json.dumps({"math": math_fingerprint(), "cases": out}))
+
+
+def exact(golden: dict, now: dict) -> bool:
+    """Whether ``now`` was measured with the math ``golden`` was recorded with (bits compared)."""
+    return golden.get("math") == now.get("math")
 
 
 def differences(golden: dict, now: dict) -> list[str]:
-    """Every case and field where ``now`` differs from ``golden``."""
+    """Every case and field where ``now`` differs from ``golden``: every bit where the two were
+    measured with the same math (:func:`exact`), else to REL_TOL, the series by their summaries."""
+    same = exact(golden, now)
+    old, new = golden["cases"], now["cases"]
     out = []
-    for name in sorted(set(golden) | set(now)):
-        if name not in now or name not in golden:
-            out.append(f"{name}: only in {'golden' if name in golden else 'the current code'}")
+    for name in sorted(set(old) | set(new)):
+        if name not in new or name not in old:
+            out.append(f"{name}: only in {'golden' if name in old else 'the current code'}")
             continue
-        out += [f"{name}: {d}" for d in _diff(golden[name], now[name], "")]
+        a, b = old[name], new[name]
+        if not same:
+            a, b = ({k: v for k, v in c.items() if k != "series"} for c in (a, b))
+        out += [f"{name}: {d}" for d in _diff(a, b, "", same)]
     return out
 
 
-def _diff(a, b, path: str) -> list[str]:
+def _diff(a, b, path: str, same: bool = True) -> list[str]:
     if isinstance(a, dict) and isinstance(b, dict):
         return [d for k in sorted(set(a) | set(b), key=str)
-                for d in (_diff(a.get(k, "<missing>"), b.get(k, "<missing>"), f"{path}.{k}"))]
+                for d in _diff(a.get(k, "<missing>"), b.get(k, "<missing>"), f"{path}.{k}", same)]
     if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
-        return [d for i, (x, y) in enumerate(zip(a, b)) for d in _diff(x, y, f"{path}[{i}]")]
-    return [] if a == b else [f"{path}: {a!r} -> {b!r}"]
+        return [d for i, (x, y) in enumerate(zip(a, b))
+                for d in _diff(x, y, f"{path}[{i}]", same)]
+    return [] if a == b or (not same and _close(a, b)) else [f"{path}: {a!r} -> {b!r}"]
+
+
+def _close(a, b) -> bool:
+    """Two floats within the tolerance of another machine's math (NaN equals NaN)."""
+    if not (isinstance(a, float) and isinstance(b, float)):
+        return False
+    if math.isnan(a) or math.isnan(b):
+        return math.isnan(a) and math.isnan(b)
+    return math.isclose(a, b, rel_tol=REL_TOL, abs_tol=ABS_TOL)
 
 
 def main() -> int:
@@ -175,10 +238,13 @@ def main() -> int:
     if args.write:
         GOLDEN.parent.mkdir(parents=True, exist_ok=True)
         GOLDEN.write_text(json.dumps(now, indent=1, sort_keys=True) + "\n")
-        print(f"wrote {GOLDEN} ({len(now)} cases)")
+        print(f"wrote {GOLDEN} ({len(now['cases'])} cases)")
         return 0
-    diff = differences(json.loads(GOLDEN.read_text()), now)
-    print("\n".join(diff) if diff else f"identical: {len(now)} cases")
+    golden = json.loads(GOLDEN.read_text())
+    diff = differences(golden, now)
+    how = ("bit for bit" if exact(golden, now) else
+           f"to a relative {REL_TOL:g}: this machine's math differs from the recording's")
+    print("\n".join(diff) if diff else f"identical, {how}: {len(now['cases'])} cases")
     return 1 if diff else 0
 
 

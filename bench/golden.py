@@ -52,13 +52,13 @@ EXTRA = {
 }
 
 
-#: s: the realistic family (the paper's scenario on other plants and models) runs every method
-#: through its fault (7 s); with its own method, through its arm motion. Every code path
-#: is held, in 0.66-0.70 of the time every method over all 30 s takes (57.8 / 57.6 s against
-#: 82.7 / 87.9 s, alternated in one run on two cores, 2026-12-15; docs/performance.md)
-REALISTIC_S = 10.0
-#: s: the paper's scenarios run every method through their last event (a fault's step, the
-#: arm's stop) and this much after it; every scenario's own method (seed 2) as well
+#: s: how long a case runs after the event it is cut at. Every scenario's own method (seed 2)
+#: and, on the paper's scenarios, every method with an observer run through the last event (a
+#: fault's step, the arm's stop): the observer's code answers each. The realistic family (the
+#: paper's scenario on other plants and models) and the methods without an observer run
+#: through the first event (the fault), whose code is theirs; the arm, a disturbance of the
+#: plant, changes no code path of a controller without an observer. Every code path is held
+#: (docs/performance.md, "The test suite")
 AFTER_LAST_EVENT_S = 1.0
 
 
@@ -69,6 +69,13 @@ def _through_last_event(s):
     last = max([t for t, _ in exo.events()] + [w[1] for w in exo.windows() if w[2] == "arm"],
                default=0.0)
     return s.with_overrides(duration=min(s.duration, last + AFTER_LAST_EVENT_S))
+
+
+def _through_first_event(s):
+    """``s`` cut AFTER_LAST_EVENT_S after its first exogenous change (its whole duration
+    where it has none)."""
+    first = min((t for t, _ in s.exogenous.events()), default=s.duration)
+    return s.with_overrides(duration=min(s.duration, first + AFTER_LAST_EVENT_S))
 
 
 #: the realistic scenarios that run every method; the others of the family (the same plant
@@ -84,19 +91,19 @@ def _scenarios() -> dict:
     for path in shipped:
         base = load_scenario(path)
         realistic = path.stem.startswith("realistic_")
-        short = (base.with_overrides(duration=min(base.duration, REALISTIC_S))
-                 if realistic else _through_last_event(base))
         methods = SOME_METHODS if realistic and path.stem not in EVERY_METHOD else METHODS
         for controller, observer in methods:
-            s = short.with_overrides(controller={"type": controller}, observer={"type": observer})
-            cases[f"{path.stem}/{controller}+{observer}"] = s
+            s = base.with_overrides(controller={"type": controller}, observer={"type": observer})
+            cut = _through_first_event if realistic or observer == "none" else _through_last_event
+            cases[f"{path.stem}/{controller}+{observer}"] = cut(s)
         # the scenario's own method and settings, another seed, through its last event
         cases[f"{path.stem}/shipped/seed2"] = _through_last_event(base).with_overrides(seed=2)
     controller = _through_last_event(
         load_scenario(config_dir() / "scenarios" / "paper_controller.yaml"))
     for kind in ("anftsm", "smc", "pid"):
-        cases[f"paper_controller/decoupled/{kind}"] = controller.with_overrides(
-            plant={"model": "decoupled"}, controller={"type": kind}, observer={"type": "none"})
+        cases[f"paper_controller/decoupled/{kind}"] = _through_first_event(
+            controller.with_overrides(plant={"model": "decoupled"}, controller={"type": kind},
+                                      observer={"type": "none"}))
     cases["paper_controller/decoupled/anftsm+adaptive"] = controller.with_overrides(
         plant={"model": "decoupled"}, controller={"type": "anftsm"}, observer={"type": "adaptive"})
     cases["paper_controller/joint-states/anftsm+adaptive"] = controller.with_overrides(

@@ -520,3 +520,67 @@ def test_the_high_band_check_runs_the_same_in_a_batch():
         for channel in ("roll", "pitch"):
             assert batched["fault_estimation"][channel]["rmse"] == pytest.approx(
                 alone["fault_estimation"][channel]["rmse"], rel=1e-9)
+
+
+# --------------------------------------------------------------------------- measurement delay
+
+def _late_light_vehicle(**controller):
+    """40 ms of motor lag, 10 ms of measurement delay and 25 % less inertia than the controller
+    believes (its gains 1.33x what they were tuned for): past the attitude loop's phase margin
+    unless it predicts the attitude over the delay (found by a sweep, docs/method.md)."""
+    inertia = [0.010, 0.008, 0.015]
+    nominal = {"inertia": inertia, "motor_tau": 0.04, "drag": [0.1] * 3}
+    return load_scenario(CONTROLLER, duration=6.0, faults=[], arm=None,
+                         plant={**nominal, "inertia": [0.75 * v for v in inertia]},
+                         nominal=nominal, sensor={"delay_s": 0.01},
+                         controller={"type": "anftsm", **controller})
+
+
+def test_the_attitude_predicted_over_the_measurement_delay_keeps_a_lagging_vehicle_flying():
+    predicted = simulate(_late_light_vehicle())
+    unpredicted = simulate(_late_light_vehicle(measurement_delay_s=0.0))
+    assert predicted.status.value == "ok"
+    assert predicted.metrics["saturation_fraction"] < 0.02
+    assert max(predicted.metrics["settling_time_s"][c] for c in "xyz") < 2.5
+    late = predicted.t > 3.0
+    assert np.abs(predicted.series["state"][late, 3:5]).max() < 0.03      # no limit cycle
+    # told nothing, the same controller limit-cycles into its rotors' limits (with the paper's
+    # fault and arm in a 16 s run: lost, docs/method.md)
+    assert unpredicted.metrics["saturation_fraction"] > 0.2
+    assert np.abs(unpredicted.series["state"][late, 3:5]).max() > 0.1
+    batch = simulate_batch([_late_light_vehicle(), _late_light_vehicle().with_overrides(seed=3)],
+                           workers=1)
+    assert batch[0]["settling_time_s"] == predicted.metrics["settling_time_s"]
+    np.testing.assert_allclose(batch[0]["rmse"]["roll"], predicted.metrics["rmse"]["roll"],
+                               rtol=1e-12)
+
+
+def test_the_attitude_predictor_integrates_the_lagged_accelerations_over_the_delay():
+    from aerial_ftc.core.cascade import AttitudePredictor
+    dt, n, tau, accel = 0.001, 10, 0.04, 3.0
+    predictor = AttitudePredictor(SCALAR, n, dt, tau)
+    angles, rates = (0.1, -0.2, 0.3), (1.0, 0.0, -1.0)
+    assert predictor(angles, rates) == (angles, rates)      # nothing asked yet: as measured
+    for _ in range(n + 5):                                  # older asks have left the window
+        predictor.asked((accel, -accel, 0.0))
+    # the first ask acts at once, then the lag: a_k = accel (all equal), so exact here
+    (roll, pitch, yaw), (p, q, r) = predictor(angles, rates)
+    assert p == pytest.approx(1.0 + n * dt * accel) and q == pytest.approx(-n * dt * accel)
+    assert roll == pytest.approx(0.1 + n * dt * 1.0 + dt * dt * accel * n * (n - 1) / 2)
+    assert (yaw, r) == (pytest.approx(0.3 - n * dt), -1.0)
+    # a step of the ask: the acting acceleration closes 1 - exp(-dt/tau) of the gap a step
+    predictor.asked((0.0, 0.0, 0.0))
+    follow = 1.0 - math.exp(-dt / tau)
+    assert predictor.history[-1][0] == pytest.approx(accel * (1.0 - follow), rel=1e-12)
+    batch = AttitudePredictor(ARRAY, n, dt, np.array([0.0, tau]))
+    np.testing.assert_allclose(batch.follow, [1.0, follow])
+
+
+def test_a_measurement_delay_the_controller_is_told_is_checked():
+    with pytest.raises(ConfigError, match=r"controller\.measurement_delay_s"):
+        load_scenario(CONTROLLER, controller={"type": "anftsm", "measurement_delay_s": -0.01})
+    s = load_scenario(CONTROLLER, duration=0.1)
+    with pytest.raises(ConfigError, match="measurement_delay_s: must be the same"):
+        simulate_batch([s.with_overrides(controller={"type": "anftsm",
+                                                     "measurement_delay_s": 0.01}), s],
+                       workers=1)

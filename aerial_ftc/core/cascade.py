@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
+
+import numpy as np
 
 from . import config as cfg
 from .backend import Backend, Value, Vector
@@ -20,7 +22,7 @@ from .model import Mixer, PlantParams, takes_lifts
 #: raises the collective thrust above the command (the torques shrink); airmode does
 ALLOCATIONS = ("keep_thrust", "airmode")
 #: the keys every cascade controller's section takes on top of its own (cascade_options)
-CASCADE_KEYS = ("allocation", "reference_filter")
+CASCADE_KEYS = ("allocation", "reference_filter", "measurement_delay_s")
 
 
 @dataclass(frozen=True)
@@ -184,15 +186,85 @@ def shaper_of(configs: Sequence[Any], xp: Backend, dt: float) -> ReferenceShaper
     return ReferenceShaper(xp, dt, first.omega_n, first.zeta, first.max_speed, first.max_accel)
 
 
+class AttitudePredictor:
+    """The attitude now, from a measurement ``steps`` control steps old (a mocap's latency, the
+    scenario's ``sensor.delay_s``): the measured Euler angles and rates moved on over those
+    steps by the Euler accelerations the controller asked for in them, each through the
+    nominal motor lag (a first-order lag of time constant ``motor_tau``; none where it is 0).
+    Without it, 10 ms of latency on top of 40 ms of motor lag is past the attitude loop's
+    phase margin: the loop limit-cycles at about 5 Hz and, with the adaptive gain of eq. (26)
+    growing on it, saturates the rotors (docs/method.md, "Measurement delay"). Position is not
+    predicted: its loop is some ten times slower than the delay."""
+
+    def __init__(self, xp: Backend, steps: int, dt: float, motor_tau: Value) -> None:
+        self.xp, self.steps, self.dt = xp, steps, dt
+        tau = np.asarray(motor_tau, dtype=float)
+        follow = np.where(tau > 0.0, -np.expm1(-dt / np.maximum(tau, 1e-12)), 1.0)
+        #: per step, the share of the gap to the commanded acceleration the lag closes
+        self.follow = float(follow) if follow.ndim == 0 else follow
+        self.reset()
+
+    def reset(self) -> None:
+        #: the accelerations that acted over the last ``steps`` steps, oldest first
+        self.history: list[tuple[Value, Value, Value]] = []
+        self.acting: tuple[Value, ...] | None = None
+
+    def __call__(self, angles: tuple[Value, Value, Value], rates: tuple[Value, Value, Value]
+                 ) -> tuple[tuple[Value, ...], tuple[Value, ...]]:
+        """(angles, rates) moved on from the measurement's time to now."""
+        dt = self.dt
+        for acc in self.history:
+            angles = tuple(a + dt * r for a, r in zip(angles, rates))
+            rates = tuple(r + dt * c for r, c in zip(rates, acc))
+        return angles, rates
+
+    def asked(self, accelerations: tuple[Value, Value, Value]) -> None:
+        """This step's Euler accelerations (roll, pitch, yaw; rad/s^2), as the controller asks
+        them of the vehicle."""
+        if self.acting is None:
+            self.acting = tuple(accelerations)
+        else:
+            f = self.follow
+            self.acting = tuple(a + f * (c - a) for a, c in zip(self.acting, accelerations))
+        self.history.append(self.acting)
+        del self.history[:-self.steps]
+
+
+def predictor_of(configs: Sequence[Any], params: PlantParams, xp: Backend, dt: float
+                 ) -> AttitudePredictor | None:
+    """The attitude predictor of a cascade's configurations (one delay for a batch), or None
+    where the measurement is not older than a step's rounding."""
+    delays = {c.measurement_delay_s or 0.0 for c in configs}
+    if len(delays) > 1:
+        raise cfg.ConfigError("controller.measurement_delay_s",
+                              "must be the same for every run of a batch")
+    steps = int(round(delays.pop() / dt))
+    return AttitudePredictor(xp, steps, dt, params.motor_tau) if steps > 0 else None
+
+
+def told_delay(configs: Sequence[Any], delays: Sequence[float] | None) -> list[Any]:
+    """``configs`` with each run's ``measurement_delay_s`` resolved: its own where it tells
+    one, else the run's measurement delay in ``delays`` (the scenario's ``sensor.delay_s``)."""
+    if delays is None:
+        return list(configs)
+    return [replace(c, measurement_delay_s=d) if c.measurement_delay_s is None else c
+            for c, d in zip(configs, delays)]
+
+
 def cascade_options(v: Any, path: str, plant_model: str) -> dict[str, Any]:
     """The options every cascade controller (PID, SMC-FTC, ANFTSM-FTC) reads the same way:
-    ``allocation`` (default keep_thrust) and ``reference_filter`` (default on for a plant of
-    rotor lifts, off on a plant of virtual inputs, where eq. 23 applies as written)."""
+    ``allocation`` (default keep_thrust), ``reference_filter`` (default on for a plant of
+    rotor lifts, off on a plant of virtual inputs, where eq. 23 applies as written) and
+    ``measurement_delay_s`` (s, the measurement's age the attitude is predicted over,
+    :class:`AttitudePredictor`; absent: the scenario's ``sensor.delay_s``; 0: none)."""
     default_filter = {} if takes_lifts(plant_model) else None
+    delay = v.get("measurement_delay_s")
     return {"allocation": cfg.choice(v.get("allocation", ALLOCATIONS[0]),
                                      cfg.join(path, "allocation"), ALLOCATIONS),
             "reference_filter": ReferenceFilterConfig.parse(
-                v.get("reference_filter", default_filter), cfg.join(path, "reference_filter"))}
+                v.get("reference_filter", default_filter), cfg.join(path, "reference_filter")),
+            "measurement_delay_s": None if delay is None else cfg.number(
+                delay, cfg.join(path, "measurement_delay_s"), low=0.0, high=0.5, unit="s")}
 
 
 def mixer_of(configs: Sequence[Any], params: PlantParams, xp: Backend, lifts: bool

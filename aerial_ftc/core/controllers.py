@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from . import config as cfg
+from .cascade import told_delay
 from .model import PlantParams, takes_lifts
 from .pid import CascadedPID, PidConfig
 from .smc import AnftsmConfig, SlidingModeController, SmcConfig, parse_sliding_mode
@@ -37,9 +38,12 @@ def parse_controller(value: Any, path: str, plant_model: str) -> ControllerConfi
 
 
 def make_controller(configs: Sequence[ControllerConfig], params: PlantParams, dt: float,
-                    plant_model: str) -> Controller:
+                    plant_model: str, delays: Sequence[float] | None = None) -> Controller:
     """The controller of one run (``configs`` of one, ``params`` of ``PlantParams.of``) or of a
-    batch (``PlantParams.batch``); every run of a batch has the same controller type."""
+    batch (``PlantParams.batch``); every run of a batch has the same controller type.
+    ``delays``: per run, the measurement's age (s, the scenario's ``sensor.delay_s``) where the
+    config does not tell its own ``measurement_delay_s``."""
+    configs = told_delay(configs, delays)
     kinds = {c.type for c in configs}
     if len(kinds) != 1:
         raise cfg.ConfigError("controller.type",

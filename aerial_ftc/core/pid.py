@@ -17,6 +17,7 @@ from .cascade import (
     body_acceleration,
     cascade_options,
     mixer_of,
+    predictor_of,
     shaper_of,
 )
 from .model import PlantParams
@@ -83,6 +84,7 @@ class PidConfig:
     filter_hz: float        # Hz, measurement low-pass (0: off)
     allocation: str         # keep_thrust (default) or airmode, see model.Mixer
     reference_filter: ReferenceFilterConfig | None   # a feasible path to the reference, or none
+    measurement_delay_s: float | None = None    # s, predicted over (None: sensor.delay_s)
 
     @classmethod
     def parse(cls, value: Any, path: str = "controller", plant_model: str = "quadrotor"
@@ -152,6 +154,7 @@ class CascadedPID(Component):
         self.tilt_max = math.radians(first.tilt_max_deg)
         self.filter = LowPass(xp, first.filter_hz, dt)
         self.shaper = shaper_of(configs, xp, dt)
+        self.predictor = predictor_of(configs, params, xp, dt)
         self.reset()
 
     def retune(self, config: PidConfig) -> None:
@@ -177,6 +180,8 @@ class CascadedPID(Component):
         self.filter.reset()
         if self.shaper is not None:
             self.shaper.reset()
+        if self.predictor is not None:
+            self.predictor.reset()
 
     def reset(self) -> None:
         self.restart()
@@ -199,6 +204,9 @@ class CascadedPID(Component):
             ref = self.shaper(ref, y)
         xp, dt, p = self.xp, self.dt, self.params
         x, yy, z, phi, theta, psi, vx, vy, vz, dphi, dtheta, dpsi = self.filter(y)
+        if self.predictor is not None:      # the attitude now, from a measurement that is late
+            (phi, theta, psi), (dphi, dtheta, dpsi) = self.predictor((phi, theta, psi),
+                                                                     (dphi, dtheta, dpsi))
         xd, yd, zd, psid, vxd, vyd, vzd, dpsid = ref
         # position PID (anti-windup: no integration while the output is limited)
         e = (xd - x, yd - yy, zd - z)
@@ -228,6 +236,8 @@ class CascadedPID(Component):
                        for i, ki, er, lim in
                        zip(self.i_rate, self.ki_rate, rate_err, self.i_rate_limit)]
         dd = [k * er + i for k, er, i in zip(self.k_rate, rate_err, self.i_rate)]
+        if self.predictor is not None:
+            self.predictor.asked(tuple(dd))
         if self.quadrotor:
             u4, u5, u6 = body_acceleration(xp, phi, theta, dphi, dtheta, dpsi, *dd)
             lifts, self.desaturated = self.mixer.allocate(u0, u4, u5, u6)

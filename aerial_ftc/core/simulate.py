@@ -71,14 +71,16 @@ class FlightStack:
     def of(cls, scenarios: Sequence[Scenario], params: PlantParams, dt: float,
            age_s: float | None = None) -> FlightStack:
         """``age_s``: how old a measurement is when it comes (the sensor's; None: each
-        scenario's ``sensor.delay_s``), for the observer's ``measurement_delay_s``."""
+        scenario's ``sensor.delay_s``), for the observer's ``measurement_delay_s``; the
+        controller predicts its attitude over the scenario's ``sensor.delay_s`` (its own
+        ``measurement_delay_s`` where it tells one)."""
         model = scenarios[0].plant.model
         arms = [s.measured_arm() for s in scenarios]
-        return cls(make_controller([s.controller for s in scenarios], params, dt, model),
+        delays = [s.sensor.delay_s for s in scenarios]
+        return cls(make_controller([s.controller for s in scenarios], params, dt, model, delays),
                    make_observer([s.observer for s in scenarios], params, dt, model,
                                  arms if any(a is not None for a in arms) else None,
-                                 [s.sensor.delay_s if age_s is None else age_s
-                                  for s in scenarios]))
+                                 delays if age_s is None else [age_s] * len(scenarios)))
 
     @property
     def joint_states(self) -> bool:

@@ -51,6 +51,7 @@ from .cascade import (
     body_acceleration,
     cascade_options,
     mixer_of,
+    predictor_of,
     shaper_of,
 )
 from .model import PlantParams, takes_lifts
@@ -189,6 +190,7 @@ class AnftsmConfig:
     fault_gain_rise: float          # 1/s, its rise back towards fault_gain_max otherwise
     allocation: str                 # keep_thrust (default) or airmode, see model.Mixer
     reference_filter: ReferenceFilterConfig | None  # a feasible path to the reference, or none
+    measurement_delay_s: float | None = None        # s, predicted over (None: sensor.delay_s)
 
 
 @dataclass(frozen=True)
@@ -206,6 +208,7 @@ class SmcConfig:
     fault_gain_rise: float
     allocation: str
     reference_filter: ReferenceFilterConfig | None
+    measurement_delay_s: float | None = None
 
 
 def _gains(cls: type, value: Any, path: str, defaults: dict[str, Any]) -> Any:
@@ -311,6 +314,7 @@ class SlidingModeController(Component):
         self.tilt_max = math.radians(first.tilt_max_deg)
         self.filter = LowPass(xp, first.filter_hz, dt)
         self.shaper = shaper_of(configs, xp, dt)
+        self.predictor = predictor_of(configs, params, xp, dt)
         self.command_filter = SecondOrderFilter(first.command_filter.omega_n,
                                                 first.command_filter.zeta, dt)
         inv_m = 1.0 / params.mass
@@ -379,6 +383,8 @@ class SlidingModeController(Component):
         self.command_filter.reset()
         if self.shaper is not None:
             self.shaper.reset()
+        if self.predictor is not None:
+            self.predictor.reset()
         self.resumed = True
 
     def reset(self) -> None:
@@ -465,6 +471,9 @@ class SlidingModeController(Component):
             ref = self.shaper(ref, y)
         xp, p = self.xp, self.params
         x, yy, z, phi, theta, psi, vx, vy, vz, dphi, dtheta, dpsi = self.filter(y)
+        if self.predictor is not None:      # the attitude now, from a measurement that is late
+            (phi, theta, psi), (dphi, dtheta, dpsi) = self.predictor((phi, theta, psi),
+                                                                     (dphi, dtheta, dpsi))
         xd, yd, zd, psid, vxd, vyd, vzd, dpsid = ref
         g, m = p.gravity, p.mass
         # position channels (eq. 18: e = state - desired); z carries -g as its drift
@@ -491,6 +500,8 @@ class SlidingModeController(Component):
         a4, s4 = self._channel(3, phi - phi_c, dphi - dphi_c, drift[0], ddphi_c, dphi)
         a5, s5 = self._channel(4, theta - theta_c, dtheta - dtheta_c, drift[1], ddtheta_c, dtheta)
         a6, s6 = self._channel(5, psi - psi_c, dpsi - dpsi_c, drift[2], ddpsi_c, dpsi)
+        if self.predictor is not None:
+            self.predictor.asked((a4, a5, a6))
         if self.quadrotor:
             # Euler accelerations -> body angular accelerations, rigid-body gyroscopic terms off
             w4, w5, w6 = body_acceleration(xp, phi, theta, dphi, dtheta, dpsi, a4, a5, a6)

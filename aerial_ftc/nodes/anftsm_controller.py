@@ -74,7 +74,10 @@ class ControllerNode(Node):
                                           "(hardware, wall-clock stamps)")
         self.t0 = None if self.time_origin == "first_state" else 0.0
         params = PlantParams.of(s.nominal)      # the vehicle as the controller believes it
-        self.controller = make_controller([s.controller], params, self.period, s.plant.model)
+        # the attitude predicted over the state's age: the scenario's sensor.delay_s, where
+        # the controller section tells none (docs/model.md, "Measurement delay")
+        self.controller = make_controller([s.controller], params, self.period, s.plant.model,
+                                          [s.sensor.delay_s])
         self.config = s.controller
         self._declare_gains()
         self.rho_hat = [0.0, 0.0, 0.0]

@@ -558,7 +558,7 @@ def test_the_attitude_predicted_over_the_measurement_delay_keeps_a_lagging_vehic
 def test_the_attitude_predictor_integrates_the_lagged_accelerations_over_the_delay():
     from aerial_ftc.core.cascade import AttitudePredictor
     dt, n, tau, accel = 0.001, 10, 0.04, 3.0
-    predictor = AttitudePredictor(SCALAR, n, dt, tau)
+    predictor = AttitudePredictor(n, dt, tau)
     angles, rates = (0.1, -0.2, 0.3), (1.0, 0.0, -1.0)
     assert predictor(angles, rates) == (angles, rates)      # nothing asked yet: as measured
     for _ in range(n + 5):                                  # older asks have left the window
@@ -572,7 +572,7 @@ def test_the_attitude_predictor_integrates_the_lagged_accelerations_over_the_del
     predictor.asked((0.0, 0.0, 0.0))
     follow = 1.0 - math.exp(-dt / tau)
     assert predictor.history[-1][0] == pytest.approx(accel * (1.0 - follow), rel=1e-12)
-    batch = AttitudePredictor(ARRAY, n, dt, np.array([0.0, tau]))
+    batch = AttitudePredictor(n, dt, np.array([0.0, tau]))
     np.testing.assert_allclose(batch.follow, [1.0, follow])
 
 

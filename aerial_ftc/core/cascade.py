@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -196,8 +196,8 @@ class AttitudePredictor:
     growing on it, saturates the rotors (docs/method.md, "Measurement delay"). Position is not
     predicted: its loop is some ten times slower than the delay."""
 
-    def __init__(self, xp: Backend, steps: int, dt: float, motor_tau: Value) -> None:
-        self.xp, self.steps, self.dt = xp, steps, dt
+    def __init__(self, steps: int, dt: float, motor_tau: Value) -> None:
+        self.steps, self.dt = steps, dt
         tau = np.asarray(motor_tau, dtype=float)
         follow = np.where(tau > 0.0, -np.expm1(-dt / np.maximum(tau, 1e-12)), 1.0)
         #: per step, the share of the gap to the commanded acceleration the lag closes
@@ -230,7 +230,7 @@ class AttitudePredictor:
         del self.history[:-self.steps]
 
 
-def predictor_of(configs: Sequence[Any], params: PlantParams, xp: Backend, dt: float
+def predictor_of(configs: Sequence[Any], params: PlantParams, dt: float
                  ) -> AttitudePredictor | None:
     """The attitude predictor of a cascade's configurations (one delay for a batch), or None
     where the measurement is not older than a step's rounding."""
@@ -239,16 +239,7 @@ def predictor_of(configs: Sequence[Any], params: PlantParams, xp: Backend, dt: f
         raise cfg.ConfigError("controller.measurement_delay_s",
                               "must be the same for every run of a batch")
     steps = int(round(delays.pop() / dt))
-    return AttitudePredictor(xp, steps, dt, params.motor_tau) if steps > 0 else None
-
-
-def told_delay(configs: Sequence[Any], delays: Sequence[float] | None) -> list[Any]:
-    """``configs`` with each run's ``measurement_delay_s`` resolved: its own where it tells
-    one, else the run's measurement delay in ``delays`` (the scenario's ``sensor.delay_s``)."""
-    if delays is None:
-        return list(configs)
-    return [replace(c, measurement_delay_s=d) if c.measurement_delay_s is None else c
-            for c, d in zip(configs, delays)]
+    return AttitudePredictor(steps, dt, params.motor_tau) if steps > 0 else None
 
 
 def cascade_options(v: Any, path: str, plant_model: str) -> dict[str, Any]:

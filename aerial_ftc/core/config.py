@@ -256,3 +256,13 @@ def _plain(value: Any) -> Any:
     if isinstance(value, tuple):
         return [_plain(v) for v in value]
     return value
+
+
+def told_delay(configs: Sequence[Any], delays: Sequence[float] | None) -> list[Any]:
+    """``configs`` (controller or observer sections) with each run's ``measurement_delay_s``
+    resolved: its own where it tells one, else the run's measurement delay in ``delays`` (the
+    scenario's ``sensor.delay_s``); as they are where ``delays`` is None."""
+    if delays is None:
+        return list(configs)
+    return [dataclasses.replace(c, measurement_delay_s=d) if c.measurement_delay_s is None else c
+            for c, d in zip(configs, delays)]

@@ -16,7 +16,6 @@ from collections.abc import Sequence
 from typing import Any
 
 from . import config as cfg
-from .cascade import told_delay
 from .model import PlantParams, takes_lifts
 from .pid import CascadedPID, PidConfig
 from .smc import AnftsmConfig, SlidingModeController, SmcConfig, parse_sliding_mode
@@ -43,7 +42,7 @@ def make_controller(configs: Sequence[ControllerConfig], params: PlantParams, dt
     batch (``PlantParams.batch``); every run of a batch has the same controller type.
     ``delays``: per run, the measurement's age (s, the scenario's ``sensor.delay_s``) where the
     config does not tell its own ``measurement_delay_s``."""
-    configs = told_delay(configs, delays)
+    configs = cfg.told_delay(configs, delays)
     kinds = {c.type for c in configs}
     if len(kinds) != 1:
         raise cfg.ConfigError("controller.type",

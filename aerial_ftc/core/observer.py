@@ -918,8 +918,7 @@ def make_observer(configs: Sequence[ObserverConfig], params: PlantParams, dt: fl
     if kinds.pop() == "none":
         return None
     lifts = takes_lifts(plant_model)
-    configs = [replace(c, measurement_delay_s=d) if c.measurement_delay_s is None else c
-               for c, d in zip(configs, delays or [0.0] * len(configs))]
+    configs = cfg.told_delay(configs, delays or [0.0] * len(configs))
     configs = [replace(c, rate_damping=nominal_rate_damping(params, plant_model))
                if isinstance(c, AdaptiveObserverConfig) and c.rate_damping is None else c
                for c in configs]

@@ -154,7 +154,7 @@ class CascadedPID(Component):
         self.tilt_max = math.radians(first.tilt_max_deg)
         self.filter = LowPass(xp, first.filter_hz, dt)
         self.shaper = shaper_of(configs, xp, dt)
-        self.predictor = predictor_of(configs, params, xp, dt)
+        self.predictor = predictor_of(configs, params, dt)
         self.reset()
 
     def retune(self, config: PidConfig) -> None:

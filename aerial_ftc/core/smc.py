@@ -314,7 +314,7 @@ class SlidingModeController(Component):
         self.tilt_max = math.radians(first.tilt_max_deg)
         self.filter = LowPass(xp, first.filter_hz, dt)
         self.shaper = shaper_of(configs, xp, dt)
-        self.predictor = predictor_of(configs, params, xp, dt)
+        self.predictor = predictor_of(configs, params, dt)
         self.command_filter = SecondOrderFilter(first.command_filter.omega_n,
                                                 first.command_filter.zeta, dt)
         inv_m = 1.0 / params.mass

@@ -22,6 +22,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -148,26 +149,22 @@ def _executor(kind: str, context: Context):
 
 def _echo(executor_kind: str, domain: int, count: int) -> None:
     """The far end of :func:`hop_latency`: answer every ``ping`` with the same bytes on
-    ``pong``, ``count`` times, then exit."""
+    ``pong`` until the ping process closes this one's stdin (``count``: unused, kept for the
+    callers' signature)."""
     context = Context()
     rclpy.init(context=context, domain_id=domain)
     node = Node("latency_echo", context=context)
     pong = node.create_publisher(Vector3Stamped, "pong", convert.DATA_QOS)
-    seen = [0]
-
-    def answer(data: bytes) -> None:
-        pong.publish(data)
-        seen[0] += 1
-
-    node.create_subscription(Vector3Stamped, "ping", answer, convert.DATA_QOS, raw=True)
+    node.create_subscription(Vector3Stamped, "ping", pong.publish, convert.DATA_QOS, raw=True)
+    closed = threading.Event()
+    threading.Thread(target=lambda: (sys.stdin.read(), closed.set()), daemon=True).start()
     executor = _executor(executor_kind, context)
     executor.add_node(node)
     if executor_kind == "events":
-        spin_while(executor, context, lambda: seen[0] < count)
+        spin_while(executor, context, lambda: not closed.is_set())
     else:
-        while context.ok() and seen[0] < count:
+        while context.ok() and not closed.is_set():
             executor.spin_once(timeout_sec=0.1)
-    time.sleep(0.5)         # the last answer on its way
     node.destroy_node()
     rclpy.try_shutdown(context=context)
 
@@ -181,47 +178,52 @@ def hop_latency(executor_kind: str, *, count: int = 2000,
     domain = fresh_domain() if domain is None else domain
     echo = subprocess.Popen([sys.executable, "-c", "from aerial_ftc.benchmarks import _echo; "
                              f"_echo({executor_kind!r}, {domain}, {count})"],
-                            env=_environment(SOURCE_ROOT, domain), cwd=tempfile.gettempdir())
+                            env=_environment(SOURCE_ROOT, domain), cwd=tempfile.gettempdir(),
+                            stdin=subprocess.PIPE)
     context = Context()
     rclpy.init(context=context, domain_id=domain)
     try:
         node = Node("latency_ping", context=context)
         ping = node.create_publisher(Vector3Stamped, "ping", convert.DATA_QOS)
         encode = cdr.Encoder(Vector3Stamped).encode
-        back: list[float] = []
-        node.create_subscription(Vector3Stamped, "pong", lambda data: back.append(
-            time.perf_counter()), convert.DATA_QOS, raw=True)
+        back: dict[bytes, float] = {}
+        node.create_subscription(Vector3Stamped, "pong", lambda data: back.setdefault(
+            bytes(data), time.perf_counter()), convert.DATA_QOS, raw=True)
         executor = _executor(executor_kind, context)
         executor.add_node(node)
+        # discovery: each side learns of the other's endpoints on its own, so the echo's pong
+        # may not yet know this reader when this side already knows its writer, and an answer
+        # sent then is lost (volatile durability). Warm-up pings, each its own bytes, are sent
+        # until one comes back; only then is the path known both ways
         deadline = time.monotonic() + 60.0
-        while ping.get_subscription_count() < 1 or node.count_publishers("pong") < 1 \
-                or not _matched(node, "pong"):
+        warm = 0
+        while not back:
             if time.monotonic() > deadline:
-                raise RuntimeError("the echo process was not discovered within 60 s")
-            executor.spin_once(timeout_sec=0.05)
+                raise RuntimeError("the echo process did not answer within 60 s")
+            if ping.get_subscription_count() >= 1:
+                warm += 1
+                ping.publish(encode(1_000_000 + warm, 0, (1.0, 2.0, 3.0)))
+            for _ in range(20):
+                executor.spin_once(timeout_sec=0.01)
         trips = []
         for i in range(count):
+            data = encode(i, 0, (1.0, 2.0, 3.0))
             sent = time.perf_counter()
-            ping.publish(encode(i, 0, (1.0, 2.0, 3.0)))
-            while len(back) <= i:
+            ping.publish(data)
+            while data not in back:
                 if time.perf_counter() - sent > 10.0:
                     raise RuntimeError(f"no echo of ping {i} within 10 s")
                 executor.spin_once(timeout_sec=0.01)
-            trips.append(back[i] - sent)
+            trips.append(back[data] - sent)
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
+        echo.stdin.close()
         echo.wait(timeout=60)
     hop = 0.5e6 * np.array(trips[count // 10:])        # the first tenth: warm-up
     return {"executor": executor_kind, "hops": int(hop.size),
             **{f"p{q}_us": float(np.percentile(hop, q)) for q in (50, 90, 99)},
             "max_us": float(hop.max())}
-
-
-def _matched(node, topic: str) -> bool:
-    subscriptions = node.subscriptions
-    return any(s.topic_name.lstrip("/") == topic and s.get_publisher_count() >= 1
-               for s in subscriptions)
 
 
 # -- two commits side by side ------------------------------------------------------------------

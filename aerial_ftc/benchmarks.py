@@ -219,7 +219,11 @@ def hop_latency(executor_kind: str, *, count: int = 2000,
     finally:
         rclpy.try_shutdown(context=context)
         echo.stdin.close()
-        echo.wait(timeout=60)
+        try:
+            echo.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            echo.kill()             # never left behind, whatever went wrong
+            echo.wait()
     hop = 0.5e6 * np.array(trips[count // 10:])        # the first tenth: warm-up
     return {"executor": executor_kind, "hops": int(hop.size),
             **{f"p{q}_us": float(np.percentile(hop, q)) for q in (50, 90, 99)},

@@ -52,12 +52,13 @@ EXTRA = {
 }
 
 
-#: s: how long a case runs after the event it is cut at. Every scenario's own method (seed 2)
-#: and, on the paper's scenarios, every method with an observer run through the last event (a
-#: fault's step, the arm's stop): the observer's code answers each. The realistic family (the
-#: paper's scenario on other plants and models) and the methods without an observer run
-#: through the first event (the fault), whose code is theirs; the arm, a disturbance of the
-#: plant, changes no code path of a controller without an observer. Every code path is held
+#: s: how long a case runs after the event it is cut at. The proposed method (the scenario's
+#: own) on the paper's scenarios at seed 1, and on the realistic plants that run every method at
+#: seed 2, runs through the last event (a fault's later steps, the arm's stop): the observer's
+#: code answers each. The other cases run through the first event (the fault), whose code is
+#: theirs: the methods without an observer (the arm, a disturbance of the plant, changes no code
+#: path of theirs), the other methods with an observer (the same observer code, other inputs),
+#: the other realistic plants (the same plant code, other numbers). Every code path is held
 #: (docs/performance.md, "The test suite")
 AFTER_LAST_EVENT_S = 1.0
 
@@ -78,11 +79,18 @@ def _through_first_event(s):
     return s.with_overrides(duration=min(s.duration, first + AFTER_LAST_EVENT_S))
 
 
-#: the realistic scenarios that run every method; the others of the family (the same plant
-#: code with other numbers: a heavier or lighter vehicle than modelled, 20 ms of lag) run the
-#: proposed method and the PID, so every code path stays held in less of the suite's time
+#: the realistic scenarios that run every method, and their own method through the last
+#: event; the others of the family (the same plant code with other numbers: a heavier vehicle
+#: than modelled, 20 ms of lag) run the proposed method and the PID, and their own method
+#: through the first event, so every code path stays held in less of the suite's time
 EVERY_METHOD = ("realistic_light", "realistic_motor40")
 SOME_METHODS = (("anftsm", "adaptive"), ("pid", "none"))
+#: the one method whose observer is run through the last event on every scenario that runs
+#: every method (each scenario's own, at seed 1); the other methods with an observer (the
+#: baseline observer, the same adaptive observer on SMC-FTC's inputs) and the scenario's own
+#: method at seed 2 run through the first event: the observer's code that answers the later
+#: events (the arm's stop, a fault's later steps) is held by this one
+THROUGH_LAST = ("anftsm", "adaptive")
 
 
 def _scenarios() -> dict:
@@ -94,10 +102,13 @@ def _scenarios() -> dict:
         methods = SOME_METHODS if realistic and path.stem not in EVERY_METHOD else METHODS
         for controller, observer in methods:
             s = base.with_overrides(controller={"type": controller}, observer={"type": observer})
-            cut = _through_first_event if realistic or observer == "none" else _through_last_event
+            last = not realistic and (controller, observer) == THROUGH_LAST
+            cut = _through_last_event if last else _through_first_event
             cases[f"{path.stem}/{controller}+{observer}"] = cut(s)
-        # the scenario's own method and settings, another seed, through its last event
-        cases[f"{path.stem}/shipped/seed2"] = _through_last_event(base).with_overrides(seed=2)
+        # the scenario's own method and settings, another seed: through its last event on the
+        # realistic plants that run every method (the paper's scenarios hold it at seed 1)
+        cut = _through_last_event if path.stem in EVERY_METHOD else _through_first_event
+        cases[f"{path.stem}/shipped/seed2"] = cut(base).with_overrides(seed=2)
     controller = _through_last_event(
         load_scenario(config_dir() / "scenarios" / "paper_controller.yaml"))
     for kind in ("anftsm", "smc", "pid"):

@@ -182,16 +182,27 @@ def test_one_draw_writes_the_pixels_savefig_writes(tmp_path, layout):
 
 @pytest.mark.slow
 def test_the_same_run_gives_the_same_pixels_even_from_threads(tmp_path, shaded):
-    run = make_run(internals=True)
-    threads = [threading.Thread(target=write_run_figures, args=(run, tmp_path / f"thread{i}"))
-               for i in range(2)]
+    from aerial_ftc import figures
+    view = figures._view(make_run(internals=True))
+    # two of the figures, each kind of panel (tracking with its error, the metrics' text)
+    draw = {"attitude.png": lambda: figures._tracking_figure(view, ("roll", "pitch", "yaw"),
+                                                             "Attitude"),
+            "summary.png": lambda: figures._summary_figure(view)}
+
+    def write(out):
+        out.mkdir()
+        for name, figure in draw.items():
+            figures._save(figure(), out / name)
+
+    threads = [threading.Thread(target=write, args=(tmp_path / f"thread{i}",)) for i in range(2)]
     for th in threads:
         th.start()
     for th in threads:
         th.join()
-    for p in shaded[1]:
+    for name in draw:
         for i in range(2):
-            np.testing.assert_array_equal(png(tmp_path / f"thread{i}" / p.name), png(p))
+            np.testing.assert_array_equal(png(tmp_path / f"thread{i}" / name),
+                                          png(shaded[0] / name))
 
 
 def test_a_diverged_run_with_non_finite_samples_is_still_drawn(tmp_path):

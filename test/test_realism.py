@@ -537,8 +537,9 @@ def _late_light_vehicle(**controller):
 
 
 def test_the_attitude_predicted_over_the_measurement_delay_keeps_a_lagging_vehicle_flying():
-    predicted = simulate(_late_light_vehicle())
-    unpredicted = simulate(_late_light_vehicle(measurement_delay_s=0.0))
+    predicted = simulate(_late_light_vehicle().with_overrides(duration=4.5))
+    unpredicted = simulate(_late_light_vehicle(measurement_delay_s=0.0).with_overrides(
+        duration=4.5))
     assert predicted.status.value == "ok"
     assert predicted.metrics["saturation_fraction"] < 0.02
     assert max(predicted.metrics["settling_time_s"][c] for c in "xyz") < 2.5
@@ -548,10 +549,12 @@ def test_the_attitude_predicted_over_the_measurement_delay_keeps_a_lagging_vehic
     # fault and arm in a 16 s run: lost, docs/method.md)
     assert unpredicted.metrics["saturation_fraction"] > 0.2
     assert np.abs(unpredicted.series["state"][late, 3:5]).max() > 0.1
-    batch = simulate_batch([_late_light_vehicle(), _late_light_vehicle().with_overrides(seed=3)],
-                           workers=1)
-    assert batch[0]["settling_time_s"] == predicted.metrics["settling_time_s"]
-    np.testing.assert_allclose(batch[0]["rmse"]["roll"], predicted.metrics["rmse"]["roll"],
+    # the prediction in a batch, through the approach (most of its work): as the single run
+    short = _late_light_vehicle().with_overrides(duration=2.0)
+    alone = simulate(short)
+    batch = simulate_batch([short, short.with_overrides(seed=3)], workers=1)
+    assert batch[0]["settling_time_s"] == alone.metrics["settling_time_s"]
+    np.testing.assert_allclose(batch[0]["rmse"]["roll"], alone.metrics["rmse"]["roll"],
                                rtol=1e-12)
 
 

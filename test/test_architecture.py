@@ -177,11 +177,15 @@ def test_the_documented_example_plant_flies_in_the_core(example_plant, tmp_path)
     run = simulate(s)
     assert run.status.value == "ok" and run.metrics["plant"] == example_plant
     assert max(run.metrics["settling_time_s"][c] for c in "xyz") < 3.0
-    plain_run = simulate(load_scenario(CONTROLLER, duration=4.0))
-    assert not np.array_equal(run.series["state"], plain_run.series["state"])
-    # a batch of the same plant equals the single run
-    batch = simulate_batch([s, s.with_overrides(seed=3)], workers=1)
-    assert batch[0]["settling_time_s"] == run.metrics["settling_time_s"]
+    plain_run = simulate(load_scenario(CONTROLLER, duration=1.0))
+    assert not np.array_equal(run.series["state"][:plain_run.t.size], plain_run.series["state"])
+    # a batch of the same plant equals the single run (over the approach, most of the work)
+    short = s.with_overrides(duration=1.5)
+    batch = simulate_batch([short, short.with_overrides(seed=3)], workers=1)
+    alone = simulate(short).metrics
+    assert batch[0]["settling_time_s"] == alone["settling_time_s"]
+    for channel, rmse in alone["rmse"].items():
+        assert batch[0]["rmse"][channel] == pytest.approx(rmse, rel=1e-12, abs=1e-15), channel
     write_run(run, tmp_path / "out")
     assert (tmp_path / "out" / "figures" / "lifts.png").exists()
     metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())

@@ -3,6 +3,7 @@ realistic scenario family (motor lag, drag, model error) and the paper's scenari
 time constant, for each method, seeds 1-5, worst case over the seeds.
 
     .venv/bin/python bench/realistic.py [family] [observer] [sweep]   # docs/method.md's tables
+    .venv/bin/python bench/realistic.py healthy  # false faults over the whole run, the arm too
     .venv/bin/python bench/realistic.py family --joint-states  # the arm's joint state measured
     .venv/bin/python bench/realistic.py sweep --plant rotorpy  # the same on another plant
     .venv/bin/python bench/realistic.py family --band-check 0  # the high band's check off
@@ -147,6 +148,40 @@ def _after_steps(r, lag: float) -> float:
     return max(float(err[(r.t >= a + lag) & (r.t < b)].max()) for a, b in zip(steps, steps[1:]))
 
 
+def healthy_table(title: str, scenarios: dict) -> None:
+    """False faults over the whole run: each scenario with its faults taken away, seeds 1-5, the
+    methods with an observer; the largest rho_hat (any channel) after 2 s, before the arm
+    motion, from its start to 1 s after its stop, and after that (the issue's "healthy vehicle:
+    rho_hat <= 0.05 at all times after 2 s"; the family's table above reads 2-7 s only)."""
+    chosen = {label: co for label, co in CHOSEN.items() if co[1] != "none"}
+    jobs = [(name, label, method_scenario(s.with_overrides(faults=[]), c, o, seed))
+            for name, s in scenarios.items() for label, (c, o) in chosen.items()
+            for seed in SEEDS]
+    runs = simulate_many([s for _, _, s in jobs])
+    print(f"\n### {title}\n")
+    print("| scenario | method | max rho_hat 2 s to the arm | the arm and 1 s after | after | "
+          "worst: channel, time, seed |")
+    print("|---|---|---|---|---|---|")
+    names = ("roll", "pitch", "yaw")
+    for name in scenarios:
+        for label in chosen:
+            mine = [(s, r) for (n, lab, s), r in zip(jobs, runs) if n == name and lab == label]
+            cells, worst = [], (-1.0, "", 0.0, 0)
+            for s, r in mine:
+                arm = [w for w in r.windows if w[2] == "arm"]
+                t0, t1 = (arm[0][0], arm[0][1] + 1.0) if arm else (math.inf, math.inf)
+                cells.append([_window(r, a, b, absolute=True)
+                              for a, b in ((2.0, t0), (t0, t1), (t1, math.inf))])
+                rho = r.series["rho_hat"][r.t >= 2.0]
+                k, ch = np.unravel_index(int(np.argmax(rho)), rho.shape)
+                if rho[k, ch] > worst[0]:
+                    worst = (float(rho[k, ch]), names[ch], float(r.t[r.t >= 2.0][k]), s.seed)
+            worst_cells = [max(c[i] for c in cells) for i in range(3)]
+            print(f"| {name} | {label} | " + " | ".join(_fmt(v) for v in worst_cells)
+                  + f" | {worst[1]}, {worst[2]:.2f} s, seed {worst[3]} |")
+    sys.stdout.flush()
+
+
 def dithered(scenario, dither: tuple[float, float] | None):
     """``scenario`` with a yaw oscillation of (amplitude rad, frequency Hz) on its reference: an
     identification dither that keeps the yaw channel's input past the observer's gate at hover
@@ -186,6 +221,23 @@ def main(which: list[str], plant_model: str | None = None, joint_states: bool = 
         table(f"The realistic scenario family{on}", family)
     if "observer" in which:
         observer_table(plant_model, band)
+    if "healthy" in which:
+        family = {p.stem: on_plant(band_checked(dithered(load_scenario(p, sensor=sensor),
+                                                         dither), band), plant_model)
+                  for p in sorted(SCENARIOS.glob("realistic_*.yaml"))}
+        motor40 = family["realistic_motor40"]
+        for start in (5.0, 9.0, 12.0):     # the arm at other times (its 4 s motion)
+            family[f"realistic_motor40, arm {start:g}-{start + 4:g} s"] = motor40.with_overrides(
+                duration=start + 7.0, arm={**motor40.raw["arm"], "start": start,
+                                           "stop": start + 4.0})
+        paper = band_checked(load_scenario(SCENARIOS / "paper_controller.yaml", sensor=sensor),
+                             band)
+        for tau in (0.005, 0.01, 0.02, 0.04):
+            plant = {"model": plant_model or "quadrotor", "motor_tau": tau,
+                     "drag": [0.1, 0.1, 0.1]}
+            family[f"paper_controller, tau {1000 * tau:g} ms, told"] = paper.with_overrides(
+                plant=plant, nominal={"motor_tau": tau})
+        healthy_table(f"A healthy vehicle over the whole run{on}", family)
     if "sweep" not in which:
         return
     paper = band_checked(load_scenario(SCENARIOS / "paper_controller.yaml", sensor=sensor), band)
@@ -202,8 +254,8 @@ def main(which: list[str], plant_model: str | None = None, joint_states: bool = 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description="the tables of docs/method.md, "
                                      "\"On a real vehicle\"")
-    parser.add_argument("tables", nargs="*", metavar="family|observer|sweep",
-                        help="default: all three")
+    parser.add_argument("tables", nargs="*", metavar="family|observer|sweep|healthy",
+                        help="default: family, observer and sweep")
     parser.add_argument("--plant", help="fly every scenario on this plant model (plant.model), "
                         "e.g. rotorpy")
     parser.add_argument("--joint-states", action="store_true",
@@ -231,9 +283,10 @@ if __name__ == "__main__":
         CHOSEN.update({k: v for k, v in METHODS.items() if k in wanted})
         if not CHOSEN:
             parser.error(f"--methods: none of {wanted} is one of {list(METHODS)}")
-    unknown = set(args.tables) - {"family", "observer", "sweep"}
+    unknown = set(args.tables) - {"family", "observer", "sweep", "healthy"}
     if unknown:
-        parser.error(f"unknown table {', '.join(sorted(unknown))}: family, observer or sweep")
+        parser.error(f"unknown table {', '.join(sorted(unknown))}: family, observer, sweep or "
+                     "healthy")
     dither = None
     if args.yaw_dither:
         try:

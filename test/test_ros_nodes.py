@@ -49,9 +49,12 @@ def test_controller_answers_a_state_with_lifts_stamped_with_its_time(bench):
 
 def controller_under_test(bench):
     """A controller (no observer) with a probe on its lifts and /diagnostics; returns the
-    probe's state publisher and a function listing the ERROR statuses."""
+    probe's state publisher and a function listing the ERROR statuses. Its state timeout is
+    off: a loaded machine's 0.2 s stall between two of the probe's states sent it to its
+    failsafe, whose lifts the tests then read (the timeout's own tests: test_node_safety.py)."""
     s = load_scenario(CONTROLLER, observer={"type": "none"})
-    bench.add(ControllerNode(s, context=bench.context))
+    bench.add(ControllerNode(s, context=bench.context, parameter_overrides=[
+        Parameter("state_timeout_s", value=0.0)]))
     bench.listen(JointState, "rotor_lifts")
     bench.listen(DiagnosticArray, "/diagnostics")
     pub = bench.publisher(Odometry, "state")

@@ -147,10 +147,9 @@ def _executor(kind: str, context: Context):
     return make_executor(context) if kind == "events" else SingleThreadedExecutor(context=context)
 
 
-def _echo(executor_kind: str, domain: int, count: int) -> None:
+def _echo(executor_kind: str, domain: int) -> None:
     """The far end of :func:`hop_latency`: answer every ``ping`` with the same bytes on
-    ``pong`` until the ping process closes this one's stdin (``count``: unused, kept for the
-    callers' signature)."""
+    ``pong`` until the ping process closes this one's stdin."""
     context = Context()
     rclpy.init(context=context, domain_id=domain)
     node = Node("latency_echo", context=context)
@@ -177,7 +176,7 @@ def hop_latency(executor_kind: str, *, count: int = 2000,
     ``count`` times one after the other. Percentiles in microseconds."""
     domain = fresh_domain() if domain is None else domain
     echo = subprocess.Popen([sys.executable, "-c", "from aerial_ftc.benchmarks import _echo; "
-                             f"_echo({executor_kind!r}, {domain}, {count})"],
+                             f"_echo({executor_kind!r}, {domain})"],
                             env=_environment(SOURCE_ROOT, domain), cwd=tempfile.gettempdir(),
                             stdin=subprocess.PIPE)
     context = Context()

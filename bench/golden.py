@@ -85,11 +85,11 @@ def _through_first_event(s):
 #: through the first event, so every code path stays held in less of the suite's time
 EVERY_METHOD = ("realistic_light", "realistic_motor40")
 SOME_METHODS = (("anftsm", "adaptive"), ("pid", "none"))
-#: the one method whose observer is run through the last event on every scenario that runs
-#: every method (each scenario's own, at seed 1); the other methods with an observer (the
-#: baseline observer, the same adaptive observer on SMC-FTC's inputs) and the scenario's own
-#: method at seed 2 run through the first event: the observer's code that answers the later
-#: events (the arm's stop, a fault's later steps) is held by this one
+#: the one method run through the last event on the paper's scenarios (each scenario's own,
+#: at seed 1; on the realistic plants its seed-2 run does it); the other methods with an
+#: observer (the baseline observer, the same adaptive observer on SMC-FTC's inputs) run through
+#: the first event: the observer's code that answers the later events (the arm's stop, a
+#: fault's later steps) is held by this one
 THROUGH_LAST = ("anftsm", "adaptive")
 
 

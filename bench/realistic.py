@@ -26,12 +26,15 @@ import numpy as np
 import yaml
 
 from aerial_ftc.compare import METHODS, method_scenario
+from aerial_ftc.core.faults import ATTITUDE_CHANNELS
 from aerial_ftc.core.scenario import load_scenario
 from aerial_ftc.core.simulate import simulate_many
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "config" / "scenarios"
 SEEDS = (1, 2, 3, 4, 5)
+#: s, the motor time constants of the sweep
+TAUS = (0.005, 0.01, 0.02, 0.04)
 
 
 def row(runs) -> str:
@@ -162,7 +165,6 @@ def healthy_table(title: str, scenarios: dict) -> None:
     print("| scenario | method | max rho_hat 2 s to the arm | the arm and 1 s after | after | "
           "worst: channel, time, seed |")
     print("|---|---|---|---|---|---|")
-    names = ("roll", "pitch", "yaw")
     for name in scenarios:
         for label in chosen:
             mine = [(s, r) for (n, lab, s), r in zip(jobs, runs) if n == name and lab == label]
@@ -172,10 +174,12 @@ def healthy_table(title: str, scenarios: dict) -> None:
                 t0, t1 = (arm[0][0], arm[0][1] + 1.0) if arm else (math.inf, math.inf)
                 cells.append([_window(r, a, b, absolute=True)
                               for a, b in ((2.0, t0), (t0, t1), (t1, math.inf))])
-                rho = r.series["rho_hat"][r.t >= 2.0]
+                late = r.t >= 2.0
+                rho = r.series["rho_hat"][late]
                 k, ch = np.unravel_index(int(np.argmax(rho)), rho.shape)
                 if rho[k, ch] > worst[0]:
-                    worst = (float(rho[k, ch]), names[ch], float(r.t[r.t >= 2.0][k]), s.seed)
+                    worst = (float(rho[k, ch]), ATTITUDE_CHANNELS[ch], float(r.t[late][k]),
+                             s.seed)
             worst_cells = [max(c[i] for c in cells) for i in range(3)]
             print(f"| {name} | {label} | " + " | ".join(_fmt(v) for v in worst_cells)
                   + f" | {worst[1]}, {worst[2]:.2f} s, seed {worst[3]} |")
@@ -214,40 +218,40 @@ def main(which: list[str], plant_model: str | None = None, joint_states: bool = 
     if dither is not None:
         on += f", a yaw dither of {dither[0]:g} rad at {dither[1]:g} Hz"
     sensor = {"joint_states": True} if joint_states else None
+
+    def family() -> dict:
+        """The realistic scenario family, as the options fly it."""
+        return {p.stem: on_plant(band_checked(dithered(load_scenario(p, sensor=sensor), dither),
+                                              band), plant_model)
+                for p in sorted(SCENARIOS.glob("realistic_*.yaml"))}
+
+    paper = band_checked(load_scenario(SCENARIOS / "paper_controller.yaml", sensor=sensor), band)
+
+    def lagged(tau: float, told: float):
+        """paper_controller.yaml with ``tau`` s of motor lag and drag, the lag told: ``told``."""
+        plant = {"model": plant_model or "quadrotor", "motor_tau": tau, "drag": [0.1, 0.1, 0.1]}
+        return paper.with_overrides(plant=plant, nominal={"motor_tau": told})
+
     if "family" in which:
-        family = {p.stem: on_plant(band_checked(dithered(load_scenario(p, sensor=sensor),
-                                                         dither), band), plant_model)
-                  for p in sorted(SCENARIOS.glob("realistic_*.yaml"))}
-        table(f"The realistic scenario family{on}", family)
+        table(f"The realistic scenario family{on}", family())
     if "observer" in which:
         observer_table(plant_model, band)
     if "healthy" in which:
-        family = {p.stem: on_plant(band_checked(dithered(load_scenario(p, sensor=sensor),
-                                                         dither), band), plant_model)
-                  for p in sorted(SCENARIOS.glob("realistic_*.yaml"))}
-        motor40 = family["realistic_motor40"]
+        cases = family()
+        motor40 = cases["realistic_motor40"]
         for start in (5.0, 9.0, 12.0):     # the arm at other times (its 4 s motion)
-            family[f"realistic_motor40, arm {start:g}-{start + 4:g} s"] = motor40.with_overrides(
+            cases[f"realistic_motor40, arm {start:g}-{start + 4:g} s"] = motor40.with_overrides(
                 duration=start + 7.0, arm={**motor40.raw["arm"], "start": start,
                                            "stop": start + 4.0})
-        paper = band_checked(load_scenario(SCENARIOS / "paper_controller.yaml", sensor=sensor),
-                             band)
-        for tau in (0.005, 0.01, 0.02, 0.04):
-            plant = {"model": plant_model or "quadrotor", "motor_tau": tau,
-                     "drag": [0.1, 0.1, 0.1]}
-            family[f"paper_controller, tau {1000 * tau:g} ms, told"] = paper.with_overrides(
-                plant=plant, nominal={"motor_tau": tau})
-        healthy_table(f"A healthy vehicle over the whole run{on}", family)
+        for tau in TAUS:
+            cases[f"paper_controller, tau {1000 * tau:g} ms, told"] = lagged(tau, tau)
+        healthy_table(f"A healthy vehicle over the whole run{on}", cases)
     if "sweep" not in which:
         return
-    paper = band_checked(load_scenario(SCENARIOS / "paper_controller.yaml", sensor=sensor), band)
     sweep = {}
-    for tau in (0.005, 0.01, 0.02, 0.04):
-        plant = {"model": plant_model or "quadrotor", "motor_tau": tau, "drag": [0.1, 0.1, 0.1]}
-        sweep[f"tau {1000 * tau:g} ms, told"] = paper.with_overrides(
-            plant=plant, nominal={"motor_tau": tau})
-        sweep[f"tau {1000 * tau:g} ms, not told"] = paper.with_overrides(plant=plant,
-                                                                         nominal={"motor_tau": 0.0})
+    for tau in TAUS:
+        sweep[f"tau {1000 * tau:g} ms, told"] = lagged(tau, tau)
+        sweep[f"tau {1000 * tau:g} ms, not told"] = lagged(tau, 0.0)
     table(f"paper_controller.yaml at every motor time constant, drag 0.1 N s/m{on}", sweep)
 
 

@@ -5,16 +5,27 @@ from pathlib import Path
 
 import pytest
 
-from aerial_ftc.compare import METHODS, compare, fmt, worst
+from aerial_ftc.compare import METHODS, compare, fmt, slug, worst
 from aerial_ftc.core.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
+def _drawn_runs(monkeypatch) -> list:
+    """Each method's own figures, as compare asks for them: (run, directory) per call. Drawing
+    them is write_run_figures's work, which test_figures.py checks; here it is not repeated
+    (four runs' figures were two thirds of this module's time)."""
+    drawn = []
+    monkeypatch.setattr("aerial_ftc.runs.write_run_figures",
+                        lambda run, out: drawn.append((run, Path(out))) or [])
+    return drawn
+
+
 @pytest.mark.slow
-def test_compare_writes_the_table_and_the_overlays(tmp_path):
+def test_compare_writes_the_table_and_the_overlays(tmp_path, monkeypatch):
     # the fault at 7 s; the estimation's columns come from the healthy 5 s as well
     s = load_scenario(ROOT / "config" / "scenarios" / "paper_controller.yaml", duration=5.0)
+    drawn = _drawn_runs(monkeypatch)
     table = compare(s, tmp_path, seeds=(1, 2), workers=2)
     assert set(table["methods"]) == set(METHODS)
     for label, summary in table["methods"].items():
@@ -27,6 +38,11 @@ def test_compare_writes_the_table_and_the_overlays(tmp_path):
     names = {p.name for p in (tmp_path / "figures").glob("*.png")}
     assert {f"compare_{c}.png" for c in ("x", "y", "z", "roll", "pitch", "yaw")} <= names
     assert {"compare_rho_roll.png", "compare_rho_yaw.png"} <= names
+    # each method's metrics and figures, of its first seed, in a directory of its own
+    assert sorted(out.parent.name for _, out in drawn) == sorted(slug(m) for m in METHODS)
+    for run, out in drawn:
+        assert run.scenario.seed == 1 and out.name == "figures"
+        assert json.loads((out.parent / "metrics.json").read_text())["status"] == "ok"
 
 
 def test_worst_and_fmt():
@@ -39,6 +55,7 @@ def test_compare_over_ros_records_a_bag_per_run_and_equals_the_core(tmp_path, do
                                                                      monkeypatch):
     monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id))
     s = load_scenario(ROOT / "config" / "scenarios" / "paper_controller.yaml", duration=2.5)
+    drawn = _drawn_runs(monkeypatch)
     methods = {k: METHODS[k] for k in ("ANFTSM-FTC + adaptive observer (proposed)", "cascaded PID")}
     ros = compare(s, tmp_path / "ros", seeds=(1,), methods=methods, backend="ros")
     core = compare(s, tmp_path / "core", seeds=(1,), methods=methods, figures=False)
@@ -52,3 +69,4 @@ def test_compare_over_ros_records_a_bag_per_run_and_equals_the_core(tmp_path, do
         assert r["input_variation_per_s"] is None          # the ROS topics carry lifts, not u
     assert "n/a (not on the ROS topics)" in (tmp_path / "ros" / "compare.md").read_text()
     assert (tmp_path / "ros" / "figures" / "compare_x.png").exists()
+    assert [out.parent.parent.name for _, out in drawn] == ["ros", "ros"]  # core: figures=False

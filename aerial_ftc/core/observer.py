@@ -80,7 +80,7 @@ OBSERVER_DEFAULTS = {
         "band_check_hz": 20.0,          # Hz, the high band that checks rho-hat (0: off; on a
                                         # plant of rotor lifts only; docs/method.md item 10)
         "band_window_s": 1.0,           # s, its estimate's window
-        "band_width": 0.04,             # the least half-width of the band rho-hat keeps within
+        "band_width": 0.03,             # the least half-width of the band rho-hat keeps within
         "band_informative": 0.08,       # the band applies where its estimate's std is below this
         "band_channels": ["roll", "pitch"],  # the channels it checks (yaw: item 10)
         "band_holds_d_hat": True,       # no step of d-hat (eq. 10) where the band held rho-hat
@@ -215,7 +215,7 @@ class AdaptiveObserverConfig:
     #: plant of rotor lifts, as calibration_s's is 2)
     band_check_hz: float = 0.0
     band_window_s: float = 1.0      # s, the band estimate's window
-    band_width: float = 0.04        # the band's least half-width
+    band_width: float = 0.03        # the band's least half-width
     band_informative: float = 0.08  # the band applies where its estimate's std is below this
     #: the channels the band checks (the others' rho-hat is eq. (9)'s alone)
     band_channels: tuple[str, ...] = ("roll", "pitch")

@@ -282,7 +282,7 @@ def test_the_arm_joint_state_keeps_the_arm_from_reading_as_a_fault():
     eq9_alone = simulate(s.with_overrides(observer={"type": "adaptive", "band_check_hz": 0.0}))
     assert _max_rho_hat(eq9_alone, 2.5)[:2].max() > 0.2        # the arm read as a fault
     assert _max_rho_hat(told, 2.5)[:2].max() < 0.05           # explained by the arm model
-    # without the joint state the high band's check (the default, item 10) holds it: 0.043
+    # without the joint state the high band's check (the default, item 10) holds it: 0.032
     assert _max_rho_hat(blind, 2.5)[:2].max() < 0.08
     # before the arm moves the two runs are the same
     before = blind.t < 2.5
@@ -294,7 +294,7 @@ def test_without_the_joint_state_the_high_band_keeps_the_arm_from_reading_as_a_f
     # the 15 % fault learned at hover, then the arm swings, its joint state not measured: eq. (9)
     # alone reads the compensated arm torque as a loss (0.54 here); kept within the band the
     # input's fast switching tells (observer.band_check_hz, item 10, the default), rho-hat stays
-    # within the 0.1 (0.064 with instant rotors, 0.058 with 20 ms of lag)
+    # within the 0.1 (0.054 with instant rotors, 0.048 with 20 ms of lag)
     s = load_scenario(CONTROLLER, duration=8.0, arm={"model": "swinging_link", "start": 6.0,
                                                      "stop": 8.0},
                       faults=[{"channel": c, "profile": "step", "schedule": [[3.0, 0.15]]}

@@ -119,16 +119,21 @@ def on_plant(scenario, model: str | None):
     return scenario.with_overrides(plant={**(scenario.raw.get("plant") or {}), "model": model})
 
 
+def lagged(scenario, plant_model: str | None, tau: float, told: float):
+    """``scenario`` on ``plant_model`` (None: the project's quadrotor) with ``tau`` s of motor lag
+    and drag 0.1 N s/m, the lag the observer and controller are told of: ``told``."""
+    plant = {"model": plant_model or "quadrotor", "motor_tau": tau, "drag": [0.1, 0.1, 0.1]}
+    return scenario.with_overrides(plant=plant, nominal={"motor_tau": told})
+
+
 def observer_table(plant_model: str | None, band: dict | None = None) -> None:
     """True faults still found: paper_observer.yaml (eq. 32 on roll, eq. 33 on yaw) with drag,
     instant rotors and 20 ms of lag the observer is told of; the worst of seeds 1-5."""
     base = band_checked(load_scenario(SCENARIOS / "paper_observer.yaml"), band)
     cases = {}
     for tau in (0.0, 0.02):
-        plant = {"model": plant_model or "quadrotor", "motor_tau": tau, "drag": [0.1, 0.1, 0.1]}
         cases[f"tau {1000 * tau:g} ms, drag 0.1 N s/m"] = [
-            base.with_overrides(seed=k, plant=plant, nominal={"motor_tau": tau})
-            for k in SEEDS]
+            lagged(base, plant_model, tau, tau).with_overrides(seed=k) for k in SEEDS]
     on = f" (plant: {plant_model})" if plant_model else ""
     print(f"\n### True faults: paper_observer.yaml{on}\n")
     print("| plant | roll: worst abs(rho_hat - rho) from 0.5 s after each step | from 1.0 s | "
@@ -227,11 +232,6 @@ def main(which: list[str], plant_model: str | None = None, joint_states: bool = 
 
     paper = band_checked(load_scenario(SCENARIOS / "paper_controller.yaml", sensor=sensor), band)
 
-    def lagged(tau: float, told: float):
-        """paper_controller.yaml with ``tau`` s of motor lag and drag, the lag told: ``told``."""
-        plant = {"model": plant_model or "quadrotor", "motor_tau": tau, "drag": [0.1, 0.1, 0.1]}
-        return paper.with_overrides(plant=plant, nominal={"motor_tau": told})
-
     if "family" in which:
         table(f"The realistic scenario family{on}", family())
     if "observer" in which:
@@ -244,14 +244,15 @@ def main(which: list[str], plant_model: str | None = None, joint_states: bool = 
                 duration=start + 7.0, arm={**motor40.raw["arm"], "start": start,
                                            "stop": start + 4.0})
         for tau in TAUS:
-            cases[f"paper_controller, tau {1000 * tau:g} ms, told"] = lagged(tau, tau)
+            cases[f"paper_controller, tau {1000 * tau:g} ms, told"] = lagged(paper, plant_model,
+                                                                            tau, tau)
         healthy_table(f"A healthy vehicle over the whole run{on}", cases)
     if "sweep" not in which:
         return
     sweep = {}
     for tau in TAUS:
-        sweep[f"tau {1000 * tau:g} ms, told"] = lagged(tau, tau)
-        sweep[f"tau {1000 * tau:g} ms, not told"] = lagged(tau, 0.0)
+        sweep[f"tau {1000 * tau:g} ms, told"] = lagged(paper, plant_model, tau, tau)
+        sweep[f"tau {1000 * tau:g} ms, not told"] = lagged(paper, plant_model, tau, 0.0)
     table(f"paper_controller.yaml at every motor time constant, drag 0.1 N s/m{on}", sweep)
 
 

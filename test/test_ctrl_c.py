@@ -132,8 +132,37 @@ def test_ctrl_c_to_the_nodes_as_separate_processes_closes_the_bag(tmp_path, doma
     assert plant.returncode == 130, outs[plant]
     assert "run ended (interrupted)" in outs[plant]
     assert recorder.returncode == 0, outs[recorder]
-    assert all(p.returncode == 0 for p in others), [outs[p] for p in others]
+    failed = {Path(p.args[0]).name: p.returncode for p in others if p.returncode != 0}
+    assert not failed, (failed, "".join(f"\n--- {p.args[0]} ({p.returncode}):\n{outs[p][-2000:]}"
+                                        for p in others))
     assert _readable(bag) > 1000
     from aerial_ftc.report import read_run
     run = read_run(bag)
     assert run.metrics["status"] == "interrupted" and run.metrics["steps"] > 0
+
+
+_HUNG_TEARDOWN = """
+import ctypes, sys
+from aerial_ftc.nodes.exit_guard import exit_unless_done_by
+cancel = exit_unless_done_by(0.5, int(sys.argv[1]))
+if sys.argv[2] == "cancel":
+    cancel()
+ctypes.PyDLL(None).sleep(int(sys.argv[3]))    # blocked in C with the GIL held, as a hung teardown
+print("woke", flush=True)
+"""
+
+
+@pytest.mark.parametrize("code", [0, 130, 1])
+def test_a_hung_teardown_ends_with_the_nodes_own_exit_code(code):
+    """The teardown guard (params.SHUTDOWN_GUARD_S) fires in a thread that needs no GIL, and the
+    process ends with the code the node decided, not with a code of the guard's."""
+    proc = subprocess.run([sys.executable, "-c", _HUNG_TEARDOWN, str(code), "keep", "600"],
+                          capture_output=True, text=True, timeout=GUARD_S, cwd=ROOT)
+    assert proc.returncode == code, proc.stderr
+    assert "woke" not in proc.stdout
+
+
+def test_a_teardown_that_ends_cancels_the_guard():
+    proc = subprocess.run([sys.executable, "-c", _HUNG_TEARDOWN, "7", "cancel", "1"],
+                          capture_output=True, text=True, timeout=GUARD_S, cwd=ROOT)
+    assert (proc.returncode, proc.stdout) == (0, "woke\n"), proc.stderr

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import faulthandler
 import os
 import signal
 import sys
@@ -27,6 +26,7 @@ from ..core.config import ConfigError
 from ..core.scenario import Scenario, load_scenario
 from ..paths import scenario_path
 from .executors import make_executor, spin_while
+from .exit_guard import exit_unless_done_by
 from .interrupt import first_ctrl_c
 
 _TYPES = {str: ParameterType.PARAMETER_STRING, float: ParameterType.PARAMETER_DOUBLE,
@@ -190,28 +190,28 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, *,
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        _shut_down(node)
-    return int(getattr(node, "exit_code", lambda: 0)())
+        code = int(getattr(node, "exit_code", lambda: 0)())
+        _shut_down(node, code)
+    return code
 
 
 #: wall time the middleware gets to tear a node down before the process exits anyway
 SHUTDOWN_GUARD_S = 20.0
 
 
-def _shut_down(node: Node) -> None:
+def _shut_down(node: Node, code: int) -> None:
     """Destroy the node (the recorder closes its bag here) and shut ROS down. A Ctrl-C now
     aborts at once (SIGINT at its default: the main thread may be inside the middleware, where
-    no Python handler runs), and a teardown that hangs -- Fast DDS 3.2's participant teardown
-    can deadlock while other processes leave at the same moment (eProsima/Fast-DDS#6513) -- ends
-    the process after SHUTDOWN_GUARD_S, which faulthandler's own thread does without the GIL."""
+    no Python handler runs), and a teardown that hangs -- Fast DDS 3.2's teardown can deadlock
+    while other processes leave at the same moment (eProsima/Fast-DDS#6513) -- ends the process
+    after SHUTDOWN_GUARD_S with the node's exit ``code`` all the same (:mod:`.exit_guard`)."""
     signal.signal(signal.SIGINT, signal.SIG_DFL)
-    with open(os.devnull, "w") as quiet:
-        faulthandler.dump_traceback_later(SHUTDOWN_GUARD_S, exit=True, file=quiet)
-        try:
-            node.destroy_node()
-            rclpy.try_shutdown()
-        finally:
-            faulthandler.cancel_dump_traceback_later()
+    cancel = exit_unless_done_by(SHUTDOWN_GUARD_S, code)
+    try:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    finally:
+        cancel()
 
 
 def spin_node(node: Node) -> None:

@@ -245,9 +245,16 @@ def test_fly_runs_bridge_observer_and_controller_and_commands_the_motors(bench, 
         # the mocap stops: within the state timeout, the failsafe's level descent (its thrust
         # within 0.95-1.05 m g; the torques bring the attitude predicted from the last state
         # level: core/failsafe.py)
-        n = len(bench.received["rotor_lifts"])
-        assert bench.spin_until(lambda: len(bench.received["rotor_lifts"]) > n + 5, timeout=30.0)
-        assert level_descent(bench.received["rotor_lifts"][-1].effort, 0.95, spread=math.inf)
+        # The failsafe's lifts are stamped with the controller's clock (now), past every pose's
+        # stamp; those that answer a pose carry its stamp (a busy machine may still be answering
+        # poses queued before the mocap stopped: they are not the failsafe's)
+        last_pose = t0 + 119 / 120
+
+        def failsafe_lifts():
+            return [m for m in bench.received["rotor_lifts"]
+                    if convert.seconds(m.header.stamp) > last_pose + 0.5]
+        assert bench.spin_until(lambda: len(failsafe_lifts()) > 5, timeout=30.0)
+        assert all(level_descent(m.effort, 0.95, spread=math.inf) for m in failsafe_lifts())
     finally:
         os.killpg(proc.pid, signal.SIGINT)        # as a terminal: the bag writer gets it too
         try:

@@ -292,13 +292,14 @@ def test_the_band_check_is_the_default_on_a_plant_of_rotor_lifts_only():
 
 
 def band_fed(rho_of_t, d_of_t, informative=(0.08, 0.08, 0.08), seconds=3.0, seed=4,
-             resettle=RESETTLE):
+             resettle=RESETTLE, hold=0.0):
     """band_check_fed's vehicle with the defaults' window (1 s) and width, rho and the extra
     disturbance functions of time: per step the bounds (None in the warm-up) and the long
-    window's weight (its samples since the last restart, discounted)."""
+    window's weight (its samples since the last restart, discounted). ``hold`` 1: the band
+    before a restart until it settles (band_holds_restart)."""
     from aerial_ftc.core.observer import BandCheck
     dt, rng = 0.001, np.random.default_rng(seed)
-    band = BandCheck(SCALAR, dt, 20.0, 1.0, resettle, 0.04, informative, 0.0)
+    band = BandCheck(SCALAR, dt, 20.0, 1.0, resettle, 0.04, informative, 0.0, hold)
     w, sign, bounds, weight = np.zeros(3), np.ones(3), [], []
     for k in range(int(seconds / dt)):
         t, rho = k * dt, rho_of_t(k * dt)
@@ -355,8 +356,9 @@ def test_a_brief_leak_into_the_band_does_not_restart_its_window_and_a_lasting_lo
     assert np.abs(centre(bounds, 500) - 0.15).max() < 0.05
     # where every sample apart counts as a change (the check before BAND_CONFIRM_S), the same
     # burst restarts the window from the short one's burst-pulled estimate
+    # (every restart final: band_resettle_s 0, which would undo it)
     monkeypatch.setattr(observer, "BAND_CONFIRM_S", 0.0)
-    bounds, weight = band_fed(lambda t: 0.15, burst)
+    bounds, weight = band_fed(lambda t: 0.15, burst, resettle=0.0)
     assert len(restarts(weight)) >= 1 and np.abs(centre(bounds, 500) - 0.15).max() > 0.1
     monkeypatch.undo()
     # a step of rho lasts: the window starts again within 0.2 s and follows it, within 0.05
@@ -389,6 +391,40 @@ def test_a_restart_of_the_band_is_settled_by_the_samples_after_it():
     # measured from 0.3 s after: step 0.107 against 0.197, leak 0.046 against 0.088
     assert worst["step", RESETTLE] < 0.6 * worst["step", 0.0], worst
     assert worst["leak", RESETTLE] < 0.6 * worst["leak", 0.0], worst
+
+
+def test_the_band_before_a_restart_holds_until_the_restart_settles():
+    """band_holds_restart: a leak that lasts past the confirmation restarts the band's window
+    from the short one, whose estimate is uncertain and pulled by the leak: without the hold the
+    band opens, or centres off the loss, until the restart settles (rho-hat free to follow eq. 9,
+    which reads the leak as a loss: 0.23 on pitch behind 40 ms of motor lag). With it, the band
+    before the restart holds wherever the new estimate is not apart from it (by BAND_CHANGE_STD
+    std of the two). Once settled the two are the same, and a true step, apart at once, is
+    followed as without the hold."""
+    def burst(t):
+        return 5.0 if 2.0 < t < 2.01 else 0.0
+    runs = {hold: band_fed(lambda t: 0.15, burst, hold=hold) for hold in (0.0, 1.0)}
+    k = restarts(runs[0.0][1])[0]
+    assert list(restarts(runs[1.0][1])) == [k]     # the hold moves the band, not the window
+    settled = k + round(RESETTLE / 0.001)
+
+    def opened_and_off(bounds):
+        closed = [b for b in bounds[k:settled] if np.isfinite(b[1][0])]
+        return (settled - k - len(closed),
+                max(abs(0.5 * (b[0][0] + b[1][0]) - 0.15) for b in closed))
+    # measured: open 48 samples, off by up to 0.135; held: open 6, off by 0.039
+    opened, off = opened_and_off(runs[0.0][0])
+    assert opened > 30 and off > 0.1
+    opened, off = opened_and_off(runs[1.0][0])
+    assert opened < 15 and off < 0.05
+    assert runs[0.0][0][settled + 1:] == runs[1.0][0][settled + 1:]
+    # a true step: held a few samples at most where its estimate is not yet apart (68 of 0.3 s
+    # on seed 4), no worse from 0.3 s after it
+    for seed in (4, 1, 6):
+        worst = [float(np.abs(centre(band_fed(lambda t: 0.15 if t < 2.0 else 0.4,
+                                               lambda t: 0.0, seed=seed, hold=hold)[0], 2300)
+                                 - 0.4).max()) for hold in (0.0, 1.0)]
+        assert worst[1] <= worst[0] + 1e-9 and worst[1] < 0.06, (seed, worst)
 
 
 def test_a_burst_of_high_leverage_samples_pulls_the_band_less_than_its_weight(monkeypatch):

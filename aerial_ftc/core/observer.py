@@ -86,6 +86,7 @@ OBSERVER_DEFAULTS = {
         "band_holds_d_hat": True,       # no step of d-hat (eq. 10) where the band held rho-hat
         "band_sets_gain": True,         # the healthy start's gain as the high band tells it
         "band_resettle_s": 0.15,        # s, a restart of the window is settled this long after
+        "band_holds_restart": True,     # the band before a restart until it is settled
         "measurement_delay_s": None,    # s, a measurement's age (None: sensor.delay_s)
     },
     "baseline": {
@@ -235,6 +236,10 @@ class AdaptiveObserverConfig:
     #: restart undone where they tell the loss before (a disturbance's leak that lasted past the
     #: confirmation; 0: every restart final)
     band_resettle_s: float = 0.15
+    #: until a restart of the band's window is settled (band_resettle_s), the band rho-hat keeps
+    #: within is the one before it: a true step waits that long, a false one (a disturbance's
+    #: leak into the high band, as the arm's start behind 40 ms of motor lag) moves nothing
+    band_holds_restart: bool = True
     #: s: the age of each measurement when it comes (the state of t - delay at t): eq. (7)'s step
     #: to it is driven by the commands that acted over that earlier interval, not by the last
     #: one, which the measurement has not yet seen (read as a loss of effectiveness otherwise,
@@ -301,7 +306,7 @@ def parse_observer(value: Any, path: str, plant_model: str = "quadrotor") -> Obs
         channels = cfg.sequence(v.get("band_channels", defaults["band_channels"]), bpath)
         out["band_channels"] = tuple(cfg.choice(c, cfg.join(bpath, i), BAND_CHANNELS)
                                      for i, c in enumerate(channels))
-        for key in ("band_holds_d_hat", "band_sets_gain"):
+        for key in ("band_holds_d_hat", "band_sets_gain", "band_holds_restart"):
             out[key] = cfg.boolean(v.get(key, defaults[key]), cfg.join(path, key))
         out["rate_damping_scaling"] = cfg.choice(
             v.get("rate_damping_scaling", defaults["rate_damping_scaling"]),
@@ -354,7 +359,8 @@ class BandCheck:
     """
 
     def __init__(self, xp: Backend, dt: float, hz: float, window_s: float, resettle_s: float,
-                 width: Value, informative: Sequence[Value], zero: Value) -> None:
+                 width: Value, informative: Sequence[Value], zero: Value,
+                 hold: Value = 0.0) -> None:
         self.xp, self.width = xp, width
         #: the channels some run checks (the others' band is always open)
         self.channels = [i for i, v in enumerate(informative) if np.any(np.asarray(v) > 0)]
@@ -370,6 +376,10 @@ class BandCheck:
         z = [zero for _ in self.channels]
         self.u_f, self.th_f, self.y_low, self.u_low, self.apart, self.settle = (
             list(z) for _ in range(6))
+        #: per checked channel, the long window's estimate and variance before the last restart
+        #: (the band while that restart is unsettled, where ``hold`` is 1)
+        self.held = (list(z), list(z))
+        self.hold = hold
         #: samples after a restart at which the samples since settle it (band_resettle_s, 0 or at
         #: least the short window; 0: never)
         self.resettle = float(round(resettle_s / dt))
@@ -422,6 +432,7 @@ class BandCheck:
                                          xp.maximum(self.apart[i] - 1.0, 0.0))
                 detected = self.apart[i] >= self.confirm
                 self.apart[i] = xp.where(detected, 0.0, self.apart[i])
+                idle = self.settle[i] == 0.0        # no restart under way
                 self.settle[i] = xp.where(detected, self.resettle,
                                           xp.maximum(self.settle[i] - 1.0, 0.0))
                 # band_resettle_s after it the restart is settled by the samples since: where
@@ -441,6 +452,10 @@ class BandCheck:
                                                      self.copied[k][i] * b)
                 for k in range(4):
                     long[k][i] = xp.where(detected, short[k][i], long[k][i])
+                # the band before the first of restarts that follow each other unsettled
+                first = detected & idle
+                self.held[0][i] = xp.where(first, e_l[i], self.held[0][i])
+                self.held[1][i] = xp.where(first, v_l[i], self.held[1][i])
                 # the estimate of the sums just copied is the short window's
                 e_l[i] = xp.where(detected, e_s[i], e_l[i])
                 v_l[i] = xp.where(detected, v_s[i], v_l[i])
@@ -503,6 +518,12 @@ class BandCheck:
             return None
         xp = self.xp
         rho, var = self.estimate            # the long window's, as update left it
+        if xp.any(self.hold > 0.0) and any(xp.any(s > 0.0) for s in self.settle):
+            held = [(self.hold > 0.0) & (s > 0.0)
+                    & (xp.abs(r - r0) <= BAND_CHANGE_STD * xp.sqrt(v + v0))
+                    for s, r, v, r0, v0 in zip(self.settle, rho, var, *self.held)]
+            rho = [xp.where(h, r0, r) for h, r0, r in zip(held, self.held[0], rho)]
+            var = [xp.where(h, v0, v) for h, v0, v in zip(held, self.held[1], var)]
         low, high = [-np.inf] * 3, [np.inf] * 3
         for i, r, v, limit in zip(self.channels, rho, var, self.informative):
             s = xp.sqrt(v)
@@ -588,6 +609,9 @@ class FaultObserver(Component):
         # 1 where the band's hold of rho-hat holds d-hat too (band_holds_d_hat), per run
         self.d_held = (per_run(float(c.band_holds_d_hat) for c in configs)
                        if checked else None)
+        # 1 where the band before a restart holds until it settles (band_holds_restart), per run
+        self.holds_restart = (per_run(float(c.band_holds_restart) for c in configs)
+                              if checked else None)
         # 1 where the start's gain is corrected by the band (band_sets_gain), per run
         self.band_gain = (per_run(float(c.band_sets_gain) for c in configs)
                           if checked else None)
@@ -722,7 +746,7 @@ class FaultObserver(Component):
         #: (the channel excited past u_min); below 0.5 the estimate is not identifiable
         self.confidence = [zero, zero, zero]
         #: the high band's check of rho-hat (band_check_hz), None where it is off
-        self.band = (BandCheck(self.xp, self.dt, *self.band_args, zero)
+        self.band = (BandCheck(self.xp, self.dt, *self.band_args, zero, self.holds_restart)
                      if self.band_args is not None else None)
         self.restart()
 

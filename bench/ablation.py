@@ -45,6 +45,8 @@ OBSERVER_CASES = [
     ("the start's gain not set by the band (band_sets_gain false)", {"band_sets_gain": False}),
     ("the band's window restarted once after a change (band_resettle_s 0)",
      {"band_resettle_s": 0.0}),
+    ("the band before a restart not held while it settles (band_holds_restart false)",
+     {"band_holds_restart": False}),
 ]
 
 
@@ -105,6 +107,11 @@ REALISTIC_CASES = [
      {}, {}, {"band_holds_d_hat": False}, {}),
     ("the band's window restarted once after a change (band_resettle_s 0)", "realistic_motor40",
      {}, {}, {"band_resettle_s": 0.0}, {}),
+    ("the band before a restart not held while it settles (band_holds_restart false)",
+     "realistic_motor40", {}, {}, {"band_holds_restart": False}, {}),
+    ("healthy (no fault): default", "realistic_motor40", {}, {}, {}, {}, {"faults": []}),
+    ("healthy: the band before a restart not held (band_holds_restart false)",
+     "realistic_motor40", {}, {}, {"band_holds_restart": False}, {}, {"faults": []}),
     ("observer not told of the motor lag (nominal motor_tau = 0)", "realistic_motor40", {},
      {"motor_tau": 0.0}, {}, {}),
     ("1/(1 - rho_hat) up to 100 (fault_gain_max 100: the projection's 10 binds)",

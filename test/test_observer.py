@@ -399,8 +399,9 @@ def test_the_band_before_a_restart_holds_until_the_restart_settles():
     band opens, or centres off the loss, until the restart settles (rho-hat free to follow eq. 9,
     which reads the leak as a loss: 0.23 on pitch behind 40 ms of motor lag). With it, the band
     before the restart holds wherever the new estimate is not apart from it (by BAND_CHANGE_STD
-    std of the two). Once settled the two are the same, and a true step, apart at once, is
-    followed as without the hold."""
+    std of the two) or the new one is not informative (its std past band_informative: open, as
+    behind 40 ms of lag at the arm's start 3 s after take-off). Once settled the two are the
+    same, and a true step is followed as without the hold from 0.3 s after it."""
     def burst(t):
         return 5.0 if 2.0 < t < 2.01 else 0.0
     runs = {hold: band_fed(lambda t: 0.15, burst, hold=hold) for hold in (0.0, 1.0)}
@@ -412,14 +413,15 @@ def test_the_band_before_a_restart_holds_until_the_restart_settles():
         closed = [b for b in bounds[k:settled] if np.isfinite(b[1][0])]
         return (settled - k - len(closed),
                 max(abs(0.5 * (b[0][0] + b[1][0]) - 0.15) for b in closed))
-    # measured: open 48 samples, off by up to 0.135; held: open 6, off by 0.039
+    # measured: open 48 samples, off by up to 0.135; held: open 0, off by 0.039
     opened, off = opened_and_off(runs[0.0][0])
     assert opened > 30 and off > 0.1
     opened, off = opened_and_off(runs[1.0][0])
     assert opened < 15 and off < 0.05
     assert runs[0.0][0][settled + 1:] == runs[1.0][0][settled + 1:]
-    # a true step: held a few samples at most where its estimate is not yet apart (68 of 0.3 s
-    # on seed 4), no worse from 0.3 s after it
+    # a true step: held only while its estimate is not yet apart, or not yet informative
+    # (the band within 0.05 of it 0.16 s after on seed 4, 0.11 s without the hold), the same from
+    # 0.3 s after it
     for seed in (4, 1, 6):
         worst = [float(np.abs(centre(band_fed(lambda t: 0.15 if t < 2.0 else 0.4,
                                                lambda t: 0.0, seed=seed, hold=hold)[0], 2300)

@@ -237,8 +237,10 @@ class AdaptiveObserverConfig:
     #: confirmation; 0: every restart final)
     band_resettle_s: float = 0.15
     #: until a restart of the band's window is settled (band_resettle_s), the band rho-hat keeps
-    #: within is the one before it: a true step waits that long, a false one (a disturbance's
-    #: leak into the high band, as the arm's start behind 40 ms of motor lag) moves nothing
+    #: within is the one before it wherever the new estimate is not apart from it (by
+    #: BAND_CHANGE_STD) or not informative: a false restart (a disturbance's leak into the high
+    #: band, as the arm's start behind 40 ms of motor lag) moves nothing, a true step, apart and
+    #: informative, moves the band at once
     band_holds_restart: bool = True
     #: s: the age of each measurement when it comes (the state of t - delay at t): eq. (7)'s step
     #: to it is driven by the commands that acted over that earlier interval, not by the last
@@ -518,10 +520,14 @@ class BandCheck:
             return None
         xp = self.xp
         rho, var = self.estimate            # the long window's, as update left it
+        # until a restart settles, the band before it (band_holds_restart) where the new
+        # estimate is not apart from that one, or not informative (a leak's, or a step not yet told)
         if xp.any(self.hold > 0.0) and any(xp.any(s > 0.0) for s in self.settle):
             held = [(self.hold > 0.0) & (s > 0.0)
-                    & (xp.abs(r - r0) <= BAND_CHANGE_STD * xp.sqrt(v + v0))
-                    for s, r, v, r0, v0 in zip(self.settle, rho, var, *self.held)]
+                    & ((xp.abs(r - r0) <= BAND_CHANGE_STD * xp.sqrt(v + v0))
+                       | (v >= limit * limit))
+                    for s, r, v, r0, v0, limit in zip(self.settle, rho, var, *self.held,
+                                                      self.informative)]
             rho = [xp.where(h, r0, r) for h, r0, r in zip(held, self.held[0], rho)]
             var = [xp.where(h, v0, v) for h, v0, v in zip(held, self.held[1], var)]
         low, high = [-np.inf] * 3, [np.inf] * 3

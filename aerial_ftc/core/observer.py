@@ -382,6 +382,7 @@ class BandCheck:
         #: (the band while that restart is unsettled, where ``hold`` is 1)
         self.held = (list(z), list(z))
         self.hold = hold
+        self.holding = bool(np.any(np.asarray(hold) > 0.0))     # some run holds
         #: samples after a restart at which the samples since settle it (band_resettle_s, 0 or at
         #: least the short window; 0: never)
         self.resettle = float(round(resettle_s / dt))
@@ -522,7 +523,7 @@ class BandCheck:
         rho, var = self.estimate            # the long window's, as update left it
         # until a restart settles, the band before it (band_holds_restart) where the new
         # estimate is not apart from that one, or not informative (a leak's, or a step not yet told)
-        if xp.any(self.hold > 0.0) and any(xp.any(s > 0.0) for s in self.settle):
+        if self.holding and any(xp.any(s > 0.0) for s in self.settle):
             held = [(self.hold > 0.0) & (s > 0.0)
                     & ((xp.abs(r - r0) <= BAND_CHANGE_STD * xp.sqrt(v + v0))
                        | (v >= limit * limit))

@@ -284,6 +284,9 @@ if __name__ == "__main__":
         observer[key.strip()] = yaml.safe_load(value)
     if args.methods:
         wanted = [m.strip() for m in args.methods.split(",")]
+        unknown = [m for m in wanted if m not in METHODS]
+        if unknown:
+            parser.error(f"--methods: {unknown} not among {list(METHODS)}")
         CHOSEN.clear()
         CHOSEN.update({k: v for k, v in METHODS.items() if k in wanted})
         if not CHOSEN:

@@ -632,3 +632,52 @@ def test_the_band_takes_a_start_gain_back_to_the_model_and_no_further(monkeypatc
     assert obs.input_gain == pytest.approx([1.0, 0.8, 1.0] if sets else [1.056, 0.8, 1.0])
     assert rewritten == ([pytest.approx([1 / 1.056, 1.0, 1 / 1.03])] if sets
                          else [[1.0, 1.0, 1.0]])
+
+
+def test_a_rho_hat_left_above_the_band_returns_to_it_and_one_below_is_not_pulled_up():
+    """band_return_s (observer item 16): at hover eq. (9) is gated, so a rho-hat the band let
+    rise for a moment (the arm's stop leaking into it) stayed above the band, 0.069 on a healthy
+    vehicle for 3 s. A rho-hat above the band returns to its upper edge with that time constant;
+    one below it stays where eq. (9) has it (the band must not invent a fault either)."""
+    from aerial_ftc.core.observer import make_observer
+    from aerial_ftc.core.scenario import load_scenario
+    from aerial_ftc.core.simulate import simulate
+    for bad in (-0.1, "x"):
+        with pytest.raises(ConfigError, match=r"observer\.band_return_s: "):
+            parse_observer({"type": "adaptive", "band_return_s": bad}, "observer")
+    assert parse_observer({"type": "adaptive"}, "observer").band_return_s == 0.3
+    s = load_scenario(SCENARIOS / "paper_controller.yaml", seed=1, duration=5.0).with_overrides(
+        faults=[])
+    run = simulate(s)
+    states, commands = run.series["state"], run.series["command"]
+    planted = int(3.0 / s.dt)
+    out = {}
+    for tau in (0.3, 0.0):
+        obs = make_observer([replace(s.observer, band_return_s=tau)], PlantParams.of(s.nominal),
+                            s.dt, s.plant.model)
+        rho, high, rho_pitch = [], [], []
+        for k in range(len(states)):
+            if k == planted:            # roll's rho-hat left at 0.3, far above the band
+                obs.rho_hat = [obs.rho_hat[0] * 0.0 + 0.3, *obs.rho_hat[1:]]
+            if k >= planted:            # pitch's band moved to (0.2, 0.3): rho-hat below it
+                low_high = obs.band.bounds()
+                obs.band.bounds = (lambda lh=low_high: (
+                    [lh[0][0], 0.2, lh[0][2]], [lh[1][0], 0.3, lh[1][2]]))
+            obs.update(states[k], commands[k - 1] if k else None)
+            if k >= planted:
+                obs.band.bounds = type(obs.band).bounds.__get__(obs.band)
+                rho.append(float(obs.rho_hat[0]))
+                rho_pitch.append(float(obs.rho_hat[1]))
+                high.append(float(obs.band.bounds()[1][0]))
+        out[tau] = np.array(rho), np.array(high), np.array(rho_pitch)
+    rho, high, pitch = out[0.3]
+    assert np.all(np.isfinite(high)) and high.max() < 0.1         # informative at hover
+    one = int(1.0 / s.dt)
+    assert rho[one:].max() <= high[one:].max() + 0.01             # back within the band
+    assert rho[one] < 0.3 * np.exp(-1.0 / 0.3) + high.max()
+    assert pitch.max() < 0.01                       # not pulled up into the moved band
+    rho_off, _, pitch_off = out[0.0]
+    # off: eq. (9) takes some of it back where the input passes the gate, then it stays
+    # (measured: 0.122 at 5 s, the band's edge below 0.06)
+    assert rho_off[-1] > high.max() + 0.04, (rho_off[-1], high.max())
+    np.testing.assert_allclose(pitch, pitch_off, atol=1e-4)    # as if there were no return

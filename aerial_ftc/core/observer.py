@@ -80,13 +80,14 @@ OBSERVER_DEFAULTS = {
         "band_check_hz": 20.0,          # Hz, the high band that checks rho-hat (0: off; on a
                                         # plant of rotor lifts only; docs/method.md item 10)
         "band_window_s": 1.0,           # s, its estimate's window
-        "band_width": 0.03,             # the least half-width of the band rho-hat keeps within
+        "band_width": 0.025,            # the least half-width of the band rho-hat keeps within
         "band_informative": 0.08,       # the band applies where its estimate's std is below this
         "band_channels": ["roll", "pitch"],  # the channels it checks (yaw: item 10)
         "band_holds_d_hat": True,       # no step of d-hat (eq. 10) where the band held rho-hat
         "band_sets_gain": True,         # the healthy start's gain as the high band tells it
         "band_resettle_s": 0.15,        # s, a restart of the window is settled this long after
         "band_holds_restart": True,     # the band before a restart until it is settled
+        "band_return_s": 0.3,           # s, a rho-hat outside the band returns to it (0: off)
         "measurement_delay_s": None,    # s, a measurement's age (None: sensor.delay_s)
     },
     "baseline": {
@@ -216,7 +217,7 @@ class AdaptiveObserverConfig:
     #: plant of rotor lifts, as calibration_s's is 2)
     band_check_hz: float = 0.0
     band_window_s: float = 1.0      # s, the band estimate's window
-    band_width: float = 0.03        # the band's least half-width
+    band_width: float = 0.025       # the band's least half-width
     band_informative: float = 0.08  # the band applies where its estimate's std is below this
     #: the channels the band checks (the others' rho-hat is eq. (9)'s alone)
     band_channels: tuple[str, ...] = ("roll", "pitch")
@@ -242,6 +243,11 @@ class AdaptiveObserverConfig:
     #: band, as the arm's start behind 40 ms of motor lag) moves nothing, a true step, apart and
     #: informative, moves the band at once
     band_holds_restart: bool = True
+    #: s: the time constant with which a rho-hat left outside the band returns to its nearer
+    #: edge (0: never). The band keeps eq. (9) from stepping away from it, but where eq. (9) is
+    #: gated (hover) a rho-hat the band had let go, as it moved for a moment (a disturbance's
+    #: leak, the arm's stop), stayed where it was for seconds after the band came back
+    band_return_s: float = 0.3
     #: s: the age of each measurement when it comes (the state of t - delay at t): eq. (7)'s step
     #: to it is driven by the commands that acted over that earlier interval, not by the last
     #: one, which the measurement has not yet seen (read as a loss of effectiveness otherwise,
@@ -298,6 +304,7 @@ def parse_observer(value: Any, path: str, plant_model: str = "quadrotor") -> Obs
         out["band_window_s"] = get("band_window_s", low=BAND_CHANGE_S, low_open=True, unit="s")
         out["band_width"] = get("band_width", low=0.0)
         out["band_resettle_s"] = get("band_resettle_s", low=0.0, high=1.0, unit="s")
+        out["band_return_s"] = get("band_return_s", low=0.0, unit="s")
         if 0.0 < out["band_resettle_s"] < BAND_CHANGE_S:
             raise cfg.ConfigError(cfg.join(path, "band_resettle_s"),
                                   f"must be 0 (off) or at least {BAND_CHANGE_S:g} s, the short "
@@ -619,6 +626,12 @@ class FaultObserver(Component):
         # 1 where the band before a restart holds until it settles (band_holds_restart), per run
         self.holds_restart = (per_run(float(c.band_holds_restart) for c in configs)
                               if checked else None)
+        # per run, the share of its distance a rho-hat outside the band returns a step
+        # (band_return_s; 0: never)
+        self.band_return = (per_run(1.0 - float(np.exp(-dt / c.band_return_s))
+                                    if c.band_return_s > 0 else 0.0 for c in configs)
+                            if checked else None)
+        self.returns = checked and any(c.band_return_s > 0 for c in configs)
         # 1 where the start's gain is corrected by the band (band_sets_gain), per run
         self.band_gain = (per_run(float(c.band_sets_gain) for c in configs)
                           if checked else None)
@@ -920,6 +933,9 @@ class FaultObserver(Component):
             # lets rho-hat go)
             free = [xp.where(k == new, 1.0, 0.0) for k, new in zip(kept, rho_hat)]
             rho_hat = kept
+            if self.returns:        # outside the band: back toward its nearer edge (item 16)
+                rho_hat = [xp.maximum(r + self.band_return * (xp.minimum(r, high) - r), 0.0)
+                           for r, high in zip(rho_hat, band[1])]
         self.rho_hat = rho_hat
         if self.estimate_disturbance:
             # eq. (10), e_d approximated by the rate innovation; kappahat with a dead zone

@@ -47,6 +47,9 @@ OBSERVER_CASES = [
      {"band_resettle_s": 0.0}),
     ("the band before a restart not held while it settles (band_holds_restart false)",
      {"band_holds_restart": False}),
+    ("a rho-hat above the band not returned to it (band_return_s 0)", {"band_return_s": 0.0}),
+    ("the band's least half-width 0.03 (band_width, the default before item 16)",
+     {"band_width": 0.03}),
 ]
 
 
@@ -109,6 +112,8 @@ REALISTIC_CASES = [
      {}, {}, {"band_resettle_s": 0.0}, {}),
     ("the band before a restart not held while it settles (band_holds_restart false)",
      "realistic_motor40", {}, {}, {"band_holds_restart": False}, {}),
+    ("a rho-hat above the band not returned to it (band_return_s 0)", "realistic_motor40", {},
+     {}, {"band_return_s": 0.0}, {}),
     ("observer not told of the motor lag (nominal motor_tau = 0)", "realistic_motor40", {},
      {"motor_tau": 0.0}, {}, {}),
     ("1/(1 - rho_hat) up to 100 (fault_gain_max 100: the projection's 10 binds)",

@@ -247,6 +247,7 @@ class AdaptiveObserverConfig:
     #: edge (0: never). The band keeps eq. (9) from stepping away from it, but where eq. (9) is
     #: gated (hover) a rho-hat the band had let go, as it moved for a moment (a disturbance's
     #: leak, the arm's stop), stayed where it was for seconds after the band came back
+    #: (only where eq. (9) is gated: a lost rotor's loss, excited, is left to eq. (9))
     band_return_s: float = 0.3
     #: s: the age of each measurement when it comes (the state of t - delay at t): eq. (7)'s step
     #: to it is driven by the commands that acted over that earlier interval, not by the last
@@ -934,8 +935,9 @@ class FaultObserver(Component):
             free = [xp.where(k == new, 1.0, 0.0) for k, new in zip(kept, rho_hat)]
             rho_hat = kept
             if self.returns:        # outside the band: back toward its nearer edge (item 16)
-                rho_hat = [xp.maximum(r + self.band_return * (xp.minimum(r, high) - r), 0.0)
-                           for r, high in zip(rho_hat, band[1])]
+                rho_hat = [xp.maximum(r + self.band_return * (1.0 - x) * (xp.minimum(r, high) - r),
+                                      0.0)
+                           for r, high, x in zip(rho_hat, band[1], excited)]
         self.rho_hat = rho_hat
         if self.estimate_disturbance:
             # eq. (10), e_d approximated by the rate innovation; kappahat with a dead zone

@@ -289,8 +289,6 @@ if __name__ == "__main__":
             parser.error(f"--methods: {unknown} not among {list(METHODS)}")
         CHOSEN.clear()
         CHOSEN.update({k: v for k, v in METHODS.items() if k in wanted})
-        if not CHOSEN:
-            parser.error(f"--methods: none of {wanted} is one of {list(METHODS)}")
     unknown = set(args.tables) - {"family", "observer", "sweep", "healthy"}
     if unknown:
         parser.error(f"unknown table {', '.join(sorted(unknown))}: family, observer, sweep or "

@@ -665,7 +665,7 @@ def test_a_rho_hat_left_above_the_band_returns_to_it_and_one_below_is_not_pulled
                     [lh[0][0], 0.2, lh[0][2]], [lh[1][0], 0.3, lh[1][2]]))
             obs.update(states[k], commands[k - 1] if k else None)
             if k >= planted:
-                obs.band.bounds = type(obs.band).bounds.__get__(obs.band)
+                del obs.band.bounds     # the band's own bounds again
                 rho.append(float(obs.rho_hat[0]))
                 rho_pitch.append(float(obs.rho_hat[1]))
                 high.append(float(obs.band.bounds()[1][0]))

@@ -87,7 +87,7 @@ OBSERVER_DEFAULTS = {
         "band_sets_gain": True,         # the healthy start's gain as the high band tells it
         "band_resettle_s": 0.15,        # s, a restart of the window is settled this long after
         "band_holds_restart": True,     # the band before a restart until it is settled
-        "band_return_s": 0.3,           # s, a rho-hat outside the band returns to it (0: off)
+        "band_return_s": 0.3,           # s, a rho-hat above the band returns to it (0: off)
         "measurement_delay_s": None,    # s, a measurement's age (None: sensor.delay_s)
     },
     "baseline": {
@@ -243,11 +243,11 @@ class AdaptiveObserverConfig:
     #: band, as the arm's start behind 40 ms of motor lag) moves nothing, a true step, apart and
     #: informative, moves the band at once
     band_holds_restart: bool = True
-    #: s: the time constant with which a rho-hat left outside the band returns to its nearer
-    #: edge (0: never). The band keeps eq. (9) from stepping away from it, but where eq. (9) is
-    #: gated (hover) a rho-hat the band had let go, as it moved for a moment (a disturbance's
-    #: leak, the arm's stop), stayed where it was for seconds after the band came back
-    #: (only where eq. (9) is gated: a lost rotor's loss, excited, is left to eq. (9))
+    #: s: the time constant with which a rho-hat left above the band returns to its upper edge
+    #: where eq. (9) is gated (0: never; never pulled up into the band). The band keeps eq. (9)
+    #: from stepping away from it, but at hover a rho-hat the band had let go, as it moved for a
+    #: moment (a disturbance's leak, the arm's stop), stayed where it was for seconds after the
+    #: band came back. Where eq. (9) is excited it is left to eq. (9) (a lost rotor's loss)
     band_return_s: float = 0.3
     #: s: the age of each measurement when it comes (the state of t - delay at t): eq. (7)'s step
     #: to it is driven by the commands that acted over that earlier interval, not by the last
@@ -627,7 +627,7 @@ class FaultObserver(Component):
         # 1 where the band before a restart holds until it settles (band_holds_restart), per run
         self.holds_restart = (per_run(float(c.band_holds_restart) for c in configs)
                               if checked else None)
-        # per run, the share of its distance a rho-hat outside the band returns a step
+        # per run, the share of its distance a rho-hat above the band returns a step
         # (band_return_s; 0: never)
         self.band_return = (per_run(1.0 - float(np.exp(-dt / c.band_return_s))
                                     if c.band_return_s > 0 else 0.0 for c in configs)
@@ -934,7 +934,7 @@ class FaultObserver(Component):
             # lets rho-hat go)
             free = [xp.where(k == new, 1.0, 0.0) for k, new in zip(kept, rho_hat)]
             rho_hat = kept
-            if self.returns:        # outside the band: back toward its nearer edge (item 16)
+            if self.returns:        # above the band, gated: down toward its upper edge (item 16)
                 rho_hat = [xp.maximum(r + self.band_return * (1.0 - x) * (xp.minimum(r, high) - r),
                                       0.0)
                            for r, high, x in zip(rho_hat, band[1], excited)]

@@ -85,9 +85,11 @@ OBSERVER_DEFAULTS = {
         "band_channels": ["roll", "pitch"],  # the channels it checks (yaw: item 10)
         "band_holds_d_hat": True,       # no step of d-hat (eq. 10) where the band held rho-hat
         "band_sets_gain": True,         # the healthy start's gain as the high band tells it
+        "band_lowers_gain": True,       # ... and lowered by a loss it tells beyond its std
         "band_resettle_s": 0.15,        # s, a restart of the window is settled this long after
         "band_holds_restart": True,     # the band before a restart until it is settled
         "band_return_s": 0.3,           # s, a rho-hat above the band returns to it (0: off)
+        "band_return_to": "edge",       # ... to its upper edge, or to its centre from above
         "measurement_delay_s": None,    # s, a measurement's age (None: sensor.delay_s)
     },
     "baseline": {
@@ -126,6 +128,9 @@ BAND_CONFIRM_S = 0.02
 BAND_LEVERAGE = 4.0
 #: the band's half-width in std of its estimate (at least band_width)
 BAND_STD = 1.0
+#: the start's gain is lowered by the band's loss beyond this many std (band_lowers_gain): a
+#: loss that significant is the gain's error, not the band's noise
+BAND_GAIN_STD = 2.0
 #: the channels the band can check (AdaptiveObserverConfig.band_channels)
 BAND_CHANNELS = ("roll", "pitch", "yaw")
 
@@ -231,6 +236,12 @@ class AdaptiveObserverConfig:
     #: translational lift) biases eq. (9)'s gradient but not the band, and a gain learned 5.6 %
     #: high read as a false fault of as much after it
     band_sets_gain: bool = True
+    #: at the end of the healthy start, a checked channel's learned gain (not taken as the
+    #: model's) is lowered by the loss the high band tells against it, where informative, less
+    #: the band's std: g (1 - max(rho - std, 0)). Never raised. A gain learned high (RotorPy's
+    #: heavy vehicle, roll 0.831 where the inertia gives 0.80) is a false fault of as much for
+    #: the rest of the flight; one learned low is a rho-hat below 0, kept at 0 by the projection
+    band_lowers_gain: bool = True
     #: s: this long after a restart of the band's window the samples since settle it: kept alone
     #: where they tell a loss apart from the one before (a true step: the short window the
     #: restart took held its transient, which kept the band near the old loss for a second), the
@@ -249,6 +260,9 @@ class AdaptiveObserverConfig:
     #: moment (a disturbance's leak, the arm's stop), stayed where it was for seconds after the
     #: band came back. Where eq. (9) is excited it is left to eq. (9) (a lost rotor's loss)
     band_return_s: float = 0.3
+    #: where band_return_s returns a rho-hat to: the band's upper edge ("edge"), or, from above
+    #: it, the band's centre ("centre")
+    band_return_to: str = "edge"
     #: s: the age of each measurement when it comes (the state of t - delay at t): eq. (7)'s step
     #: to it is driven by the commands that acted over that earlier interval, not by the last
     #: one, which the measurement has not yet seen (read as a loss of effectiveness otherwise,
@@ -316,8 +330,11 @@ def parse_observer(value: Any, path: str, plant_model: str = "quadrotor") -> Obs
         channels = cfg.sequence(v.get("band_channels", defaults["band_channels"]), bpath)
         out["band_channels"] = tuple(cfg.choice(c, cfg.join(bpath, i), BAND_CHANNELS)
                                      for i, c in enumerate(channels))
-        for key in ("band_holds_d_hat", "band_sets_gain", "band_holds_restart"):
+        for key in ("band_holds_d_hat", "band_sets_gain", "band_lowers_gain",
+                    "band_holds_restart"):
             out[key] = cfg.boolean(v.get(key, defaults[key]), cfg.join(path, key))
+        out["band_return_to"] = cfg.choice(v.get("band_return_to", defaults["band_return_to"]),
+                                           cfg.join(path, "band_return_to"), ("edge", "centre"))
         out["rate_damping_scaling"] = cfg.choice(
             v.get("rate_damping_scaling", defaults["rate_damping_scaling"]),
             cfg.join(path, "rate_damping_scaling"), DAMPING_SCALINGS)
@@ -442,10 +459,16 @@ class BandCheck:
                 self.apart[i] = xp.where(apart, self.apart[i] + 1.0,
                                          xp.maximum(self.apart[i] - 1.0, 0.0))
                 detected = self.apart[i] >= self.confirm
-                self.apart[i] = xp.where(detected, 0.0, self.apart[i])
-                idle = self.settle[i] == 0.0        # no restart under way
-                self.settle[i] = xp.where(detected, self.resettle,
-                                          xp.maximum(self.settle[i] - 1.0, 0.0))
+                # (most samples: no run restarts, and every select on ``detected`` below would
+                # keep what it has; they are skipped, with the same result)
+                found = xp.any(detected)
+                if found:
+                    self.apart[i] = xp.where(detected, 0.0, self.apart[i])
+                    idle = self.settle[i] == 0.0        # no restart under way
+                    self.settle[i] = xp.where(detected, self.resettle,
+                                              xp.maximum(self.settle[i] - 1.0, 0.0))
+                else:
+                    self.settle[i] = xp.maximum(self.settle[i] - 1.0, 0.0)
                 # band_resettle_s after it the restart is settled by the samples since: where
                 # they tell a loss apart from the one before (a true step) the window keeps them
                 # alone, without the step's transient the restart took from the short window
@@ -454,22 +477,23 @@ class BandCheck:
                 # window is the one before with the samples since, as if never restarted
                 settled = self.settle[i] == 1.0
                 # the two sum-sets are only read at a settling: kept up from a restart to it
-                if xp.any(self.settle[i] > 0.0) or xp.any(detected):
+                if found or xp.any(self.settle[i] > 0.0):
                     b = self.decay[0]
                     for k in range(4):
                         self.before[k][i] = xp.where(detected, long[k][i],
                                                      self.before[k][i] * b)
                         self.copied[k][i] = xp.where(detected, short[k][i],
                                                      self.copied[k][i] * b)
-                for k in range(4):
-                    long[k][i] = xp.where(detected, short[k][i], long[k][i])
-                # the band before the first of restarts that follow each other unsettled
-                first = detected & idle
-                self.held[0][i] = xp.where(first, e_l[i], self.held[0][i])
-                self.held[1][i] = xp.where(first, v_l[i], self.held[1][i])
-                # the estimate of the sums just copied is the short window's
-                e_l[i] = xp.where(detected, e_s[i], e_l[i])
-                v_l[i] = xp.where(detected, v_s[i], v_l[i])
+                if found:
+                    for k in range(4):
+                        long[k][i] = xp.where(detected, short[k][i], long[k][i])
+                    # the band before the first of restarts that follow each other unsettled
+                    first = detected & idle
+                    self.held[0][i] = xp.where(first, e_l[i], self.held[0][i])
+                    self.held[1][i] = xp.where(first, v_l[i], self.held[1][i])
+                    # the estimate of the sums just copied is the short window's
+                    e_l[i] = xp.where(detected, e_s[i], e_l[i])
+                    v_l[i] = xp.where(detected, v_s[i], v_l[i])
                 if xp.any(settled):
                     since = [lk[i] - ck[i] for lk, ck in zip(long, self.copied)]
                     e_n, v_n = _least_squares(xp, *since)
@@ -497,6 +521,20 @@ class BandCheck:
         rho, var = self.estimate
         for i, r, v, limit in zip(self.channels, rho, var, self.informative):
             out[i] = self.xp.where(self.xp.sqrt(v) < limit, r, zero)
+        return out
+
+    def informative_excess(self) -> list[Value]:
+        """Per channel (all three), how far the long window's loss is above BAND_GAIN_STD of its
+        std where it is informative (max(rho - BAND_GAIN_STD std, 0)), else 0."""
+        zero = 0.0 * self.width
+        out = [zero, zero, zero]
+        if self.samples <= self.warm_up:
+            return out
+        xp = self.xp
+        rho, var = self.estimate
+        for i, r, v, limit in zip(self.channels, rho, var, self.informative):
+            s = xp.sqrt(v)
+            out[i] = xp.where(s < limit, xp.maximum(r - BAND_GAIN_STD * s, 0.0), zero)
         return out
 
     def regain(self, ratios: Sequence[Value]) -> None:
@@ -540,10 +578,14 @@ class BandCheck:
             rho = [xp.where(h, r0, r) for h, r0, r in zip(held, self.held[0], rho)]
             var = [xp.where(h, v0, v) for h, v0, v in zip(held, self.held[1], var)]
         low, high = [-np.inf] * 3, [np.inf] * 3
+        #: per channel, the band's centre where it is informative, else inf (bounds sets it)
+        self.centre = [np.inf] * 3
         for i, r, v, limit in zip(self.channels, rho, var, self.informative):
             s = xp.sqrt(v)
-            half = xp.where(s < limit, xp.maximum(self.width, BAND_STD * s), np.inf)
+            informative = s < limit
+            half = xp.where(informative, xp.maximum(self.width, BAND_STD * s), np.inf)
             low[i], high[i] = r - half, r + half
+            self.centre[i] = xp.where(informative, r, np.inf)
         return low, high
 
 
@@ -633,9 +675,17 @@ class FaultObserver(Component):
                                     if c.band_return_s > 0 else 0.0 for c in configs)
                             if checked else None)
         self.returns = checked and any(c.band_return_s > 0 for c in configs)
+        targets = {c.band_return_to for c in configs} if checked else {"edge"}
+        if len(targets) > 1:
+            raise cfg.ConfigError("observer.band_return_to",
+                                  "must be the same for every run of a batch")
+        self.to_centre = targets.pop() == "centre"
         # 1 where the start's gain is corrected by the band (band_sets_gain), per run
         self.band_gain = (per_run(float(c.band_sets_gain) for c in configs)
                           if checked else None)
+        # 1 where the start's gain is lowered by the band's excess (band_lowers_gain), per run
+        self.band_lowers = (per_run(float(c.band_lowers_gain) for c in configs)
+                            if checked else None)
         self.confidence_alpha = 1.0 - float(np.exp(-dt / CONFIDENCE_S))
         # the rotors' lag as the observer is told of it (the nominal motor_tau): the torque that
         # acts over a step is the lag's response to the command, not the command itself
@@ -809,9 +859,18 @@ class FaultObserver(Component):
             model = [m | ((self.band_gain > 0.0) & (xp.abs(g * (1.0 - r) - 1.0) < GAIN_DEAD_BAND))
                      for m, g, r in zip(model, old, told)]
         gains = [xp.where((ends > 0.0) & m, 1.0 + 0.0 * g, g) for g, m in zip(old, model)]
-        if self.band is not None:       # (the snap alone, without band_sets_gain, as before)
-            self.band.regain([xp.where(self.band_gain > 0.0, new / g, 1.0)
-                              for new, g in zip(gains, old)])
+        if self.band is not None:
+            # item 17: a gain the band, where informative, tells a loss against beyond its std
+            # is lowered by that excess (band_lowers_gain). Never raised: a gain learned high
+            # reads as a false fault for the rest of the flight, one learned low as a rho-hat
+            # below 0, which the projection keeps at 0 (a true loss then reads that much less)
+            excess = [xp.where(m, 0.0, e) for m, e in zip(model, self.band.informative_excess())]
+            lowered = [(ends > 0.0) & (self.band_lowers > 0.0) & (e > 0.0) for e in excess]
+            gains = [xp.where(low, g * (1.0 - e), g) for g, e, low in zip(gains, excess, lowered)]
+            # the band's sums rewritten for the new gains (the snap alone, without
+            # band_sets_gain, as before)
+            self.band.regain([xp.where((self.band_gain > 0.0) | low, new / g, 1.0)
+                              for new, g, low in zip(gains, old, lowered)])
         self.input_gain = gains
 
     def _measured(self, y: Vector) -> tuple[tuple[Value, Value, Value], tuple[Value, Value, Value]]:
@@ -935,9 +994,11 @@ class FaultObserver(Component):
             free = [xp.where(k == new, 1.0, 0.0) for k, new in zip(kept, rho_hat)]
             rho_hat = kept
             if self.returns:        # above the band, gated: down toward its upper edge (item 16)
-                rho_hat = [xp.maximum(r + self.band_return * (1.0 - x) * (xp.minimum(r, high) - r),
+                # or toward its centre, from above it (band_return_to: centre)
+                target = self.band.centre if self.to_centre else band[1]
+                rho_hat = [xp.maximum(r + self.band_return * (1.0 - x) * (xp.minimum(r, top) - r),
                                       0.0)
-                           for r, high, x in zip(rho_hat, band[1], excited)]
+                           for r, top, x in zip(rho_hat, target, excited)]
         self.rho_hat = rho_hat
         if self.estimate_disturbance:
             # eq. (10), e_d approximated by the rate innovation; kappahat with a dead zone

@@ -50,6 +50,10 @@ OBSERVER_CASES = [
     ("a rho-hat above the band not returned to it (band_return_s 0)", {"band_return_s": 0.0}),
     ("the band's least half-width 0.03 (band_width, the default before item 16)",
      {"band_width": 0.03}),
+    ("the start's gain not lowered by the band (band_lowers_gain false)",
+     {"band_lowers_gain": False}),
+    ("a rho-hat above the band returned to its upper edge only (band_return_to edge)",
+     {"band_return_to": "edge"}),
 ]
 
 
@@ -114,6 +118,10 @@ REALISTIC_CASES = [
      "realistic_motor40", {}, {}, {"band_holds_restart": False}, {}),
     ("a rho-hat above the band not returned to it (band_return_s 0)", "realistic_motor40", {},
      {}, {"band_return_s": 0.0}, {}),
+    ("the start's gain not lowered by the band (band_lowers_gain false)", "realistic_heavy", {},
+     {}, {"band_lowers_gain": False}, {}),
+    ("a rho-hat above the band returned to its upper edge only (band_return_to edge)",
+     "realistic_motor40", {}, {}, {"band_return_to": "edge"}, {}),
     ("observer not told of the motor lag (nominal motor_tau = 0)", "realistic_motor40", {},
      {"motor_tau": 0.0}, {}, {}),
     ("1/(1 - rho_hat) up to 100 (fault_gain_max 100: the projection's 10 binds)",

@@ -681,3 +681,84 @@ def test_a_rho_hat_left_above_the_band_returns_to_it_and_one_below_is_not_pulled
     # (measured: 0.122 at 5 s, the band's edge below 0.06)
     assert rho_off[-1] > high.max() + 0.04, (rho_off[-1], high.max())
     np.testing.assert_allclose(pitch, pitch_off, atol=1e-4)    # as if there were no return
+
+
+def test_a_start_gain_the_band_tells_a_loss_against_beyond_two_std_is_lowered_never_raised(
+        monkeypatch):
+    """band_lowers_gain (observer item 17): at the end of the healthy start a gain the band's
+    loss, where informative, tells is high beyond BAND_GAIN_STD of its std is lowered by that
+    excess; a gain taken as the model's, one the band finds too low, and a loss within the
+    band's noise are left alone; the band's sums are rewritten for the lowered gain."""
+    from aerial_ftc.core.observer import BAND_GAIN_STD
+    assert BAND_GAIN_STD == 2.0
+    parsed = parse_observer({"type": "adaptive"}, "observer", "quadrotor")
+    assert parsed.band_lowers_gain is True
+    with pytest.raises(ConfigError, match=r"observer\.band_lowers_gain"):
+        parse_observer({"type": "adaptive", "band_lowers_gain": "yes"}, "observer")
+    for lowers in (True, False):
+        obs = FaultObserver(parse_observer({"type": "adaptive", "band_lowers_gain": lowers},
+                                           "observer"), PARAMS, 0.001)
+        band = obs.band
+        band.samples = band.warm_up + 1           # the short window has filled
+        # roll: a loss of 0.05 +- 0.01 (informative); pitch: -0.06 (the gain too low)
+        band.estimate = ([0.05, -0.06], [0.01 ** 2, 0.01 ** 2])
+        assert band.informative_excess() == pytest.approx([0.03, 0.0, 0.0])
+        band.estimate = ([0.05, 0.05], [0.03 ** 2, 0.1 ** 2])    # within 2 std; not informative
+        assert band.informative_excess() == [0.0, 0.0, 0.0]
+        monkeypatch.setattr(band, "informative_excess", lambda: [0.03, 0.0, 0.03])
+        monkeypatch.setattr(band, "informative_loss", lambda: [0.0, 0.0, 0.0])
+        rewritten = []
+        monkeypatch.setattr(band, "regain", lambda ratios: rewritten.append(list(ratios)))
+        obs.input_gain = [0.8, 0.8, 1.03]       # yaw: within the dead band, taken as the model's
+        obs._end_start(1.0)
+        if lowers:
+            assert obs.input_gain == pytest.approx([0.8 * 0.97, 0.8, 1.0])
+            assert rewritten == [pytest.approx([0.97, 1.0, 1 / 1.03])]
+        else:
+            assert obs.input_gain == pytest.approx([0.8, 0.8, 1.0])
+        obs.input_gain = [0.8, 0.8, 0.8]
+        obs._end_start(0.0)                      # no start ends here: nothing moves
+        assert obs.input_gain == [0.8, 0.8, 0.8]
+
+
+def test_band_return_to_centre_takes_a_rho_hat_above_the_band_to_its_centre():
+    """band_return_to (observer item 18): with "centre", a rho-hat left above the band's centre
+    where eq. (9) is gated returns to the centre, not only to the band's upper edge; a rho-hat
+    below the centre is never pulled up; the key takes only its two values."""
+    from aerial_ftc.core.observer import make_observer
+    from aerial_ftc.core.scenario import load_scenario
+    from aerial_ftc.core.simulate import simulate
+    assert parse_observer({"type": "adaptive"}, "observer").band_return_to == "centre"
+    with pytest.raises(ConfigError, match=r"observer\.band_return_to: .*edge.*centre"):
+        parse_observer({"type": "adaptive", "band_return_to": "middle"}, "observer")
+    s = load_scenario(SCENARIOS / "paper_controller.yaml", seed=1, duration=4.5).with_overrides(
+        faults=[])
+    run = simulate(s)
+    states, commands = run.series["state"], run.series["command"]
+    planted = int(3.0 / s.dt)
+    out = {}
+    for to in ("centre", "edge"):
+        obs = make_observer([replace(s.observer, band_return_to=to)], PlantParams.of(s.nominal),
+                            s.dt, s.plant.model)
+        rho, centre, high, pitch = [], [], [], []
+        for k in range(len(states)):
+            if k == planted:            # roll's rho-hat left at 0.3, far above the band
+                obs.rho_hat = [obs.rho_hat[0] * 0.0 + 0.3, *obs.rho_hat[1:]]
+            obs.update(states[k], commands[k - 1] if k else None)
+            if k >= planted:
+                low, top = obs.band.bounds()
+                rho.append(float(obs.rho_hat[0]))
+                pitch.append(float(obs.rho_hat[1]))
+                centre.append(float(obs.band.centre[0]))
+                high.append(float(top[0]))
+        out[to] = tuple(np.array(v) for v in (rho, centre, high, pitch))
+    rho, centre, high, pitch = out["centre"]
+    assert np.all(np.isfinite(centre)) and np.all(centre < high - 0.02)   # informative
+    one = int(1.0 / s.dt)
+    # back toward the centre with band_return_s (0.3 s) where eq. (9) is gated
+    assert rho[one:].max() <= centre[one:].max() + 0.3 * np.exp(-1.0 / 0.3)
+    assert rho[-1] <= centre.max() + 0.005
+    assert rho[-1] < out["edge"][2][-1] - 0.015                      # below the edge's return
+    assert out["edge"][0][one:].min() > centre[one:].max()          # "edge" stops above it
+    # pitch's rho-hat, below its centre, moves as eq. (9) has it either way
+    np.testing.assert_allclose(pitch, out["edge"][3], atol=1e-4)

@@ -173,7 +173,8 @@ def test_a_fly_away_ends_the_run_as_lost_where_it_leaves_the_geofence():
 
 def test_an_observer_told_of_the_motor_lag_invents_no_fault_on_a_healthy_vehicle():
     """tau_m = 20 ms, drag on, no fault, no arm motion: rho_hat <= 0.05 after 2 s; an observer
-    that assumes instant rotors reads the lag as a loss of effectiveness."""
+    that assumes instant rotors reads the lag as a loss of effectiveness (measured: 0.48; 0.13
+    where the band lowers the gain the start learned too high, observer item 17)."""
     s = load_scenario(CONTROLLER, duration=6.0, faults=[], arm=None,
                       plant={"motor_tau": 0.02, "drag": [0.1] * 3}, nominal={"motor_tau": 0.02})
     told = simulate(s)
@@ -181,7 +182,10 @@ def test_an_observer_told_of_the_motor_lag_invents_no_fault_on_a_healthy_vehicle
     assert told.status is Status.OK
     assert told.series["rho_hat"][after].max() <= 0.05
     blind = simulate(s.with_overrides(nominal={"motor_tau": 0.0}))
-    assert blind.series["rho_hat"][after].max() > 0.3
+    assert blind.series["rho_hat"][after].max() > 0.1
+    unlowered = simulate(s.with_overrides(nominal={"motor_tau": 0.0}, observer={
+        **(s.raw.get("observer") or {}), "band_lowers_gain": False}))
+    assert unlowered.series["rho_hat"][after].max() > 0.3
 
 
 def test_array_backend_lag_equals_scalar_bit_for_bit():

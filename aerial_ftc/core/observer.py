@@ -89,7 +89,7 @@ OBSERVER_DEFAULTS = {
         "band_resettle_s": 0.15,        # s, a restart of the window is settled this long after
         "band_holds_restart": True,     # the band before a restart until it is settled
         "band_return_s": 0.3,           # s, a rho-hat above the band returns to it (0: off)
-        "band_return_to": "edge",       # ... to its upper edge, or to its centre from above
+        "band_return_to": "centre",     # ... to its centre from above, or to its upper edge
         "measurement_delay_s": None,    # s, a measurement's age (None: sensor.delay_s)
     },
     "baseline": {
@@ -262,7 +262,7 @@ class AdaptiveObserverConfig:
     band_return_s: float = 0.3
     #: where band_return_s returns a rho-hat to: the band's upper edge ("edge"), or, from above
     #: it, the band's centre ("centre")
-    band_return_to: str = "edge"
+    band_return_to: str = "centre"
     #: s: the age of each measurement when it comes (the state of t - delay at t): eq. (7)'s step
     #: to it is driven by the commands that acted over that earlier interval, not by the last
     #: one, which the measurement has not yet seen (read as a loss of effectiveness otherwise,

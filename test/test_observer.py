@@ -708,8 +708,9 @@ def test_a_start_gain_the_band_tells_a_loss_against_beyond_two_std_is_lowered_ne
         monkeypatch.setattr(band, "informative_excess", lambda: [0.03, 0.0, 0.03])
         monkeypatch.setattr(band, "informative_loss", lambda: [0.0, 0.0, 0.0])
         rewritten = []
-        monkeypatch.setattr(band, "regain", lambda ratios: rewritten.append(list(ratios)))
-        obs.input_gain = [0.8, 0.8, 1.03]       # yaw: within the dead band, taken as the model's
+        monkeypatch.setattr(band, "regain",
+                            lambda ratios, out=rewritten: out.append(list(ratios)))
+        obs.input_gain = [0.8, 0.8, 1.03]       # yaw: within the dead band, the model's
         obs._end_start(1.0)
         if lowers:
             assert obs.input_gain == pytest.approx([0.8 * 0.97, 0.8, 1.0])

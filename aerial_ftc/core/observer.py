@@ -85,7 +85,7 @@ OBSERVER_DEFAULTS = {
         "band_channels": ["roll", "pitch"],  # the channels it checks (yaw: item 10)
         "band_holds_d_hat": True,       # no step of d-hat (eq. 10) where the band held rho-hat
         "band_sets_gain": True,         # the healthy start's gain as the high band tells it
-        "band_lowers_gain": True,       # ... and lowered by a loss it tells beyond its std
+        "band_lowers_gain": True,       # ... and lowered by a loss it tells beyond 2 std
         "band_resettle_s": 0.15,        # s, a restart of the window is settled this long after
         "band_holds_restart": True,     # the band before a restart until it is settled
         "band_return_s": 0.3,           # s, a rho-hat above the band returns to it (0: off)
@@ -238,9 +238,10 @@ class AdaptiveObserverConfig:
     band_sets_gain: bool = True
     #: at the end of the healthy start, a checked channel's learned gain (not taken as the
     #: model's) is lowered by the loss the high band tells against it, where informative, less
-    #: the band's std: g (1 - max(rho - std, 0)). Never raised. A gain learned high (RotorPy's
-    #: heavy vehicle, roll 0.831 where the inertia gives 0.80) is a false fault of as much for
-    #: the rest of the flight; one learned low is a rho-hat below 0, kept at 0 by the projection
+    #: BAND_GAIN_STD (2) of the band's std: g (1 - max(rho - 2 std, 0)). Never raised. A gain
+    #: learned high (RotorPy's heavy vehicle, roll 0.831 where the inertia gives 0.80) is a false
+    #: fault of as much for the rest of the flight; one learned low is a rho-hat below 0, kept
+    #: at 0 by the projection
     band_lowers_gain: bool = True
     #: s: this long after a restart of the band's window the samples since settle it: kept alone
     #: where they tell a loss apart from the one before (a true step: the short window the
@@ -860,10 +861,11 @@ class FaultObserver(Component):
                      for m, g, r in zip(model, old, told)]
         gains = [xp.where((ends > 0.0) & m, 1.0 + 0.0 * g, g) for g, m in zip(old, model)]
         if self.band is not None:
-            # item 17: a gain the band, where informative, tells a loss against beyond its std
-            # is lowered by that excess (band_lowers_gain). Never raised: a gain learned high
-            # reads as a false fault for the rest of the flight, one learned low as a rho-hat
-            # below 0, which the projection keeps at 0 (a true loss then reads that much less)
+            # item 17: a gain the band, where informative, tells a loss against beyond
+            # BAND_GAIN_STD of its std is lowered by that excess (band_lowers_gain). Never
+            # raised: a gain learned high reads as a false fault for the rest of the flight, one
+            # learned low as a rho-hat below 0, which the projection keeps at 0 (a true loss
+            # then reads that much less)
             excess = [xp.where(m, 0.0, e) for m, e in zip(model, self.band.informative_excess())]
             lowered = [(ends > 0.0) & (self.band_lowers > 0.0) & (e > 0.0) for e in excess]
             gains = [xp.where(low, g * (1.0 - e), g) for g, e, low in zip(gains, excess, lowered)]

@@ -732,6 +732,10 @@ def test_band_return_to_centre_takes_a_rho_hat_above_the_band_to_its_centre():
     assert parse_observer({"type": "adaptive"}, "observer").band_return_to == "centre"
     with pytest.raises(ConfigError, match=r"observer\.band_return_to: .*edge.*centre"):
         parse_observer({"type": "adaptive", "band_return_to": "middle"}, "observer")
+    mixed = [parse_observer({"type": "adaptive", "band_return_to": to}, "observer")
+             for to in ("edge", "centre")]
+    with pytest.raises(ConfigError, match=r"observer\.band_return_to: must be the same"):
+        FaultObserver.batch(mixed, PlantParams.batch([PlantConfig()] * 2), 0.001)
     s = load_scenario(SCENARIOS / "paper_controller.yaml", seed=1, duration=4.5).with_overrides(
         faults=[])
     run = simulate(s)

@@ -634,22 +634,28 @@ def test_the_band_takes_a_start_gain_back_to_the_model_and_no_further(monkeypatc
                          else [[1.0, 1.0, 1.0]])
 
 
+def _healthy_hover(duration: float):
+    """``paper_controller.yaml`` without its faults, flown for ``duration`` s (seed 1): the
+    scenario and the states and commands an observer can be fed again."""
+    from aerial_ftc.core.scenario import load_scenario
+    from aerial_ftc.core.simulate import simulate
+    s = load_scenario(SCENARIOS / "paper_controller.yaml", seed=1,
+                      duration=duration).with_overrides(faults=[])
+    run = simulate(s)
+    return s, run.series["state"], run.series["command"]
+
+
 def test_a_rho_hat_left_above_the_band_returns_to_it_and_one_below_is_not_pulled_up():
     """band_return_s (observer item 16): at hover eq. (9) is gated, so a rho-hat the band let
     rise for a moment (the arm's stop leaking into it) stayed above the band, 0.069 on a healthy
     vehicle for 3 s. A rho-hat above the band returns to its upper edge with that time constant;
     one below it stays where eq. (9) has it (the band must not invent a fault either)."""
     from aerial_ftc.core.observer import make_observer
-    from aerial_ftc.core.scenario import load_scenario
-    from aerial_ftc.core.simulate import simulate
     for bad in (-0.1, "x"):
         with pytest.raises(ConfigError, match=r"observer\.band_return_s: "):
             parse_observer({"type": "adaptive", "band_return_s": bad}, "observer")
     assert parse_observer({"type": "adaptive"}, "observer").band_return_s == 0.3
-    s = load_scenario(SCENARIOS / "paper_controller.yaml", seed=1, duration=5.0).with_overrides(
-        faults=[])
-    run = simulate(s)
-    states, commands = run.series["state"], run.series["command"]
+    s, states, commands = _healthy_hover(5.0)
     planted = int(3.0 / s.dt)
     out = {}
     for tau in (0.3, 0.0):
@@ -727,8 +733,6 @@ def test_band_return_to_centre_takes_a_rho_hat_above_the_band_to_its_centre():
     where eq. (9) is gated returns to the centre, not only to the band's upper edge; a rho-hat
     below the centre is never pulled up; the key takes only its two values."""
     from aerial_ftc.core.observer import make_observer
-    from aerial_ftc.core.scenario import load_scenario
-    from aerial_ftc.core.simulate import simulate
     assert parse_observer({"type": "adaptive"}, "observer").band_return_to == "centre"
     with pytest.raises(ConfigError, match=r"observer\.band_return_to: .*edge.*centre"):
         parse_observer({"type": "adaptive", "band_return_to": "middle"}, "observer")
@@ -736,10 +740,7 @@ def test_band_return_to_centre_takes_a_rho_hat_above_the_band_to_its_centre():
              for to in ("edge", "centre")]
     with pytest.raises(ConfigError, match=r"observer\.band_return_to: must be the same"):
         FaultObserver.batch(mixed, PlantParams.batch([PlantConfig()] * 2), 0.001)
-    s = load_scenario(SCENARIOS / "paper_controller.yaml", seed=1, duration=4.5).with_overrides(
-        faults=[])
-    run = simulate(s)
-    states, commands = run.series["state"], run.series["command"]
+    s, states, commands = _healthy_hover(4.5)
     planted = int(3.0 / s.dt)
     out = {}
     for to in ("centre", "edge"):

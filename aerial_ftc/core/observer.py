@@ -35,7 +35,7 @@ adapts on the innovation y_k - xhat_k.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any, ClassVar
 
@@ -515,27 +515,25 @@ class BandCheck:
 
     def informative_loss(self) -> list[Value]:
         """Per channel (all three), the long window's loss where it is informative, else 0."""
-        zero = 0.0 * self.width
-        out = [zero, zero, zero]
-        if self.samples <= self.warm_up:
-            return out
-        rho, var = self.estimate
-        for i, r, v, limit in zip(self.channels, rho, var, self.informative):
-            out[i] = self.xp.where(self.xp.sqrt(v) < limit, r, zero)
-        return out
+        return self._where_informative(lambda r, s: r)
 
     def informative_excess(self) -> list[Value]:
         """Per channel (all three), how far the long window's loss is above BAND_GAIN_STD of its
         std where it is informative (max(rho - BAND_GAIN_STD std, 0)), else 0."""
-        zero = 0.0 * self.width
+        return self._where_informative(
+            lambda r, s: self.xp.maximum(r - BAND_GAIN_STD * s, 0.0))
+
+    def _where_informative(self, value: Callable[[Value, Value], Value]) -> list[Value]:
+        """Per channel (all three), ``value(rho, std)`` of the long window where its estimate is
+        informative (std below ``informative``), else 0; 0 before the short window has filled."""
+        xp, zero = self.xp, 0.0 * self.width
         out = [zero, zero, zero]
         if self.samples <= self.warm_up:
             return out
-        xp = self.xp
         rho, var = self.estimate
         for i, r, v, limit in zip(self.channels, rho, var, self.informative):
             s = xp.sqrt(v)
-            out[i] = xp.where(s < limit, xp.maximum(r - BAND_GAIN_STD * s, 0.0), zero)
+            out[i] = xp.where(s < limit, value(r, s), zero)
         return out
 
     def regain(self, ratios: Sequence[Value]) -> None:

@@ -648,8 +648,9 @@ def _healthy_hover(duration: float):
 def test_a_rho_hat_left_above_the_band_returns_to_it_and_one_below_is_not_pulled_up():
     """band_return_s (observer item 16): at hover eq. (9) is gated, so a rho-hat the band let
     rise for a moment (the arm's stop leaking into it) stayed above the band, 0.069 on a healthy
-    vehicle for 3 s. A rho-hat above the band returns to its upper edge with that time constant;
-    one below it stays where eq. (9) has it (the band must not invent a fault either)."""
+    vehicle for 3 s. A rho-hat above the band returns into it with that time constant (to its
+    centre by default, band_return_to; its upper edge with "edge"); one below it stays where
+    eq. (9) has it (the band must not invent a fault either)."""
     from aerial_ftc.core.observer import make_observer
     for bad in (-0.1, "x"):
         with pytest.raises(ConfigError, match=r"observer\.band_return_s: "):

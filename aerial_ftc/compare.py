@@ -21,7 +21,6 @@ from .core.metrics import CHANNELS, estimation_after_steps
 from .core.model import takes_lifts
 from .core.scenario import Scenario, parse_scenario
 from .core.simulate import RunResult, simulate_many
-from .figures import write_overlay_figures
 from .runs import write_run
 
 #: label -> the controller and observer it runs (its defaults, unless the scenario already
@@ -100,6 +99,7 @@ def compare(scenario: Scenario, out: Path, *, seeds: Sequence[int] = (1, 2, 3, 4
     (out / "compare.json").write_text(json.dumps(table, indent=2, allow_nan=False) + "\n")
     (out / "compare.md").write_text(markdown(table))
     if figures:
+        from .figures import write_overlay_figures
         first = {label: runs[0] for label, runs in by_method.items()}
         write_overlay_figures(first, out / "figures")
         for label, run in first.items():

@@ -21,7 +21,6 @@ from .core.model import PlantParams
 from .core.rotations import world_from_body
 from .core.scenario import Scenario
 from .core.simulate import RunResult, result_from_series
-from .figures import write_run_figures
 
 #: series -> (topic, numbers per message, values per sample): an Odometry's 13 numbers
 #: (position, quaternion, body velocity, body rates) become the paper's 12-value state
@@ -101,6 +100,7 @@ def write_run(result: RunResult, out: Path, *, figures: bool = True, series: boo
     if series:
         np.savez_compressed(out / "series.npz", t=result.t, **result.series)
     if figures and len(result.t) >= 2:
+        from .figures import write_run_figures
         write_run_figures(result, out / "figures")
     elif figures:
         print(f"no figures: the run has {len(result.t)} sample(s) (it ended at once)",

@@ -93,6 +93,13 @@ SOME_METHODS = (("anftsm", "adaptive"), ("pid", "none"))
 THROUGH_LAST = ("anftsm", "adaptive")
 
 
+def _is_shipped(base, controller: str, observer: str) -> bool:
+    """Whether the method (controller, observer) with every setting at its default is the
+    scenario's own as shipped."""
+    return (base.raw.get("controller") == {"type": controller}
+            and base.raw.get("observer") == {"type": observer})
+
+
 def _scenarios() -> dict:
     shipped = sorted((config_dir() / "scenarios").glob("*.yaml"))
     cases = {}
@@ -100,15 +107,23 @@ def _scenarios() -> dict:
         base = load_scenario(path)
         realistic = path.stem.startswith("realistic_")
         methods = SOME_METHODS if realistic and path.stem not in EVERY_METHOD else METHODS
+        own = False         # a method of the list is the scenario's own as shipped
         for controller, observer in methods:
+            if _is_shipped(base, controller, observer):
+                own = True
+                if path.stem in EVERY_METHOD:       # held by the seed-2 case below
+                    continue
             s = base.with_overrides(controller={"type": controller}, observer={"type": observer})
             last = not realistic and (controller, observer) == THROUGH_LAST
             cut = _through_last_event if last else _through_first_event
             cases[f"{path.stem}/{controller}+{observer}"] = cut(s)
         # the scenario's own method and settings, another seed: through its last event on the
-        # realistic plants that run every method (the paper's scenarios hold it at seed 1)
-        cut = _through_last_event if path.stem in EVERY_METHOD else _through_first_event
-        cases[f"{path.stem}/shipped/seed2"] = cut(base).with_overrides(seed=2)
+        # realistic plants that run every method (the paper's scenarios hold it at seed 1);
+        # elsewhere only where the shipped settings are not a method's above (the same code,
+        # other noise, would hold no other path)
+        if path.stem in EVERY_METHOD or not own:
+            cut = _through_last_event if path.stem in EVERY_METHOD else _through_first_event
+            cases[f"{path.stem}/shipped/seed2"] = cut(base).with_overrides(seed=2)
     controller = _through_last_event(
         load_scenario(config_dir() / "scenarios" / "paper_controller.yaml"))
     for kind in ("anftsm", "smc", "pid"):

@@ -23,6 +23,9 @@ LAZY_IMPORTS = {
     ("aerial_ftc.cli", "aerial_ftc.flight"), ("aerial_ftc.cli", "aerial_ftc.launcher"),
     ("aerial_ftc.cli", "aerial_ftc.report"), ("aerial_ftc.compare", "aerial_ftc.launcher"),
     ("aerial_ftc.cli", "aerial_ftc.benchmarks"),
+    # matplotlib (half a second) only where figures are drawn: bench, campaign, --no-figures and
+    # the launcher until its run ends start without it
+    ("aerial_ftc.runs", "aerial_ftc.figures"), ("aerial_ftc.compare", "aerial_ftc.figures"),
     # optional: only some rclpy versions have it; only a colcon install has the ament index
     ("aerial_ftc.nodes.executors", "rclpy.experimental"),
     ("aerial_ftc.paths", "ament_index_python.packages"),

@@ -16,7 +16,7 @@ def _drawn_runs(monkeypatch) -> list:
     them is write_run_figures's work, which test_figures.py checks; here it is not repeated
     (four runs' figures were two thirds of this module's time)."""
     drawn = []
-    monkeypatch.setattr("aerial_ftc.runs.write_run_figures",
+    monkeypatch.setattr("aerial_ftc.figures.write_run_figures",
                         lambda run, out: drawn.append((run, Path(out))) or [])
     return drawn
 

@@ -53,8 +53,8 @@ EXTRA = {
 
 
 #: s: how long a case runs after the event it is cut at. The proposed method (the scenario's
-#: own) on the paper's scenarios at seed 1, and on the realistic plants that run every method at
-#: seed 2, runs through the last event (a fault's later steps, the arm's stop): the observer's
+#: own) on the paper's scenarios at seed 1, and on ``realistic_light`` at seed 2, runs through
+#: the last event (a fault's later steps, the arm's stop): the observer's
 #: code answers each. The other cases run through the first event (the fault), whose code is
 #: theirs: the methods without an observer (the arm, a disturbance of the plant, changes no code
 #: path of theirs), the other methods with an observer (the same observer code, other inputs),
@@ -84,6 +84,10 @@ def _through_first_event(s):
 #: than modelled, 20 ms of lag) run the proposed method and the PID, and their own method
 #: through the first event, so every code path stays held in less of the suite's time
 EVERY_METHOD = ("realistic_light", "realistic_motor40")
+#: of those, the one whose own method (seed 2) runs through the last event (the arm's stop):
+#: the code that answers the arm is the same plant and observer code on the other (40 ms of
+#: lag, whose code its runs through the fault hold at every step)
+THROUGH_LAST_REALISTIC = ("realistic_light",)
 SOME_METHODS = (("anftsm", "adaptive"), ("pid", "none"))
 #: the one method run through the last event on the paper's scenarios (each scenario's own,
 #: at seed 1; on the realistic plants its seed-2 run does it); the other methods with an
@@ -117,12 +121,13 @@ def _scenarios() -> dict:
             last = not realistic and (controller, observer) == THROUGH_LAST
             cut = _through_last_event if last else _through_first_event
             cases[f"{path.stem}/{controller}+{observer}"] = cut(s)
-        # the scenario's own method and settings, another seed: through its last event on the
-        # realistic plants that run every method (the paper's scenarios hold it at seed 1);
-        # elsewhere only where the shipped settings are not a method's above (the same code,
-        # other noise, would hold no other path)
+        # the scenario's own method and settings, another seed (through its last event on
+        # THROUGH_LAST_REALISTIC; the paper's scenarios hold it at seed 1): on the realistic
+        # plants that run every method, elsewhere only where the shipped settings are not a
+        # method's above (the same code, other noise, would hold no other path)
         if path.stem in EVERY_METHOD or not own:
-            cut = _through_last_event if path.stem in EVERY_METHOD else _through_first_event
+            cut = (_through_last_event if path.stem in THROUGH_LAST_REALISTIC
+                   else _through_first_event)
             cases[f"{path.stem}/shipped/seed2"] = cut(base).with_overrides(seed=2)
     controller = _through_last_event(
         load_scenario(config_dir() / "scenarios" / "paper_controller.yaml"))

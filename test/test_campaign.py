@@ -376,6 +376,11 @@ def test_a_campaign_interrupted_by_ctrl_c_resumes_to_the_same_table(tmp_path):
     assert resumed.returncode == 0, resumed.stderr
     assert f"{2 * parts} done before" in resumed.stderr
     assert f"{12 - 2 * parts} run in" in resumed.stdout
+    # its progress, not on a terminal: a log line per task it ran, the last one full
+    lines = [line for line in resumed.stderr.splitlines() if " cases (" in line]
+    assert len(lines) == 6 - parts                       # 12 cases in tasks of 2
+    assert lines[-1].startswith("[" + "#" * 30 + "] 12/12 cases (100.0 %)")
+    assert all("cases/s, ETA" in line and "\r" not in line for line in lines)
     pd.testing.assert_frame_equal(pd.read_parquet(out / "results.parquet"),
                                   pd.read_parquet(straight / "results.parquet"))
     # a resumed campaign whose file changed is refused
@@ -448,19 +453,6 @@ def test_an_unreachable_scheduler_is_a_clear_error(tmp_path):
     assert p.returncode == 2
     assert "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in p.stderr
     assert "dask scheduler" in p.stderr and "Traceback" not in p.stderr
-
-
-def test_progress_is_a_log_line_per_task_when_not_a_terminal(tmp_path):
-    raw = small()
-    path = _write(tmp_path, raw)
-    p = subprocess.run([*CLI, "campaign", str(path), "--out", str(tmp_path / "out"),
-                        "--task-size", "3", "--workers", "2", "--no-report"],
-                       capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stderr
-    lines = [line for line in p.stderr.splitlines() if " cases (" in line]
-    assert len(lines) == 4                               # 12 cases, 4 tasks
-    assert lines[-1].startswith("[" + "#" * 30 + "] 12/12 cases (100.0 %)")
-    assert all("cases/s, ETA" in line and "\r" not in line for line in lines)
 
 
 def test_the_report_of_a_directory_without_a_campaign_is_a_clear_error(tmp_path):

@@ -79,10 +79,10 @@ def _through_first_event(s):
     return s.with_overrides(duration=min(s.duration, first + AFTER_LAST_EVENT_S))
 
 
-#: the realistic scenarios that run every method, and their own method through the last
-#: event; the others of the family (the same plant code with other numbers: a heavier vehicle
-#: than modelled, 20 ms of lag) run the proposed method and the PID, and their own method
-#: through the first event, so every code path stays held in less of the suite's time
+#: the realistic scenarios that run every method, and their own method at seed 2; the others
+#: of the family (the same plant code with other numbers: a heavier vehicle than modelled, 20 ms
+#: of lag) run the proposed method and the PID through the first event, so every code path
+#: stays held in less of the suite's time
 EVERY_METHOD = ("realistic_light", "realistic_motor40")
 #: of those, the one whose own method (seed 2) runs through the last event (the arm's stop):
 #: the code that answers the arm is the same plant and observer code on the other (40 ms of

@@ -54,8 +54,8 @@ EXTRA = {
 
 #: s: how long a case runs after the event it is cut at. The proposed method (the scenario's
 #: own) on the paper's scenarios at seed 1, and on ``realistic_light`` at seed 2, runs through
-#: the last event (a fault's later steps, the arm's stop): the observer's
-#: code answers each. The other cases run through the first event (the fault), whose code is
+#: the last event (a fault's later steps, the arm's stop): the observer's code answers each.
+#: The other cases run through the first event (the fault), whose code is
 #: theirs: the methods without an observer (the arm, a disturbance of the plant, changes no code
 #: path of theirs), the other methods with an observer (the same observer code, other inputs),
 #: the other realistic plants (the same plant code, other numbers). Every code path is held
@@ -111,12 +111,10 @@ def _scenarios() -> dict:
         base = load_scenario(path)
         realistic = path.stem.startswith("realistic_")
         methods = SOME_METHODS if realistic and path.stem not in EVERY_METHOD else METHODS
-        own = False         # a method of the list is the scenario's own as shipped
+        own = next((m for m in methods if _is_shipped(base, *m)), None)   # its own, if listed
         for controller, observer in methods:
-            if _is_shipped(base, controller, observer):
-                own = True
-                if path.stem in EVERY_METHOD:       # held by the seed-2 case below
-                    continue
+            if (controller, observer) == own and path.stem in EVERY_METHOD:
+                continue                            # held by the seed-2 case below
             s = base.with_overrides(controller={"type": controller}, observer={"type": observer})
             last = not realistic and (controller, observer) == THROUGH_LAST
             cut = _through_last_event if last else _through_first_event
@@ -125,7 +123,7 @@ def _scenarios() -> dict:
         # THROUGH_LAST_REALISTIC; the paper's scenarios hold it at seed 1): on the realistic
         # plants that run every method, elsewhere only where the shipped settings are not a
         # method's above (the same code, other noise, would hold no other path)
-        if path.stem in EVERY_METHOD or not own:
+        if path.stem in EVERY_METHOD or own is None:
             cut = (_through_last_event if path.stem in THROUGH_LAST_REALISTIC
                    else _through_first_event)
             cases[f"{path.stem}/shipped/seed2"] = cut(base).with_overrides(seed=2)

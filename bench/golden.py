@@ -206,7 +206,7 @@ def measure() -> dict:
         batch = [base.with_overrides(seed=k, noise={"type": "uniform", "bound": 0.005 * k})
                  for k in range(1, 5)]
         out[f"batch/{controller_type}+{observer}"] = {
-            "metrics": [_clean(m) for m in simulate_batch(batch, workers=1)]}
+            "metrics": [_clean(m) for m in simulate_batch(batch, workers=1, vectorize=True)]}
     # the arm's joint state in a batch: runs with and without it, arms of other geometries
     arm = {"model": "swinging_link", "start": 1.0, "stop": 2.0}
     base = controller.with_overrides(duration=3.0, arm=arm, sensor={"joint_states": True},
@@ -214,7 +214,7 @@ def measure() -> dict:
     batch = [base, base.with_overrides(seed=2, sensor={}),
              base.with_overrides(seed=3, arm={**arm, "mass": 0.12, "azimuth_deg": 10.0})]
     out["batch/anftsm+adaptive/joint-states"] = {
-        "metrics": [_clean(m) for m in simulate_batch(batch, workers=1)]}
+        "metrics": [_clean(m) for m in simulate_batch(batch, workers=1, vectorize=True)]}
     for gyro in (500.0, 0.0):              # through the fault at 7 s
         s = controller.with_overrides(duration=8.0)
         run = simulate(s, sensor=MocapSensor(StreamConfig(mocap_hz=120.0, gyro_hz=gyro)),

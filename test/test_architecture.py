@@ -184,7 +184,7 @@ def test_the_documented_example_plant_flies_in_the_core(example_plant, tmp_path)
     assert not np.array_equal(run.series["state"][:plain_run.t.size], plain_run.series["state"])
     # a batch of the same plant equals the single run (over the approach, most of the work)
     short = s.with_overrides(duration=1.5)
-    batch = simulate_batch([short, short.with_overrides(seed=3)], workers=1)
+    batch = simulate_batch([short, short.with_overrides(seed=3)], workers=1, vectorize=True)
     alone = simulate(short).metrics
     assert batch[0]["settling_time_s"] == alone["settling_time_s"]
     for channel, rmse in alone["rmse"].items():

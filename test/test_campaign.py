@@ -257,7 +257,7 @@ def _expected_rows(campaign):
     rows = {}
     for m in campaign.methods:
         mine = [c for c in cases if c.method == m]
-        metrics = simulate_batch([c.scenario() for c in mine], workers=1)
+        metrics = simulate_batch([c.scenario() for c in mine], workers=1, vectorize=True)
         rows.update({c.index: flatten(x) for c, x in zip(mine, metrics)})
     return rows
 

@@ -100,7 +100,7 @@ def test_motor_lag_and_drag_run_the_same_in_a_batch():
     s = load_scenario(CONTROLLER, duration=1.0, plant={"motor_tau": 0.02, "drag": [0.1] * 3},
                       nominal={"motor_tau": 0.02})
     single = simulate(s)
-    batch = simulate_batch([s, s.with_overrides(seed=4)], workers=1)
+    batch = simulate_batch([s, s.with_overrides(seed=4)], workers=1, vectorize=True)
     assert batch[0]["settling_time_s"] == single.metrics["settling_time_s"]
     np.testing.assert_allclose(batch[0]["rmse"]["x"], single.metrics["rmse"]["x"], rtol=1e-12)
     with pytest.raises(ConfigError, match="plant.motor_tau"):
@@ -166,7 +166,8 @@ def test_a_fly_away_ends_the_run_as_lost_where_it_leaves_the_geofence():
     err = np.linalg.norm(r.series["state"][:, :3] - r.series["reference"][:, :3], axis=1)
     assert err.max() < 2.0 and len(r.t) == round(r.metrics["diverged_at_s"] / s.dt)
     # with no geofence to speak of, the same run flies on until it diverges (100 m)
-    batch = simulate_batch([s, s.with_overrides(safety={"geofence_m": 1000.0})], workers=1)
+    batch = simulate_batch([s, s.with_overrides(safety={"geofence_m": 1000.0})], workers=1,
+                           vectorize=True)
     assert [m["status"] for m in batch] == ["lost", "diverged"]
     assert batch[0]["diverged_at_s"] == r.metrics["diverged_at_s"]
 
@@ -493,7 +494,7 @@ def test_a_batch_mixes_runs_with_and_without_the_arm_joint_state_as_they_run_alo
                       observer={"type": "adaptive", "calibration_s": 0.5})
     runs = [s, s.with_overrides(seed=2, sensor={}),
             s.with_overrides(seed=3, arm={**arm, "mass": 0.12, "azimuth_deg": 10.0})]
-    batch = simulate_batch(runs, workers=1)
+    batch = simulate_batch(runs, workers=1, vectorize=True)
     for one, metrics in zip(runs, batch):
         alone = simulate(one).metrics
         for ch in ("roll", "pitch", "yaw"):
@@ -523,7 +524,8 @@ def test_the_high_band_check_runs_the_same_in_a_batch():
     s = load_scenario(CONTROLLER, duration=3.5, observer={"type": "adaptive",
                                                           "band_check_hz": 20.0})
     runs = [s.with_overrides(seed=k) for k in (1, 2)]
-    for alone, batched in zip((simulate(r).metrics for r in runs), simulate_batch(runs)):
+    batched_runs = simulate_batch(runs, vectorize=True)
+    for alone, batched in zip((simulate(r).metrics for r in runs), batched_runs):
         for channel in ("roll", "pitch"):
             assert batched["fault_estimation"][channel]["rmse"] == pytest.approx(
                 alone["fault_estimation"][channel]["rmse"], rel=1e-9)
@@ -559,7 +561,7 @@ def test_the_attitude_predicted_over_the_measurement_delay_keeps_a_lagging_vehic
     # the prediction in a batch, through the approach (most of its work): as the single run
     short = _late_light_vehicle().with_overrides(duration=2.0)
     alone = simulate(short)
-    batch = simulate_batch([short, short.with_overrides(seed=3)], workers=1)
+    batch = simulate_batch([short, short.with_overrides(seed=3)], workers=1, vectorize=True)
     assert batch[0]["settling_time_s"] == alone.metrics["settling_time_s"]
     np.testing.assert_allclose(batch[0]["rmse"]["roll"], alone.metrics["rmse"]["roll"],
                                rtol=1e-12)

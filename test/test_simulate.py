@@ -57,7 +57,7 @@ def test_metrics_have_the_design_keys(paper_pid):
 def test_batch_of_identical_scenarios_equals_the_single_run():
     s = load_scenario(CONTROLLER, duration=3.0)
     single = simulate(s)
-    batch = simulate_batch([s] * 4, workers=1)
+    batch = simulate_batch([s] * 4, workers=1, vectorize=True)
     for m in batch:
         for key in ("settling_time_s", "fault_recovery_time_s", "max_deviation_m",
                     "saturation_fraction", "status", "steps"):
@@ -83,13 +83,39 @@ def test_batch_of_different_runs_equals_each_run_alone_and_splits_over_workers()
     runs = [base.with_overrides(seed=k) for k in (1, 2, 3)]
     runs.append(base.with_overrides(plant={"model": "quadrotor", "mass": 1.3}))
     alone = [simulate(s).metrics for s in runs]
-    one_process = simulate_batch(runs, workers=1)
-    two_processes = simulate_batch(runs, workers=2)
+    one_process = simulate_batch(runs, workers=1, vectorize=True)
+    two_processes = simulate_batch(runs, workers=2, vectorize=True)
     for a, b, c in zip(alone, one_process, two_processes):
         assert a["settling_time_s"] == b["settling_time_s"] == c["settling_time_s"]
         assert b["rmse"] == c["rmse"]
         np.testing.assert_allclose(list(a["rmse"].values()), list(b["rmse"].values()), rtol=1e-12)
     assert one_process[0]["rmse"] != one_process[1]["rmse"]     # seeds really differ
+
+
+def test_a_small_batch_flies_its_runs_alone_with_the_vectorized_batchs_numbers():
+    from aerial_ftc.core.simulate import VECTORIZE_MIN_RUNS
+    base = load_scenario(CONTROLLER, duration=1.5)
+    runs = [base.with_overrides(seed=k) for k in (1, 2)]
+    runs.append(base.with_overrides(faults=[{"channel": "rotor_1", "profile": "stuck",
+                                             "start": 0.5, "lift": 0.0}]))
+    done = []
+    small = simulate_batch(runs, workers=1, progress=done.append)
+    vectorized = simulate_batch(runs, workers=1, vectorize=True)
+    assert [m["batch_size"] for m in small] == [1, 1, 1]             # each run alone
+    assert [m["batch_size"] for m in vectorized] == [3, 3, 3]
+    assert [m["status"] for m in small] == [m["status"] for m in vectorized] == [
+        "ok", "ok", "diverged"]
+    for a, b in zip(small, vectorized):
+        assert a["diverged_at_s"] == b["diverged_at_s"]
+        assert a["settling_time_s"] == b["settling_time_s"]
+        for key in ("rmse", "iae"):
+            np.testing.assert_allclose(list(a[key].values()), list(b[key].values()), rtol=1e-12)
+    # the progress of the runs one after another: rising to the whole batch
+    assert done == sorted(done) and done[-1] == 1.0 and len(done) >= 3
+    # from VECTORIZE_MIN_RUNS runs a share on, vectorized by default; never when told not to
+    enough = [base.with_overrides(duration=0.2, seed=k) for k in range(VECTORIZE_MIN_RUNS)]
+    assert {m["batch_size"] for m in simulate_batch(enough, workers=1)} == {VECTORIZE_MIN_RUNS}
+    assert {m["batch_size"] for m in simulate_batch(enough, workers=1, vectorize=False)} == {1}
 
 
 def test_a_dead_rotor_is_reported_as_diverged_not_raised():
@@ -100,7 +126,8 @@ def test_a_dead_rotor_is_reported_as_diverged_not_raised():
     assert r.metrics["status"] == "diverged"
     assert 2.0 < r.metrics["diverged_at_s"] < 4.0
     assert len(r.t) < s.steps               # the run stopped
-    batch = simulate_batch([s, load_scenario(CONTROLLER, duration=4.0)], workers=1)
+    batch = simulate_batch([s, load_scenario(CONTROLLER, duration=4.0)], workers=1,
+                           vectorize=True)
     assert [m["status"] for m in batch] == ["diverged", "ok"]
     assert batch[0]["diverged_at_s"] == r.metrics["diverged_at_s"]
 

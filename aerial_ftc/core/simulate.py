@@ -111,9 +111,17 @@ def simulate(scenario: Scenario, *, sensor: Sensor | None = None, chunk: int = 1
                 sensor=sensor)[0]
 
 
+#: the fewest runs a process's share of a batch flies vectorized by default: below it each run
+#: flies alone on the scalar backend, faster (a step of the paper's method cost 1.15 ms for a
+#: batch of 1, 1.2 ms for 2, 1.15 ms for 4, 1.4 ms for 8 runs, against 0.24 ms for one run
+#: alone: numpy's cost per call, not the arithmetic; docs/performance.md, "Small batches")
+VECTORIZE_MIN_RUNS = 6
+
+
 def simulate_batch(scenarios: list[Scenario], *, chunk: int = 100,
                    workers: int | None = None,
-                   progress: Callable[[float], None] | None = None) -> list[dict[str, Any]]:
+                   progress: Callable[[float], None] | None = None,
+                   vectorize: bool | None = None) -> list[dict[str, Any]]:
     """Run N scenarios at once along the run axis; returns each run's metrics.
 
     The runs must share ``dt``, ``duration``, plant model and controller type (the code path);
@@ -122,6 +130,11 @@ def simulate_batch(scenarios: list[Scenario], *, chunk: int = 100,
     a run's result does not depend on how the batch is split. Chunks of ``chunk`` steps keep
     the working set in cache. ``progress`` is called with the share of the steps done after
     each chunk; it needs ``workers=1`` (a campaign's task runs in one process).
+
+    ``vectorize``: None (default), a share of at least :data:`VECTORIZE_MIN_RUNS` runs is
+    vectorized and a smaller one flies its runs one after another on the scalar backend,
+    the same code and the same trajectories (the metrics' sums may differ in the last bits,
+    summed in another order); True or False: always or never vectorized.
     """
     scenarios = list(scenarios)
     if not scenarios:
@@ -132,10 +145,10 @@ def simulate_batch(scenarios: list[Scenario], *, chunk: int = 100,
     if workers is None:
         workers = min(os.cpu_count() or 1, max(1, len(scenarios) // 100))
     if workers <= 1:
-        return _batch_share((scenarios, chunk), progress)
+        return _batch_share((scenarios, chunk, vectorize), progress)
     shares = np.array_split(np.arange(len(scenarios)), workers)
-    parts = _forked(_batch_share, [([scenarios[i] for i in idx], chunk) for idx in shares],
-                    workers)
+    parts = _forked(_batch_share, [([scenarios[i] for i in idx], chunk, vectorize)
+                                   for idx in shares], workers)
     return [m for part in parts for m in part]
 
 
@@ -171,11 +184,19 @@ def _forked_job(index: int) -> Any:
     return function(jobs[index])
 
 
-def _batch_share(job: tuple[list[Scenario], int],
+def _batch_share(job: tuple[list[Scenario], int, bool | None],
                  progress: Callable[[float], None] | None = None) -> list[dict[str, Any]]:
-    scenarios, chunk = job
-    return [r.metrics for r in _run(scenarios, batch=True, record=False, chunk=chunk,
-                                    progress=progress)]
+    scenarios, chunk, vectorize = job
+    if vectorize or (vectorize is None and len(scenarios) >= VECTORIZE_MIN_RUNS):
+        return [r.metrics for r in _run(scenarios, batch=True, record=False, chunk=chunk,
+                                        progress=progress)]
+    metrics, n = [], len(scenarios)
+    for j, s in enumerate(scenarios):
+        part = None if progress is None else (lambda f, j=j: progress((j + f) / n))
+        metrics.append(_run([s], batch=False, record=False, chunk=chunk, progress=part)[0].metrics)
+        if progress is not None and metrics[-1]["diverged_at_s"] is not None:
+            progress((j + 1) / n)           # a run that stopped early is done all the same
+    return metrics
 
 
 def _run(scenarios: list[Scenario], *, batch: bool, record: bool, chunk: int,

@@ -190,6 +190,9 @@ def _batch_share(job: tuple[list[Scenario], int, bool | None],
     if vectorize or (vectorize is None and len(scenarios) >= VECTORIZE_MIN_RUNS):
         return [r.metrics for r in _run(scenarios, batch=True, record=False, chunk=chunk,
                                         progress=progress)]
+    # the runs alone, once it is known they could share a vectorized batch: a batch too small
+    # to vectorize is refused where a larger one would be
+    _built(scenarios, batch=True, sensor=None, chunk=chunk)
     metrics, n = [], len(scenarios)
     for j, s in enumerate(scenarios):
         part = None if progress is None else (lambda f, j=j: progress((j + f) / n))
@@ -199,15 +202,24 @@ def _batch_share(job: tuple[list[Scenario], int, bool | None],
     return metrics
 
 
+def _built(scenarios: list[Scenario], *, batch: bool, sensor: Sensor | None, chunk: int
+           ) -> tuple[ClosedLoop, FlightStack]:
+    """The loop (plant, exogenous inputs, sensor) and the flight stack of ``scenarios``, as one
+    run or a vectorized batch: where the runs cannot share a batch, the ConfigError that says
+    which setting differs."""
+    loop = ClosedLoop(scenarios, batch=batch, sensor=sensor, chunk=chunk)
+    # the vehicle as the controller and the observer believe it
+    believed = PlantParams.of_runs([s.nominal for s in scenarios], batch=batch)
+    stack = FlightStack.of(scenarios, believed, loop.sensor.period or loop.dt,
+                           getattr(loop.sensor, "age_s", None))
+    return loop, stack
+
+
 def _run(scenarios: list[Scenario], *, batch: bool, record: bool, chunk: int,
          progress: Callable[[float], None] | None = None,
          sensor: Sensor | None = None) -> list[RunResult]:
-    loop = ClosedLoop(scenarios, batch=batch, sensor=sensor, chunk=chunk)
+    loop, stack = _built(scenarios, batch=batch, sensor=sensor, chunk=chunk)
     xp, dt, steps, n_runs = loop.xp, loop.dt, loop.steps, len(scenarios)
-    # the vehicle as the controller and the observer believe it
-    believed = PlantParams.of_runs([s.nominal for s in scenarios], batch=batch)
-    stack = FlightStack.of(scenarios, believed, loop.sensor.period or dt,
-                           getattr(loop.sensor, "age_s", None))
     controller, observer = stack.controller, stack.observer
     joints = stack.joint_states
     lifts = takes_lifts(loop.model)

@@ -112,10 +112,10 @@ def simulate(scenario: Scenario, *, sensor: Sensor | None = None, chunk: int = 1
 
 
 #: the fewest runs a process's share of a batch flies vectorized by default: below it each run
-#: flies alone on the scalar backend, faster (a step of the paper's method cost 1.15 ms for a
-#: batch of 1, 1.2 ms for 2, 1.15 ms for 4, 1.4 ms for 8 runs, against 0.24 ms for one run
-#: alone: numpy's cost per call, not the arithmetic; docs/performance.md, "Small batches")
-VECTORIZE_MIN_RUNS = 6
+#: flies alone on the scalar backend, faster (a second of the paper's method took about 1.05 s
+#: of CPU vectorized for 1 to 6 runs, numpy's cost per call, and 0.24 s a run alone; the two
+#: cross between 4 and 5 runs, the PID's at 6: docs/performance.md, "Small batches")
+VECTORIZE_MIN_RUNS = 5
 
 
 def simulate_batch(scenarios: list[Scenario], *, chunk: int = 100,

@@ -17,7 +17,8 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   .venv/bin/python -m pip install --quiet --no-deps -e .
   echo "$want" > "$stamp"
 fi
-# the package's bytecode, written ahead: where PYTHONDONTWRITEBYTECODE is set (as on CI) every
-# process would compile the modules it imports anew, about 0.13 s of CPU a process start
-# (docs/performance.md, "The test suite"); a file edited later is compiled from its source
+# the package's bytecode, written ahead: where PYTHONDONTWRITEBYTECODE is set (as on this
+# machine) every process would compile the modules it imports anew, about 0.13 s of CPU a
+# process start (docs/performance.md, "Small batches"); a file edited later is compiled from
+# its source
 .venv/bin/python -m compileall -q aerial_ftc

@@ -275,11 +275,12 @@ def _same(row, expected):
 
 def test_a_campaign_on_a_local_cluster_equals_simulate_batch_run_for_run(tmp_path):
     import pandas as pd
-    campaign = parse_campaign(small())
+    campaign = parse_campaign(small(samples=3))
     out = tmp_path / "out"
-    # tasks of 3 runs: batches other than simulate_batch's, on two worker processes, each
-    # beginning with runs without a fault event and ending with runs that have one
-    outcome = run_campaign(campaign, out, workers=2, task_size=3, stream=open(os.devnull, "w"))
+    # tasks of at most 5 runs: batches other than simulate_batch's, on two worker processes: of 5
+    # runs, vectorized, beginning with runs without a fault event and ending with runs that have
+    # one; of 4, flown one at a time (core.simulate.VECTORIZE_MIN_RUNS)
+    outcome = run_campaign(campaign, out, workers=2, task_size=5, stream=open(os.devnull, "w"))
     assert outcome.complete and not outcome.failed and not outcome.interrupted
     table = pd.read_parquet(out / "results.parquet")
     assert table["case"].tolist() == list(range(len(campaign)))

@@ -112,6 +112,14 @@ def test_a_small_batch_flies_its_runs_alone_with_the_vectorized_batchs_numbers()
             np.testing.assert_allclose(list(a[key].values()), list(b[key].values()), rtol=1e-12)
     # the progress of the runs one after another: rising to the whole batch
     assert done == sorted(done) and done[-1] == 1.0 and len(done) >= 3
+    # vectorized, where every run ended early (both fly away): all done all the same
+    lost = [r.with_overrides(duration=1.0, faults=runs[2].raw["faults"]) for r in runs[2:]] * 2
+    done.clear()
+    assert [m["status"] for m in simulate_batch(lost, workers=1, vectorize=True,
+                                                progress=done.append)] == ["diverged"] * 2
+    assert done == sorted(done) and done[-1] == 1.0
+    # more processes than runs: a process a run
+    assert len(simulate_batch(runs[:2], workers=4)) == 2
     # from VECTORIZE_MIN_RUNS runs a share on, vectorized by default; never when told not to
     enough = [base.with_overrides(duration=0.2, seed=k) for k in range(VECTORIZE_MIN_RUNS)]
     assert {m["batch_size"] for m in simulate_batch(enough, workers=1)} == {VECTORIZE_MIN_RUNS}

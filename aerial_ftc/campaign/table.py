@@ -18,7 +18,9 @@ from typing import Any
 import numpy as np
 
 #: metrics.json keys that describe how a run was computed, not how it flew: a campaign's
-#: table leaves them out, so it does not depend on the batches the runs were split into
+#: table leaves them out, so it does not depend on the batches the runs were split into (but
+#: for the last bits of summed metrics: a task of fewer than 5 runs flies them alone, and sums
+#: them in another order than a vectorized batch, docs/scenarios.md "Batches")
 NOT_METRICS = ("wall_time_s", "real_time_factor", "batch_size", "status_reason")
 #: metrics whose null means "never": never back in the band, never within 0.05 of rho
 NEVER_IS_INF = ("settling_time_s", "fault_recovery_time_s", "delay_s")

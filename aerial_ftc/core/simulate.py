@@ -127,14 +127,17 @@ def simulate_batch(scenarios: list[Scenario], *, chunk: int = 100,
     The runs must share ``dt``, ``duration``, plant model and controller type (the code path);
     every parameter, profile, seed and gain may differ. ``workers`` processes (default: one
     per CPU, at most one per 100 runs) each run a contiguous share of the batch, vectorized;
-    a run's result does not depend on how the batch is split. Chunks of ``chunk`` steps keep
-    the working set in cache. ``progress`` is called with the share of the steps done after
-    each chunk; it needs ``workers=1`` (a campaign's task runs in one process).
+    a run's result does not depend on how the batch is split (but for the last bits of its
+    summed metrics where a share is small enough to fly its runs alone, below). Chunks of
+    ``chunk`` steps keep the working set in cache. ``progress`` is called with the share of the
+    steps done after each chunk (1 at the end, also where every run ended early); it needs
+    ``workers=1`` (a campaign's task runs in one process).
 
     ``vectorize``: None (default), a share of at least :data:`VECTORIZE_MIN_RUNS` runs is
     vectorized and a smaller one flies its runs one after another on the scalar backend,
     the same code and the same trajectories (the metrics' sums may differ in the last bits,
-    summed in another order); True or False: always or never vectorized.
+    summed in another order); True or False: always or never vectorized (never: the runs
+    must still be ones that could share a batch).
     """
     scenarios = list(scenarios)
     if not scenarios:
@@ -144,6 +147,7 @@ def simulate_batch(scenarios: list[Scenario], *, chunk: int = 100,
         raise ValueError("simulate_batch reports progress from one process only: give workers=1")
     if workers is None:
         workers = min(os.cpu_count() or 1, max(1, len(scenarios) // 100))
+    workers = min(workers, len(scenarios))          # no process without a share
     if workers <= 1:
         return _batch_share((scenarios, chunk, vectorize), progress)
     shares = np.array_split(np.arange(len(scenarios)), workers)
@@ -197,8 +201,6 @@ def _batch_share(job: tuple[list[Scenario], int, bool | None],
     for j, s in enumerate(scenarios):
         part = None if progress is None else (lambda f, j=j: progress((j + f) / n))
         metrics.append(_run([s], batch=False, record=False, chunk=chunk, progress=part)[0].metrics)
-        if progress is not None and metrics[-1]["diverged_at_s"] is not None:
-            progress((j + 1) / n)           # a run that stopped early is done all the same
     return metrics
 
 
@@ -290,8 +292,8 @@ def _run(scenarios: list[Scenario], *, batch: bool, record: bool, chunk: int,
                              ("noise", getattr(loop.sensor, "noise", None))):
                     if v is not None:
                         kept.setdefault(k, []).append(v[:done])
-            if progress is not None:
-                progress(loop.k / steps)
+            if progress is not None:       # every run ended, some early: all done
+                progress(1.0 if loop.done else loop.k / steps)
     wall = time.perf_counter() - wall0
     results = []
     extra = loop.sensor.summary() if hasattr(loop.sensor, "summary") else None

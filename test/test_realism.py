@@ -455,9 +455,7 @@ def test_a_rotor_that_lost_half_its_lift_is_held_by_the_attitude_bias_estimate()
             attitude = {} if gain is None else {"attitude": {"bias_gain": [gain] * 3}}
             runs.append(base.with_overrides(controller={"type": "anftsm", **attitude}))
             labels.append((onset, gain))
-    # one run at a time: a batch of four costs more than the four alone (numpy's call overhead
-    # on (4,) arrays), and a lost run ends at its loss
-    for (onset, gain), m in zip(labels, (simulate(r).metrics for r in runs)):
+    for (onset, gain), m in zip(labels, simulate_batch(runs, workers=1)):
         if gain is None:
             assert m["status"] == "ok", onset
             assert m["max_deviation_m"][0] < 0.5, (onset, m["max_deviation_m"])

@@ -112,8 +112,8 @@ def test_a_small_batch_flies_its_runs_alone_with_the_vectorized_batchs_numbers()
             np.testing.assert_allclose(list(a[key].values()), list(b[key].values()), rtol=1e-12)
     # the progress of the runs one after another: rising to the whole batch
     assert done == sorted(done) and done[-1] == 1.0 and len(done) >= 3
-    # vectorized, where every run ended early (both fly away): all done all the same
-    lost = [r.with_overrides(duration=1.0, faults=runs[2].raw["faults"]) for r in runs[2:]] * 2
+    # vectorized, where every run ended early (both lose the rotor and diverge): all done
+    lost = [runs[2].with_overrides(duration=1.0)] * 2
     done.clear()
     assert [m["status"] for m in simulate_batch(lost, workers=1, vectorize=True,
                                                 progress=done.append)] == ["diverged"] * 2

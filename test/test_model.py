@@ -241,6 +241,36 @@ def test_clip_gives_the_same_bits_on_both_backends_at_its_edges():
         np.testing.assert_array_equal(np.signbit(batch), np.signbit(alone))
 
 
+def test_the_scalar_transcendental_functions_give_the_batchs_bits():
+    """Whichever the backend chose here (math's, where it gives numpy's bits; else numpy's),
+    a run alone computes exp, pow, atan2, asin, sin, cos and tanh to the batch's bits, on arguments
+    other than the import's sample; and where math raises, numpy's nan or inf comes back."""
+    rng = np.random.default_rng(5)
+    n = 4000
+    x, y = np.exp(rng.uniform(-15.0, 6.0, n)), rng.uniform(-1.5, 2.5, n)
+    a, b, u = rng.normal(size=n), rng.normal(size=n), rng.uniform(-1.0, 1.0, n)
+    cases = {"exp": (rng.uniform(-80.0, 8.0, n),), "power": (x, y), "arctan2": (a, b),
+             "arcsin": (u,), "sin": (10.0 * a,), "cos": (10.0 * a,), "tanh": (3.0 * a,)}
+    for name, args in cases.items():
+        batch = getattr(ARRAY, name)(*args)
+        alone = [getattr(SCALAR, name)(*v) for v in zip(*(arg.tolist() for arg in args))]
+        assert all(type(v) is float for v in alone), name
+        np.testing.assert_array_equal(np.array(alone), batch, err_msg=name)
+    with np.errstate(all="ignore"):
+        assert math.isnan(SCALAR.power(-1.5, 0.7)) and math.isnan(SCALAR.arcsin(1.5))
+        assert SCALAR.power(0.0, -0.4) == math.inf and SCALAR.exp(1000.0) == math.inf
+        assert SCALAR.power(1e300, 2.5) == math.inf
+
+
+def test_the_agreement_check_sees_a_function_one_bit_off():
+    from aerial_ftc.core.backend import _math_agrees
+    args = np.random.default_rng(6).uniform(-5.0, 5.0, 256)
+    assert _math_agrees(np.exp, math.exp, args) == all(
+        math.exp(v) == e for v, e in zip(args.tolist(), np.exp(args).tolist()))
+    assert not _math_agrees(np.exp, lambda v: math.nextafter(math.exp(v), math.inf), args)
+    assert not _math_agrees(np.exp, lambda v: math.exp(v) if v < 4.9 else 0.0, args)
+
+
 def test_wrap_angle():
     np.testing.assert_allclose(wrap_angle(np.array([0.0, 3.5, -3.5, 2 * np.pi])),
                                [0.0, 3.5 - 2 * np.pi, -3.5 + 2 * np.pi, 0.0], atol=1e-15)

@@ -9,9 +9,13 @@ component as the paper writes its equations, against a backend ``xp``:
 * :data:`ARRAY` -- a batch of N runs. Components are ``(N,)`` arrays and a vector is a
   ``(k, N)`` array, so every operation is vectorized over the runs.
 
-Both give bit-identical results for the same inputs: the scalar functions are numpy's own
-where ``math`` differs from numpy in the last bit (exp, pow, atan2, asin), and ``math`` where
-they agree (sin, cos, sqrt), so a batch of N identical scenarios equals the single run exactly.
+Both give bit-identical results for the same inputs, so a batch of N identical scenarios
+equals the single run exactly: a transcendental function of the scalar backend is ``math``'s
+(some 20x faster on a float) where it gives numpy's bits on this machine, else numpy's own.
+Numpy computes exp, pow, atan2 and asin of float64 with the C library where the CPU has no
+AVX-512 (as ``math`` does), and with SIMD code of its own, whose last bits differ, where it
+has; which one is checked at import on a fixed sample of arguments (:func:`_math_agrees`).
+tanh is numpy's everywhere (its own SIMD code on AVX2 too).
 
 Type hints name these forms: :data:`Value` (one component), :data:`Vector` (a vector of them)
 and :data:`Backend` (``xp``).
@@ -33,18 +37,91 @@ Value = Any
 Vector = Any
 
 
+def _math_agrees(np_f: Any, math_f: Any, *args: np.ndarray) -> bool:
+    """Whether ``math_f`` gives ``np_f``'s bits on every sample of ``args`` (arrays of one
+    length), for arrays of the lengths numpy's SIMD loops split differently and for scalars."""
+    values = [a.tolist() for a in args]
+    for n in (1, 3, 8, 17, args[0].size):
+        out = np_f(*(a[:n] for a in args)).tolist()
+        if any(math_f(*v) != o for v, o in zip(zip(*(a[:n] for a in values)), out)):
+            return False
+    return all(math_f(*v) == float(np_f(*v)) for v in zip(*(a[:64] for a in values)))
+
+
+def _agreement() -> dict[str, bool]:
+    """Per function, whether ``math``'s gives numpy's bits here: on 1,024 arguments spread over
+    the ranges the core calls it on (a fixed sample; where numpy uses SIMD code of its own, some
+    5 % of arguments differ in the last bit, so a differing implementation is seen at once)."""
+    rng = np.random.default_rng(20261224)
+    n = 1024
+    x = np.exp(rng.uniform(-12.0, 5.0, n))           # |e|, |s|: from ~1e-5 to ~150
+    return {
+        "sin": _math_agrees(np.sin, math.sin, rng.uniform(-7.0, 7.0, n)),
+        "cos": _math_agrees(np.cos, math.cos, rng.uniform(-7.0, 7.0, n)),
+        "exp": _math_agrees(np.exp, math.exp, rng.uniform(-60.0, 5.0, n)),
+        "power": _math_agrees(np.power, math.pow, x, rng.uniform(-1.0, 2.0, n)),
+        "arctan2": _math_agrees(np.arctan2, math.atan2, rng.normal(size=n), rng.normal(size=n)),
+        "arcsin": _math_agrees(np.arcsin, math.asin, rng.uniform(-1.0, 1.0, n)),
+    }
+
+
+#: per transcendental function, whether the scalar backend calls ``math``'s (it gives numpy's
+#: bits on this machine) rather than numpy's
+MATH_AGREES = _agreement()
+
+
+def _exp(x: float) -> float:
+    try:
+        return math.exp(x)
+    except OverflowError:           # numpy's inf
+        return float(np.exp(x))
+
+
+def _power(x: float, y: float) -> float:
+    try:
+        return math.pow(x, y)
+    except (ValueError, OverflowError):     # numpy's nan or inf (a negative base, 0 ** -y)
+        return float(np.power(x, y))
+
+
+def _asin(x: float) -> float:
+    try:
+        return math.asin(x)
+    except ValueError:              # numpy's nan (|x| > 1)
+        return float(np.arcsin(x))
+
+
+def _numpy_scalar(f: Any) -> Any:
+    """numpy's ``f`` on floats, returning a float."""
+    return lambda *args: float(f(*args))
+
+
+def _chosen(name: str, numpy_f: Any, math_f: Any) -> Any:
+    return math_f if MATH_AGREES[name] else _numpy_scalar(numpy_f)
+
+
+_pow = _chosen("power", np.power, _power)
+
+
 class _Scalar:
     name = "scalar"
-    sin = staticmethod(math.sin)
-    cos = staticmethod(math.cos)
-    sqrt = staticmethod(math.sqrt)
+    sin = staticmethod(_chosen("sin", np.sin, math.sin))
+    cos = staticmethod(_chosen("cos", np.cos, math.cos))
+    sqrt = staticmethod(math.sqrt)  # correctly rounded in both (IEEE 754)
     abs = staticmethod(abs)
-    minimum = staticmethod(min)
-    maximum = staticmethod(max)
+    exp = staticmethod(_chosen("exp", np.exp, _exp))
+    arctan2 = staticmethod(_chosen("arctan2", np.arctan2, math.atan2))
+    arcsin = staticmethod(_chosen("arcsin", np.arcsin, _asin))
+
+    # the builtins min and max, as their two-argument cases (the same result, NaN included:
+    # the first argument unless the second is smaller or larger), at a third of their cost
+    @staticmethod
+    def minimum(a: float, b: float) -> float:
+        return b if b < a else a
 
     @staticmethod
-    def exp(x: float) -> float:
-        return float(np.exp(x))
+    def maximum(a: float, b: float) -> float:
+        return b if b > a else a
 
     @staticmethod
     def power(x: float, y: float) -> float:
@@ -53,15 +130,7 @@ class _Scalar:
             return x * x
         if y == 0.5:
             return math.sqrt(x) if x >= 0.0 else math.nan
-        return float(np.power(x, y))
-
-    @staticmethod
-    def arctan2(y: float, x: float) -> float:
-        return float(np.arctan2(y, x))
-
-    @staticmethod
-    def arcsin(x: float) -> float:
-        return float(np.arcsin(x))
+        return _pow(x, y)
 
     @staticmethod
     def tanh(x: float) -> float:

@@ -241,34 +241,82 @@ def test_clip_gives_the_same_bits_on_both_backends_at_its_edges():
         np.testing.assert_array_equal(np.signbit(batch), np.signbit(alone))
 
 
+def _bits(values):
+    return np.asarray(values, dtype=float).view(np.int64)
+
+
+NAN = math.nan
+#: arguments at the edges: NaN of either sign, infinities, signed zeros, subnormals, overflow
+EDGES = {"exp": [[NAN, -NAN, math.inf, -math.inf, 0.0, -0.0, 710.0, -746.0, 5e-324]],
+         "power": [[NAN, -NAN, math.inf, -math.inf, 0.0, -0.0, -1.5, -2.0, 1.0, 5e-324, 1e308,
+                    0.3, 7.0],
+                   [NAN, 3.0, -3.0, 0.7, -0.4, 2.0, 0.5, 0.0, -1.0, math.inf, -math.inf]],
+         "arctan2": [[NAN, -NAN, math.inf, -math.inf, 0.0, -0.0, 1.0, -1.0]] * 2,
+         "arcsin": [[NAN, -NAN, 1.5, -1.5, 1.0, -1.0, 0.0, -0.0, math.inf]],
+         "sin": [[NAN, -NAN, 0.0, -0.0, 1e300, 5e-324]],
+         "cos": [[NAN, -NAN, 0.0, -0.0, 1e300, 5e-324]],
+         "tanh": [[NAN, -NAN, math.inf, -math.inf, 0.0, -0.0, 50.0]]}
+
+
+def _every_pair(columns):
+    """Every combination of the columns' values, as one array per argument."""
+    grids = np.meshgrid(*[np.array(c) for c in columns], indexing="ij")
+    return tuple(g.ravel() for g in grids)
+
+
 def test_the_scalar_transcendental_functions_give_the_batchs_bits():
     """Whichever the backend chose here (math's, where it gives numpy's bits; else numpy's),
-    a run alone computes exp, pow, atan2, asin, sin, cos and tanh to the batch's bits, on arguments
-    other than the import's sample; and where math raises, numpy's nan or inf comes back."""
+    a run alone computes exp, pow, atan2, asin, sin, cos and tanh to the batch's bits (every bit:
+    signed zeros and the sign of a NaN too), on arguments other than the import's sample and at
+    the edges; where math raises, numpy's nan or inf comes back. A power's exponent per run
+    (a batch whose runs differ in it) or shared (numpy's square, sqrt and reciprocal for 2, 0.5
+    and -1, whose bits differ from pow's on some arguments)."""
     rng = np.random.default_rng(5)
     n = 4000
     x, y = np.exp(rng.uniform(-15.0, 6.0, n)), rng.uniform(-1.5, 2.5, n)
     a, b, u = rng.normal(size=n), rng.normal(size=n), rng.uniform(-1.0, 1.0, n)
     cases = {"exp": (rng.uniform(-80.0, 8.0, n),), "power": (x, y), "arctan2": (a, b),
              "arcsin": (u,), "sin": (10.0 * a,), "cos": (10.0 * a,), "tanh": (3.0 * a,)}
-    for name, args in cases.items():
-        batch = getattr(ARRAY, name)(*args)
-        alone = [getattr(SCALAR, name)(*v) for v in zip(*(arg.tolist() for arg in args))]
-        assert all(type(v) is float for v in alone), name
-        np.testing.assert_array_equal(np.array(alone), batch, err_msg=name)
     with np.errstate(all="ignore"):
+        for name, args in cases.items():
+            for sample in (args, _every_pair(EDGES[name])):
+                batch = getattr(ARRAY, name)(*sample)
+                alone = [getattr(SCALAR, name)(*v) for v in zip(*(s.tolist() for s in sample))]
+                assert all(type(v) is float for v in alone), name
+                mismatch = np.flatnonzero(_bits(alone) != _bits(batch))
+                assert mismatch.size == 0, (name, [tuple(s[i] for s in sample) for i in mismatch])
+        # an exponent shared by the batch takes numpy's fast paths (2, 0.5, -1): so does one alone
+        bases = np.concatenate([np.array(EDGES["power"][0]), x[:200], -x[:50]])
+        for e in (2.0, 0.5, -1.0, 0.7, -0.4, 3.0, 1.0, 0.0, NAN, math.inf, -math.inf):
+            alone = [SCALAR.power(v, e) for v in bases.tolist()]
+            mismatch = np.flatnonzero(_bits(alone) != _bits(ARRAY.power(bases, e)))
+            assert mismatch.size == 0, (e, bases[mismatch])
         assert math.isnan(SCALAR.power(-1.5, 0.7)) and math.isnan(SCALAR.arcsin(1.5))
         assert SCALAR.power(0.0, -0.4) == math.inf and SCALAR.exp(1000.0) == math.inf
-        assert SCALAR.power(1e300, 2.5) == math.inf
+
+
+def test_where_math_disagrees_the_scalar_backend_takes_numpys_function(monkeypatch):
+    """The branch a machine with AVX-512 takes: numpy's function on a float, as a float."""
+    from aerial_ftc.core import backend
+    monkeypatch.setitem(backend.MATH_AGREES, "exp", False)
+    chosen = backend._chosen("exp", np.exp, lambda v: 0.0)
+    args = np.random.default_rng(7).uniform(-30.0, 5.0, 500)
+    alone = [chosen(v) for v in args.tolist()]
+    assert all(type(v) is float for v in alone)
+    np.testing.assert_array_equal(_bits(alone), _bits(np.exp(args)))
+    monkeypatch.setitem(backend.MATH_AGREES, "exp", True)
+    assert backend._chosen("exp", np.exp, math.exp) is math.exp
 
 
 def test_the_agreement_check_sees_a_function_one_bit_off():
     from aerial_ftc.core.backend import _math_agrees
     args = np.random.default_rng(6).uniform(-5.0, 5.0, 256)
-    assert _math_agrees(np.exp, math.exp, args) == all(
-        math.exp(v) == e for v, e in zip(args.tolist(), np.exp(args).tolist()))
+    assert _math_agrees(np.exp, math.exp, args) == bool(np.array_equal(
+        _bits([math.exp(v) for v in args.tolist()]), _bits(np.exp(args))))
     assert not _math_agrees(np.exp, lambda v: math.nextafter(math.exp(v), math.inf), args)
     assert not _math_agrees(np.exp, lambda v: math.exp(v) if v < 4.9 else 0.0, args)
+    # bits, not values: a zero of the other sign is another answer
+    assert not _math_agrees(np.negative, lambda v: 0.0 if v == 0.0 else -v, np.zeros(4))
 
 
 def test_wrap_angle():

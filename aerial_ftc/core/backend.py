@@ -11,11 +11,14 @@ component as the paper writes its equations, against a backend ``xp``:
 
 Both give bit-identical results for the same inputs, so a batch of N identical scenarios
 equals the single run exactly: a transcendental function of the scalar backend is ``math``'s
-(some 20x faster on a float) where it gives numpy's bits on this machine, else numpy's own.
+(5-20x faster on a float) where it gives numpy's bits on this machine, else numpy's own.
 Numpy computes exp, pow, atan2 and asin of float64 with the C library where the CPU has no
 AVX-512 (as ``math`` does), and with SIMD code of its own, whose last bits differ, where it
 has; which one is checked at import on a fixed sample of arguments (:func:`_math_agrees`).
-tanh is numpy's everywhere (its own SIMD code on AVX2 too).
+Where ``math``'s raises or gives a NaN, numpy's answer is returned. tanh is numpy's everywhere
+(its own SIMD code on AVX2 too). sin and cos are ``math``'s unwrapped where they agree: of an
+infinite angle they raise ValueError where numpy gives nan (as before the check; a run's state
+is checked finite after every step).
 
 Type hints name these forms: :data:`Value` (one component), :data:`Vector` (a vector of them)
 and :data:`Backend` (``xp``).
@@ -37,15 +40,20 @@ Value = Any
 Vector = Any
 
 
+def _bits(values: Any) -> np.ndarray:
+    return np.asarray(values, dtype=float).view(np.int64)
+
+
 def _math_agrees(np_f: Any, math_f: Any, *args: np.ndarray) -> bool:
     """Whether ``math_f`` gives ``np_f``'s bits on every sample of ``args`` (arrays of one
-    length), for arrays of the lengths numpy's SIMD loops split differently and for scalars."""
-    values = [a.tolist() for a in args]
-    for n in (1, 3, 8, 17, args[0].size):
-        out = np_f(*(a[:n] for a in args)).tolist()
-        if any(math_f(*v) != o for v, o in zip(zip(*(a[:n] for a in values)), out)):
+    length): numpy on arrays of the lengths its SIMD loops split differently, and on Python
+    floats (the path the scalar backend took before)."""
+    values = list(zip(*(a.tolist() for a in args)))
+    mine = _bits([math_f(*v) for v in values])
+    for n in (1, 3, 8, 17, len(values)):
+        if not np.array_equal(mine[:n], _bits(np_f(*(a[:n] for a in args)))):
             return False
-    return all(math_f(*v) == float(np_f(*v)) for v in zip(*(a[:64] for a in values)))
+    return np.array_equal(mine[:64], _bits([float(np_f(*v)) for v in values[:64]]))
 
 
 def _agreement() -> dict[str, bool]:
@@ -70,25 +78,28 @@ def _agreement() -> dict[str, bool]:
 MATH_AGREES = _agreement()
 
 
+# math's functions, with numpy's answer where math raises (numpy's nan or inf) or gives a NaN
+# (its sign bit: math.atan2 drops a NaN argument's sign, math.pow keeps a NaN base's, numpy the
+# other way round)
 def _exp(x: float) -> float:
     try:
-        return math.exp(x)
-    except OverflowError:           # numpy's inf
+        r = math.exp(x)
+    except OverflowError:
         return float(np.exp(x))
+    return r if r == r else float(np.exp(x))
 
 
-def _power(x: float, y: float) -> float:
-    try:
-        return math.pow(x, y)
-    except (ValueError, OverflowError):     # numpy's nan or inf (a negative base, 0 ** -y)
-        return float(np.power(x, y))
+def _atan2(y: float, x: float) -> float:
+    r = math.atan2(y, x)
+    return r if r == r else float(np.arctan2(y, x))
 
 
 def _asin(x: float) -> float:
     try:
-        return math.asin(x)
-    except ValueError:              # numpy's nan (|x| > 1)
+        r = math.asin(x)
+    except ValueError:              # |x| > 1
         return float(np.arcsin(x))
+    return r if r == r else float(np.arcsin(x))
 
 
 def _numpy_scalar(f: Any) -> Any:
@@ -100,7 +111,8 @@ def _chosen(name: str, numpy_f: Any, math_f: Any) -> Any:
     return math_f if MATH_AGREES[name] else _numpy_scalar(numpy_f)
 
 
-_pow = _chosen("power", np.power, _power)
+#: the scalar power calls math.pow (see :meth:`_Scalar.power`)
+_MATH_POW = MATH_AGREES["power"]
 
 
 class _Scalar:
@@ -110,7 +122,7 @@ class _Scalar:
     sqrt = staticmethod(math.sqrt)  # correctly rounded in both (IEEE 754)
     abs = staticmethod(abs)
     exp = staticmethod(_chosen("exp", np.exp, _exp))
-    arctan2 = staticmethod(_chosen("arctan2", np.arctan2, math.atan2))
+    arctan2 = staticmethod(_chosen("arctan2", np.arctan2, _atan2))
     arcsin = staticmethod(_chosen("arcsin", np.arcsin, _asin))
 
     # the builtins min and max, as their two-argument cases (the same result, NaN included:
@@ -125,12 +137,23 @@ class _Scalar:
 
     @staticmethod
     def power(x: float, y: float) -> float:
-        # numpy's own fast paths for these exponents, which math reproduces exactly
+        # numpy's fast paths for a scalar exponent (its square, sqrt and reciprocal, not pow:
+        # pow's last bit differs from them on some 1 in 1,000 arguments), which math reproduces
+        # exactly; numpy's own answer where Python raises or numpy's NaN has another sign
         if y == 2.0:
             return x * x
         if y == 0.5:
-            return math.sqrt(x) if x >= 0.0 else math.nan
-        return _pow(x, y)
+            return math.sqrt(x) if x >= 0.0 else float(np.power(x, y))
+        if y == -1.0:
+            return 1.0 / x if x != 0.0 else float(np.power(x, y))
+        if _MATH_POW:
+            try:
+                r = math.pow(x, y)
+            except (ValueError, OverflowError):     # a negative base to a fractional power,
+                return float(np.power(x, y))       # 0 to a negative one: numpy's nan or inf
+            if r == r:
+                return r
+        return float(np.power(x, y))
 
     @staticmethod
     def tanh(x: float) -> float:
@@ -196,7 +219,20 @@ class _Array:
     minimum = staticmethod(np.minimum)
     maximum = staticmethod(np.maximum)
     exp = staticmethod(np.exp)
-    power = staticmethod(np.power)
+
+    @staticmethod
+    def power(x: np.ndarray, y: Value) -> np.ndarray:
+        out = np.power(x, y)
+        if isinstance(y, np.ndarray) and y.ndim:
+            # a per-run exponent: numpy's fast paths for 2, 0.5 and -1 (square, sqrt, reciprocal)
+            # serve only an exponent shared by every element, so a run whose exponent is one of
+            # them gets their bits here too, as alone (and as in a batch that shares it)
+            for e, f in ((2.0, np.square), (0.5, np.sqrt), (-1.0, np.reciprocal)):
+                hit = y == e
+                if hit.any():
+                    out = np.where(hit, f(x), out)
+        return out
+
     arctan2 = staticmethod(np.arctan2)
     arcsin = staticmethod(np.arcsin)
     tanh = staticmethod(np.tanh)

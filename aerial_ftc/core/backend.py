@@ -78,28 +78,17 @@ def _agreement() -> dict[str, bool]:
 MATH_AGREES = _agreement()
 
 
-# math's functions, with numpy's answer where math raises (numpy's nan or inf) or gives a NaN
-# (its sign bit: math.atan2 drops a NaN argument's sign, math.pow keeps a NaN base's, numpy the
-# other way round)
-def _exp(x: float) -> float:
-    try:
-        r = math.exp(x)
-    except OverflowError:
-        return float(np.exp(x))
-    return r if r == r else float(np.exp(x))
-
-
-def _atan2(y: float, x: float) -> float:
-    r = math.atan2(y, x)
-    return r if r == r else float(np.arctan2(y, x))
-
-
-def _asin(x: float) -> float:
-    try:
-        r = math.asin(x)
-    except ValueError:              # |x| > 1
-        return float(np.arcsin(x))
-    return r if r == r else float(np.arcsin(x))
+def _math_first(math_f: Any, numpy_f: Any, raises: Any = ()) -> Any:
+    """``math_f``, with ``numpy_f``'s answer (a float) where it raises ``raises`` (numpy's nan
+    or inf) or gives a NaN (its sign bit: math.atan2 drops a NaN argument's sign, math.pow
+    keeps a NaN base's, numpy the other way round)."""
+    def f(*args: float) -> float:
+        try:
+            r = math_f(*args)
+        except raises:
+            return float(numpy_f(*args))
+        return r if r == r else float(numpy_f(*args))
+    return f
 
 
 def _numpy_scalar(f: Any) -> Any:
@@ -121,9 +110,10 @@ class _Scalar:
     cos = staticmethod(_chosen("cos", np.cos, math.cos))
     sqrt = staticmethod(math.sqrt)  # correctly rounded in both (IEEE 754)
     abs = staticmethod(abs)
-    exp = staticmethod(_chosen("exp", np.exp, _exp))
-    arctan2 = staticmethod(_chosen("arctan2", np.arctan2, _atan2))
-    arcsin = staticmethod(_chosen("arcsin", np.arcsin, _asin))
+    exp = staticmethod(_chosen("exp", np.exp, _math_first(math.exp, np.exp, OverflowError)))
+    arctan2 = staticmethod(_chosen("arctan2", np.arctan2, _math_first(math.atan2, np.arctan2)))
+    arcsin = staticmethod(_chosen("arcsin", np.arcsin,
+                                  _math_first(math.asin, np.arcsin, ValueError)))   # |x| > 1
 
     # the builtins min and max, as their two-argument cases (the same result, NaN included:
     # the first argument unless the second is smaller or larger), at a third of their cost
@@ -147,6 +137,8 @@ class _Scalar:
         if y == -1.0:
             return 1.0 / x if x != 0.0 else float(np.power(x, y))
         if _MATH_POW:
+            # _math_first's rule, written out: the most called function of a step (18 calls),
+            # where its closure's argument tuple would cost some 70 ns a call
             try:
                 r = math.pow(x, y)
             except (ValueError, OverflowError):     # a negative base to a fractional power,
@@ -155,9 +147,7 @@ class _Scalar:
                 return r
         return float(np.power(x, y))
 
-    @staticmethod
-    def tanh(x: float) -> float:
-        return float(np.tanh(x))
+    tanh = staticmethod(_numpy_scalar(np.tanh))     # numpy's own SIMD code on AVX2 too
 
     @staticmethod
     def sign(x: float) -> float:

@@ -38,6 +38,8 @@ LAZY_IMPORTS = {
     # campaign's process writes the parts)
     ("aerial_ftc.campaign.task", "distributed"), ("aerial_ftc.campaign.table", "pyarrow"),
     ("aerial_ftc.campaign.table", "pyarrow.parquet"),
+    # Cython only when the core is compiled (scripts/setup.sh); the core runs without it
+    ("aerial_ftc.core.native", "Cython"),
 }
 
 

@@ -1,0 +1,147 @@
+"""The core's hot modules compiled by Cython (aerial_ftc/core/native.py): the same bits as their
+source, loaded only while they are the build of the source as it is, and a build that cannot be
+made says why while the core runs from source."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from aerial_ftc.core import native
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: a digest of every series and metric of cases that run through every compiled module: the
+#: paper's method with rotor faults (ramp, stuck, intermittent), gusts, noise and a waypoint
+#: path; the PID and SMC-FTC with the baseline observer; the realistic plant (motor lag, drag,
+#: a measurement delay, the high band's check, the healthy start) through its fault; the
+#: decoupled plant; a vectorized batch (the array backend)
+CASES = r'''
+import hashlib, json, sys
+import numpy as np
+from aerial_ftc.core import native
+from aerial_ftc.core.scenario import load_scenario
+from aerial_ftc.core.simulate import _run, simulate
+from aerial_ftc.paths import config_dir
+
+scenarios = config_dir() / "scenarios"
+paper = load_scenario(scenarios / "paper_controller.yaml")
+extra = dict(
+    faults=[{"channel": "rotor_1", "profile": "ramp", "start": 0.5, "stop": 1.0, "to": 0.3},
+            {"channel": "rotor_3", "profile": "stuck", "start": 2.0, "lift": 2.5},
+            {"channel": "pitch", "profile": "intermittent", "start": 0.5, "value": 0.2,
+             "mean_on": 0.5, "mean_off": 0.5, "stop": 3.0}],
+    disturbance=[{"type": "gust", "start": 1.0, "duration": 1.0, "linear": [0.5, 0.0, 0.0],
+                  "angular": [0.0, 0.5, 0.0]}],
+    noise={"type": "gaussian", "std": 0.005, "clip": 0.01},
+    reference={"waypoints": [{"t": 0.0, "position": [0.0, 0.0, 0.5]},
+                             {"t": 1.5, "position": [0.3, -0.2, 0.8], "yaw": 0.3}],
+               "interpolation": "linear"})
+runs = {
+    "anftsm+adaptive": simulate(paper.with_overrides(duration=3.0, **extra)),
+    "pid": simulate(paper.with_overrides(duration=1.5, controller={"type": "pid"},
+                                         observer={"type": "none"}, **extra)),
+    "smc+baseline": simulate(paper.with_overrides(duration=1.5, controller={"type": "smc"},
+                                                  observer={"type": "baseline"}, **extra)),
+    "realistic_light": simulate(load_scenario(scenarios / "realistic_light.yaml",
+                                              duration=7.5)),
+    "decoupled": simulate(paper.with_overrides(duration=1.5, plant={"model": "decoupled"})),
+}
+batch = _run([paper.with_overrides(duration=1.0, seed=k) for k in (1, 2)], batch=True,
+             record=True, chunk=100)
+def digest(series, metrics):
+    h = hashlib.sha256()
+    for key in sorted(series):
+        h.update(key.encode()); h.update(np.ascontiguousarray(series[key], float).tobytes())
+    clean = {k: v for k, v in metrics.items() if k not in ("wall_time_s", "real_time_factor")}
+    h.update(json.dumps(clean, sort_keys=True, default=repr).encode())
+    return h.hexdigest()
+out = {name: digest(r.series, r.metrics) for name, r in runs.items()}
+out.update({f"batch/{k}": digest(r.series, r.metrics) for k, r in enumerate(batch)})
+out["status"] = {name: r.status.value for name, r in runs.items()}
+print(json.dumps({"loaded": native.loaded(), "digests": out}))
+'''
+
+
+def _run_cases(native_on: bool, env: dict | None = None) -> dict:
+    env = {**os.environ, **(env or {}), "AERIAL_FTC_NATIVE": "1" if native_on else "0"}
+    done = subprocess.run([sys.executable, "-c", CASES], env=env, capture_output=True,
+                          text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def _built_or_why() -> str | None:
+    """None where every module of native.MODULES has a build of its present source, else why
+    not: the failed build's recorded reason (no C compiler: a skip), or a failure (setup.sh
+    should have built it)."""
+    where = native.build_dir()
+    if all(native.built_file(n, native.SOURCE_DIR / f"{n}.py", where).is_file()
+           for n in native.MODULES):
+        return None
+    failed = where / "failed.json"
+    if failed.is_file():
+        return json.loads(failed.read_text())["reason"]
+    pytest.fail(f"no build of the core in {where}: scripts/setup.sh builds it "
+                "(python -m aerial_ftc.compile_core build)")
+
+
+def test_the_compiled_core_gives_its_sources_bits():
+    why = _built_or_why()
+    if why is not None:
+        pytest.skip(f"the core could not be compiled here, so it runs from source: {why}")
+    compiled, source = _run_cases(True), _run_cases(False)
+    assert set(compiled["loaded"]) == set(native.MODULES)
+    assert all(compiled["loaded"].values()), compiled["loaded"]
+    assert not any(source["loaded"].values()), source["loaded"]
+    assert compiled["digests"]["status"] == {"anftsm+adaptive": "ok", "pid": "ok",
+                                             "smc+baseline": "ok", "realistic_light": "ok",
+                                             "decoupled": "ok"}
+    assert compiled["digests"] == source["digests"]
+
+
+def _import_file(package_root: Path, module: str, build_dir: Path) -> str:
+    env = {**os.environ, "PYTHONPATH": str(package_root), "AERIAL_FTC_NATIVE_DIR": str(build_dir),
+           "AERIAL_FTC_NATIVE": "1"}
+    done = subprocess.run([sys.executable, "-c", f"import {module} as m; print(m.__file__)"],
+                          env=env, capture_output=True, text=True, timeout=120, cwd=package_root)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return done.stdout.strip()
+
+
+def test_an_edited_source_runs_as_edited_never_as_its_stale_build(tmp_path):
+    why = _built_or_why()
+    if why is not None:
+        pytest.skip(f"the core could not be compiled here, so it runs from source: {why}")
+    copy = tmp_path / "tree"
+    shutil.copytree(ROOT / "aerial_ftc", copy / "aerial_ftc",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    rotations = copy / "aerial_ftc" / "core" / "rotations.py"
+    assert _import_file(copy, "aerial_ftc.core.rotations", native.build_dir()).endswith(".so")
+    rotations.write_text(rotations.read_text() + "\nEDITED = True\n")
+    assert _import_file(copy, "aerial_ftc.core.rotations", native.build_dir()) == str(rotations)
+    # and nothing is loaded compiled where the builds are switched off
+    env_off = {**os.environ, "PYTHONPATH": str(copy), "AERIAL_FTC_NATIVE": "0"}
+    done = subprocess.run([sys.executable, "-c", "import aerial_ftc.core.smc as m; "
+                           "print(m.__file__)"], env=env_off, capture_output=True, text=True,
+                          timeout=120, cwd=copy)
+    assert done.stdout.strip() == str(copy / "aerial_ftc" / "core" / "smc.py"), done.stderr
+
+
+def test_a_build_without_a_c_compiler_says_why_once_and_the_core_runs_from_source(tmp_path):
+    where = tmp_path / "builds"
+    env = {**os.environ, "CC": str(tmp_path / "no-such-cc"), "AERIAL_FTC_NATIVE_DIR": str(where)}
+    command = [sys.executable, "-m", "aerial_ftc.compile_core", "build", "--modules", "rotations",
+               "--jobs", "1"]
+    first = subprocess.run(command, env=env, capture_output=True, text=True, timeout=300)
+    assert first.returncode == 1
+    assert "the core runs from source" in first.stderr and "C compiler" in first.stderr
+    assert (where / "failed.json").is_file() and not list(where.glob("rotations.*.so"))
+    # the same sources are not tried again (setup.sh runs the build before every suite)
+    again = subprocess.run(command, env=env, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 1 and "failed before" in again.stderr
+    assert _import_file(ROOT, "aerial_ftc.core.rotations", where).endswith("rotations.py")

@@ -280,6 +280,11 @@ def compare_commits(rev: str, bench_args: list[str], scenario_file: Path, *,
     with tempfile.TemporaryDirectory() as tmp:
         base_root = checkout(rev, Path(tmp) / "base")
         try:
+            # REV's compiled core where REV has one (its builds are keyed by its sources, so
+            # they sit beside this tree's): each side runs as its own setup.sh would make it
+            if (base_root / "aerial_ftc" / "compile_core.py").is_file():
+                subprocess.run([sys.executable, "-m", "aerial_ftc.compile_core", "build"],
+                               cwd=tmp, env={**os.environ, "PYTHONPATH": str(base_root)})
             for i in range(repeat):
                 for name, where in (("base", base_root), ("this", root)):
                     out = Path(tmp) / f"{name}.json"

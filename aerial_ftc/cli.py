@@ -29,6 +29,7 @@ from pathlib import Path
 import yaml
 
 from .compare import EXPERIMENTS, compare
+from .core import native
 from .core.config import ConfigError
 from .core.controllers import CONTROLLERS
 from .core.loop import Status
@@ -377,6 +378,11 @@ def cmd_bench(args) -> int:
         return 0
     numbers = {"scenario": scenario.name, "single": {}, "batch": {}}
     simulate(scenario.with_overrides(duration=1.0))     # warm-up (imports, caches)
+    compiled = native.loaded()          # per module of the step, whether it runs compiled
+    numbers["compiled"] = compiled
+    names = sorted(n for n, c in compiled.items() if c)
+    print("core        : " + (f"compiled by Cython ({', '.join(names)})" if names else
+                              "from source (python -m aerial_ftc.compile_core build compiles it)"))
     for label, controller, observer in BENCH_CASES:
         s = scenario.with_overrides(controller={"type": controller}, observer={"type": observer})
         t0 = time.perf_counter()

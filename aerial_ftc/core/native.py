@@ -45,6 +45,8 @@ PACKAGE = "aerial_ftc.core"
 #: contraction of a*b+c into one rounding (an FMA), should Cython ever emit C arithmetic
 CFLAGS = "-O1 -g0 -ffp-contract=off"
 SOURCE_DIR = Path(__file__).resolve().parent
+#: builds kept per module (of as many versions of its source), newest first
+KEEP = 4
 
 
 def build_dir() -> Path:
@@ -111,10 +113,11 @@ def loaded() -> dict[str, bool]:
 
 
 def build(where: Path | None = None, modules: tuple[str, ...] = MODULES, jobs: int = 2) -> str:
-    """Compile each of ``modules`` whose build for its present source is missing; remove its
-    builds of other sources. Returns what was done, one line ("" where every build is there);
-    raises RuntimeError with the reason where it cannot (no Cython, no C compiler). A failed
-    build is not tried again for the same sources (``failed.json`` says why; remove it to)."""
+    """Compile each of ``modules`` whose build for its present source is missing; keep the
+    newest :data:`KEEP` builds of each. Returns what was done, one line ("" where every build
+    is there); raises RuntimeError with the reason where it cannot (no Cython, no C compiler).
+    A failed build is not tried again for the same sources (``failed.json`` says why; remove
+    it to try again)."""
     where = where or build_dir()
     sources = {name: SOURCE_DIR / f"{name}.py" for name in modules}
     missing = [n for n, s in sources.items() if not built_file(n, s, where).is_file()]
@@ -153,12 +156,15 @@ def build(where: Path | None = None, modules: tuple[str, ...] = MODULES, jobs: i
             failed.write_text(json.dumps({"keys": keys, "reason": reason}))
             raise RuntimeError(reason)
         for name in missing:
-            for old in where.glob(f"{name}.*{suffix}"):
-                old.unlink()
             target = where / f"{name}.{keys[name]}{suffix}"
             staged = target.with_name(target.name + ".part")
             shutil.copyfile(pkg / f"{name}{suffix}", staged)
             os.replace(staged, target)
+            # the newest KEEP builds of each module: this tree's and a few others' (a worktree
+            # of another commit beside it, `bench --compare`)
+            for stale in sorted(where.glob(f"{name}.*{suffix}"), key=lambda f: f.stat().st_mtime,
+                                reverse=True)[KEEP:]:
+                stale.unlink()
     failed.unlink(missing_ok=True)
     (where / "build.json").write_text(json.dumps(
         {"cython": Cython.__version__, "cflags": CFLAGS, "python": sys.version.split()[0]}))

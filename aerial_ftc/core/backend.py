@@ -1,3 +1,6 @@
+# cython: annotation_typing=True
+# (compiled, aerial_ftc/core/native.py: the scalar backend's float functions take and give C
+# doubles, as their hints say; the same values, but an int or a bool argument comes back a float)
 """The two number types the core computes with: one run of Python floats, or a batch of arrays.
 
 All math in the core (plant, mixer, observers, controllers) is written once, component by

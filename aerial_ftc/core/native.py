@@ -2,20 +2,22 @@
 
 A single run spends its time in the interpreter working through the step's Python (plant,
 observer, controller; docs/performance.md): compiled by Cython, unchanged, the same source runs
-about 1.5x as fast, with the same bits (every float operation is the same IEEE operation on
-the same Python floats, every function the same C library's; the golden numbers and
-``test/test_native.py`` compare them). There is no second implementation: the compiled module
-*is* the ``.py`` file, built by ``scripts/setup.sh`` (``python -m aerial_ftc.compile_core
-build``), and loaded only while it is the build of that file's present contents.
+the paper's method about 1.3-1.6x as fast, with the same bits (every float operation is the same
+IEEE operation, on Python floats or, in the scalar backend's functions, C doubles; every
+function the same C library's; the golden numbers and ``test/test_native.py`` compare them).
+There is no second implementation: the compiled module *is* the ``.py`` file, built by
+``scripts/setup.sh`` (``python -m aerial_ftc.compile_core build``), and loaded only while it is
+the build of that file's present contents.
 
 * :data:`MODULES` -- what is compiled: the modules the step runs through. The loop's own
   modules (``simulate``, ``loop``) stay Python, so the interpreter checks for Ctrl-C every
   step, as before.
 * The builds live in ``<sys.prefix>/aerial_ftc_native/`` (``AERIAL_FTC_NATIVE_DIR`` to
-  choose another), one file per module and source: ``observer.<sha256 of the source,
-  16 hex>.<ABI tag>.so``. :func:`install` (run by ``aerial_ftc/core/__init__.py``) puts a
-  finder before Python's own that loads a module's build where one exists for its source as it
-  is now, else the source: an edited file runs as edited, never a stale build.
+  choose another), one file per module and source: ``observer.<sha256 of the source and
+  the build's options, 16 hex>.<ABI tag>.so``. :func:`install` (run by
+  ``aerial_ftc/core/__init__.py``) puts a finder before Python's own that loads a module's
+  build where one exists for its source as it is now, else the source: an edited file runs as
+  edited, never a stale build.
 * ``AERIAL_FTC_NATIVE=0`` runs everything from source (to profile the step with cProfile,
   which sees no frames inside compiled code, or to compare).
 * Where Cython or a C compiler is missing the build says so and the package runs from source,
@@ -44,6 +46,12 @@ PACKAGE = "aerial_ftc.core"
 #: C flags of a build: -O1 runs as fast as -O3 here at a third of the compile time; no
 #: contraction of a*b+c into one rounding (an FMA), should Cython ever emit C arithmetic
 CFLAGS = "-O1 -g0 -ffp-contract=off"
+#: Python's semantics, nothing of Cython's own: type hints are hints (with annotation typing a
+#: ``float`` parameter becomes a C double, a ``str`` or ``type`` one refuses a subclass). The
+#: exception is the scalar backend (its header turns typing on): its float functions, some 240
+#: calls a step, are most of the gain as C doubles (the paper's method 1.25x as fast compiled
+#: without, 1.3x that with them: docs/performance.md); a float in, the same float out
+DIRECTIVES = "annotation_typing=False"
 SOURCE_DIR = Path(__file__).resolve().parent
 #: builds kept per module (of as many versions of its source), newest first
 KEEP = 4
@@ -60,8 +68,10 @@ def enabled() -> bool:
 
 
 def source_key(source: Path) -> str:
-    """The build a source file's present contents would have: 16 hex of their sha256."""
-    return hashlib.sha256(source.read_bytes()).hexdigest()[:16]
+    """The build a source file's present contents would have: 16 hex of the sha256 of them and
+    of the build's options."""
+    options = f"\0{CFLAGS}\0{DIRECTIVES}".encode()
+    return hashlib.sha256(source.read_bytes() + options).hexdigest()[:16]
 
 
 def built_file(name: str, source: Path, where: Path | None = None) -> Path:
@@ -146,7 +156,8 @@ def build(where: Path | None = None, modules: tuple[str, ...] = MODULES, jobs: i
         for name in missing:
             shutil.copyfile(sources[name], pkg / f"{name}.py")
         command = [sys.executable, "-m", "Cython.Build.Cythonize", "-i", "-3", "-q",
-                   "-j", str(max(1, jobs)), *(str(pkg / f"{n}.py") for n in missing)]
+                   "-X", DIRECTIVES, "-j", str(max(1, jobs)),
+                   *(str(pkg / f"{n}.py") for n in missing)]
         env = {**os.environ, "CFLAGS": f"{os.environ.get('CFLAGS', '')} {CFLAGS}".strip()}
         done = subprocess.run(command, cwd=tmp, env=env, capture_output=True, text=True)
         if done.returncode != 0 or not all((pkg / f"{n}{suffix}").is_file() for n in missing):
@@ -166,8 +177,9 @@ def build(where: Path | None = None, modules: tuple[str, ...] = MODULES, jobs: i
                                 reverse=True)[KEEP:]:
                 stale.unlink()
     failed.unlink(missing_ok=True)
-    (where / "build.json").write_text(json.dumps(
-        {"cython": Cython.__version__, "cflags": CFLAGS, "python": sys.version.split()[0]}))
+    options = {"cython": Cython.__version__, "cflags": CFLAGS, "directives": DIRECTIVES,
+               "python": sys.version.split()[0]}
+    (where / "build.json").write_text(json.dumps(options))
     return f"compiled {len(missing)} of {len(modules)} core modules into {where}"
 
 

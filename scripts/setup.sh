@@ -24,5 +24,7 @@ fi
 .venv/bin/python -m compileall -q aerial_ftc
 # the core's hot modules compiled by Cython from their own source (aerial_ftc/core/native.py):
 # a single run about 1.5x as fast, the same bits; only a module whose source changed is compiled
-# again (about 10 s). Without a C compiler it says so once and the core runs from source.
+# again (about 10 s). Without a C compiler it says why, does not try again for the same sources
+# and toolchain (python -m aerial_ftc.compile_core build --force does), and the core runs from
+# source.
 .venv/bin/python -m aerial_ftc.compile_core build || true

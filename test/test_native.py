@@ -77,16 +77,18 @@ def _run_cases(native_on: bool, env: dict | None = None) -> dict:
 
 def _built_or_why() -> str | None:
     """None where every module of native.MODULES has a build of its present source, else why
-    not: the failed build's recorded reason (no C compiler: a skip), or a failure (setup.sh
-    should have built it)."""
+    not: the recorded reason of a build that failed for these very sources (no C compiler: a
+    skip), or a failure (scripts/setup.sh, which the suite's script runs first, builds them)."""
     where = native.build_dir()
-    if all(native.built_file(n, native.SOURCE_DIR / f"{n}.py", where).is_file()
-           for n in native.MODULES):
+    keys = {n: native.source_key(native.SOURCE_DIR / f"{n}.py") for n in native.MODULES}
+    missing = {n: k for n, k in keys.items()
+               if not native.built_file(n, native.SOURCE_DIR / f"{n}.py", where).is_file()}
+    if not missing:
         return None
-    failed = where / "failed.json"
-    if failed.is_file():
-        return json.loads(failed.read_text())["reason"]
-    pytest.fail(f"no build of the core in {where}: scripts/setup.sh builds it "
+    record = native._read_json(where / "failed.json")
+    if record.get("keys") and set(record["keys"].items()) >= set(missing.items()):
+        return record["reason"]
+    pytest.fail(f"no build of {', '.join(missing)} in {where}: scripts/setup.sh builds them "
                 "(python -m aerial_ftc.compile_core build)")
 
 
@@ -132,16 +134,80 @@ def test_an_edited_source_runs_as_edited_never_as_its_stale_build(tmp_path):
     assert done.stdout.strip() == str(copy / "aerial_ftc" / "core" / "smc.py"), done.stderr
 
 
-def test_a_build_without_a_c_compiler_says_why_once_and_the_core_runs_from_source(tmp_path):
+def test_a_build_without_a_c_compiler_says_why_and_is_not_tried_again_unforced(tmp_path):
     where = tmp_path / "builds"
     env = {**os.environ, "CC": str(tmp_path / "no-such-cc"), "AERIAL_FTC_NATIVE_DIR": str(where)}
     command = [sys.executable, "-m", "aerial_ftc.compile_core", "build", "--modules", "rotations",
                "--jobs", "1"]
     first = subprocess.run(command, env=env, capture_output=True, text=True, timeout=300)
     assert first.returncode == 1
-    assert "the core runs from source" in first.stderr and "C compiler" in first.stderr
+    assert "the core runs from source" in first.stderr and "C compiler failed" in first.stderr
     assert (where / "failed.json").is_file() and not list(where.glob("rotations.*.so"))
-    # the same sources are not tried again (setup.sh runs the build before every suite)
+    # the same sources and toolchain are not tried again (setup.sh runs the build before every
+    # suite): it says so and how to; --force tries
     again = subprocess.run(command, env=env, capture_output=True, text=True, timeout=300)
-    assert again.returncode == 1 and "failed before" in again.stderr
+    assert again.returncode == 1 and "failed before" in again.stderr and "--force" in again.stderr
+    forced = subprocess.run(command + ["--force"], env=env, capture_output=True, text=True,
+                            timeout=300)
+    assert forced.returncode == 1 and "C compiler failed" in forced.stderr
+    assert "failed before" not in forced.stderr
     assert _import_file(ROOT, "aerial_ftc.core.rotations", where).endswith("rotations.py")
+
+
+def test_a_build_that_does_not_load_falls_back_to_the_source_with_a_warning(tmp_path):
+    where = tmp_path / "builds"
+    where.mkdir()
+    native.built_file("rotations", native.SOURCE_DIR / "rotations.py", where).write_bytes(
+        b"not a shared object")
+    env = {**os.environ, "AERIAL_FTC_NATIVE_DIR": str(where), "AERIAL_FTC_NATIVE": "1"}
+    done = subprocess.run([sys.executable, "-c", "from aerial_ftc.core import native; "
+                           "from aerial_ftc.core.rotations import wrap_angle; "
+                           "print(wrap_angle(7.0), native.loaded()['rotations'])"],
+                          env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split() == [repr(7.0 - 2.0 * 3.141592653589793), "False"]
+    assert "does not load" in done.stderr and "runs from source" in done.stderr
+
+
+#: calls whose results must have the source's values and types compiled too (the scalar
+#: backend's hints are C types there: none of these may be one)
+CALLS = r'''
+import json, numpy as np
+from aerial_ftc.core.backend import ARRAY, SCALAR
+from aerial_ftc.core.model import PlantConfig, PlantParams, QuadrotorPlant
+plant = QuadrotorPlant(PlantParams.of(PlantConfig()), 0.001, SCALAR)
+calls = {
+    "rows(tuple)": lambda: SCALAR.rows((1.0, 2.0)),
+    "vector(tuple)": lambda: SCALAR.vector((1.0, 2)),
+    "any(np.bool_)": lambda: SCALAR.any(np.bool_(True)),
+    "any(0.5)": lambda: SCALAR.any(0.5),
+    "axpy(tuples)": lambda: SCALAR.axpy((1.0, 2.0), 0.5, (2.0, 4.0)),
+    "from_output(tuple)": lambda: plant.from_output((0.0,) * 12),
+    "array rk4_sum(per-run h)": lambda: ARRAY.rk4_sum(np.ones((1, 2)), np.array([0.1, 0.2]),
+                                                      *(np.ones((1, 2)),) * 4).tolist(),
+    "where(floats)": lambda: SCALAR.where(1.0 > 0.0, 1.5, -0.0),
+    "clip(floats)": lambda: SCALAR.clip(-0.0, 0.0, 1.0),
+}
+out = {}
+for name, call in calls.items():
+    try:
+        value = call()
+        out[name] = [repr(value), type(value).__name__]
+    except Exception as exc:
+        out[name] = ["raised", type(exc).__name__, str(exc)]
+print(json.dumps(out))
+'''
+
+
+def test_the_compiled_backend_gives_the_sources_types_where_its_hints_are_not_floats():
+    why = _built_or_why()
+    if why is not None:
+        pytest.skip(f"the core could not be compiled here, so it runs from source: {why}")
+    results = {}
+    for on in ("1", "0"):
+        done = subprocess.run([sys.executable, "-c", CALLS], capture_output=True, text=True,
+                              env={**os.environ, "AERIAL_FTC_NATIVE": on}, timeout=120)
+        assert done.returncode == 0, done.stderr[-2000:]
+        results[on] = json.loads(done.stdout.strip().splitlines()[-1])
+    assert results["1"] == results["0"]
+    assert all(r[0] != "raised" for r in results["0"].values()), results["0"]

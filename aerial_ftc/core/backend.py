@@ -1,6 +1,7 @@
 # cython: annotation_typing=True
-# (compiled, aerial_ftc/core/native.py: the scalar backend's float functions take and give C
-# doubles, as their hints say; the same values, but an int or a bool argument comes back a float)
+# (compiled, aerial_ftc/core/native.py, every hint in this file is a C type or an exact type
+# check: the scalar backend's float functions take and give C doubles, the same values, but an
+# int or a bool argument comes back a float; hints that must not check are Any, Value, Vector)
 """The two number types the core computes with: one run of Python floats, or a batch of arrays.
 
 All math in the core (plant, mixer, observers, controllers) is written once, component by
@@ -167,7 +168,7 @@ class _Scalar:
         return a if cond else b
 
     @staticmethod
-    def any(cond: bool) -> bool:
+    def any(cond: Any) -> bool:
         """Whether ``cond`` holds for some run (here: the one)."""
         return bool(cond)
 
@@ -177,7 +178,7 @@ class _Scalar:
         return list(rows)
 
     @staticmethod
-    def rows(vec: list[float] | np.ndarray) -> list[float]:
+    def rows(vec: Vector) -> Vector:
         """A vector (or an array row of a recorded block) -> its components."""
         return vec.tolist() if isinstance(vec, np.ndarray) else vec
 
@@ -258,7 +259,7 @@ class _Array:
         return x + a * y
 
     @staticmethod
-    def rk4_sum(x: np.ndarray, h: float, k1: np.ndarray, k2: np.ndarray, k3: np.ndarray,
+    def rk4_sum(x: np.ndarray, h: Value, k1: np.ndarray, k2: np.ndarray, k3: np.ndarray,
                 k4: np.ndarray) -> np.ndarray:
         return x + h * (k1 + k4 + 2.0 * (k2 + k3))
 

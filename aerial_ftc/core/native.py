@@ -83,10 +83,13 @@ def source_key(source: Path) -> str:
     return hashlib.sha256(source.read_bytes() + options).hexdigest()[:16]
 
 
+def _build_path(where: Path, name: str, key: str) -> Path:
+    return where / f"{name}.{key}{importlib.machinery.EXTENSION_SUFFIXES[0]}"
+
+
 def built_file(name: str, source: Path, where: Path | None = None) -> Path:
     """The build of module ``name`` (``observer``) from ``source`` as it is now."""
-    suffix = importlib.machinery.EXTENSION_SUFFIXES[0]
-    return (where or build_dir()) / f"{name}.{source_key(source)}{suffix}"
+    return _build_path(where or build_dir(), name, source_key(source))
 
 
 class _BuiltLoader(importlib.machinery.ExtensionFileLoader):
@@ -200,10 +203,11 @@ def build(where: Path | None = None, modules: tuple[str, ...] = MODULES, jobs: i
     (a lock)."""
     where = where or build_dir()
     sources = {name: SOURCE_DIR / f"{name}.py" for name in modules}
-    missing = [n for n, s in sources.items() if not built_file(n, s, where).is_file()]
+    keys = {name: source_key(source) for name, source in sources.items()}
+    missing = [n for n in modules if not _build_path(where, n, keys[n]).is_file()]
     if not missing:
         return ""
-    keys = {name: source_key(sources[name]) for name in missing}
+    keys = {name: keys[name] for name in missing}
     where.mkdir(parents=True, exist_ok=True)
     failed, tools = where / "failed.json", toolchain()
     record = _read_json(failed)
@@ -215,7 +219,7 @@ def build(where: Path | None = None, modules: tuple[str, ...] = MODULES, jobs: i
         raise RuntimeError("Cython is not installed (pip install -r requirements.txt)")
     with open(where / ".lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)        # another build here: wait for it, then look again
-        missing = [n for n in missing if not built_file(n, sources[n], where).is_file()]
+        missing = [n for n in missing if not _build_path(where, n, keys[n]).is_file()]
         if missing:
             _compile(where, {n: sources[n] for n in missing}, {n: keys[n] for n in missing},
                      jobs, failed, tools)
@@ -253,8 +257,8 @@ def _compile(where: Path, sources: dict[str, Path], keys: dict[str, str], jobs: 
             _write_atomic(failed, json.dumps({"keys": keys, "toolchain": tools,
                                               "reason": reason}).encode())
         for name in built:                      # what did compile is kept
-            target = where / f"{name}.{keys[name]}{suffix}"
-            _write_atomic(target, (pkg / f"{name}{suffix}").read_bytes())
+            _write_atomic(_build_path(where, name, keys[name]),
+                          (pkg / f"{name}{suffix}").read_bytes())
             _prune(where, name, suffix)
         if len(built) < len(sources):
             raise RuntimeError(reason)
@@ -318,7 +322,3 @@ def main(argv: list[str] | None = None) -> int:
         if where != build_dir():
             print(f"(imports read them where AERIAL_FTC_NATIVE_DIR={where})")
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -211,3 +211,21 @@ def test_the_compiled_backend_gives_the_sources_types_where_its_hints_are_not_fl
         results[on] = json.loads(done.stdout.strip().splitlines()[-1])
     assert results["1"] == results["0"]
     assert all(r[0] != "raised" for r in results["0"].values()), results["0"]
+
+
+def test_no_compiled_module_logs_through_rclpy():
+    """rclpy keys a log call's once/throttle/skip_first state and its severity by the calling
+    Python frame; compiled code has none, so its calls would all be taken as one call site:
+    a second `once` site never prints, another filter raises ValueError (docs/performance.md,
+    "The nodes compiled too"). What is compiled must not import rclpy nor get a logger."""
+    import ast
+    for name in native.MODULES:
+        source = native.SOURCE_DIR / f"{name}.py"
+        tree = ast.parse(source.read_text(), str(source))
+        for node in ast.walk(tree):
+            imported = ([a.name for a in node.names] if isinstance(node, ast.Import) else
+                        [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            assert not any(m.split(".")[0] == "rclpy" for m in imported), \
+                f"{source.name}:{node.lineno} imports rclpy: compiled, it could not log through it"
+            assert not (isinstance(node, ast.Attribute) and node.attr == "get_logger"), \
+                f"{source.name}:{node.lineno} gets an rclpy logger, which compiled code breaks"

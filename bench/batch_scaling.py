@@ -24,11 +24,16 @@ from pathlib import Path
 
 import numpy as np
 
+import aerial_ftc
 from aerial_ftc.core import native
 from aerial_ftc.core.scenario import load_scenario
 from aerial_ftc.core.simulate import simulate_batch
 
-SCENARIO = Path(__file__).resolve().parent.parent / "config" / "scenarios" / "paper_controller.yaml"
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIO = ROOT / "config" / "scenarios" / "paper_controller.yaml"
+#: the package's own files, where it was imported from (a profile's other rows are numpy's and
+#: the standard library's)
+PACKAGE = Path(aerial_ftc.__file__).resolve().parent
 METHODS = {"the paper's method (ANFTSM-FTC + adaptive observer)": ("anftsm", "adaptive"),
            "PID": ("pid", "none")}
 #: the issue's targets, scenario-steps per second of a batch of 1,000 on two cores
@@ -62,7 +67,8 @@ def by_module(runs: list) -> dict[str, float]:
     profile.disable()
     out: dict[str, float] = {}
     for (file, _, _), row in pstats.Stats(profile).stats.items():   # type: ignore[attr-defined]
-        name = Path(file).stem if "aerial_ftc" in file else "numpy and the rest"
+        ours = Path(file).resolve().is_relative_to(PACKAGE) if file.startswith("/") else False
+        name = Path(file).stem if ours else "numpy and the rest"
         out[name] = out.get(name, 0.0) + row[2] / runs[0].steps
     return out
 
@@ -76,8 +82,9 @@ def print_by_module(label: str, controller: str, observer: str, small: int, larg
     for name in sorted(parts[1], key=parts[1].get, reverse=True):
         at_small, at_large = parts[0].get(name, 0.0), parts[1][name]
         per_run = (at_large - at_small) / (large - small)
+        fixed = at_small - per_run * small
         print(f"  {name:<22} {1e6 * at_small:>10.0f} {1e6 * at_large:>10.0f} "
-              f"{1e6 * (at_small - per_run * small):>10.0f} {1e9 * per_run:>12.0f}")
+              f"{round(1e6 * fixed):>10d} {round(1e9 * per_run):>12d}")
 
 
 def print_fit(label: str, controller: str, observer: str, sizes: list[int], duration: float,

@@ -213,19 +213,27 @@ def test_the_compiled_backend_gives_the_sources_types_where_its_hints_are_not_fl
     assert all(r[0] != "raised" for r in results["0"].values()), results["0"]
 
 
-def test_no_compiled_module_logs_through_rclpy():
-    """rclpy keys a log call's once/throttle/skip_first state and its severity by the calling
-    Python frame; compiled code has none, so its calls would all be taken as one call site:
-    a second `once` site never prints, another filter raises ValueError (docs/performance.md,
-    "The nodes compiled too"). What is compiled must not import rclpy nor get a logger."""
-    import ast
-    for name in native.MODULES:
-        source = native.SOURCE_DIR / f"{name}.py"
-        tree = ast.parse(source.read_text(), str(source))
-        for node in ast.walk(tree):
-            imported = ([a.name for a in node.names] if isinstance(node, ast.Import) else
-                        [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
-            assert not any(m.split(".")[0] == "rclpy" for m in imported), \
-                f"{source.name}:{node.lineno} imports rclpy: compiled, it could not log through it"
-            assert not (isinstance(node, ast.Attribute) and node.attr == "get_logger"), \
-                f"{source.name}:{node.lineno} gets an rclpy logger, which compiled code breaks"
+def test_a_source_that_logs_through_rclpy_is_never_compiled(tmp_path, monkeypatch):
+    """rclpy keys a log call's severity and filters by the calling Python frame; compiled code
+    has none, so a compiled module's second kind of log call would raise (docs/performance.md,
+    "The nodes compiled too"). compile_core refuses such a source before it runs Cython; the
+    core's own modules are not refused."""
+    assert [native.refusal(native.SOURCE_DIR / f"{n}.py") for n in native.MODULES] == \
+        [None] * len(native.MODULES)
+    cases = {"gets.py": "def on_state(self, msg):\n    x = 1\n    self.get_logger().warn('x')\n",
+             "imports.py": "from rclpy.logging import get_logger\n",
+             "imports_module.py": "import rclpy.logging\n",
+             "imports_from.py": "from rclpy import logging\n",
+             "serializes.py": "from rclpy.serialization import serialize_message\n"}
+    for name, text in cases.items():
+        (tmp_path / name).write_text(text)
+    assert native.refusal(tmp_path / "gets.py") == "gets.py:3 gets an rclpy logger"
+    for name in ("imports.py", "imports_module.py", "imports_from.py"):
+        assert native.refusal(tmp_path / name) == f"{name}:1 imports rclpy's logging"
+    assert native.refusal(tmp_path / "serializes.py") is None
+    # build() refuses before any compiler runs: nothing is written where the builds go
+    (tmp_path / "backend.py").write_text(cases["gets.py"])
+    monkeypatch.setattr(native, "SOURCE_DIR", tmp_path)
+    with pytest.raises(RuntimeError, match="backend.py:3 gets an rclpy logger.*rclpy's logging"):
+        native.build(tmp_path / "builds", modules=("backend",))
+    assert not (tmp_path / "builds").exists()

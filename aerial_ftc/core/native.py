@@ -30,6 +30,7 @@ the build of that file's present contents.
 from __future__ import annotations
 
 import argparse
+import ast
 import fcntl
 import hashlib
 import importlib.abc
@@ -178,6 +179,29 @@ def toolchain() -> dict[str, str]:
             "headers": str(Path(sysconfig.get_paths()["include"], "Python.h").is_file())}
 
 
+def refusal(source: Path) -> str | None:
+    """Why ``source`` must not be compiled, or None. rclpy's logging keeps each call site's
+    severity and filters (once, throttle, skip_first) by the calling Python frame, and compiled
+    code has none: compiled, a module's second kind of log call would raise ValueError or be
+    dropped (docs/performance.md, "The nodes compiled too"). So a source that gets an rclpy
+    logger or imports rclpy's logging is refused (a logger handed in from elsewhere is not
+    seen: the check reads the source)."""
+    tree = ast.parse(source.read_text(), str(source))
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and node.attr == "get_logger":
+            return f"{source.name}:{node.lineno} gets an rclpy logger"
+        if isinstance(node, ast.ImportFrom):
+            names = [node.module or ""] + [f"{node.module}.{a.name}" for a in node.names]
+        elif isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        else:
+            continue
+        if any(n == "rclpy.logging" or n.startswith(("rclpy.logging.", "rclpy.impl"))
+               for n in names):
+            return f"{source.name}:{node.lineno} imports rclpy's logging"
+    return None
+
+
 def _read_json(path: Path) -> dict:
     try:
         value = json.loads(path.read_text())
@@ -208,6 +232,10 @@ def build(where: Path | None = None, modules: tuple[str, ...] = MODULES, jobs: i
     if not missing:
         return ""
     keys = {name: keys[name] for name in missing}
+    refused = [why for why in (refusal(sources[n]) for n in missing) if why]
+    if refused:
+        raise RuntimeError(f"not compiled: {'; '.join(refused)}, and compiled code breaks rclpy's "
+                           f"logging (its call sites are Python frames; docs/performance.md)")
     where.mkdir(parents=True, exist_ok=True)
     failed, tools = where / "failed.json", toolchain()
     record = _read_json(failed)

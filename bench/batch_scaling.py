@@ -67,7 +67,7 @@ def by_module(runs: list) -> dict[str, float]:
     profile.disable()
     out: dict[str, float] = {}
     for (file, _, _), row in pstats.Stats(profile).stats.items():   # type: ignore[attr-defined]
-        ours = Path(file).resolve().is_relative_to(PACKAGE) if file.startswith("/") else False
+        ours = file.startswith("/") and Path(file).resolve().is_relative_to(PACKAGE)
         name = Path(file).stem if ours else "numpy and the rest"
         out[name] = out.get(name, 0.0) + row[2] / runs[0].steps
     return out

@@ -222,9 +222,9 @@ def build(where: Path | None = None, modules: tuple[str, ...] = MODULES, jobs: i
     """Compile each of ``modules`` whose build for its present source is missing; keep the
     newest :data:`KEEP` builds of each. Returns what was done, one line ("" where every build
     is there); raises RuntimeError with the reason where it cannot (no Cython, no C compiler, a
-    source Cython refuses). A failed build is not tried again for the same sources and
-    toolchain (``failed.json`` says why) unless ``force``. One build at a time per directory
-    (a lock)."""
+    source Cython refuses, a source :func:`refusal` refuses). A failed build is not tried again
+    for the same sources and toolchain (``failed.json`` says why) unless ``force``. One build at
+    a time per directory (a lock)."""
     where = where or build_dir()
     sources = {name: SOURCE_DIR / f"{name}.py" for name in modules}
     keys = {name: source_key(source) for name, source in sources.items()}
